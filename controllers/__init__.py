@@ -1,0 +1,1 @@
+"""Controllers: force-motion model, HFMC/JSC MPC on OSQP, plan interpolation, tracker node."""

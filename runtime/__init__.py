@@ -1,0 +1,1 @@
+"""inhand runtime: messages, bus, node loop, clock, supervisor, launch files, recorder, CLI."""

@@ -1,0 +1,100 @@
+"""The `inhand` command line: one verb per module, imported lazily so start-up stays fast.
+
+Each verb module exposes ``add_arguments(parser)`` and ``run(args) -> int``. Each benchmark
+module (``inhand bench <part>``) exposes ``add_arguments(parser)`` and ``run(args) -> dict``,
+a flat mapping of named figures whose keys carry their unit (``p50_us``, ``rate_hz``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+
+from inhand.runtime.errors import UserError
+
+# verb -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "launch": ("inhand.runtime.launch_cmd", "run a launch file under the supervisor"),
+    "info": ("inhand.runtime.info_cmd", "summarise (or repair) an MCAP log"),
+    "play": ("inhand.runtime.play_cmd", "republish an MCAP log on the bus, or re-simulate it"),
+    "report": ("inhand.runtime.report_cmd", "plots and metrics of an MCAP log"),
+    "drivers": ("inhand.drivers.registry_cmd", "list the installed driver plugins"),
+    "eval": ("inhand.runtime.eval_cmd", "run an evaluation (the paper's tables)"),
+}
+
+# part -> module
+BENCHES: dict[str, str] = {
+    "bus": "inhand.runtime.bench_bus",
+    "recorder": "inhand.runtime.bench_recorder",
+    "sim": "inhand.drivers.bench_sim",
+    "leap": "inhand.drivers.bench_leap",
+    "cqdc": "inhand.planners.bench_cqdc",
+    "node": "inhand.runtime.bench_node",
+    "planner": "inhand.planners.bench_planner",
+    "tracker": "inhand.controllers.bench_tracker",
+}
+
+
+def _import(module: str):
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name and module.startswith(exc.name):
+            raise UserError(f"{module} is not part of this installation yet") from None
+        raise
+
+
+def _bench_main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="inhand bench", description="run a benchmark")
+    parser.add_argument("part", help="one of: " + ", ".join(BENCHES))
+    parser.add_argument("--json", action="store_true", help="print one flat JSON object")
+    known, rest = parser.parse_known_args(argv)
+    if known.part not in BENCHES:
+        raise UserError(f"unknown benchmark {known.part!r}; valid: {', '.join(BENCHES)}")
+    module = _import(BENCHES[known.part])
+    sub = argparse.ArgumentParser(prog=f"inhand bench {known.part}")
+    module.add_arguments(sub)
+    args = sub.parse_args(rest)
+    args.json = known.json
+    figures = module.run(args)
+    if known.json:
+        print(json.dumps(figures))
+    else:
+        width = max((len(k) for k in figures), default=0)
+        for key, value in figures.items():
+            shown = f"{value:.4g}" if isinstance(value, float) else str(value)
+            print(f"{key:<{width}}  {shown}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    verbs = ["bench", *COMMANDS]
+    try:
+        if not argv or argv[0] in ("-h", "--help"):
+            print("usage: inhand <command> [options]\n\ncommands:")
+            print(f"  {'bench':<8} run a benchmark: {', '.join(BENCHES)}")
+            for name, (_, text) in COMMANDS.items():
+                print(f"  {name:<8} {text}")
+            return 0 if argv else 2
+        verb, rest = argv[0], argv[1:]
+        if verb == "bench":
+            return _bench_main(rest)
+        if verb not in COMMANDS:
+            raise UserError(f"unknown command {verb!r}; valid: {', '.join(verbs)}")
+        module = _import(COMMANDS[verb][0])
+        parser = argparse.ArgumentParser(prog=f"inhand {verb}", description=COMMANDS[verb][1])
+        module.add_arguments(parser)
+        return int(module.run(parser.parse_args(rest)) or 0)
+    except UserError as exc:
+        print(f"inhand: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("inhand: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
