@@ -1,1 +1,21 @@
-"""Hand and scene models (MJCF and task files) and the loader that builds MuJoCo and Pinocchio/Coal models from one file."""
+"""Hand and scene models: one MJCF file per scene, loaded by MuJoCo and Pinocchio/Coal."""
+
+from inhand.models.loader import (
+    Scene,
+    build_pinocchio,
+    load_scene,
+    mj_qpos_to_x,
+    quat_wxyz_to_xyzw,
+    scene_names,
+    x_to_mj_qpos,
+)
+
+__all__ = [
+    "Scene",
+    "build_pinocchio",
+    "load_scene",
+    "mj_qpos_to_x",
+    "quat_wxyz_to_xyzw",
+    "scene_names",
+    "x_to_mj_qpos",
+]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
 
 from inhand.runtime.errors import UserError
@@ -21,7 +22,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "play": ("inhand.runtime.play_cmd", "republish an MCAP log on the bus, or re-simulate it"),
     "report": ("inhand.runtime.report_cmd", "plots and metrics of an MCAP log"),
     "drivers": ("inhand.drivers.registry_cmd", "list the installed driver plugins"),
-    "eval": ("inhand.runtime.eval_cmd", "run an evaluation (the paper's tables)"),
 }
 
 # part -> module
@@ -34,6 +34,13 @@ BENCHES: dict[str, str] = {
     "node": "inhand.runtime.bench_node",
     "planner": "inhand.planners.bench_planner",
     "tracker": "inhand.controllers.bench_tracker",
+}
+
+
+# experiment -> module (``add_arguments(parser)`` and ``run(args) -> int``, like a verb)
+EVALS: dict[str, str] = {
+    "grasp": "inhand.controllers.grasp_eval",
+    "rotate-sphere": "inhand.experiments.rotate_sphere",
 }
 
 
@@ -69,19 +76,33 @@ def _bench_main(argv: list[str]) -> int:
     return 0
 
 
+def _eval_main(argv: list[str]) -> int:
+    if not argv or argv[0].startswith("-"):
+        raise UserError(f"inhand eval needs an experiment; valid: {', '.join(EVALS)}")
+    if argv[0] not in EVALS:
+        raise UserError(f"unknown experiment {argv[0]!r}; valid: {', '.join(EVALS)}")
+    module = _import(EVALS[argv[0]])
+    parser = argparse.ArgumentParser(prog=f"inhand eval {argv[0]}")
+    module.add_arguments(parser)
+    return int(module.run(parser.parse_args(argv[1:])) or 0)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    verbs = ["bench", *COMMANDS]
+    verbs = ["bench", "eval", *COMMANDS]
     try:
         if not argv or argv[0] in ("-h", "--help"):
             print("usage: inhand <command> [options]\n\ncommands:")
             print(f"  {'bench':<8} run a benchmark: {', '.join(BENCHES)}")
+            print(f"  {'eval':<8} run an experiment: {', '.join(EVALS)}")
             for name, (_, text) in COMMANDS.items():
                 print(f"  {name:<8} {text}")
             return 0 if argv else 2
         verb, rest = argv[0], argv[1:]
         if verb == "bench":
             return _bench_main(rest)
+        if verb == "eval":
+            return _eval_main(rest)
         if verb not in COMMANDS:
             raise UserError(f"unknown command {verb!r}; valid: {', '.join(verbs)}")
         module = _import(COMMANDS[verb][0])
@@ -94,6 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("inhand: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `inhand info LOG | head`: the reader left, nothing to report
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,405 @@
+"""Tactile-feedback MPC of eq. (6) as one OSQP problem, weights by Table III (Appendix F).
+
+The force-motion model (eq. 5, :mod:`inhand.controllers.force_motion`) is linearised once per
+tick (Jacobians and coupled stiffness at the measured state) and discretised on the grid
+``t0 + k dt``, k = 0..N (N = T/dt = 10), in the state ``s = [q; q_d; lam]`` (lam: the normal
+forces)::
+
+    min  sum_k |s_k - r_k|^2_H + |u_{k-1}|^2_{W_u}                            (6)
+    s.t. s_{k+1} = A s_k + B u_k + c,  q_lower <= q_d,k <= q_upper,  |u_k| <= du_max
+
+``H`` collects the joint error ``W_q``, the fingertip pose error through the linearised forward
+kinematics (``FK_i(q) - FK_i(q_ref) ~= J_i (q - q_ref)``, ``J_i`` the 6 x nq fingertip Jacobian)
+and the normal-force error ``W_Lambda``. The QP's variables are the states s_1 .. s_N (the
+control is eliminated, ``u_k = (q_d,k+1 - q_d,k) / dt``), so every matrix is block-sparse with
+a pattern fixed at construction: each tick only the values of P and A and the vectors q, l, u
+change (``OSQP.update``, one factorisation), and the solver is warm started with the previous
+solution shifted by one knot. The command is ``q_d(t0) + u*_0 dt = q_d,1``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from inhand.controllers import force_motion
+
+
+@dataclass(frozen=True)
+class MpcParams:
+    """Tracker settings (DESIGN.md: paper and authors' code); all SI units."""
+
+    horizon: float = 0.3  # T [s]
+    dt: float = 0.03  # grid step [s]
+    K_P: float = 4.0  # joint stiffness of the hand's PD [N m/rad]
+    K_D: float = 1.0  # joint damping [N m s/rad]
+    k_e: float = 200.0  # environment stiffness along the normal [N/m]
+    # tangential contact stiffness (sticking friction) in the coupling through the object
+    # [N/m]; 0 gives Table III's K_e = k_e n n^T, with which a free object held by fewer
+    # than 7 frictionless point contacts has K_coup = 0 (no internal force exists): no
+    # finger motion could change a force. k_t = k_e is the isotropic K_e = 200 I of DESIGN.md.
+    k_t: float = 200.0
+    force_threshold: float = 0.5  # Table III threshold on |lambda_ref| [N]
+    Q_q: float = 1.0  # joint error weight (JSC)
+    Q_f: float = 2.0  # normal force error weight
+    Q_p: float = 50.0  # fingertip position weight
+    Q_p_ori: float = 3.0  # fingertip orientation weight (w_ori)
+    Q_u: float = 0.02  # control weight (u = dq_d/dt [rad/s])
+    du_max: float = 2.0  # command-rate limit |dq_d/dt| [rad/s]
+    eps: float = 1e-3  # OSQP absolute and relative tolerance (1e-4: ~30 iterations, up to 70)
+    max_iter: int = 60  # caps the worst tick; an iteration-limited iterate is still used
+    osqp_scaling: int = 1  # Ruiz equilibration passes; each one costs on every matrix update
+    osqp_rho: float = 0.1  # ADMM step size at setup (OSQP's default)
+
+    @property
+    def n_knots(self) -> int:
+        return round(self.horizon / self.dt)
+
+
+@dataclass
+class Weights:
+    """Per-tick weights of eq. (6) and the contact stiffness they imply (Table III).
+
+    W_q (nq, nq); W_p (nc, 6, 6); W_f (nc, 3, 3); K_e (nc, 3, 3); active (nc,) bool;
+    normals (nc, 3) unit normals (e_z where a contact has none; it then carries no weight).
+    """
+
+    W_q: np.ndarray
+    W_p: np.ndarray
+    W_f: np.ndarray
+    K_e: np.ndarray
+    active: np.ndarray
+    normals: np.ndarray
+
+
+def tangent_bases(normals: np.ndarray) -> np.ndarray:
+    """Tangent bases T = [t1, t2] (nc, 3, 2) of unit normals (nc, 3), {n, t1, t2} orthonormal
+    and right-handed (App. F.2): the QR decomposition of [n, a] (a the coordinate axis least
+    aligned with n) by Gram-Schmidt, in closed form for all contacts at once."""
+    nc = normals.shape[0]
+    a = np.zeros((nc, 3))
+    a[np.arange(nc), np.argmin(np.abs(normals), axis=1)] = 1.0
+    t1 = a - np.sum(a * normals, axis=1, keepdims=True) * normals
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.einsum("iab,ib->ia", force_motion.skew(normals), t1)
+    return np.stack([t1, t2], axis=2)
+
+
+def table3_weights(
+    normals: np.ndarray, ref_force: np.ndarray, nq: int, params: MpcParams, mode: str = "hfmc"
+) -> Weights:
+    """Weights of Table III / eq. (22) for every contact.
+
+    normals (nc, 3) contact normals; ref_force (nc,) reference force magnitudes [N]; mode
+    "hfmc" (W_q = 0) or "jsc" (W_q = I, W_p = 0, force terms off). A contact whose reference is
+    at least ``force_threshold`` gets W_Lambda = n n^T, W_p = [T T^T, 0; 0, w_ori I],
+    K_e = k_e n n^T (+ k_t T T^T, see MpcParams.k_t); below it W_Lambda = 0, W_p = I, K_e = 0
+    (position tracking only).
+    """
+    if mode not in ("hfmc", "jsc"):
+        raise ValueError(f"unknown tracker mode {mode!r}; valid: hfmc, jsc")
+    nc = normals.shape[0]
+    W_p = np.zeros((nc, 6, 6))
+    unit = np.tile([0.0, 0.0, 1.0], (nc, 1))
+    norms = np.linalg.norm(normals, axis=1)
+    has_normal = np.isfinite(norms) & (norms > 1e-9)
+    unit[has_normal] = normals[has_normal] / norms[has_normal, None]
+    if mode == "jsc":
+        zero = np.zeros((nc, 3, 3))
+        return Weights(params.Q_q * np.eye(nq), W_p, zero, zero.copy(), np.zeros(nc, bool), unit)
+    active = (np.asarray(ref_force) >= params.force_threshold) & has_normal
+    nn = np.einsum("ia,ib->iab", unit, unit)
+    T = tangent_bases(unit)
+    TT = np.matmul(T, T.transpose(0, 2, 1))
+    on = active[:, None, None]
+    W_f = np.where(on, params.Q_f * nn, 0.0)
+    K_e = np.where(on, params.k_e * nn + params.k_t * TT, 0.0)
+    W_p[:, :3, :3] = params.Q_p * np.where(on, TT, np.eye(3))
+    W_p[:, 3:, 3:] = params.Q_p_ori * np.eye(3)
+    return Weights(np.zeros((nq, nq)), W_p, W_f, K_e, active, unit)
+
+
+# solved, solved inaccurate, iteration limit (an ADMM iterate within the bounds' tolerance)
+_USABLE = (
+    osqp.SolverStatus.OSQP_SOLVED,
+    osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
+    osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
+)
+
+
+class _Pattern:
+    """A sparse matrix with a fixed pattern assembled from blocks; values refilled per tick."""
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        self.shape = shape
+        self._rows: list[np.ndarray] = []
+        self._cols: list[np.ndarray] = []
+        self.size = 0
+
+    def add(self, rows: np.ndarray, cols: np.ndarray) -> slice:
+        """Reserve entries (rows[i], cols[i]); returns their slice in the value vector."""
+        self._rows.append(np.asarray(rows, np.int64).ravel())
+        self._cols.append(np.asarray(cols, np.int64).ravel())
+        start = self.size
+        self.size += self._rows[-1].size
+        return slice(start, self.size)
+
+    def build(self, values: np.ndarray) -> sp.csc_matrix:
+        """The CSC matrix of a value vector; fixes the COO -> CSC order of :meth:`csc_values`."""
+        rows, cols = np.concatenate(self._rows), np.concatenate(self._cols)
+        order = sp.coo_matrix(
+            (np.arange(1, self.size + 1, dtype=float), (rows, cols)), shape=self.shape
+        ).tocsc()
+        order.sort_indices()
+        if order.nnz != self.size:
+            raise ValueError("duplicate entries in a fixed sparsity pattern")
+        self._perm = order.data.astype(np.int64) - 1
+        return sp.csc_matrix((values[self._perm], order.indices, order.indptr), shape=self.shape)
+
+    def csc_values(self, values: np.ndarray) -> np.ndarray:
+        return values[self._perm]
+
+
+class TrackerMPC:
+    """The QP of eq. (6) on OSQP with a fixed sparsity pattern (built once, updated in place).
+
+    nq joints, nc contacts; q_lower, q_upper (nq,) joint limits for q_d; J_mask (nc, nq) the
+    joints that can move each fingertip (kinematic tree; None: all). The state is
+    ``s = [q; q_d; lam]`` with lam the nc normal forces (force_motion.continuous_dynamics).
+
+    The control is eliminated: ``q_d,k+1 = q_d,k + dt u_k`` is exact, so the QP's variables are
+    the states ``s_1 .. s_N`` alone and ``u_k = (q_d,k+1 - q_d,k) / dt`` (its cost is a banded
+    difference penalty, its rate limit a row per joint and knot). This keeps the KKT system
+    small: one tick factorises it once and needs ~20 ADMM iterations.
+    """
+
+    def __init__(
+        self,
+        nq: int,
+        nc: int,
+        q_lower: np.ndarray,
+        q_upper: np.ndarray,
+        params: MpcParams,
+        J_mask: np.ndarray | None = None,
+    ) -> None:
+        self.nq, self.nc, self.p = nq, nc, params
+        N = params.n_knots
+        ns = 2 * nq + nc
+        self.N, self.ns = N, ns
+        self.q_lower = np.asarray(q_lower, float)
+        self.q_upper = np.asarray(q_upper, float)
+        J_mask = np.ones((nc, nq), bool) if J_mask is None else np.asarray(J_mask, bool)
+        self.nz = N * ns
+        eye = np.eye(nq, dtype=bool)
+        # "other" states o = [q; lam] (rows of the dynamics); q_d is the decision per knot
+        self._o = np.r_[0:nq, 2 * nq : ns]
+        self._d = np.arange(nq, 2 * nq)
+        no = nq + nc
+        self._oo, self._od = np.ix_(self._o, self._o), np.ix_(self._o, self._d)
+
+        # structural masks: o_{k+1} - B_o/dt q_d,k+1 - A_oo o_k - (A_od - B_o/dt) q_d,k = c_o
+        Aoo = np.zeros((no, no), bool)
+        Aoo[:nq, :nq] = eye
+        Aoo[:nq, nq:] = J_mask.T
+        Aoo[nq:, nq:] = np.eye(nc, dtype=bool)
+        Bo = np.zeros((no, nq), bool)
+        Bo[:nq] = eye
+        Bo[nq:] = J_mask.any(axis=0)  # coupling: every contact sees every finger
+        H_mask = np.zeros((ns, ns), bool)
+        H_mask[:nq, :nq] = eye | np.einsum("iq,ir->qr", J_mask, J_mask)
+        H_mask[2 * nq :, 2 * nq :] = np.eye(nc, dtype=bool)
+        self._Aoo_idx, self._Bo_idx = np.nonzero(Aoo), np.nonzero(Bo)
+        self._H_idx = np.nonzero(np.triu(H_mask))
+
+        def cols(k: int, local: np.ndarray) -> np.ndarray:  # column of x_k (k = 1..N) entries
+            return (k - 1) * ns + local
+
+        # P: H per knot, plus the control cost 1/2 sum_k |q_d,k+1 - q_d,k|^2_{W_u} / dt^2
+        self._P = _Pattern((self.nz, self.nz))
+        hr, hc = self._H_idx
+        knots = np.arange(1, N + 1)[:, None]
+        self._P_H = self._P.add(cols(knots, hr), cols(knots, hc))  # all knots, one slice
+        d_diag = np.concatenate([cols(k, self._d) for k in range(1, N + 1)])
+        self._P_ud = self._P.add(d_diag, d_diag)
+        d_lo = np.concatenate([cols(k, self._d) for k in range(1, N)])
+        self._P_uo = self._P.add(d_lo, d_lo + ns)
+
+        # A = [dynamics of o; q_d bounds; rate limits between knots]
+        self.m_dyn, self.m_qd, self.m_rate = N * no, N * nq, (N - 1) * nq
+        m = self.m_dyn + self.m_qd + self.m_rate
+        self._A = _Pattern((m, self.nz))
+        oi, oj = self._Aoo_idx
+        bi, bj = self._Bo_idx
+        k = np.arange(N)[:, None]  # the rows of knot k+1; each block type is one slice
+        self._A_eye = self._A.add(k * no + np.arange(no), cols(k + 1, self._o))
+        self._A_B1 = self._A.add(k * no + bi, cols(k + 1, self._d[bj]))
+        self._A_A = self._A.add(k[1:] * no + oi, cols(k[1:], self._o[oj]))
+        self._A_B0 = self._A.add(k[1:] * no + bi, cols(k[1:], self._d[bj]))
+        self._A_bnd = self._A.add(self.m_dyn + np.arange(self.m_qd), d_diag)
+        rate_rows = self.m_dyn + self.m_qd + np.arange(self.m_rate)
+        self._A_r1 = self._A.add(rate_rows, d_lo + ns)
+        self._A_r0 = self._A.add(rate_rows, d_lo)
+
+        # values that never change, and placeholders for the one setup (P > 0, A full rank)
+        w = params.Q_u / params.dt**2
+        self._Pv = np.full(self._P.size, 1e-3)
+        diag = np.nonzero(hr == hc)[0]
+        self._Pv[self._P_H.start + (np.arange(N)[:, None] * hr.size + diag).ravel()] = 1.0
+        self._Pv[self._P_ud] = np.concatenate([np.full((N - 1) * nq, 2 * w), np.full(nq, w)])
+        self._Pv[self._P_uo] = -w
+        self._Av = np.full(self._A.size, 1e-3)
+        for sl in (self._A_eye, self._A_bnd, self._A_r1):
+            self._Av[sl] = 1.0
+        self._Av[self._A_r0] = -1.0
+        self._w_u = w
+        P0 = self._P.build(self._Pv)
+        A0 = self._A.build(self._Av)
+        self.l = np.zeros(m)
+        self.u = np.zeros(m)
+        rate = params.du_max * params.dt
+        self.l[self.m_dyn + self.m_qd :] = -rate
+        self.u[self.m_dyn + self.m_qd :] = rate
+        self.l[self.m_dyn : self.m_dyn + self.m_qd] = np.tile(self.q_lower, N)
+        self.u[self.m_dyn : self.m_dyn + self.m_qd] = np.tile(self.q_upper, N)
+        self._q_lin = np.zeros(self.nz)
+        self.solver = osqp.OSQP()
+        self.solver.setup(
+            P0, self._q_lin, A0, self.l, self.u,
+            verbose=False, rho=params.osqp_rho, eps_abs=params.eps, eps_rel=params.eps,
+            max_iter=params.max_iter, polishing=False, warm_starting=True, adaptive_rho=True,
+            adaptive_rho_interval=25, check_termination=1, scaling=params.osqp_scaling,
+        )  # fmt: skip
+        self._x: np.ndarray | None = None
+        self._y: np.ndarray | None = None
+        self.last_status = ""
+        self.last_iterations = 0
+
+    def reset(self) -> None:
+        """Forget the warm start (e.g. after a hold)."""
+        self._x = self._y = None
+
+    def solve(
+        self,
+        s0: np.ndarray,
+        A_d: np.ndarray,
+        B_d: np.ndarray,
+        c_d: np.ndarray,
+        H: np.ndarray,
+        r: np.ndarray,
+    ) -> np.ndarray:
+        """Solve the QP for one tick.
+
+        s0 (ns,) initial state (q_d0 within the joint limits); A_d (ns, ns), B_d (ns, nq),
+        c_d (ns,) discrete model ``s_{k+1} = A_d s_k + B_d u_k + c_d`` whose q_d rows are
+        ``q_d + dt u``; H (ns, ns) symmetric state weight (zero outside the fixed pattern);
+        r (N, ns) references of s_1 .. s_N. Returns u* (N, nq) [rad/s]; on solver failure the
+        shifted warm start (or zeros), and ``last_status`` says why.
+        """
+        N, ns, nq, dt = self.N, self.ns, self.nq, self.p.dt
+        o, d = self._o, self._d
+        self._Pv[self._P_H] = np.tile(H[self._H_idx], N)
+        Aoo, Bo = A_d[self._oo], B_d[o] / dt
+        Aod = A_d[self._od] - Bo
+        self._Av[self._A_B1] = np.tile(-Bo[self._Bo_idx], N)
+        self._Av[self._A_A] = np.tile(-Aoo[self._Aoo_idx], N - 1)
+        self._Av[self._A_B0] = np.tile(-Aod[self._Bo_idx], N - 1)
+        q_d0 = s0[d]
+        self._q_lin[:] = -(r @ H).ravel()
+        self._q_lin[d] -= self._w_u * q_d0  # u_0 = (q_d,1 - q_d0) / dt
+        rhs = np.tile(c_d[o], N)
+        rhs[: o.size] += Aoo @ s0[o] + Aod @ q_d0
+        self.l[: self.m_dyn] = rhs
+        self.u[: self.m_dyn] = rhs
+        rate = self.p.du_max * dt
+        first = slice(self.m_dyn, self.m_dyn + nq)
+        self.l[first] = np.maximum(self.q_lower, q_d0 - rate)
+        self.u[first] = np.minimum(self.q_upper, q_d0 + rate)
+        self.solver.update(
+            q=self._q_lin, l=self.l, u=self.u,
+            Px=self._P.csc_values(self._Pv), Ax=self._A.csc_values(self._Av),
+        )  # fmt: skip
+        if self._x is not None:
+            self.solver.warm_start(x=self._x, y=self._y)
+        res = self.solver.solve(raise_error=False)
+        self.last_status = res.info.status
+        self.last_iterations = int(res.info.iter)
+        if res.info.status_val in _USABLE and np.all(np.isfinite(res.x)):
+            x = res.x
+            self._x, self._y = self._shift(x, res.y)
+        else:
+            x = self._x if self._x is not None else np.tile(s0, N)
+            self.reset()
+        q_d = np.vstack([q_d0, x.reshape(N, ns)[:, d]])
+        return np.diff(q_d, axis=0) / dt
+
+    def _shift(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Warm start for the next tick: every per-knot block moved one knot earlier.
+
+        Entries below 1e-14 of the largest are flushed to zero: the duals of inactive
+        constraints decay geometrically and, warm started tick after tick, reach subnormal
+        numbers, which slow every ADMM iteration down about twofold.
+        """
+
+        def shift(v: np.ndarray, n: int) -> np.ndarray:
+            b = v.reshape(n, -1)
+            out = np.concatenate([b[1:], b[-1:]]).ravel()
+            out[np.abs(out) < 1e-14 * np.max(np.abs(out), initial=0.0)] = 0.0
+            return out
+
+        N, a, b = self.N, self.m_dyn, self.m_dyn + self.m_qd
+        ys = np.concatenate([shift(y[:a], N), shift(y[a:b], N), shift(y[b:], N - 1)])
+        return shift(x, N), ys
+
+
+def force_basis(normals: np.ndarray) -> np.ndarray:
+    """F = blkdiag(n_1, ..., n_nc) (3nc, nc): normal-force coordinates ``lam = F^T f``."""
+    nc = normals.shape[0]
+    F = np.zeros((3 * nc, nc))
+    for i in range(nc):
+        F[3 * i : 3 * i + 3, i] = normals[i]
+    return F
+
+
+def state_weight(weights: Weights, J_tip: np.ndarray) -> np.ndarray:
+    """State weight H of eq. (6) for ``s = [q; q_d; lam]``.
+
+    ``W_q + sum_i J_i^T W_p,i J_i`` on q (linearised fingertip pose error) and
+    ``F^T blkdiag(W_Lambda) F`` on the normal forces. J_tip (nc, 6, nq) fingertip Jacobians
+    (linear; angular) in the hand frame. Returns (ns, ns), ns = 2 nq + nc.
+    """
+    nc, _, nq = J_tip.shape
+    ns = 2 * nq + nc
+    H = np.zeros((ns, ns))
+    WJ = np.matmul(weights.W_p, J_tip)
+    H[:nq, :nq] = weights.W_q + np.matmul(J_tip.transpose(0, 2, 1), WJ).sum(axis=0)
+    w_lam = np.einsum("ia,iab,ib->i", weights.normals, weights.W_f, weights.normals)
+    H[2 * nq :, 2 * nq :] = np.diag(w_lam)
+    return H
+
+
+def linear_model(
+    J_c: np.ndarray,
+    f: np.ndarray,
+    weights: Weights,
+    params: MpcParams,
+    G: np.ndarray,
+    motion_basis: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Discrete force-motion model of one tick (eqs. 5, 15-21) in normal-force coordinates.
+
+    J_c (nc, 3, nq) contact point Jacobians; f (nc, 3) measured forces (CONVENTIONS);
+    G (6, 3nc) grasp matrix; motion_basis (6, m) object twists its joint allows (None: free).
+    Returns A_d (ns, ns), B_d (ns, nq), c_d (ns,).
+    """
+    nc, _, nq = J_c.shape
+    K_P = np.full(nq, params.K_P)
+    Kbar = force_motion.stacked_stiffness(J_c, K_P, weights.K_e)
+    K_coup = force_motion.coupled_stiffness(Kbar, G, motion_basis)
+    A, B, c = force_motion.continuous_dynamics(
+        J_c.reshape(3 * nc, nq), K_P, np.full(nq, params.K_D), K_coup,
+        force_basis(weights.normals), f.reshape(-1),
+    )  # fmt: skip
+    return force_motion.discretize(A, B, c, params.dt)

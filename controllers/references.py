@@ -1,0 +1,129 @@
+"""Tracker references from a plan (App. D.2, F.2): splines on the MPC grid, eq. (24) forces.
+
+A plan has knots ``t0 + i h`` (i = 0..N) for the joints ``x_a`` and contact forces for its N
+steps; force i is the quasi-static force at the END of step i (time ``t0 + (i+1) h``). Both go
+through C1 cubic Hermite splines on the uniform knots, held constant outside the plan: joints
+with Catmull-Rom tangents, force magnitudes with Fritsch-Carlson (PCHIP) tangents, which keep
+each interval monotone (no overshoot below zero at a contact break). Closed-form tangents keep
+a new plan cheap (scipy's CubicSpline costs ~0.3 ms to build, at every plan). On each new plan
+the receiver shifts it toward the old one by beta2 (``planners.warmstart.shift_plan``, Fig. 6).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from inhand.planners.warmstart import BETA2, shift_plan
+
+FORCE_SOFT_K = 0.04  # eq. (24) k
+FORCE_SOFT_L = 2.0  # eq. (24) L [N]
+
+
+def catmull_rom_tangents(Y: np.ndarray, h: float) -> np.ndarray:
+    """Tangents (K, ...) of knots Y (K, ...) spaced h: central differences, one-sided at ends."""
+    M = np.empty_like(Y)
+    M[1:-1] = (Y[2:] - Y[:-2]) / (2 * h)
+    M[0], M[-1] = (Y[1] - Y[0]) / h, (Y[-1] - Y[-2]) / h
+    return M
+
+
+def pchip_tangents(Y: np.ndarray, h: float) -> np.ndarray:
+    """Fritsch-Carlson tangents (K, ...): zero at local extrema, else the harmonic mean of the
+    neighbouring slopes (monotone intervals stay monotone); one-sided slopes at the ends."""
+    d = np.diff(Y, axis=0) / h
+    M = np.empty_like(Y)
+    M[0], M[-1] = d[0], d[-1]
+    a, b = d[:-1], d[1:]
+    same = a * b > 0
+    M[1:-1] = np.where(same, 2 * a * b / np.where(same, a + b, 1.0), 0.0)
+    return M
+
+
+def hermite(Y: np.ndarray, M: np.ndarray, h: float, s: np.ndarray) -> np.ndarray:
+    """Cubic Hermite spline through knots Y (K, ...) at i h with tangents M, at times s (n,)
+    (clamped to [0, (K-1) h]). Returns (n, ...)."""
+    x = np.clip(np.asarray(s, float) / h, 0.0, Y.shape[0] - 1)
+    i = np.minimum(x.astype(int), Y.shape[0] - 2)
+    u = (x - i).reshape(-1, *([1] * (Y.ndim - 1)))
+    u2, u3 = u * u, u * u * u
+    return ((2 * u3 - 3 * u2 + 1) * Y[i] + (u3 - 2 * u2 + u) * h * M[i]
+            + (3 * u2 - 2 * u3) * Y[i + 1] + (u3 - u2) * h * M[i + 1])  # fmt: skip
+
+
+def soft_threshold(
+    magnitude: np.ndarray, k: float = FORCE_SOFT_K, L: float = FORCE_SOFT_L
+) -> np.ndarray:
+    """Reference force magnitude, eq. (24): ``L (2 / (1 + exp(-k |lambda|)) - 1)``, in [0, L)."""
+    return L * (2.0 / (1.0 + np.exp(-k * np.abs(magnitude))) - 1.0)
+
+
+class PlanReference:
+    """Joint and force references of one received plan.
+
+    t0 int ns plan start; h s knot spacing; q (N+1, nq) planned hand joints; forces (N, nc, 3)
+    planned contact forces (CONVENTIONS: on the fingertip); normals (nc, 3) planned contact
+    normals (object outward). ``k``, ``L``: eq. (24).
+    """
+
+    def __init__(
+        self,
+        t0: int,
+        h: float,
+        q: np.ndarray,
+        forces: np.ndarray,
+        normals: np.ndarray,
+        k: float = FORCE_SOFT_K,
+        L: float = FORCE_SOFT_L,
+    ) -> None:
+        self.t0, self.h = int(t0), float(h)
+        self.q = np.asarray(q, float)
+        N = self.q.shape[0] - 1
+        self._q_tangents = catmull_rom_tangents(self.q, self.h)
+        self._mags = np.linalg.norm(np.asarray(forces, float), axis=2)  # (N, nc), knot i at (i+1) h
+        self._f_tangents = (pchip_tangents(self._mags, self.h) if N >= 2
+                            else np.zeros_like(self._mags))  # fmt: skip
+        n = np.asarray(normals, float)
+        norms = np.linalg.norm(n, axis=1, keepdims=True)
+        ok = np.isfinite(norms) & (norms > 1e-9)
+        self.normals = np.where(ok, n / np.where(ok, norms, 1.0), 0.0)
+        self.k, self.L = k, L
+
+    @classmethod
+    def received(
+        cls,
+        t0: int,
+        h: float,
+        q: np.ndarray,
+        forces: np.ndarray,
+        normals: np.ndarray,
+        previous: PlanReference | None,
+        t_recv: int,
+        beta2: float = BETA2,
+        k: float = FORCE_SOFT_K,
+        L: float = FORCE_SOFT_L,
+    ) -> PlanReference:
+        """A new plan as the receiver uses it: joints shifted by beta2 toward ``previous``
+        at t_recv (int ns) (App. D.2); no previous plan, no shift."""
+        if previous is not None:
+            q = shift_plan(q, t0, previous.q, previous.t0, h, t_recv, beta2)
+        return cls(t0, h, q, forces, normals, k, L)
+
+    def _times(self, t: int, n: int, dt: float) -> np.ndarray:
+        return (t - self.t0) * 1e-9 + dt * np.arange(1, n + 1)
+
+    def joints(self, t: int, n: int, dt: float) -> np.ndarray:
+        """q_ref (n, nq) at ``t + k dt``, k = 1..n (t int ns)."""
+        return hermite(self.q, self._q_tangents, self.h, self._times(t, n, dt))
+
+    def force_magnitudes(self, t: int, n: int, dt: float) -> np.ndarray:
+        """Soft-thresholded reference normal-force magnitudes (n, nc) [N] at ``t + k dt``."""
+        if self._mags.shape[0] == 1:
+            mags = np.repeat(self._mags, n, axis=0)
+        else:
+            s = self._times(t, n, dt) - self.h
+            mags = hermite(self._mags, self._f_tangents, self.h, s)
+        return soft_threshold(np.maximum(mags, 0.0), self.k, self.L)
+
+    def age(self, t: int) -> float:
+        """Seconds from the plan's start to t (int ns)."""
+        return (t - self.t0) * 1e-9

@@ -1,0 +1,85 @@
+"""The tracker node: the tactile-feedback MPC at 30 Hz on the bus (a thin wrapper of ``Tracker``).
+
+Reads the latest ``plan``, ``joint_state`` and ``tactile``; publishes ``joint_command``. The
+degradations (no plan, stale plan, stale or non-finite tactile, non-finite joint state) are
+decided by :class:`inhand.controllers.tracker.Tracker`; this node counts each one in its
+heartbeat (``nonfinite`` for NaN/Inf input, else ``rejected``, by kind) and logs when the
+degradation changes.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from inhand.controllers.tracker import Tactile, Tracker
+from inhand.runtime import messages
+from inhand.runtime.node import Node, NodeContext
+
+NONFINITE = ("joint_state_nonfinite", "tactile_nonfinite")
+
+
+class TrackerNode(Node):
+    """HFMC/JSC tracker. Params: scene (name or path), mode (hfmc | jsc), plan_max_age [s],
+    tactile_max_age [s]."""
+
+    period = 1 / 30
+    defaults: ClassVar[dict] = {"scene": "rotate_sphere", "mode": "hfmc", "plan_max_age": 1.0,
+                                "tactile_max_age": 0.2}
+
+    def __init__(self, ctx: NodeContext) -> None:
+        super().__init__(ctx)
+        from inhand.models import load_scene
+
+        p = ctx.params
+        scene = load_scene(str(p["scene"]))
+        self.tracker = Tracker.from_scene(
+            scene, mode=str(p["mode"]), plan_max_age=float(p["plan_max_age"]),
+            tactile_max_age=float(p["tactile_max_age"]),
+        )  # fmt: skip
+        nq, nc = scene.nq_a, len(scene.fingertips)
+        horizon = int(scene.params.get("horizon", 10))
+        self.plan_sub = ctx.bus.subscriber("plan", messages.plan(scene.nq, nq, nc, horizon))
+        self.joint_state = ctx.bus.subscriber("joint_state", messages.joint_state(nq))
+        self.tactile_sub = ctx.bus.subscriber("tactile", messages.tactile(nc))
+        self.pub = ctx.bus.publisher("joint_command", messages.joint_command(nq))
+        self._plan_seq = 0
+        self._shown = ""
+
+    def step(self, now: int) -> None:
+        plan = self.plan_sub.latest()
+        if plan is not None and int(plan["header"]["seq"]) != self._plan_seq:
+            self._plan_seq = int(plan["header"]["seq"])
+            self._set_plan(plan, now)
+        js = self.joint_state.latest()
+        if js is None:
+            return
+        tac = self.tactile_sub.latest()
+        tactile = None if tac is None else Tactile(
+            np.array(tac["force"]), np.array(tac["normal"]), np.array(tac["point"]),
+            np.array(tac["in_contact"], bool), int(tac["header"]["stamp"]),
+        )  # fmt: skip
+        command = self.tracker.step(now, np.array(js["q"], float), tactile)
+        event = self.tracker.last_event
+        if event:
+            self.count("nonfinite" if event in NONFINITE else event)
+        if event != self._shown:
+            if event:
+                self.log.warning("tracker degraded: %s", event)
+            else:
+                self.log.info("tracker: back to normal operation")
+            self._shown = event
+        if command is not None:
+            rec = self.pub.loan()
+            rec["q_d"] = command
+            self.pub.publish(stamp=now)
+
+    def _set_plan(self, plan: np.ndarray, now: int) -> None:
+        fields = [np.asarray(plan[k], float) for k in ("x", "forces", "normals")]
+        h = float(plan["h"])
+        if not (all(np.all(np.isfinite(f)) for f in fields) and np.isfinite(h) and h > 0):
+            self.count("rejected_plan")
+            self.log.warning("tracker: rejected a plan with non-finite values")
+            return
+        self.tracker.set_plan(int(plan["t0"]), h, *fields, t_recv=now)

@@ -1,0 +1,73 @@
+"""The driver plugin API.
+
+A driver is a :class:`inhand.runtime.node.Node` subclass that talks to a sensor or an actuator
+(a simulator, a hand, a camera) and exchanges its data on the bus. It is found by name through
+the entry-point group ``inhand.drivers``; a launch file names it (``driver: mujoco``), so a
+third party adds a driver by installing a package that declares, in its own pyproject.toml::
+
+    [project.entry-points."inhand.drivers"]
+    mydriver = "mypackage.module:MyDriver"
+
+What a driver implements:
+
+- ``sensors`` / ``actuators``: class attributes, topic -> message type (the name of a
+  constructor in :mod:`inhand.runtime.messages` with its size parameters, e.g.
+  ``"joint_state(n_joints)"``); ``inhand drivers`` lists them without building the driver.
+- ``defaults``: the parameters the launch file may give (``params:``), with their defaults;
+  the launch file is checked against it (unknown names and wrong types are errors).
+- ``__init__(ctx)``: open the device, create the publishers (sensors) and subscribers
+  (actuators) on ``ctx.bus``; ``step(now)``: read the device, publish, apply the newest
+  command; ``safe_stop()``: hold position (then torque off on hardware); ``close()``.
+- Bad commands (wrong length, NaN/Inf, outside the joint limits): log the reason, count them
+  with ``self.count("rejected")`` (shown in the heartbeat), hold the last safe command and keep
+  running. See :class:`inhand.drivers.mujoco_sim.MujocoDriver` for a complete driver.
+
+How a driver is tested: keep the device logic in a plain class that tests drive directly, and
+run the node once from a launch file (``tests/drivers/test_plugins.py`` shows a third-party
+driver registered at test time).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+from inhand.runtime.node import Node
+
+
+class Driver(Node):
+    """Base class of drivers: a Node that declares the topics it senses and actuates."""
+
+    role: ClassVar[str] = "actuator"
+    sensors: ClassVar[dict[str, str]] = {}      # topic -> message type, e.g. "tactile(n_contacts)"
+    actuators: ClassVar[dict[str, str]] = {}    # topic -> message type
+    summary: ClassVar[str] = ""                 # one line for `inhand drivers`
+
+
+def describe(cls: type) -> dict[str, Any]:
+    """What ``inhand drivers`` shows of a driver class (works for any Node subclass)."""
+    doc = (cls.__doc__ or "").strip().splitlines()
+    return {
+        "class": f"{cls.__module__}:{cls.__qualname__}",
+        "summary": getattr(cls, "summary", "") or (doc[0] if doc else ""),
+        "sensors": dict(getattr(cls, "sensors", {}) or {}),
+        "actuators": dict(getattr(cls, "actuators", {}) or {}),
+        "params": sorted(getattr(cls, "defaults", None) or {}),
+    }
+
+
+def check_joint_command(q_d: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                        tol: float = 1e-9) -> str | None:
+    """Why a joint command (n,) is unsafe, or None if it is fine: length, NaN/Inf, limits."""
+    q_d = np.asarray(q_d)
+    if q_d.shape != lower.shape:
+        return f"expected {lower.shape[0]} joints, got shape {q_d.shape}"
+    bad = ~np.isfinite(q_d)
+    if bad.any():
+        return f"non-finite value at joint {int(np.flatnonzero(bad)[0])}"
+    out = np.flatnonzero((q_d < lower - tol) | (q_d > upper + tol))
+    if out.size:
+        j = int(out[0])
+        return f"joint {j} = {q_d[j]:.4g} outside [{lower[j]:.4g}, {upper[j]:.4g}]"
+    return None

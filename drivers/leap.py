@@ -1,0 +1,757 @@
+"""LEAP Hand driver: 16 Dynamixel XC330-M288-T over dynamixel-sdk (Protocol 2.0, 4 Mbps).
+
+`LeapHand` is the servo I/O and `LeapLoop` one driver cycle with its safety reactions, both
+plain objects (no processes; tested against `inhand.drivers.dxl_emulator`); `LeapDriver` is
+the thin node (entry point ``leap``). ``python -m inhand.drivers.leap --port ...`` is a
+bring-up tool (connect, hold, print the joints, torque off on Ctrl-C / SIGTERM).
+
+Angles: model angle = hardware angle - pi (hardware 2048 pulses = model 0; 4096 pulses/rev).
+Joint order: the hand model's file order; `motor_ids[j]` is the motor of model joint j (LEAP
+motors: index 0-3, middle 4-7, ring 8-11, thumb 12-15; per finger side, forward, PIP, DIP).
+Every array of this module is in model order, shape (n,) with n = 16.
+
+On connect: open the port (waiting up to `connect_timeout` for it to appear), ping every
+motor, torque off, operating mode 5 (current-based position), return delay 0, P/I/D gains
+(side joints scaled), goal current, goal = present position (clipped), torque on. Per cycle:
+one sync read of present current, velocity and position (addresses 126-135; the fast sync read
+when the servos answer it, else the plain one) and one sync write of the goal positions.
+
+Safety reactions (`LeapLoop`; the node forwards counts to its heartbeat and events to
+``events/<node>``):
+- a command older than ``stale_periods * command_period`` -> hold the measured position
+  (count ``stale``); a command with NaN/Inf or the wrong size -> rejected, hold (``rejected``);
+- a command outside the joint limits -> clipped to them, never sent (``clipped``);
+- a failed read or write -> retried on the next cycles; after ``max_retries`` consecutive
+  failures: hold, torque off, an event on ``events/<node>``, no more commands (``comm_lost``);
+- servo hardware error bits (overload, overheating, ...) -> an event and ``hw_error`` per new
+  bit; temperatures are read every ``health_period`` (``overtemp`` above ``temperature_warn``)
+  and published with the error bits on ``leap_health``;
+- supervisor safe stop -> hold, then torque off after ``hold_time``; shutdown (``close``,
+  also on SIGTERM through the node host) -> torque off.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import math
+import select
+import termios
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import ClassVar
+
+import dynamixel_sdk as dxl
+import numpy as np
+import serial
+
+from inhand.drivers.api import Driver
+from inhand.drivers.dxl_protocol import hw_error_text
+from inhand.runtime import messages
+from inhand.runtime.errors import UserError
+from inhand.runtime.node import NodeContext
+
+N_JOINTS = 16
+PULSES_PER_REV = 4096
+VELOCITY_UNIT = 0.229 * 2 * math.pi / 60  # rad/s per unit (XC330 Present Velocity)
+# XC330-M288-T: stall torque 0.93 N m at 1.8 A (5 V) -> about 0.52 N m/A at the output
+TORQUE_CONSTANT = 0.93 / 1.8
+
+ADDR_RETURN_DELAY, ADDR_OPERATING_MODE, ADDR_TORQUE = 9, 11, 64
+ADDR_HW_ERROR, ADDR_D, ADDR_I, ADDR_P = 70, 80, 82, 84
+ADDR_GOAL_CURRENT, ADDR_GOAL_POSITION = 102, 116
+ADDR_PRESENT = 126  # current (2) + velocity (4) + position (4)
+PRESENT_LEN = 10
+ADDR_TEMPERATURE = 146
+CURRENT_BASED_POSITION = 5
+ALERT = 0x80
+# what the SDK raises on a broken port or a malformed reply (it indexes short packets)
+_IO_ERRORS = (OSError, termios.error, ValueError, IndexError)
+
+# LEAP motor of each joint of the model file (finger_flex / _side / _pip / _dip, thumb)
+_FINGER_MOTORS = {"side": 0, "flex": 1, "pip": 2, "dip": 3}
+_THUMB_MOTORS = {"th_cmc": 12, "th_axl": 13, "th_mcp": 14, "th_ipl": 15}
+
+
+def motor_of_joint(name: str) -> int:
+    """The LEAP motor ID of a joint of `models/mjcf/leap_right.xml` (by its name)."""
+    if name in _THUMB_MOTORS:
+        return _THUMB_MOTORS[name]
+    finger, _, part = name.partition("_")
+    base = {"if": 0, "mf": 4, "rf": 8}.get(finger)
+    if base is None or part not in _FINGER_MOTORS:
+        raise UserError(f"joint {name!r} is not a LEAP Hand joint (no motor ID known)")
+    return base + _FINGER_MOTORS[part]
+
+
+def model_to_pulses(q: np.ndarray) -> np.ndarray:
+    """Model angles [rad] (n,) -> goal positions [pulses] (n,) int64 (hardware = model + pi)."""
+    return np.round((np.asarray(q, float) + math.pi) * PULSES_PER_REV / (2 * math.pi)).astype(
+        np.int64)
+
+
+def pulses_to_model(p: np.ndarray) -> np.ndarray:
+    """Present positions [pulses] (n,) -> model angles [rad] (n,)."""
+    return np.asarray(p, float) * (2 * math.pi / PULSES_PER_REV) - math.pi
+
+
+class DxlCommError(Exception):
+    """A read or write on the servo bus failed (timeout, corrupt reply, port error)."""
+
+
+@dataclass(frozen=True)
+class LeapConfig:
+    """Bus and servo settings (defaults: the LEAP Hand's)."""
+
+    port: str = "/dev/ttyUSB0"
+    baud: int = 4_000_000
+    kp: int = 800
+    ki: int = 0
+    kd: int = 200
+    side_ids: tuple[int, ...] = (0, 4, 8)  # side-to-side motors: P and D scaled (LEAP_Hand_API)
+    side_scale: float = 0.75
+    goal_current: int = 350  # mA
+    fast_read: bool = True  # try the fast sync read first
+    latency_timer_ms: float = 16.0  # the SDK's reply timeout allowance (2x this + 2 ms)
+    connect_timeout: float = 5.0  # s to wait for the port to appear
+    torque_constant: float = TORQUE_CONSTANT  # N m / A
+
+
+@dataclass
+class Reading:
+    """One sync read, model order: q [rad], dq [rad/s], current [A], error status bytes (n,)."""
+
+    q: np.ndarray
+    dq: np.ndarray
+    current: np.ndarray
+    error: np.ndarray
+
+
+@dataclass
+class Health:
+    """Temperatures [C] and Hardware Error Status bits (n,), model order."""
+
+    temperature: np.ndarray
+    hw_error: np.ndarray
+
+
+class _Port(dxl.PortHandler):
+    """The SDK's PortHandler with two changes: the reply-timeout allowance is a parameter (the
+    SDK fixes it at 2 x 16 ms + 2 ms for the FTDI default latency timer of 16 ms; at 1 ms a few
+    ms do), and waiting for reply bytes blocks in select() (up to 1 ms) instead of spinning, so
+    a 100 Hz loop does not burn a core (the bytes are returned as soon as they arrive)."""
+
+    def __init__(self, name: str, latency_ms: float) -> None:
+        super().__init__(name)
+        self.latency_ms = latency_ms
+
+    def readPort(self, length):  # SDK name
+        if not self.ser.in_waiting:
+            select.select([self.ser.fd], [], [], 0.001)
+        return self.ser.read(length)
+
+    def setPacketTimeout(self, packet_length):  # SDK name
+        self.packet_start_time = self.getCurrentTime()
+        self.packet_timeout = self.tx_time_per_byte * packet_length + 2 * self.latency_ms + 2.0
+
+
+@dataclass
+class LeapHand:
+    """The LEAP Hand's servos through dynamixel-sdk. Not thread safe: one user at a time.
+
+    `q_lower`, `q_upper` (n,): joint limits [rad] in model order; `motor_ids` (n,): motor ID
+    of each model joint.
+    """
+
+    config: LeapConfig
+    q_lower: np.ndarray
+    q_upper: np.ndarray
+    motor_ids: tuple[int, ...] = tuple(range(N_JOINTS))
+    fast: bool = field(init=False, default=False)
+    clipped_joints: int = field(init=False, default=0)  # joints clipped in all commands so far
+    torque_on: bool = field(init=False, default=False)  # we enabled it and it is not yet off
+
+    def __post_init__(self) -> None:
+        self.q_lower = np.asarray(self.q_lower, float)
+        self.q_upper = np.asarray(self.q_upper, float)
+        self.ids = [int(i) for i in self.motor_ids]
+        n = len(self.ids)
+        if self.q_lower.shape != (n,) or self.q_upper.shape != (n,) or len(set(self.ids)) != n:
+            raise UserError(f"LEAP hand: {n} distinct motor IDs and limits of shape ({n},) needed")
+        self.port = None
+        self.ph = None
+        self._writer = None
+
+    # -- connection -------------------------------------------------------------------------
+    def open(self) -> None:
+        """Open the serial port at the configured baud (waits for the port to appear)."""
+        cfg = self.config
+        deadline = time.monotonic() + cfg.connect_timeout
+        while True:
+            port = _Port(cfg.port, cfg.latency_timer_ms)
+            port.baudrate = cfg.baud
+            try:
+                if not port.openPort():
+                    raise UserError(f"{cfg.port}: baud {cfg.baud} is not supported by the SDK")
+                break
+            except (serial.SerialException, OSError) as exc:
+                if time.monotonic() > deadline:
+                    raise UserError(f"cannot open {cfg.port}: {exc} (is the hand plugged in? "
+                                    "are you in the dialout group?)") from None
+                time.sleep(0.05)
+        self.port, self.ph = port, dxl.PacketHandler(2.0)
+        self._writer = dxl.GroupSyncWrite(port, self.ph, ADDR_GOAL_POSITION, 4)
+        for dxl_id in self.ids:
+            self._writer.addParam(dxl_id, [0, 0, 0, 0])
+
+    def connect(self) -> Reading:
+        """Open, ping, configure and enable torque holding the present pose; returns the state."""
+        cfg = self.config
+        if self.port is None:
+            self.open()
+        missing = [i for i in self.ids if self._ping(i) is None]
+        if missing:
+            self.close_port()
+            raise UserError(f"LEAP hand on {cfg.port} at {cfg.baud} bps: servos {missing} do not "
+                            "answer (power on? baud rate? IDs?)")
+        self._write_each(ADDR_TORQUE, 1, 0)
+        self._write_each(ADDR_OPERATING_MODE, 1, CURRENT_BASED_POSITION)
+        self._write_each(ADDR_RETURN_DELAY, 1, 0)
+        side = {i: cfg.side_scale if i in cfg.side_ids else 1.0 for i in self.ids}
+        self._write_each(ADDR_P, 2, {i: round(cfg.kp * s) for i, s in side.items()})
+        self._write_each(ADDR_I, 2, cfg.ki)
+        self._write_each(ADDR_D, 2, {i: round(cfg.kd * s) for i, s in side.items()})
+        self._write_each(ADDR_GOAL_CURRENT, 2, cfg.goal_current)
+        self.fast = self._choose_read_mode()
+        state = self.read()
+        self.write(state.q)
+        self.torque_on = True  # from here on, close() turns it off even if the next write fails
+        self._write_each(ADDR_TORQUE, 1, 1)
+        return state
+
+    def _ping(self, dxl_id: int) -> int | None:
+        try:
+            model, result, _ = self.ph.ping(self.port, dxl_id)
+        except _IO_ERRORS:
+            return None
+        finally:
+            self.port.is_using = False
+        return model if result == dxl.COMM_SUCCESS else None
+
+    def _write_each(self, addr: int, size: int, value: int | dict[int, int]) -> None:
+        """Write one item to every servo, one acknowledged write each (used while connecting)."""
+        fn = {1: self.ph.write1ByteTxRx, 2: self.ph.write2ByteTxRx}[size]
+        for dxl_id in self.ids:
+            v = value[dxl_id] if isinstance(value, dict) else value
+            for attempt in range(3):
+                try:
+                    result, error = fn(self.port, dxl_id, addr, v)
+                except _IO_ERRORS as exc:
+                    raise DxlCommError(f"servo {dxl_id}: writing at {addr}: {exc}") from None
+                if result == dxl.COMM_SUCCESS and not error & ~ALERT:
+                    break
+                if attempt == 2:
+                    why = (self.ph.getTxRxResult(result) if result != dxl.COMM_SUCCESS
+                           else self.ph.getRxPacketError(error))
+                    raise DxlCommError(f"servo {dxl_id}: writing {v} at {addr} failed: {why}")
+
+    def _choose_read_mode(self, attempts: int = 3) -> bool:
+        """True if the servos answer the fast sync read (one lost reply does not decide)."""
+        if self.config.fast_read:
+            self.fast = True
+            for _ in range(attempts):
+                with contextlib.suppress(DxlCommError):
+                    self.read()
+                    return True
+        self.fast = False
+        return False
+
+    # -- per cycle --------------------------------------------------------------------------
+    def _sync_read(self, addr: int, length: int) -> tuple[np.ndarray, np.ndarray]:
+        """One sync read of `length` bytes at `addr` from every servo.
+
+        Returns the data (n, length) uint8 and the status error bytes (n,) uint8.
+        """
+        ph, port, ids = self.ph, self.port, self.ids
+        n = len(ids)
+        try:
+            result = ph.syncReadTx(port, addr, length, ids, n, self.fast)
+            if result != dxl.COMM_SUCCESS:
+                raise DxlCommError(f"sync read: {ph.getTxRxResult(result)}")
+            if self.fast:
+                seg = length + 4  # ERR ID DATA CRC per servo
+                raw, result, _ = ph.fastSyncReadRx(port, dxl.BROADCAST_ID, seg * n)
+                if result != dxl.COMM_SUCCESS or len(raw) != seg * n:
+                    raise DxlCommError(f"fast sync read: {ph.getTxRxResult(result)}")
+                block = np.frombuffer(bytes(raw), np.uint8).reshape(n, seg)
+                if not np.array_equal(block[:, 1], ids):
+                    raise DxlCommError("fast sync read: servo IDs out of order")
+                return block[:, 2 : 2 + length], block[:, 0].copy()
+            data, errors = [], np.zeros(n, np.uint8)
+            for k, dxl_id in enumerate(ids):
+                values, result, errors[k] = ph.readRx(port, dxl_id, length)
+                if result != dxl.COMM_SUCCESS or len(values) != length:
+                    raise DxlCommError(f"servo {dxl_id}: {ph.getTxRxResult(result)}")
+                data.append(bytes(values))
+            return np.frombuffer(b"".join(data), np.uint8).reshape(n, length), errors
+        except _IO_ERRORS as exc:  # serial port gone, garbage
+            raise DxlCommError(f"sync read: {exc}") from None
+        finally:
+            port.is_using = False
+
+    def read(self) -> Reading:
+        """Present position, velocity and current of every servo (one sync read)."""
+        block, errors = self._sync_read(ADDR_PRESENT, PRESENT_LEN)
+        block = np.ascontiguousarray(block)
+        current = block[:, 0:2].copy().view("<i2")[:, 0] * 1e-3
+        velocity = block[:, 2:6].copy().view("<i4")[:, 0] * VELOCITY_UNIT
+        position = block[:, 6:10].copy().view("<i4")[:, 0]
+        return Reading(pulses_to_model(position), velocity, current, errors)
+
+    def clip(self, q_d: np.ndarray) -> tuple[np.ndarray, int]:
+        """Commanded angles clipped to the joint limits, and how many joints were outside."""
+        q = np.clip(q_d, self.q_lower, self.q_upper)
+        return q, int(np.count_nonzero(q != q_d))
+
+    def write(self, q_d: np.ndarray) -> int:
+        """Send goal positions (model angles (n,), clipped to the limits) by one sync write.
+
+        Returns the number of joints that were clipped. Raises ValueError for NaN/Inf or a
+        wrong shape (nothing is sent), DxlCommError when the port fails.
+        """
+        q_d = np.asarray(q_d, float)
+        if q_d.shape != self.q_lower.shape or not np.all(np.isfinite(q_d)):
+            raise ValueError(f"command must be {self.q_lower.shape[0]} finite angles")
+        q, n_clipped = self.clip(q_d)
+        self.clipped_joints += n_clipped
+        for dxl_id, p in zip(self.ids, model_to_pulses(q), strict=True):
+            self._writer.changeParam(dxl_id, list(int(p).to_bytes(4, "little", signed=True)))
+        try:
+            result = self._writer.txPacket()
+        except _IO_ERRORS as exc:
+            raise DxlCommError(f"sync write: {exc}") from None
+        finally:
+            self.port.is_using = False
+        if result != dxl.COMM_SUCCESS:
+            raise DxlCommError(f"sync write: {self.ph.getTxRxResult(result)}")
+        return n_clipped
+
+    def health(self) -> Health:
+        """Temperatures and Hardware Error Status of every servo (two small sync reads)."""
+        temperature, _ = self._sync_read(ADDR_TEMPERATURE, 1)
+        hw_error, _ = self._sync_read(ADDR_HW_ERROR, 1)
+        return Health(temperature[:, 0].astype(float), hw_error[:, 0].copy())
+
+    # -- torque and shutdown ------------------------------------------------------------------
+    def set_torque(self, on: bool, attempts: int = 3) -> list[int]:
+        """Torque on/off for every servo by one sync write, checked by reading it back.
+
+        Returns the motor IDs whose torque could not be confirmed (empty: all done).
+        """
+        writer = dxl.GroupSyncWrite(self.port, self.ph, ADDR_TORQUE, 1)
+        for dxl_id in self.ids:
+            writer.addParam(dxl_id, [int(on)])
+        pending = list(self.ids)
+        for _ in range(attempts):
+            with contextlib.suppress(*_IO_ERRORS):
+                writer.txPacket()
+            self.port.is_using = False
+            try:  # one sync read of Torque Enable; if it fails, ask each servo
+                values, _ = self._sync_read(ADDR_TORQUE, 1)
+                state = dict(zip(self.ids, values[:, 0].tolist(), strict=True))
+            except DxlCommError:
+                state = {i: self._torque_of(i) for i in pending}
+            pending = [i for i in pending if state[i] != int(on)]
+            if not pending:
+                break
+        self.torque_on = on if not pending else self.torque_on
+        return pending
+
+    def _torque_of(self, dxl_id: int) -> int | None:
+        try:
+            value, result, _ = self.ph.read1ByteTxRx(self.port, dxl_id, ADDR_TORQUE)
+        except _IO_ERRORS:
+            return None
+        finally:
+            self.port.is_using = False
+        return value if result == dxl.COMM_SUCCESS else None
+
+    def close_port(self) -> None:
+        if self.port is not None:
+            with contextlib.suppress(OSError, AttributeError):
+                self.port.closePort()
+            self.port = None
+
+    def close(self) -> list[int]:
+        """Torque off (checked) and close the port; returns the motors not confirmed off."""
+        if self.port is None:
+            return []
+        try:
+            return self.set_torque(False) if self.torque_on else []
+        finally:
+            self.close_port()
+
+
+@dataclass(frozen=True)
+class HandModel:
+    """The hand as the driver needs it, model-file order: names, limits [rad], motor IDs (n,)."""
+
+    joint_names: tuple[str, ...]
+    q_lower: np.ndarray
+    q_upper: np.ndarray
+    motor_ids: tuple[int, ...]
+
+
+def hand_model(model: str = "leap_right", scene: str = "") -> HandModel:
+    """The LEAP hand's joints from the scene (``inhand.models.load_scene``, whose
+    ``params.motor_ids`` wins when given) or else from the MJCF `model` (a path, or a name in
+    ``inhand/models/mjcf/``); motor IDs by joint name (`motor_of_joint`) otherwise."""
+    if scene:
+        from inhand.models import load_scene
+
+        s = load_scene(scene)
+        names = tuple(s.hand_joint_names)
+        lower, upper = np.asarray(s.q_lower, float), np.asarray(s.q_upper, float)
+        ids = s.params.get("motor_ids")
+    else:
+        import mujoco
+
+        import inhand.models
+
+        path = Path(model) if model.endswith(".xml") else (
+            Path(inhand.models.__file__).parent / "mjcf" / f"{model}.xml")
+        if not path.is_file():
+            raise UserError(f"hand model {model!r}: no file {path}")
+        try:
+            m = mujoco.MjModel.from_xml_path(str(path))
+        except ValueError as exc:
+            raise UserError(f"hand model {path}: {exc}") from None
+        hinges = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+        names = tuple(m.joint(j).name for j in hinges)
+        lower, upper = m.jnt_range[hinges, 0].copy(), m.jnt_range[hinges, 1].copy()
+        ids = None
+    motor_ids = tuple(int(i) for i in ids) if ids else tuple(motor_of_joint(n) for n in names)
+    if sorted(motor_ids) != list(range(len(names))):
+        raise UserError(f"hand model: motor_ids {list(motor_ids)} are not a permutation of "
+                        f"0..{len(names) - 1}")
+    return HandModel(names, lower, upper, motor_ids)
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """The driver's reactions (see the module docstring)."""
+
+    command_period: float = 1 / 30  # s, period of the joint commands (the tracker's)
+    stale_periods: float = 3  # a command older than this many command periods is stale
+    max_retries: int = 3  # consecutive failed cycles tolerated before the safe stop
+    health_period: float = 1.0  # s between temperature / hardware error reads
+    temperature_warn: float = 60.0  # C
+
+
+@dataclass(frozen=True)
+class Command:
+    """A joint command as received: stamp [ns of the run clock], seq, q_d (n,) [rad]."""
+
+    stamp: int
+    seq: int
+    q_d: np.ndarray
+
+
+class LeapLoop:
+    """One driver cycle and its safety reactions, around a connected `LeapHand` (no bus).
+
+    ``cycle(now, command)`` reads the state, chooses the target (command, or hold), writes it
+    and checks health; it never raises on bus trouble. Counts (`counts`) and events
+    (`events`, (kind, text) pairs) accumulate until the owner takes them.
+    """
+
+    def __init__(self, hand: LeapHand, safety: SafetyConfig, state: Reading,
+                 log: logging.Logger | None = None) -> None:
+        self.hand, self.safety = hand, safety
+        self.counts: Counter[str] = Counter()
+        self.events: list[tuple[str, str]] = []
+        self.log = log or logging.getLogger(__name__)
+        n = len(hand.ids)
+        self.stale_ns = round(safety.stale_periods * safety.command_period * 1e9)
+        self.health_ns = round(safety.health_period * 1e9)
+        self.hw_error = np.zeros(n, np.uint8)
+        self.temperature = np.zeros(n)
+        self.hot = np.zeros(n, bool)
+        self.failures = 0
+        self.lost = False  # serial link lost: held, torque off, no more commands
+        self.stale = True  # no fresh command: holding `self.target`
+        self.last_seq = 0
+        self.next_health = 0
+        self.health_reads = 0
+        self.last = state
+        self.target, _ = hand.clip(state.q)
+
+    def take(self) -> tuple[Counter[str], list[tuple[str, str]]]:
+        """The counts and events since the last call (and forget them)."""
+        counts, events = self.counts, self.events
+        self.counts, self.events = Counter(), []
+        return counts, events
+
+    def _event(self, kind: str, text: str) -> None:
+        self.log.error("%s", text)
+        self.events.append((kind, text))
+
+    def cycle(self, now: int, command: Command | None) -> Reading | None:
+        """One tick at run-clock time `now` [ns]; returns the state read (None: no state)."""
+        if self.lost:
+            return None
+        try:
+            state = self.hand.read()
+            self.last = state
+            self._choose_target(now, command)
+            self.hand.write(self.target)
+            alarm = np.any(((state.error & ALERT) > 0) & (self.hw_error == 0))
+            if now >= self.next_health or alarm:  # an alert bit: read the error status now
+                self._health(now)
+            self.failures = 0
+            return state
+        except DxlCommError as exc:
+            self._comm_failure(exc)
+            return None
+
+    def _choose_target(self, now: int, command: Command | None) -> None:
+        fresh = command is not None and now - command.stamp <= self.stale_ns
+        if fresh and command.seq != self.last_seq:
+            self.last_seq = command.seq
+            q_d = np.asarray(command.q_d, float)
+            if q_d.shape != self.target.shape or not np.all(np.isfinite(q_d)):
+                self.counts["rejected"] += 1
+                self.log.warning("joint_command %d rejected: not %d finite angles",
+                                 command.seq, self.target.shape[0])
+                fresh = False
+            else:
+                self.target, n_clipped = self.hand.clip(q_d)
+                self.counts["clipped"] += bool(n_clipped)
+                self.stale = False
+        if not fresh and not self.stale:
+            self.stale = True
+            self.target, _ = self.hand.clip(self.last.q)
+            self.counts["stale"] += 1
+            self.log.warning("joint_command stale (> %.3f s): holding", self.stale_ns * 1e-9)
+
+    def _health(self, now: int) -> None:
+        self.next_health = now + self.health_ns
+        h = self.hand.health()
+        self.health_reads += 1
+        new = h.hw_error & ~self.hw_error
+        for j in np.flatnonzero(new):
+            self.counts["hw_error"] += 1
+            self._event("hw_error", f"motor {self.hand.ids[j]}: hardware error "
+                        f"{hw_error_text(int(new[j]))} (status 0x{int(h.hw_error[j]):02x}); "
+                        "its torque is off until it is rebooted")
+        self.hw_error, self.temperature = h.hw_error, h.temperature
+        hot = h.temperature >= self.safety.temperature_warn
+        for j in np.flatnonzero(hot & ~self.hot):
+            self.counts["overtemp"] += 1
+            self.log.warning("motor %d at %.0f C", self.hand.ids[j], h.temperature[j])
+        self.hot = hot
+
+    def _comm_failure(self, exc: DxlCommError) -> None:
+        self.failures += 1
+        self.counts["comm_error"] += 1
+        self.log.warning("servo bus: %s (%d/%d)", exc, self.failures, self.safety.max_retries)
+        if self.failures <= self.safety.max_retries:
+            return
+        self.lost = True
+        self.counts["comm_lost"] += 1
+        with contextlib.suppress(DxlCommError):
+            self.hand.write(self.hand.clip(self.last.q)[0])
+        not_off = self.hand.set_torque(False)
+        self._event("safe_stop", f"serial link to the LEAP hand lost after {self.failures} "
+                    f"failed cycles ({exc}): held, torque off"
+                    + (f" except motors {not_off} (unreachable)" if not_off else ""))
+
+    def hold(self) -> None:
+        """Hold the measured position (safe stop, first half)."""
+        if self.lost:
+            return
+        with contextlib.suppress(DxlCommError):
+            self.last = self.hand.read()
+        self.target, _ = self.hand.clip(self.last.q)
+        with contextlib.suppress(DxlCommError):
+            self.hand.write(self.target)
+
+    def torque_off(self) -> list[int]:
+        """Torque off (safe stop, second half); returns the motors not confirmed off."""
+        not_off = self.hand.set_torque(False) if self.hand.port is not None else []
+        if not_off:
+            self.log.error("torque off not confirmed for motors %s", not_off)
+        return not_off
+
+
+def health_type(n: int) -> messages.MessageType:
+    """``leap_health``: per joint (model order) temperature [C], Hardware Error Status bits and
+    motor ID, published after every health read."""
+    return messages.define("leap_health", [("temperature", "<f8", (n,)), ("hw_error", "u1", (n,)),
+                                           ("motor_ids", "u1", (n,))])
+
+
+class LeapDriver(Driver):
+    """The LEAP Hand as an actuator and joint sensor node (entry point ``leap``).
+
+    Publishes ``joint_state`` (model order; effort = current x torque constant) every tick and
+    ``leap_health`` (`health_type`) every ``health_period``, subscribes ``joint_command``,
+    publishes its events on ``events/<node>``. ``port:
+    emulator`` opens the `leap_emulator` node of the same run. Parameters: `defaults`
+    (`LeapConfig` and `SafetyConfig` fields, plus the hand model / scene for the limits).
+    """
+
+    period = 0.01
+    summary = "LEAP Hand (16 Dynamixel XC330) over dynamixel-sdk"
+    sensors: ClassVar[dict] = {"joint_state": "joint_state(n_joints)",
+                               "leap_health": "inhand.drivers.leap.health_type(n_joints)"}
+    actuators: ClassVar[dict] = {"joint_command": "joint_command(n_joints)"}
+    defaults: ClassVar[dict] = {
+        "port": "/dev/ttyUSB0", "baud": 4_000_000, "model": "leap_right", "scene": "",
+        "motor_ids": [], "kp": 800, "ki": 0, "kd": 200, "side_ids": [0, 4, 8],
+        "side_scale": 0.75, "goal_current": 350, "fast_read": True, "latency_timer_ms": 16.0,
+        "connect_timeout": 5.0, "torque_constant": TORQUE_CONSTANT, "command_period": 1 / 30,
+        "stale_periods": 3.0, "max_retries": 3, "hold_time": 1.0, "health_period": 1.0,
+        "temperature_warn": 60.0,
+    }
+
+    def __init__(self, ctx: NodeContext) -> None:
+        super().__init__(ctx)
+        p = {**self.defaults, **ctx.params}
+        self.hold_time = float(p["hold_time"])
+        port = p["port"]
+        if port == "emulator":
+            from inhand.drivers.leap_emulator import emulator_link
+
+            port = str(emulator_link(ctx.run_id))
+        model = hand_model(p["model"], p["scene"])
+        motor_ids = tuple(p["motor_ids"]) or model.motor_ids
+        hand = LeapHand(_fields(LeapConfig, {**p, "port": port}), model.q_lower, model.q_upper,
+                        motor_ids)
+        try:
+            state = hand.connect()
+        except DxlCommError as exc:
+            hand.close()
+            raise UserError(f"LEAP hand on {port}: {exc}") from None
+        self.loop = LeapLoop(hand, _fields(SafetyConfig, p), state, self.log)
+        self.lock = threading.Lock()  # the hold timer and close() share the port
+        self.timer: threading.Timer | None = None
+        n = len(motor_ids)
+        self.state_pub = ctx.bus.publisher("joint_state", messages.joint_state(n))
+        self.health_pub = ctx.bus.publisher("leap_health", health_type(n))
+        self.health_reads = 0
+        self.event_pub = ctx.bus.publisher(f"events/{ctx.name}", messages.event())
+        self.command = ctx.bus.subscriber("joint_command", messages.joint_command(n))
+        self.log.info("LEAP hand on %s: %d servos, %s sync read", port, n,
+                      "fast" if hand.fast else "plain")
+
+    def step(self, now: int) -> None:
+        rec = self.command.latest()
+        command = None if rec is None else Command(int(rec["header"]["stamp"]),
+                                                   int(rec["header"]["seq"]), rec["q_d"])
+        with self.lock:
+            state = self.loop.cycle(now, command)
+        if state is not None:
+            out = self.state_pub.loan()
+            out["q"], out["dq"] = state.q, state.dq
+            out["effort"] = state.current * self.loop.hand.config.torque_constant
+            self.state_pub.publish()
+        if self.loop.health_reads != self.health_reads:
+            self.health_reads = self.loop.health_reads
+            out = self.health_pub.loan()
+            out["temperature"], out["hw_error"] = self.loop.temperature, self.loop.hw_error
+            out["motor_ids"] = self.loop.hand.ids
+            self.health_pub.publish()
+        self._forward()
+
+    def _forward(self) -> None:
+        counts, events = self.loop.take()
+        for kind, n in counts.items():
+            if n:
+                self.count(kind, n)
+        for kind, text in events:
+            rec = self.event_pub.loan()
+            rec["kind"], rec["node"] = kind.encode()[:32], self.ctx.name.encode()[:32]
+            rec["text"] = text.encode()[:256]
+            self.event_pub.publish()
+
+    def safe_stop(self) -> None:
+        """Hold the measured position now; torque off after ``hold_time``."""
+        with self.lock:
+            self.loop.hold()
+        self.timer = threading.Timer(self.hold_time, self._torque_off)
+        self.timer.daemon = True
+        self.timer.start()
+
+    def _torque_off(self) -> None:
+        with self.lock:
+            self.loop.torque_off()
+
+    def close(self) -> None:
+        if self.timer is not None:
+            self.timer.cancel()
+        with self.lock:
+            not_off = self.loop.hand.close()
+        if not_off:
+            self.log.error("torque off not confirmed for motors %s", not_off)
+
+
+def _fields(cls: type, params: dict):
+    """A config dataclass from the matching keys of a parameter dict (lists become tuples)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in params.items()
+                  if k in names})
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Bring-up tool: ``python -m inhand.drivers.leap --port /dev/ttyUSB0`` connects, holds the
+    present pose (torque on), prints the joint angles once a second, and turns the torque off
+    on Ctrl-C or SIGTERM."""
+    import argparse
+    import signal
+    import sys
+
+    parser = argparse.ArgumentParser(prog="python -m inhand.drivers.leap", description=main.__doc__)
+    parser.add_argument("--port", default=LeapConfig.port)
+    parser.add_argument("--baud", type=int, default=LeapConfig.baud)
+    parser.add_argument("--model", default="leap_right")
+    parser.add_argument("--rate", type=float, default=100.0, help="cycles per second")
+    parser.add_argument("--duration", type=float, default=None, help="s (default: until stopped)")
+    args = parser.parse_args(argv)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        model = hand_model(args.model)
+        hand = LeapHand(LeapConfig(port=args.port, baud=args.baud), model.q_lower,
+                        model.q_upper, model.motor_ids)
+        loop = LeapLoop(hand, SafetyConfig(), hand.connect())
+    except (UserError, DxlCommError) as exc:
+        print(f"leap: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"connected: {len(model.joint_names)} servos on {args.port}; holding "
+          "(Ctrl-C: torque off)", flush=True)
+    t0 = time.monotonic()
+    next_print = t0
+    try:
+        while not stop.is_set():
+            now = time.monotonic()
+            if args.duration is not None and now - t0 >= args.duration:
+                break
+            state = loop.cycle(round(now * 1e9), None)
+            if state is not None and now >= next_print:
+                next_print = now + 1.0
+                print(" ".join(f"{q:+.3f}" for q in state.q), flush=True)
+            stop.wait(1.0 / args.rate)
+    finally:
+        not_off = hand.close()
+    print("torque off" + (f" NOT confirmed for motors {not_off}" if not_off else ""))
+    return 1 if not_off else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

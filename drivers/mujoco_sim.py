@@ -1,0 +1,568 @@
+"""The MuJoCo simulation driver (plugin ``mujoco``): a hand and an object on real physics.
+
+:class:`MujocoSim` is the physics and sensor logic as a plain object (no processes): the
+hand's joint-space PD as MuJoCo position servos (``kp``, ``kd``), per-fingertip tactile
+sensing, the object's pose, scheduled external wrench pulses on the object, and a simulated
+object that may differ from the planning model (``variant``: radius, mass, friction).
+:class:`SensorChannel` adds a sensor's rate, latency, Gaussian noise and bias.
+:class:`MujocoDriver` is the thin node around them.
+
+Conventions (CONVENTIONS.md): the MJCF world frame is the hand frame; quaternions leave this
+module as (x, y, z, w) (MuJoCo's (w, x, y, z) is converted here and in ``inhand.models`` only);
+tactile force = the force the object (or environment) exerts on the fingertip, summed over that
+fingertip's contacts; normal = unit vector outward from the object toward the fingertip.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+
+from inhand.drivers.api import Driver, check_joint_command
+from inhand.models import Scene, load_scene, mj_qpos_to_x, quat_wxyz_to_xyzw, x_to_mj_qpos
+from inhand.runtime import messages
+from inhand.runtime.errors import UserError
+
+SENSORS = ("joint_state", "tactile", "object_pose")
+MAX_CATCH_UP = 0.25   # s of sim time one tick may simulate to catch up with the wall clock
+
+
+# ---------------------------------------------------------------------------------------------
+# sensors
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """One sensor's timing and error model (the launch file's ``params.<sensor>``)."""
+
+    rate: float = 30.0               # Hz
+    latency: float = 0.0             # s between measurement and publication
+    noise: float = 0.0               # std of additive Gaussian noise (q [rad], force [N], pos [m])
+    bias: float | list = 0.0         # added to the same quantity (scalar or per component)
+    orientation_noise: float = 0.0   # rad, std of a rotation about a random axis (object_pose)
+
+    @classmethod
+    def from_params(cls, name: str, values: dict | None, rate: float) -> SensorConfig:
+        values = dict(values or {})
+        known = {f.name for f in fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise UserError(f"{name}: unknown sensor settings {sorted(unknown)}; "
+                            f"valid: {sorted(known)}")
+        values.setdefault("rate", rate)
+        for key, value in values.items():
+            arr = np.asarray(value, dtype=float) if _numeric(value) else None
+            if arr is None or not np.all(np.isfinite(arr)):
+                raise UserError(f"{name}.{key} must be a number, got {value!r}")
+            if key != "bias" and (arr.ndim != 0 or arr < 0):
+                raise UserError(f"{name}.{key} must be a number >= 0, got {value!r}")
+        if values["rate"] <= 0:
+            raise UserError(f"{name}.rate must be > 0 Hz")
+        return cls(**values)
+
+
+def _numeric(value: Any) -> bool:
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, int | float):
+        return True
+    return isinstance(value, list) and all(isinstance(v, int | float) and
+                                           not isinstance(v, bool) for v in value)
+
+
+class SensorChannel:
+    """Rate, latency, noise and bias of one sensor stream (plain object).
+
+    ``due(t)`` says whether a publication is due at sim time t [s] (at most ``rate``);
+    ``push(t, values)`` stores a corrupted sample; ``ready(t)`` returns the newest stored sample
+    measured at or before ``t - latency`` (None while the first one is still in flight) and
+    drops the older ones. The driver samples at every node tick when latency > 0, so latency
+    resolves to the node period.
+    """
+
+    def __init__(self, config: SensorConfig, rng: np.random.Generator) -> None:
+        self.config = config
+        self.rng = rng
+        self.next_t = 0.0
+        self.buffer: deque[tuple[float, dict]] = deque()
+
+    def due(self, t: float) -> bool:
+        # a tolerance of 5 % of the sensor period absorbs the clocks' integer-ns periods
+        if t + 0.05 / self.config.rate < self.next_t:
+            return False
+        self.next_t = max(self.next_t + 1.0 / self.config.rate, t)
+        return True
+
+    def push(self, t: float, values: dict) -> None:
+        self.buffer.append((t, values))
+
+    def ready(self, t: float) -> dict | None:
+        out = None
+        while self.buffer and self.buffer[0][0] <= t - self.config.latency + 1e-9:
+            out = self.buffer.popleft()[1]
+        return out
+
+    def gaussian(self, shape: tuple[int, ...]) -> np.ndarray:
+        if self.config.noise == 0.0:
+            return np.zeros(shape)
+        return self.rng.normal(0.0, self.config.noise, size=shape)
+
+    def rotation_noise(self) -> np.ndarray:
+        """A unit quaternion (x,y,z,w): random axis, angle ~ N(0, orientation_noise^2)."""
+        if self.config.orientation_noise == 0.0:
+            return np.array([0.0, 0.0, 0.0, 1.0])
+        axis = self.rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        angle = self.rng.normal(0.0, self.config.orientation_noise)
+        return np.concatenate([axis * np.sin(angle / 2), [np.cos(angle / 2)]])
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of (x,y,z,w) quaternions a * b."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz])
+
+
+def corrupt(name: str, values: dict, channel: SensorChannel) -> dict:
+    """A sensor reading with the channel's noise and bias applied (new arrays)."""
+    bias = np.asarray(channel.config.bias, dtype=float)
+    out = {k: np.array(v, copy=True) for k, v in values.items()}
+    if name == "joint_state":
+        out["q"] = out["q"] + channel.gaussian(out["q"].shape) + bias
+    elif name == "tactile":
+        out["force"] = out["force"] + channel.gaussian(out["force"].shape) + bias
+    elif name == "object_pose":
+        out["position"] = out["position"] + channel.gaussian((3,)) + bias
+        q = quat_mul(channel.rotation_noise(), out["quaternion"])
+        out["quaternion"] = q / np.linalg.norm(q)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# physics
+
+
+@dataclass(frozen=True)
+class WrenchPulse:
+    """An external wrench on the object during [t, t + duration) of sim time, hand frame,
+    applied at the object's centre of mass: force [N] (3,), torque [N m] (3,)."""
+
+    t: float
+    duration: float
+    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @classmethod
+    def from_params(cls, i: int, d: Any) -> WrenchPulse:
+        if not isinstance(d, dict) or not {"t", "duration"} <= set(d) or \
+                not set(d) <= {"t", "duration", "force", "torque"}:
+            raise UserError(f"wrenches[{i}] must be a mapping with t, duration, force and/or "
+                            f"torque, got {d!r}")
+        try:
+            force = tuple(float(v) for v in d.get("force", (0, 0, 0)))
+            torque = tuple(float(v) for v in d.get("torque", (0, 0, 0)))
+            t, duration = float(d["t"]), float(d["duration"])
+        except (TypeError, ValueError):
+            raise UserError(f"wrenches[{i}]: t and duration are numbers, force and torque "
+                            "lists of 3 numbers") from None
+        if len(force) != 3 or len(torque) != 3 or duration < 0 or \
+                not np.all(np.isfinite([t, duration, *force, *torque])):
+            raise UserError(f"wrenches[{i}]: force and torque need 3 finite numbers and "
+                            "duration >= 0")
+        return cls(t, duration, force, torque)
+
+
+class MujocoSim:
+    """A scene on MuJoCo: servoed hand joints, tactile fingertips, object pose (plain object).
+
+    ``scene``: a Scene (the simulated one, possibly a variant of the planning model).
+    ``kp`` [N m/rad], ``kd`` [N m s/rad]: servo gains for every hand joint (None: the MJCF's).
+    ``timestep`` [s]: physics step (None: the MJCF's). ``wrenches``: WrenchPulse list.
+    """
+
+    def __init__(self, scene: Scene, kp: float | None = None, kd: float | None = None,
+                 timestep: float | None = None, wrenches: tuple[WrenchPulse, ...] = ()) -> None:
+        self.scene = scene
+        self.model = m = scene.mj_model()
+        if timestep is not None:
+            m.opt.timestep = timestep
+        self.data = mujoco.MjData(m)
+        self.hand_qadr = np.array([m.joint(n).qposadr[0] for n in scene.hand_joint_names])
+        self.hand_vadr = np.array([m.joint(n).dofadr[0] for n in scene.hand_joint_names])
+        self.actuators = self._hand_actuators()
+        if kp is not None or kd is not None:
+            self.set_gains(kp, kd)
+        self.tip_geoms = np.array([m.geom(g).id for g in scene.fingertip_geoms])
+        self.contact_geoms = np.array([m.geom(g).id for g in scene.object_geoms +
+                                       scene.env_geoms])
+        self.object_body = int(m.geom_bodyid[m.geom(scene.object_geoms[0]).id])
+        self.wrenches = tuple(wrenches)
+        self.q_d = np.zeros(scene.nq_a)
+        self.steps = 0
+        self.reset()
+
+    def _hand_actuators(self) -> np.ndarray:
+        """Actuator id of each hand joint (a position servo on exactly that joint)."""
+        m = self.model
+        by_joint = {int(m.actuator_trnid[a, 0]): a for a in range(m.nu)
+                    if int(m.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT)}
+        ids = []
+        for name in self.scene.hand_joint_names:
+            a = by_joint.get(m.joint(name).id)
+            if a is None:
+                raise UserError(f"scene {self.scene.name}: hand joint {name!r} has no actuator")
+            ids.append(a)
+        return np.array(ids)
+
+    def set_gains(self, kp: float | None, kd: float | None) -> None:
+        """Position-servo gains: force = kp (q_d - q) - kd dq on every hand joint."""
+        m = self.model
+        for a in self.actuators:
+            p = kp if kp is not None else m.actuator_gainprm[a, 0]
+            v = kd if kd is not None else -m.actuator_biasprm[a, 2]
+            m.actuator_gainprm[a, 0] = p
+            m.actuator_biasprm[a, 1:3] = -p, -v
+
+    def reset(self, x: np.ndarray | None = None) -> None:
+        """Configuration x = [x_u; x_a] (Pinocchio conventions; default: the scene's x_init),
+        zero velocity, servos commanded to the hand joints of x."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        x = self.scene.x_init() if x is None else np.asarray(x, dtype=float)
+        d.qpos[:] = x_to_mj_qpos(m, x)
+        self.q_d = d.qpos[self.hand_qadr].copy()
+        d.ctrl[self.actuators] = self.q_d
+        mujoco.mj_forward(m, d)
+        self._fresh = True
+        self.steps = 0
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def get_state(self) -> dict:
+        """Everything needed to continue the simulation bit for bit (JSON-able)."""
+        sig = int(mujoco.mjtState.mjSTATE_INTEGRATION)
+        state = np.zeros(mujoco.mj_stateSize(self.model, sig))
+        mujoco.mj_getState(self.model, self.data, state, sig)
+        return {"mj_state": state.tolist(), "q_d": self.q_d.tolist()}
+
+    def set_state(self, state: dict) -> None:
+        """Restore what :meth:`get_state` returned."""
+        sig = int(mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_setState(self.model, self.data, np.asarray(state["mj_state"], dtype=float),
+                           sig)
+        self.q_d = np.asarray(state["q_d"], dtype=float)
+        self._fresh = False
+
+    def command(self, q_d: np.ndarray) -> str | None:
+        """Set the servo targets q_d (nq_a,) [rad]; returns the reason if rejected (targets
+        unchanged: the last safe command is held)."""
+        reason = check_joint_command(q_d, self.scene.q_lower, self.scene.q_upper)
+        if reason is None:
+            self.q_d = np.array(q_d, dtype=float)
+            self.data.ctrl[self.actuators] = self.q_d
+        return reason
+
+    def hold(self) -> None:
+        """Servo to the current joint positions (safe stop)."""
+        self.command(np.clip(self.data.qpos[self.hand_qadr], self.scene.q_lower,
+                             self.scene.q_upper))
+
+    def _apply_wrenches(self) -> None:
+        xfrc = self.data.xfrc_applied[self.object_body]
+        xfrc[:] = 0.0
+        t = self.data.time
+        for w in self.wrenches:
+            if w.t <= t < w.t + w.duration:
+                xfrc[:3] += w.force
+                xfrc[3:] += w.torque
+
+    def step(self, n: int = 1) -> None:
+        """Advance the physics by n time steps."""
+        m, d = self.model, self.data
+        for _ in range(n):
+            if self.wrenches:
+                self._apply_wrenches()
+            mujoco.mj_step(m, d)
+        self.steps += n
+        self._fresh = False
+
+    def _sync(self) -> None:
+        """Recompute positions, contacts and forces for the current qpos (mj_step leaves them
+        one step behind); called by every measurement."""
+        if not self._fresh:
+            mujoco.mj_forward(self.model, self.data)
+            self._fresh = True
+
+    def advance_to(self, t: float) -> int:
+        """Step until sim time reaches t [s] (to within half a step); returns the step count."""
+        n = int(np.floor((t - self.data.time) / self.model.opt.timestep + 0.5))
+        if n > 0:
+            self.step(n)
+        return max(n, 0)
+
+    # --- measurements (clean) --------------------------------------------------------------
+    def x(self) -> np.ndarray:
+        """Configuration x = [x_u; x_a] (nq,), quaternions (x,y,z,w)."""
+        self._sync()
+        return mj_qpos_to_x(self.model, self.data.qpos)
+
+    def joint_state(self) -> dict:
+        """q [rad], dq [rad/s], effort [N m] of the hand joints, each (nq_a,)."""
+        self._sync()
+        d = self.data
+        return {"q": d.qpos[self.hand_qadr].copy(), "dq": d.qvel[self.hand_vadr].copy(),
+                "effort": d.actuator_force[self.actuators].copy()}
+
+    def object_pose(self) -> dict:
+        """Object body position (3,) [m] and quaternion (4,) (x,y,z,w), hand frame."""
+        self._sync()
+        d = self.data
+        return {"position": d.xpos[self.object_body].copy(),
+                "quaternion": quat_wxyz_to_xyzw(d.xquat[self.object_body])}
+
+    def tactile(self, phi_max: float = 0.1) -> dict:
+        """Per fingertip (nc = number of fingertips), hand frame:
+
+        force (nc,3) [N] the object/environment exerts on the fingertip, summed over its
+        contacts; normal (nc,3) unit, outward from the object toward the fingertip; point
+        (nc,3) [m] contact point (force-weighted mean); in_contact (nc,) u1. A fingertip not in
+        contact reports zero force and the normal and nearest object point of its signed
+        distance to the object when that is below ``phi_max`` (else zeros).
+        """
+        self._sync()
+        m, d = self.model, self.data
+        nc = len(self.tip_geoms)
+        force, normal, point = np.zeros((nc, 3)), np.zeros((nc, 3)), np.zeros((nc, 3))
+        weight = np.zeros(nc)
+        in_contact = np.zeros(nc, dtype=np.uint8)
+        f6 = np.zeros(6)
+        for k in range(d.ncon):
+            c = d.contact[k]
+            g1, g2 = int(c.geom[0]), int(c.geom[1])
+            hit1, hit2 = np.flatnonzero(self.tip_geoms == g1), np.flatnonzero(self.tip_geoms == g2)
+            if hit1.size == hit2.size:       # no fingertip, or fingertip on fingertip
+                continue
+            i, sign = (int(hit2[0]), 1.0) if hit2.size else (int(hit1[0]), -1.0)
+            mujoco.mj_contactForce(m, d, k, f6)
+            frame = c.frame.reshape(3, 3)    # rows: normal (geom1 -> geom2), tangents
+            f_world = sign * (frame.T @ f6[:3])   # force ON the fingertip
+            w = max(f6[0], 1e-12)
+            force[i] += f_world
+            normal[i] += w * sign * frame[0]
+            point[i] += w * c.pos
+            weight[i] += w
+            in_contact[i] = 1
+        for i in range(nc):
+            if in_contact[i]:
+                normal[i] /= np.linalg.norm(normal[i])
+                point[i] /= weight[i]
+            else:
+                normal[i], point[i] = self._nearest(self.tip_geoms[i], phi_max)
+        return {"force": force, "normal": normal, "point": point, "in_contact": in_contact}
+
+    def _nearest(self, tip: int, phi_max: float) -> tuple[np.ndarray, np.ndarray]:
+        """Normal (object -> tip) and nearest object point for a fingertip out of contact."""
+        m, d = self.model, self.data
+        best, fromto, out = phi_max, np.zeros(6), (np.zeros(3), np.zeros(3))
+        for g in self.contact_geoms:
+            dist = mujoco.mj_geomDistance(m, d, int(g), int(tip), phi_max, fromto)
+            if 0.0 < dist < best:
+                n = fromto[3:] - fromto[:3]
+                best, out = dist, (n / np.linalg.norm(n), fromto[:3].copy())
+        return out
+
+
+class SensorSuite:
+    """The simulated sensors of a MujocoSim: one SensorChannel per stream (plain object).
+
+    ``configs``: sensor name (``SENSORS``) -> SensorConfig. ``sample(t)`` measures what is due
+    at sim time t [s] and returns name -> reading (dicts of arrays, message field names).
+    """
+
+    def __init__(self, sim: MujocoSim, configs: dict[str, SensorConfig],
+                 rng: np.random.Generator) -> None:
+        self.sim = sim
+        self.channels = {name: SensorChannel(configs[name], rng) for name in SENSORS}
+        self.phi_max = float(sim.scene.params.get("phi_active", 0.1))
+
+    def measure(self, name: str) -> dict:
+        if name == "tactile":
+            return self.sim.tactile(self.phi_max)
+        return getattr(self.sim, name)()
+
+    def sample(self, t: float) -> dict[str, dict]:
+        out = {}
+        for name, channel in self.channels.items():
+            due = channel.due(t)
+            if due or channel.config.latency > 0:   # with latency: sample every tick
+                channel.push(t, corrupt(name, self.measure(name), channel))
+            values = channel.ready(t) if due else None
+            if values is not None:
+                out[name] = values
+        return out
+
+
+def sensor_configs(params: dict, rates: dict[str, float]) -> dict[str, SensorConfig]:
+    """SensorConfig per sensor from the driver params (``params[name]`` mappings)."""
+    return {name: SensorConfig.from_params(name, params.get(name), rates[name])
+            for name in SENSORS}
+
+
+def sensor_messages(scene: Scene) -> dict[str, messages.MessageType]:
+    """The message type of each sensor stream of a scene."""
+    return {"joint_state": messages.joint_state(scene.nq_a),
+            "tactile": messages.tactile(len(scene.fingertips)),
+            "object_pose": messages.object_pose()}
+
+
+def fill(record: np.ndarray, values: dict) -> None:
+    """Copy a reading into a 0-d message record (same field names)."""
+    for key, value in values.items():
+        record[key] = value
+
+
+# ---------------------------------------------------------------------------------------------
+# the node
+
+
+class MujocoDriver(Driver):
+    """MuJoCo simulation of a scene: hand servos, tactile fingertips, object pose."""
+
+    summary: ClassVar[str] = ("MuJoCo simulation: hand joint servos, tactile fingertips, "
+                              "object pose, disturbances, sensor noise and latency")
+    sensors: ClassVar[dict[str, str]] = {"joint_state": "joint_state(nq_a)",
+                                         "tactile": "tactile(n_fingertips)",
+                                         "object_pose": "object_pose()"}
+    actuators: ClassVar[dict[str, str]] = {"joint_command": "joint_command(nq_a)"}
+    period = 1.0 / 60.0
+    defaults: ClassVar[dict] = {
+        "scene": "rotate_sphere",     # scene name or YAML path
+        "variant": None,              # {object_radius, object_mass, object_friction}: model error
+        "timestep": None,             # s, physics step (None: the MJCF's)
+        "kp": None,                   # N m/rad, hand servo stiffness (None: the MJCF's)
+        "kd": None,                   # N m s/rad, hand servo damping (None: the MJCF's)
+        "x_init": None,               # initial [x_u; x_a] (None: the scene's)
+        "joint_state": {},            # {rate: 60, latency, noise, bias}
+        "tactile": {},                # {rate: 30, latency, noise, bias}
+        "object_pose": {},            # {rate: 30, latency, noise, orientation_noise, bias}
+        "wrenches": [],               # [{t, duration, force: [3], torque: [3]}], hand frame
+        "seed": 0,
+        "report_every": 5.0,          # s of sim time between real-time-factor log lines
+        "snapshots": None,            # {dir, every: s, width, height}: PNGs (needs MUJOCO_GL)
+    }
+    DEFAULT_RATES: ClassVar[dict[str, float]] = {"joint_state": 60.0, "tactile": 30.0,
+                                                 "object_pose": 30.0}
+
+    def __init__(self, ctx) -> None:
+        super().__init__(ctx)
+        p = {**self.defaults, **ctx.params}
+        scene = load_scene(p["scene"], variant=p["variant"])
+        wrenches = tuple(WrenchPulse.from_params(i, w) for i, w in enumerate(p["wrenches"]))
+        self.sim = MujocoSim(scene, kp=p["kp"], kd=p["kd"], timestep=p["timestep"],
+                             wrenches=wrenches)
+        if p["x_init"] is not None:
+            x = np.asarray(p["x_init"], dtype=float)
+            if x.shape != (scene.nq,) or not np.all(np.isfinite(x)):
+                raise UserError(f"x_init must be a list of {scene.nq} numbers")
+            self.sim.reset(x)
+        configs = sensor_configs(p, self.DEFAULT_RATES)
+        for name, config in configs.items():
+            if config.rate > 1.0 / self.period + 1e-6:
+                self.log.warning("%s rate %.1f Hz exceeds the node rate %.1f Hz; capped",
+                                 name, config.rate, 1.0 / self.period)
+        self.sensors = SensorSuite(self.sim, configs, np.random.default_rng(p["seed"]))
+        self.pubs = {name: ctx.bus.publisher(name, mtype)
+                     for name, mtype in sensor_messages(scene).items()}
+        self.cmd_sub = ctx.bus.subscriber("joint_command", messages.joint_command(scene.nq_a))
+        self.report_every = float(p["report_every"])
+        self.t0: int | None = None
+        self.last_cmd_seq = 0
+        self._report = (0.0, time.perf_counter(), 0.0)   # sim time, wall time, compute time
+        self.rtf = 0.0
+        self.snapshotter = None
+        if p["snapshots"] is not None:
+            self.snapshotter = self._open_snapshotter(p["snapshots"])
+
+    def _open_snapshotter(self, options: dict):
+        from inhand.drivers.mujoco_render import open_snapshotter
+
+        if not isinstance(options, dict) or "dir" not in options:
+            raise UserError(f"snapshots must be a mapping with dir (and every, width, height), "
+                            f"got {options!r}")
+        options = dict(options)
+        snap, reason = open_snapshotter(self.sim, options.pop("dir"), **options)
+        if snap is None:
+            self.log.warning("%s", reason)
+        return snap
+
+    def _apply_command(self) -> None:
+        rec = self.cmd_sub.latest()
+        if rec is None or int(rec["header"]["seq"]) == self.last_cmd_seq:
+            return
+        self.last_cmd_seq = int(rec["header"]["seq"])
+        reason = self.sim.command(np.array(rec["q_d"]))
+        if reason is not None:
+            self.count("rejected")
+            self.log.warning("joint command %d rejected (%s); holding the last safe command",
+                             self.last_cmd_seq, reason)
+
+    def step(self, now: int) -> None:
+        """Apply the newest command, simulate up to ``now``, publish the sensors due."""
+        if self.t0 is None:
+            self.t0 = now
+        t = (now - self.t0) * 1e-9
+        if self.ctx.clock.kind == "wall" and t - self.sim.time > MAX_CATCH_UP + self.period:
+            # after a stall: do not burst through the backlog
+            self.log.warning("simulation %.2f s behind the clock; skipping ahead without "
+                             "simulating the gap", t - self.sim.time)
+            self.t0 += round((t - self.sim.time) * 1e9)
+            t = self.sim.time
+        self._apply_command()
+        c = time.perf_counter()
+        self.sim.advance_to(t)
+        compute = time.perf_counter() - c
+        for name, values in self.sensors.sample(t).items():
+            pub = self.pubs[name]
+            fill(pub.loan(), values)
+            pub.publish(stamp=now)
+        if self.snapshotter is not None:
+            self.snapshotter.maybe_write()
+        self._account(t, compute)
+
+    def _account(self, t: float, compute: float) -> None:
+        """Log the real-time factor every ``report_every`` s of sim time."""
+        t_last, wall_last, busy = self._report
+        busy += compute
+        if t - t_last >= self.report_every:
+            wall = time.perf_counter()
+            self.rtf = (t - t_last) / max(wall - wall_last, 1e-9)
+            self.log.info("real-time factor %.2f (%s clock); physics alone %.1fx real time",
+                          self.rtf, self.ctx.clock.kind, (t - t_last) / max(busy, 1e-9))
+            self._report = (t, wall, 0.0)
+        else:
+            self._report = (t_last, wall_last, busy)
+
+    def safe_stop(self) -> None:
+        self.sim.hold()
+
+    def close(self) -> None:
+        if self.snapshotter is not None:
+            self.snapshotter.close()
+
+    def save_state(self) -> dict:
+        return {"sim": self.sim.get_state(), "t0": self.t0, "last_cmd_seq": self.last_cmd_seq}
+
+    def restore_state(self, state: dict) -> None:
+        self.sim.set_state(state["sim"])
+        self.t0, self.last_cmd_seq = state["t0"], state["last_cmd_seq"]

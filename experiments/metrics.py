@@ -1,0 +1,170 @@
+"""The rotate-sphere metrics of the paper's Table II, from recorded trajectories.
+
+Definitions (paper App. G.7, "Evaluation Metrics in Simulation"):
+
+- orientation error: the angle of ``q_target^-1 q_object`` (rad), quaternions (x, y, z, w);
+- success: the *minimum* orientation error within the trial's duration is below 8 degrees;
+- average task error: "the average minimum orientation error" over all trials, or over the
+  successful ones, so a trial's task error is its minimum error (not the final one; the final
+  error is kept too, as ``final_error``);
+- task error S.D.: "the standard deviation of the orientation error after the trial succeeds",
+  averaged over the successful trials (Table II shows it in units of 0.1 rad);
+- task time: "the time consumed before the trial succeeds" = the first time the error is below
+  the threshold, averaged over the successful trials;
+- average joint acceleration: the mean of |d^2 q / dt^2| over all joints and samples, with the
+  joint positions resampled at one uniform rate for every method (linear interpolation, then
+  second differences); averaged over all trials;
+- high/low-level frequency: events (published plans, commands, node ticks) per second.
+
+Plain functions over numpy arrays; no knowledge of processes or logs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+SUCCESS_DEG = 8.0          # paper: success when the minimum error is below 8 degrees
+ACC_RATE = 60.0            # Hz, the uniform rate joint positions are resampled at
+
+
+def orientation_error(quats: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Angle [rad] of the rotation from ``target`` (4,) to each of ``quats`` (T, 4), in [0, pi].
+
+    Quaternions (x, y, z, w), not necessarily normalised; q and -q are the same rotation.
+    """
+    q = np.asarray(quats, dtype=float).reshape(-1, 4)
+    t = np.asarray(target, dtype=float)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    t = t / np.linalg.norm(t)
+    # r = t^-1 q: scalar part <t, q>, vector part t_w q_v - q_w t_v - t_v x q_v
+    w = q @ t
+    v = t[3] * q[:, :3] - q[:, 3:4] * t[:3] - np.cross(t[:3], q[:, :3])
+    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(w))
+
+
+def first_below(t: np.ndarray, error: np.ndarray, threshold: float) -> float | None:
+    """The first time t [s] (T,) at which error (T,) < threshold, or None."""
+    hit = np.flatnonzero(np.asarray(error) < threshold)
+    return float(t[hit[0]]) if hit.size else None
+
+
+def joint_acceleration(t: np.ndarray, q: np.ndarray, rate: float = ACC_RATE) -> float:
+    """Mean |q''| [rad/s^2] over joints and samples of q (T, n) at times t (T,) [s], after
+    resampling q at ``rate`` Hz over [t0, t_end] (linear interpolation, central second
+    differences). NaN when fewer than 3 resampled points fit."""
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float).reshape(len(t), -1)
+    dt = 1.0 / rate
+    grid = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt + 1e-9)) + 1)
+    if len(grid) < 3:
+        return float("nan")
+    qs = np.column_stack([np.interp(grid, t, q[:, j]) for j in range(q.shape[1])])
+    acc = (qs[2:] - 2.0 * qs[1:-1] + qs[:-2]) / dt**2
+    return float(np.mean(np.abs(acc)))
+
+
+def event_rate(stamps: np.ndarray) -> float:
+    """Events per second from their times [s] (n,): (n - 1) / (last - first); NaN if n < 2."""
+    s = np.sort(np.asarray(stamps, dtype=float))
+    if len(s) < 2 or s[-1] <= s[0]:
+        return float("nan")
+    return float((len(s) - 1) / (s[-1] - s[0]))
+
+
+@dataclass
+class TrialMetrics:
+    """One trial's figures (angles in rad, times in s; None where undefined)."""
+
+    success: bool
+    min_error: float              # the paper's task error
+    final_error: float
+    task_time: float | None       # first time below the threshold (successful trials)
+    error_sd_after: float | None  # S.D. of the error from task_time on (successful trials)
+    joint_acc: float              # rad/s^2
+    high_rate: float | None = None   # Hz
+    low_rate: float | None = None    # Hz
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def trial_metrics(t_obj: np.ndarray, quats: np.ndarray, target: np.ndarray,
+                  t_joint: np.ndarray, q: np.ndarray, duration: float | None = None,
+                  threshold_deg: float = SUCCESS_DEG, acc_rate: float = ACC_RATE,
+                  high_rate: float | None = None, low_rate: float | None = None
+                  ) -> TrialMetrics:
+    """Table II figures of one trial.
+
+    t_obj (T,) [s from the trial start], quats (T, 4) object orientation (x,y,z,w), target (4,);
+    t_joint (K,) [s], q (K, n) joint positions; only samples with t <= duration count.
+    """
+    t_obj, t_joint = np.asarray(t_obj, float), np.asarray(t_joint, float)
+    keep = np.ones(len(t_obj), bool) if duration is None else t_obj <= duration + 1e-9
+    t_obj, err = t_obj[keep], orientation_error(np.asarray(quats)[keep], target)
+    keep_j = np.ones(len(t_joint), bool) if duration is None else t_joint <= duration + 1e-9
+    threshold = np.deg2rad(threshold_deg)
+    t_hit = first_below(t_obj, err, threshold)
+    sd = float(np.std(err[t_obj >= t_hit])) if t_hit is not None else None
+    return TrialMetrics(success=t_hit is not None, min_error=float(err.min()),
+                        final_error=float(err[-1]), task_time=t_hit, error_sd_after=sd,
+                        joint_acc=joint_acceleration(t_joint[keep_j], np.asarray(q)[keep_j],
+                                                     acc_rate),
+                        high_rate=high_rate, low_rate=low_rate)
+
+
+def mean_defined(values: list[float | None]) -> float | None:
+    """Mean of the finite values that are not None (None if there is none)."""
+    vals = [v for v in values if v is not None and np.isfinite(v)]
+    return float(np.mean(vals)) if vals else None
+
+
+def summarize(trials: list[TrialMetrics]) -> dict:
+    """One Table II row from the trials of a method (None where no trial defines a figure)."""
+    ok = [m for m in trials if m.success]
+    return {
+        "trials": len(trials),
+        "successes": len(ok),
+        "task_error": mean_defined([m.min_error for m in trials]),
+        "task_error_success": mean_defined([m.min_error for m in ok]),
+        "error_sd_success": mean_defined([m.error_sd_after for m in ok]),
+        "task_time_success": mean_defined([m.task_time for m in ok]),
+        "joint_acc": mean_defined([m.joint_acc for m in trials]),
+        "high_rate": mean_defined([m.high_rate for m in trials]),
+        "low_rate": mean_defined([m.low_rate for m in trials]),
+        "final_error": mean_defined([m.final_error for m in trials]),
+    }
+
+
+COLUMNS = ("Method", "Success rate", "Avg task error (rad)", "Avg task error, successful (rad)",
+           "Task error S.D., successful (x1e-1 rad)", "Avg task time, successful (s)",
+           "Avg joint acceleration (rad/s^2)", "Avg frequency high/low (Hz)")
+
+
+def _fmt(value: float | None, digits: int = 3) -> str:
+    return "N/A" if value is None else f"{value:.{digits}f}"
+
+
+def table_cells(method: str, row: dict) -> list[str]:
+    """The cells of one Table II row, formatted like the paper."""
+    return [method, f"{row['successes']} / {row['trials']}", _fmt(row["task_error"]),
+            _fmt(row["task_error_success"]),
+            _fmt(None if row["error_sd_success"] is None else 10 * row["error_sd_success"]),
+            _fmt(row["task_time_success"]), _fmt(row["joint_acc"]),
+            f"{_fmt(row['high_rate'])} / {_fmt(row['low_rate'])}"]
+
+
+def markdown_table(rows: dict[str, dict]) -> str:
+    """Table II as Markdown: one row per method (``rows``: method -> :func:`summarize`)."""
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(table_cells(m, r)) + " |" for m, r in rows.items()]
+    return "\n".join(lines) + "\n"
+
+
+def text_table(rows: dict[str, dict]) -> str:
+    """Table II as aligned plain text (for the terminal)."""
+    cells = [list(COLUMNS)] + [table_cells(m, r) for m, r in rows.items()]
+    widths = [max(len(c[i]) for c in cells) for i in range(len(COLUMNS))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip()
+                     for row in cells) + "\n"

@@ -1,0 +1,144 @@
+"""Nodes of the evaluation harness.
+
+:class:`TaskNode` is the rotate-sphere task of a launch file: it publishes the ``goal`` (a
+target orientation from its parameters, or a seeded random one within ``max_angle_deg`` of
+the start), watches ``object_pose`` and the nodes' heartbeats, and when the run ends prints
+a summary (success = minimum orientation error below the threshold, minimum and final error,
+time to success, per-node rates and overruns) and writes it as JSON (``report``).
+
+:class:`OpenLoopNode` is the ``openloop`` baseline of Table II (paper App. G.6: the proposed
+method without the low-level tracking controller): each new plan's first planned hand joints
+(knot 1 of X*, at t0 + h) go straight to the hand as the servo targets.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from inhand.experiments import metrics
+from inhand.runtime import messages
+from inhand.runtime.node import Node, NodeContext
+
+
+class OpenLoopNode(Node):
+    """Planned joints straight to the hand. Params: scene (name or path)."""
+
+    period = 0.1
+    defaults: ClassVar[dict] = {"scene": "rotate_sphere"}
+
+    def __init__(self, ctx: NodeContext) -> None:
+        super().__init__(ctx)
+        from inhand.models import load_scene
+
+        scene = load_scene(str(ctx.params["scene"]))
+        self.nq_u = scene.nq_u
+        horizon = int(scene.params.get("horizon", 10))
+        self.plan_sub = ctx.bus.subscriber(
+            "plan", messages.plan(scene.nq, scene.nq_a, len(scene.fingertips), horizon))
+        self.pub = ctx.bus.publisher("joint_command", messages.joint_command(scene.nq_a))
+        self._seq = 0
+
+    def step(self, now: int) -> None:
+        plan = self.plan_sub.latest()
+        if plan is None or int(plan["header"]["seq"]) == self._seq:
+            return
+        self._seq = int(plan["header"]["seq"])
+        q_d = np.array(plan["x"][1, self.nq_u:], float)
+        if not np.all(np.isfinite(q_d)):
+            self.count("nonfinite")
+            return
+        rec = self.pub.loan()
+        rec["q_d"] = q_d
+        self.pub.publish(stamp=now)
+
+
+class TaskNode(Node):
+    """Goal publisher and run summary. Params: target (quaternion x,y,z,w; [] = a random one
+    from ``seed`` within ``max_angle_deg`` of the object's start), seed, max_angle_deg,
+    threshold_deg, nodes (names whose heartbeats go into the summary), report (JSON path,
+    "" = none)."""
+
+    period = 0.1
+    defaults: ClassVar[dict] = {"target": [], "seed": 0, "max_angle_deg": 90.0,
+                                "threshold_deg": metrics.SUCCESS_DEG, "nodes": [],
+                                "report": "", "scene": "rotate_sphere"}
+
+    def __init__(self, ctx: NodeContext) -> None:
+        super().__init__(ctx)
+        from inhand.experiments.rotate_sphere import random_targets
+        from inhand.models import load_scene
+        from inhand.runtime.errors import UserError
+
+        p = ctx.params
+        target = np.asarray(p["target"], float)
+        if target.size == 0:
+            start = load_scene(str(p["scene"])).x_init()[:4]
+            target = random_targets(1, int(p["seed"]), start, float(p["max_angle_deg"]))[0]
+        if target.shape != (4,) or not np.linalg.norm(target) > 0.5:
+            raise UserError(f"task: target must be a quaternion (x,y,z,w), got {p['target']!r}")
+        self.target = target / np.linalg.norm(target)
+        self.threshold = float(p["threshold_deg"])
+        self.report = str(p["report"])
+        self.goal_pub = ctx.bus.publisher("goal", messages.goal())
+        self.pose_sub = ctx.bus.subscriber("object_pose", messages.object_pose(), queue=1000)
+        status = messages.status()
+        self.status_subs = {n: ctx.bus.subscriber(f"status/{n}", status) for n in p["nodes"]}
+        self.t: list[float] = []
+        self.quats: list[np.ndarray] = []
+        self.t0: int | None = None
+
+    def step(self, now: int) -> None:
+        if self.t0 is None:
+            self.t0 = now
+        rec = self.goal_pub.loan()
+        rec["mode"] = 0
+        rec["position"] = 0.0
+        rec["quaternion"] = self.target
+        rec["angular_velocity"] = 0.0
+        self.goal_pub.publish(stamp=now)
+        for pose in self.pose_sub.take():
+            self.t.append((int(pose["header"]["stamp"]) - self.t0) * 1e-9)
+            self.quats.append(np.array(pose["quaternion"], float))
+
+    def summary(self) -> dict:
+        """Success, min/final error [rad], time to success [s], per-node timing."""
+        out: dict = {"target": self.target.tolist(), "threshold_deg": self.threshold}
+        if self.quats:
+            t, err = np.array(self.t), metrics.orientation_error(np.array(self.quats),
+                                                                 self.target)
+            hit = metrics.first_below(t, err, np.deg2rad(self.threshold))
+            out.update(success=hit is not None, min_error=float(err.min()),
+                       final_error=float(err[-1]), time_to_success=hit, duration=float(t[-1]))
+        nodes = {}
+        for name, sub in self.status_subs.items():
+            rec = sub.latest()
+            if rec is not None:
+                nodes[name] = {k: rec[k].item() for k in ("rate", "ticks", "overruns",
+                                                          "skipped", "exec_p99")}
+        out["nodes"] = nodes
+        return out
+
+    def close(self) -> None:
+        s = self.summary()
+        lines = ["rotate sphere summary:"]
+        if "min_error" in s:
+            hit = s["time_to_success"]
+            lines.append(f"  success {'yes' if s['success'] else 'no'} (min error below "
+                         f"{self.threshold:g} deg){f' at {hit:.2f} s' if hit is not None else ''}"
+                         f"; min error {np.rad2deg(s['min_error']):.2f} deg, final "
+                         f"{np.rad2deg(s['final_error']):.2f} deg over {s['duration']:.1f} s")
+        else:
+            lines.append("  no object pose received")
+        for name, n in s["nodes"].items():
+            lines.append(f"  {name}: {n['rate']:.1f} Hz, {n['ticks']} ticks, {n['overruns']} "
+                         f"overruns, exec p99 {n['exec_p99'] * 1e3:.1f} ms")
+        if self.report:
+            Path(self.report).parent.mkdir(parents=True, exist_ok=True)
+            Path(self.report).write_text(json.dumps(s, indent=1))
+            lines.append(f"  report: {self.report}")
+        print("\n".join(lines), file=sys.stderr, flush=True)

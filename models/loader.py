@@ -1,0 +1,493 @@
+"""Scenes: one MJCF file per task, loaded by MuJoCo and, built from MuJoCo's compiled model, by
+Pinocchio (kinematics, dynamics) and Coal (fingertip, object and environment geometry).
+
+A scene is a YAML file (``models/scenes/<name>.yaml``) naming its MJCF file, the fingertip
+contact geoms in finger order, the object's and environment's geoms, and the task and planning
+parameters. The configuration is ``x = [x_u; x_a]`` (object joints first in the MJCF file) in
+both engines. Quaternions in ``x`` are (x, y, z, w) as in Pinocchio; MuJoCo's (w, x, y, z) is
+converted here (``mj_qpos_to_x``, ``x_to_mj_qpos``) and in the MuJoCo driver only.
+
+The Pinocchio model is built from the compiled ``MjModel`` (body tree, joint types, axes and
+anchors, body frames, inertias, geoms), not parsed from the file, so the two engines agree by
+construction (Pinocchio 4.1's MJCF parser drops root bodies and their offsets).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import yaml
+
+from inhand.runtime.errors import UserError
+
+SCENE_DIR = Path(__file__).resolve().parent / "scenes"
+OBJECT_JOINTS = ("ball", "free", "hinge", "slide", "planar", "fixed")
+VARIANT_KEYS = ("object_radius", "object_mass", "object_friction", "params")
+DECOR_GROUP = 2  # geoms in group >= 2 are decoration: not in the Coal geometry model
+
+_FREE, _BALL, _SLIDE, _HINGE = (int(t) for t in (mujoco.mjtJoint.mjJNT_FREE,
+                                                   mujoco.mjtJoint.mjJNT_BALL,
+                                                   mujoco.mjtJoint.mjJNT_SLIDE,
+                                                   mujoco.mjtJoint.mjJNT_HINGE))
+_G = mujoco.mjtGeom
+_SPHERE, _CAPSULE, _CYLINDER, _BOX, _ELLIPSOID, _PLANE = (
+    int(t) for t in (_G.mjGEOM_SPHERE, _G.mjGEOM_CAPSULE, _G.mjGEOM_CYLINDER, _G.mjGEOM_BOX,
+                     _G.mjGEOM_ELLIPSOID, _G.mjGEOM_PLANE))
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """A loaded scene. ``x = [x_u; x_a]`` with ``nq_u`` object and ``nq_a`` hand coordinates."""
+
+    name: str
+    mjcf_path: Path
+    params: dict
+    hand_joint_names: tuple[str, ...]
+    q_lower: np.ndarray
+    q_upper: np.ndarray
+    fingertips: tuple[str, ...]
+    fingertip_geoms: tuple[str, ...]
+    object_geoms: tuple[str, ...]
+    env_geoms: tuple[str, ...]
+    object_joint: str
+    nq_u: int
+    nv_u: int
+    nq_a: int
+
+    @property
+    def nq(self) -> int:
+        return self.nq_u + self.nq_a
+
+    @property
+    def nv(self) -> int:
+        return self.nv_u + self.nq_a
+
+    def mj_model(self) -> mujoco.MjModel:
+        """A freshly compiled MuJoCo model of the scene (callers may modify it)."""
+        return _compile_file(self.mjcf_path)
+
+    def pin_model(self):
+        """``(pinocchio.Model, pinocchio.GeometryModel)`` built from the compiled MjModel.
+
+        Frames: one BODY frame per MuJoCo body, one OP_FRAME per fingertip geom (named like the
+        geom) at the fingertip sphere centre. Geometry objects: every geom of group < 2, named
+        like the MuJoCo geom, with collision pairs fingertip x (object + environment).
+        """
+        return build_pinocchio(self.mj_model(), self.fingertip_geoms,
+                               self.object_geoms + self.env_geoms)
+
+    def x_init(self) -> np.ndarray:
+        """Initial configuration ``[x_u_init; q_init]`` (nq,), Pinocchio conventions."""
+        return np.concatenate([self.params["x_u_init"], self.params["q_init"]]).astype(float)
+
+
+# ---------------------------------------------------------------------------------------------
+# loading
+
+
+def scene_names() -> list[str]:
+    """The built-in scene names (files in models/scenes/)."""
+    return sorted(p.stem for p in SCENE_DIR.glob("*.yaml"))
+
+
+def _resolve(name_or_path: str) -> Path:
+    text = str(name_or_path)
+    is_path = os.sep in text or "/" in text
+    if is_path or (text.endswith((".yaml", ".yml")) and Path(text).is_file()):
+        path = Path(text).expanduser()
+        if not path.is_file():
+            raise UserError(f"scene file {text!r} not found")
+        return path.resolve()
+    path = SCENE_DIR / (text if text.endswith((".yaml", ".yml")) else f"{text}.yaml")
+    if not path.is_file():
+        raise UserError(f"unknown scene {text!r}; valid: {', '.join(scene_names())}")
+    return path
+
+
+def _first_line(exc: BaseException) -> str:
+    """The error text on one line (MuJoCo's compiler messages span several)."""
+    text = " ".join(str(exc).split())
+    return text[:300] if text else type(exc).__name__
+
+
+def _compile_file(path: Path) -> mujoco.MjModel:
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))
+    except (ValueError, OSError) as exc:
+        raise UserError(f"MJCF {path}: {_first_line(exc)}") from None
+
+
+def _need(d: dict, key: str, kind: type, where: str) -> Any:
+    if key not in d:
+        raise UserError(f"{where}: missing key {key!r}")
+    value = d[key]
+    if not isinstance(value, kind):
+        raise UserError(f"{where}: {key!r} must be a {kind.__name__}, got {type(value).__name__}")
+    return value
+
+
+def _names(d: dict, key: str, where: str) -> tuple[str, ...]:
+    value = _need(d, key, list, where)
+    if not all(isinstance(v, str) for v in value):
+        raise UserError(f"{where}: {key!r} must be a list of names")
+    return tuple(value)
+
+
+def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
+    """Load a scene by name (``"rotate_sphere"``, ``"leap_open_door"``) or YAML path.
+
+    ``variant`` changes the simulated object for model-error experiments (the MJCF is
+    rewritten into a cache file, which becomes ``mjcf_path``): ``object_radius`` (m, the
+    radius of the object's sphere/cylinder/capsule geoms), ``object_mass`` (kg, inertia scaled
+    with it), ``object_friction`` (sliding mu of the object's geoms), ``params`` (a dict merged
+    over the scene's params). Any bad input raises a one-line UserError.
+    """
+    path = _resolve(name_or_path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise UserError(f"scene {path}{where}: invalid YAML ({getattr(exc, 'problem', exc)})") \
+            from None
+    where = f"scene {path}"
+    if not isinstance(doc, dict):
+        raise UserError(f"{where}: expected a mapping at the top level")
+    name = _need(doc, "name", str, where)
+    mjcf = (path.parent / _need(doc, "mjcf", str, where)).resolve()
+    hand = _need(doc, "hand", dict, where)
+    fingertips = _names(hand, "fingertips", f"{where}: hand")
+    tip_geoms = _names(hand, "fingertip_geoms", f"{where}: hand")
+    if len(fingertips) != len(tip_geoms):
+        raise UserError(f"{where}: hand.fingertips and hand.fingertip_geoms differ in length")
+    obj = _need(doc, "object", dict, where)
+    declared = _need(obj, "joint", str, f"{where}: object")
+    if declared not in OBJECT_JOINTS:
+        raise UserError(f"{where}: object.joint {declared!r} is not one of {OBJECT_JOINTS}")
+    object_geoms = _names(obj, "geoms", f"{where}: object")
+    env_geoms = _names(doc, "env_geoms", where) if "env_geoms" in doc else ()
+    params = dict(_need(doc, "params", dict, where))
+    if not mjcf.is_file():
+        raise UserError(f"{where}: MJCF file {mjcf} not found")
+
+    variant = dict(variant or {})
+    unknown = set(variant) - set(VARIANT_KEYS)
+    if unknown:
+        raise UserError(f"unknown scene variant keys {sorted(unknown)}; valid: {VARIANT_KEYS}")
+    params.update(variant.pop("params", None) or {})
+    if variant:
+        mjcf = _write_variant(mjcf, name, object_geoms, variant)
+    model = _compile_file(mjcf)
+    info = _inspect(model, where, tip_geoms, object_geoms, env_geoms, declared)
+    _check_params(params, info, where)
+    return Scene(name=name, mjcf_path=mjcf, params=params, fingertips=fingertips,
+                 fingertip_geoms=tip_geoms, object_geoms=object_geoms, env_geoms=env_geoms,
+                 object_joint=declared, **info)
+
+
+def _write_variant(mjcf: Path, name: str, object_geoms: tuple[str, ...], variant: dict) -> Path:
+    """Apply an object variant to the MJCF and write it to a cache file (atomic rename)."""
+    for key, value in variant.items():
+        if not isinstance(value, int | float) or not np.isfinite(value) or value <= 0:
+            raise UserError(f"scene variant {key!r} must be a positive number, got {value!r}")
+    try:
+        spec = mujoco.MjSpec.from_file(str(mjcf))
+    except (ValueError, OSError) as exc:
+        raise UserError(f"MJCF {mjcf}: {_first_line(exc)}") from None
+    bodies = {}
+    for gname in object_geoms:
+        geom = spec.geom(gname)
+        if geom is None:
+            raise UserError(f"scene {name}: object geom {gname!r} not in {mjcf}")
+        if "object_radius" in variant:
+            if int(geom.type) not in (_SPHERE, _CYLINDER, _CAPSULE):
+                raise UserError(f"object_radius: geom {gname!r} has no radius")
+            geom.size[0] = float(variant["object_radius"])
+        if "object_friction" in variant:
+            geom.friction[0] = float(variant["object_friction"])
+        bodies[geom.parent.name] = geom.parent
+    if "object_mass" in variant:
+        for body in bodies.values():
+            if body.mass <= 0:
+                raise UserError(f"object_mass: body {body.name!r} has no explicit inertial")
+            scale = float(variant["object_mass"]) / body.mass / len(bodies)
+            body.mass = body.mass * scale
+            body.inertia = np.asarray(body.inertia) * scale
+    try:
+        spec.compile()
+        xml = spec.to_xml()
+    except ValueError as exc:
+        raise UserError(f"MJCF {mjcf} with variant {variant}: {_first_line(exc)}") from None
+    digest = hashlib.sha1(xml.encode()).hexdigest()[:12]
+    cache = Path(tempfile.gettempdir()) / "inhand_scenes"
+    cache.mkdir(parents=True, exist_ok=True)
+    out = cache / f"{name}-{digest}.xml"
+    if not out.exists():
+        tmp = out.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(xml)
+        tmp.replace(out)
+    return out
+
+
+def _geom_id(model: mujoco.MjModel, gname: str, where: str) -> int:
+    gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, gname)
+    if gid < 0:
+        raise UserError(f"{where}: geom {gname!r} not found in the MJCF")
+    return gid
+
+
+def _object_bodies(model: mujoco.MjModel, object_geom_ids: list[int]) -> set[int]:
+    """Bodies of the object's geoms and their ancestors (world excluded)."""
+    bodies: set[int] = set()
+    for gid in object_geom_ids:
+        b = int(model.geom_bodyid[gid])
+        while b != 0:
+            bodies.add(b)
+            b = int(model.body_parentid[b])
+    return bodies
+
+
+def _joint_kind(types: list[int]) -> str:
+    if not types:
+        return "fixed"
+    names = {_BALL: "ball", _FREE: "free", _HINGE: "hinge",
+             _SLIDE: "slide"}
+    if len(types) == 1:
+        return names[types[0]]
+    if all(t in (_HINGE, _SLIDE) for t in types):
+        return "planar"
+    return "composite"
+
+
+def _inspect(model: mujoco.MjModel, where: str, tip_geoms, object_geoms, env_geoms,
+             declared: str) -> dict:
+    tip_ids = [_geom_id(model, g, where) for g in tip_geoms]
+    obj_ids = [_geom_id(model, g, where) for g in object_geoms]
+    for g in env_geoms:
+        _geom_id(model, g, where)
+    for g, gid in zip(tip_geoms, tip_ids, strict=True):
+        if model.geom_type[gid] != _SPHERE:
+            raise UserError(f"{where}: fingertip geom {g!r} must be a sphere")
+    obj_bodies = _object_bodies(model, obj_ids)
+    obj_joints = [j for j in range(model.njnt) if model.jnt_bodyid[j] in obj_bodies]
+    hand_joints = [j for j in range(model.njnt) if model.jnt_bodyid[j] not in obj_bodies]
+    kind = _joint_kind([int(model.jnt_type[j]) for j in obj_joints])
+    if kind != declared:
+        raise UserError(f"{where}: object.joint is {declared!r} but the MJCF object has {kind!r}")
+    if obj_joints and hand_joints and max(obj_joints) > min(hand_joints):
+        raise UserError(f"{where}: the object's joints must come first in the MJCF file")
+    for j in hand_joints:
+        if model.jnt_type[j] not in (_HINGE, _SLIDE):
+            raise UserError(f"{where}: hand joint {model.joint(j).name!r} must be hinge or slide")
+        if not model.jnt_limited[j]:
+            raise UserError(f"{where}: hand joint {model.joint(j).name!r} has no range")
+    for j in range(model.njnt):
+        if model.jnt_type[j] in (_HINGE, _SLIDE) and \
+                model.qpos0[model.jnt_qposadr[j]] != 0.0:
+            raise UserError(f"{where}: joint {model.joint(j).name!r} has a nonzero ref")
+    nq_u = int(sum(_qsize(model, j) for j in obj_joints))
+    nv_u = int(sum(_vsize(model, j) for j in obj_joints))
+    return dict(
+        hand_joint_names=tuple(model.joint(j).name for j in hand_joints),
+        q_lower=np.array([model.jnt_range[j, 0] for j in hand_joints]),
+        q_upper=np.array([model.jnt_range[j, 1] for j in hand_joints]),
+        nq_u=nq_u, nv_u=nv_u, nq_a=len(hand_joints),
+    )
+
+
+def _qsize(model: mujoco.MjModel, j: int) -> int:
+    return {_FREE: 7, _BALL: 4}.get(int(model.jnt_type[j]), 1)
+
+
+def _vsize(model: mujoco.MjModel, j: int) -> int:
+    return {_FREE: 6, _BALL: 3}.get(int(model.jnt_type[j]), 1)
+
+
+def _check_params(params: dict, info: dict, where: str) -> None:
+    for key, size in (("q_init", info["nq_a"]), ("x_ref_a", info["nq_a"]),
+                      ("x_u_init", info["nq_u"])):
+        if key not in params:
+            continue
+        value = params[key]
+        if not isinstance(value, list) or len(value) != size or \
+                not all(isinstance(v, int | float) for v in value):
+            raise UserError(f"{where}: params.{key} must be a list of {size} numbers")
+        params[key] = [float(v) for v in value]
+    if "q_init" in params:
+        q = np.asarray(params["q_init"])
+        bad = np.flatnonzero((q < info["q_lower"]) | (q > info["q_upper"]))
+        if bad.size:
+            j = int(bad[0])
+            raise UserError(f"{where}: params.q_init[{j}] = {q[j]} is outside the range of "
+                            f"{info['hand_joint_names'][j]!r} [{info['q_lower'][j]}, "
+                            f"{info['q_upper'][j]}]")
+
+
+# ---------------------------------------------------------------------------------------------
+# MuJoCo <-> Pinocchio configuration (the only place besides the MuJoCo driver that converts)
+
+
+def _quat_joints(model: mujoco.MjModel) -> list[int]:
+    """qpos addresses of the quaternions (w first in MuJoCo) of ball and free joints."""
+    out = []
+    for j in range(model.njnt):
+        if model.jnt_type[j] == _BALL:
+            out.append(int(model.jnt_qposadr[j]))
+        elif model.jnt_type[j] == _FREE:
+            out.append(int(model.jnt_qposadr[j]) + 3)
+    return out
+
+
+def mj_qpos_to_x(model: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
+    """MuJoCo qpos (nq,) -> x (nq,) with quaternions reordered (w,x,y,z) -> (x,y,z,w)."""
+    x = np.array(qpos, dtype=float, copy=True)
+    for a in _quat_joints(model):
+        x[a:a + 4] = qpos[a + 1], qpos[a + 2], qpos[a + 3], qpos[a]
+    return x
+
+
+def x_to_mj_qpos(model: mujoco.MjModel, x: np.ndarray) -> np.ndarray:
+    """x (nq,) with (x,y,z,w) quaternions -> MuJoCo qpos (nq,)."""
+    qpos = np.array(x, dtype=float, copy=True)
+    for a in _quat_joints(model):
+        qpos[a:a + 4] = x[a + 3], x[a], x[a + 1], x[a + 2]
+    return qpos
+
+
+def quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    """(..., 4) MuJoCo (w,x,y,z) -> (x,y,z,w)."""
+    q = np.asarray(q, dtype=float)
+    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Pinocchio / Coal from the compiled MjModel
+
+
+def _se3(pos, quat_wxyz):
+    import pinocchio as pin
+
+    w, x, y, z = quat_wxyz
+    return pin.SE3(pin.Quaternion(w, x, y, z).normalized().matrix(), np.array(pos, dtype=float))
+
+
+def _translation(p):
+    import pinocchio as pin
+
+    return pin.SE3(np.eye(3), np.array(p, dtype=float))
+
+
+def _axis_joint(kind: str, axis: np.ndarray):
+    import pinocchio as pin
+
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    unit = {0: "X", 1: "Y", 2: "Z"}
+    k = int(np.argmax(np.abs(axis)))
+    if abs(axis[k] - 1.0) < 1e-15:
+        return getattr(pin, f"JointModel{'R' if kind == 'hinge' else 'P'}{unit[k]}")()
+    if kind == "hinge":
+        return pin.JointModelRevoluteUnaligned(axis)
+    return pin.JointModelPrismaticUnaligned(axis)
+
+
+def _coal_shape(model: mujoco.MjModel, g: int):
+    import coal
+
+    size = model.geom_size[g]
+    t = int(model.geom_type[g])
+    if t == _SPHERE:
+        return coal.Sphere(size[0])
+    if t == _CAPSULE:
+        return coal.Capsule(size[0], 2.0 * size[1])
+    if t == _CYLINDER:
+        return coal.Cylinder(size[0], 2.0 * size[1])
+    if t == _BOX:
+        return coal.Box(2.0 * size[0], 2.0 * size[1], 2.0 * size[2])
+    if t == _ELLIPSOID:
+        return coal.Ellipsoid(np.array(size, dtype=float))
+    if t == _PLANE:
+        return coal.Halfspace(np.array([0.0, 0.0, 1.0]), 0.0)
+    raise UserError(f"geom {model.geom(g).name!r}: type {_G(t).name} is not supported "
+                    "(use primitive shapes)")
+
+
+def build_pinocchio(model: mujoco.MjModel, fingertip_geoms: tuple[str, ...] = (),
+                    contact_geoms: tuple[str, ...] = ()):
+    """Pinocchio model + Coal geometry model equal to the compiled MuJoCo model.
+
+    Joint order and configuration layout follow MuJoCo's qpos (ball/free quaternions as
+    (x, y, z, w)); ball joint and hinge velocities equal MuJoCo's qvel; a free joint's linear
+    velocity is in the body frame in Pinocchio, in the world frame in MuJoCo.
+    Returns ``(pinocchio.Model, pinocchio.GeometryModel)``.
+    """
+    import pinocchio as pin
+
+    pm = pin.Model()
+    pm.name = model.names[: model.names.index(b"\0")].decode() if model.names else "scene"
+    pm.gravity = pin.Motion(np.concatenate([model.opt.gravity, np.zeros(3)]))
+    body_joint = {0: 0}                     # MuJoCo body -> Pinocchio joint that moves it
+    body_in_joint = {0: pin.SE3.Identity()}  # body frame in that joint's frame (at q = 0)
+    body_frame = {0: 0}
+    for b in range(1, model.nbody):
+        parent = int(model.body_parentid[b])
+        jid = body_joint[parent]
+        M = body_in_joint[parent] * _se3(model.body_pos[b], model.body_quat[b])
+        for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
+            t = int(model.jnt_type[j])
+            anchor = model.jnt_pos[j]
+            if t == _FREE:
+                if parent != 0:
+                    raise UserError(f"free joint {model.joint(j).name!r} must be on a root body")
+                jm, placement = pin.JointModelFreeFlyer(), pin.SE3.Identity()
+            elif t == _BALL:
+                jm, placement = pin.JointModelSpherical(), M * _translation(anchor)
+            else:
+                kind = "hinge" if t == _HINGE else "slide"
+                jm, placement = _axis_joint(kind, model.jnt_axis[j]), M * _translation(anchor)
+            jid = pm.addJoint(jid, jm, placement, model.joint(j).name)
+            M = pin.SE3.Identity() if t == _FREE else _translation(-anchor)
+        body_joint[b], body_in_joint[b] = jid, M
+        R = _se3(np.zeros(3), model.body_iquat[b]).rotation
+        inertia = pin.Inertia(float(model.body_mass[b]), np.array(model.body_ipos[b]),
+                              R @ np.diag(model.body_inertia[b]) @ R.T)
+        pm.appendBodyToJoint(jid, inertia, M)
+        body_frame[b] = pm.addFrame(pin.Frame(model.body(b).name or f"body{b}", jid,
+                                              body_frame[parent], M, pin.FrameType.BODY))
+    _set_limits(model, pm)
+
+    gm = pin.GeometryModel()
+    tips = set(fingertip_geoms)
+    for g in range(model.ngeom):
+        if model.geom_group[g] >= DECOR_GROUP:
+            continue
+        b = int(model.geom_bodyid[g])
+        name = model.geom(g).name or f"geom{g}"
+        placement = body_in_joint[b] * _se3(model.geom_pos[g], model.geom_quat[g])
+        gm.addGeometryObject(pin.GeometryObject(name, body_joint[b], body_frame[b], placement,
+                                                _coal_shape(model, g)))
+        if name in tips:
+            pm.addFrame(pin.Frame(name, body_joint[b], body_frame[b], placement,
+                                  pin.FrameType.OP_FRAME))
+    for tip in fingertip_geoms:
+        for other in contact_geoms:
+            gm.addCollisionPair(pin.CollisionPair(gm.getGeometryId(tip),
+                                                  gm.getGeometryId(other)))
+    return pm, gm
+
+
+def _set_limits(model: mujoco.MjModel, pm) -> None:
+    lower, upper = pm.lowerPositionLimit.copy(), pm.upperPositionLimit.copy()
+    for j in range(model.njnt):
+        if model.jnt_type[j] in (_HINGE, _SLIDE) and model.jnt_limited[j]:
+            a = int(model.jnt_qposadr[j])
+            lower[a], upper[a] = model.jnt_range[j]
+    pm.lowerPositionLimit, pm.upperPositionLimit = lower, upper
+    pm.armature = np.array(model.dof_armature, dtype=float)
+    pm.damping = np.array(model.dof_damping, dtype=float)

@@ -1,0 +1,65 @@
+# Rotate-valve task (paper Sec. V; settings of the authors' public code): Allegro Hand turns a
+# bar-shaped valve about its vertical hinge. A scene of its own: new files, no new code.
+name: allegro_valve
+mjcf: ../mjcf/allegro_valve.xml
+
+hand:
+  fingertips: [index, middle, ring, thumb]
+  fingertip_geoms: [ff_tip, mf_tip, rf_tip, th_tip]
+object:
+  joint: hinge
+  geoms: [valve]
+env_geoms: []
+
+params:
+  h: 0.1
+  kappa: 100.0
+  horizon: 10
+  ddp_iterations: 2
+  K_a: 200.0
+  mass_scale: 5.0
+  mu: 1.0
+  phi_active: 0.1
+  gravity: [0.0, 0.0, -9.81]
+  x_u_init: [0.0]                                  # valve angle (rad)
+  q_init:
+    [0.0, 0.97, 0.77, 0.70,
+     0.0, 1.0, 0.77, 0.70,        # middle: 1.0 (authors: 0.97) to touch the bar
+     0.0, 0.97, 0.77, 0.70,
+     1.05, 1.3, 0.82, 0.78]
+  x_ref_a:
+    [0.0, 0.97, 0.77, 0.70,
+     0.0, 0.97, 0.77, 0.70,
+     0.0, 0.97, 0.77, 0.70,
+     1.05, 1.3, 0.82, 0.78]
+  u_bound: 0.08
+  weights:
+    finger_reg: 0.1
+    finger_reg_last_quarter: 0.1
+    finger_terminal: 500.0
+    object_pos: 10.0             # valve angle error, running
+    object_pos_terminal: 100.0
+    control: 0.04
+    joint_limits: 0.0
+    self_collision: 0.0
+  beta1: 0.5
+  beta2: 0.75
+  warmstart_resample: 0.5
+  force_ref_scale: 0.01
+  tracker:
+    K_P: 4.0
+    K_D: 1.0
+    K_e: 200.0
+    T: 0.3
+    dt: 0.03
+    force_threshold: 0.5
+    force_soft_k: 0.04
+    force_soft_L: 2.0
+    force_ref_cap: 2.0
+    Qf: 2.0
+    Qp: 50.0
+    Qp_orientation: 3.0
+  task:
+    goal: angle
+    step: 0.0785                 # rad per planning step (continuous rotation)
+    timeout: 60.0

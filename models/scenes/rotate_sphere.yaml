@@ -1,0 +1,77 @@
+# Rotate-sphere benchmark (paper Table II; settings of the authors' public code).
+# A scene = one MJCF file (loaded by MuJoCo and, through inhand.models, by Pinocchio/Coal)
+# + the names the planner/tracker/drivers need + the task and planning parameters.
+name: rotate_sphere
+mjcf: ../mjcf/rotate_sphere.xml        # relative to this file
+
+hand:
+  fingertips: [index, middle, ring, thumb]          # contact slot order
+  fingertip_geoms: [ff_tip, mf_tip, rf_tip, th_tip]
+object:
+  joint: ball                                       # ball | free | hinge | slide | planar | fixed
+  geoms: [sphere]
+env_geoms: []
+
+# Scene variants (model-error experiments): load_scene(name, variant={...}) changes the
+# object in the MJCF; keys: object_radius (m), object_mass (kg), object_friction (mu),
+# params (dict of overrides of the entries below).
+
+params:
+  # CQDC / CIMPC (paper Sec. III, DESIGN.md)
+  h: 0.1                 # s, planning time step
+  kappa: 100.0           # log-barrier smoothing (eq. 8)
+  horizon: 10            # N knots
+  ddp_iterations: 2
+  K_a: 200.0             # N m/rad, planning-model joint stiffness
+  mass_scale: 5.0        # "unactuated mass scale" of M_u in Q
+  mu: 1.0                # friction coefficient of the planning model
+  phi_active: 0.1        # m, contacts active when phi <= phi_active
+  gravity: [0.0, 0.0, -9.81]
+  x_u_init: [0.0, 0.0, 0.0, 1.0]                   # object quaternion (x, y, z, w)
+  q_init:                                          # hand joints, model order
+    [0.2, 0.95, 1.0, 1.0,     # index
+     0.0, 0.6, 1.0, 1.0,      # middle
+     -0.2, 0.95, 1.0, 1.0,    # ring
+     0.6, 1.95, 1.0, 1.0]     # thumb
+  x_ref_a:                                         # finger regulation reference
+    [0.1, 1.0, 1.0, 1.0,
+     0.0, 0.7, 1.0, 1.0,
+     -0.1, 1.0, 1.0, 1.0,
+     0.6, 1.9, 1.0, 1.0]
+  u_bound: 0.05          # rad, |u| per planning step (control bounds)
+  weights:               # eqs. 11-14
+    finger_reg: 0.03             # running, first 3/4 of the horizon
+    finger_reg_last_quarter: 3.0 # running, last quarter
+    finger_terminal: 3000.0
+    object_rot: 50.0             # log3 orientation error, running
+    object_rot_terminal: 1000.0
+    control: 0.04
+    joint_limits: 1000.0         # eq. 12; 0 lets the thumb stick at its upper limit in MuJoCo
+    self_collision: 0.0
+  beta1: 0.5             # warm-start shift (x tau)
+  beta2: 0.75            # receiver-side plan shift
+  warmstart_resample: 0.5  # spline knots every 0.5 h
+  force_ref_scale: 0.01  # tracker force reference = 0.01 x CQDC dual force
+  tracker:               # HFMC MPC (eqs. 3-6, 15-24, Table III)
+    K_P: 4.0
+    K_D: 1.0
+    K_e: 200.0
+    T: 0.3
+    dt: 0.03
+    force_threshold: 0.5
+    force_soft_k: 0.04
+    force_soft_L: 2.0
+    force_ref_cap: 2.0
+    # the authors' weights are a per-task scale times a base magnitude (Qf 2 x 0.1,
+    # Qp 50 x 200, Qp_orientation 3 x 1): the products. Qf 2 / Qp 50 let the normal-force
+    # error outweigh the tangential fingertip error ~2000x: the HFMC then dropped the planned
+    # finger motion to chase forces and the sphere drifted away (closed loop in MuJoCo).
+    Qf: 0.2                # per N^2 of normal-force error
+    Qp: 10000.0            # per m^2 of fingertip position error (tangential when in contact)
+    Qp_orientation: 3.0    # per rad^2 of fingertip orientation error
+  task:                  # benchmark protocol
+    goal: orientation
+    n_targets: 100
+    max_target_angle_deg: 90.0
+    timeout: 60.0
+    success_error_deg: 8.0

@@ -1,0 +1,208 @@
+"""The contact-implicit MPC (paper Sec. II-B, App. C, D): ``Cimpc.plan(state, goal, warm) -> Plan``.
+
+Each tick builds the OCP of eq. (1) with the soft constraints of eq. (2) over the CQDC model
+from the current state, warm-starts it from the last plan (App. D.1), runs a few Box-DDP
+iterations (2 by default) within an optional deadline, and returns the motion-contact plan:
+states, controls, the CQDC contact forces along the plan, contact points and normals.
+A plain object: no process or bus knowledge (the planner node wraps it).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from inhand.planners.costs import (
+    ControlRegulation,
+    CostSum,
+    CostWeights,
+    FingerRegulation,
+    JointLimits,
+    LinkKinematics,
+    ObjectRegulation,
+    SelfCollision,
+    StateLayout,
+    colliding_pairs,
+    object_reference,
+)
+from inhand.planners.ddp import BoxDDP, IterationInfo, ShootingProblem
+from inhand.planners.warmstart import BETA1, warm_start
+
+# Plan.status (the plan message's status field)
+STATUS = {"max_iter": 0, "converged": 1, "deadline": 2, "reg_max": 3}
+
+FIXED_TARGET, CONSTANT_VELOCITY = 0, 1   # Goal.mode, as in the goal message
+
+
+@dataclass
+class PlannerState:
+    """t: int ns of the run clock; x (nq,) = [x_u; x_a] (object pose, hand joints)."""
+
+    t: int
+    x: np.ndarray
+
+
+@dataclass
+class Goal:
+    """The desired object motion (the goal message).
+
+    mode 0: fixed target pose (position (3,), quaternion (4,) x,y,z,w); mode 1: constant
+    angular velocity (3,) rad/s in the hand frame (and ``velocity`` (3,) m/s for positions).
+    Euclidean object joints (hinge, slide) take their target from position[:nq_u].
+    """
+
+    mode: int = FIXED_TARGET
+    position: np.ndarray | None = None
+    quaternion: np.ndarray | None = None
+    angular_velocity: np.ndarray | None = None
+    velocity: np.ndarray | None = None
+
+
+@dataclass
+class Plan:
+    """A motion-contact plan (App. D), knot i at t0 + i h.
+
+    x (N+1, nq), u (N, nu), forces (N, nc, 3) [N, on the fingertip, hand frame, CONVENTIONS],
+    normals (nc, 3) averaged over the horizon, points (N, nc, 3), phi (N, nc), cost, iterations,
+    solve_time (s), status (STATUS), stop (the solver's stop reason), terms {name: cost}.
+    """
+
+    t0: int
+    h: float
+    x: np.ndarray
+    u: np.ndarray
+    forces: np.ndarray
+    normals: np.ndarray
+    points: np.ndarray
+    phi: np.ndarray
+    cost: float
+    iterations: int
+    solve_time: float
+    status: int
+    stop: str
+    terms: dict[str, float]
+
+
+class Cimpc:
+    """CIMPC over a CQDC model of a scene.
+
+    scene: ``inhand.models.Scene``; model: a ``CqdcModel`` (built from the scene if None);
+    overrides: entries of ``scene.params`` to replace (horizon, h, ddp_iterations, u_bound,
+    beta1, weights, x_ref_a, self_collision_pairs, task.step: the largest move of the object
+    reference per knot toward a fixed target, ...).
+
+    Self-collision monitoring (App. C.3): ``params["self_collision_pairs"]`` lists the monitored
+    fingertip pairs; "auto" (the default when the weight is non-zero) starts with none and adds
+    every pair that comes closer than gamma in a returned plan.
+    """
+
+    def __init__(self, scene: Any, model: Any = None, **overrides: Any) -> None:
+        params = {**scene.params, **overrides}
+        if model is None:
+            from inhand.planners.cqdc import CqdcModel
+
+            model = CqdcModel(scene)
+        self.scene, self.model, self.params = scene, model, params
+        self.data = model.make_data()
+        self.layout = StateLayout.from_scene(scene)
+        self.N = int(params.get("horizon", 10))
+        self.h = float(params.get("h", 0.1))
+        self.iterations = int(params.get("ddp_iterations", 2))
+        self.beta1 = float(params.get("beta1", BETA1))
+        self.u_bound = float(params.get("u_bound", 0.05))
+        step = (params.get("task") or {}).get("step")
+        self.ref_step = None if step is None else float(step)   # max reference move per knot
+        self.weights = CostWeights.from_params(params)
+        self.x_ref_a = np.asarray(params.get("x_ref_a", params.get("q_init")), float)
+        self.q_lower, self.q_upper = np.asarray(scene.q_lower), np.asarray(scene.q_upper)
+        self.kinematics: LinkKinematics | None = None
+        pairs = params.get("self_collision_pairs", "auto")
+        self.auto_pairs = pairs == "auto"
+        self.monitored: list[tuple[str, str]] = [] if self.auto_pairs else [tuple(p) for p in pairs]
+        if self.weights.self_collision > 0:
+            pm, gm = scene.pin_model()
+            self.kinematics = LinkKinematics.from_geometries(pm, gm, list(scene.fingertip_geoms))
+        self.solver_reg = 1e-6
+
+    # -- problem -------------------------------------------------------------------------------
+
+    def references(self, x0: np.ndarray, goal: Goal) -> np.ndarray:
+        """x_ref_u at the N+1 knots (N+1, nq_u) for the current object state x0[:nq_u]."""
+        lay = self.layout
+        xu = x0[: lay.nq_u]
+        if goal.mode == CONSTANT_VELOCITY:
+            return object_reference(lay, xu, self.N, self.h, angular_velocity=goal.angular_velocity,
+                                    velocity=goal.velocity)
+        if lay.object_joint == "ball":
+            target = goal.quaternion
+        elif lay.object_joint == "free":
+            target = np.r_[goal.position, goal.quaternion]
+        else:
+            target = np.asarray(goal.position, float)[: lay.nq_u]
+        return object_reference(lay, xu, self.N, self.h, target=target, max_step=self.ref_step)
+
+    def problem(self, x0: np.ndarray, goal: Goal) -> ShootingProblem:
+        """The OCP (1)-(2) from x0 (nq,) toward the goal."""
+        lay, N, w = self.layout, self.N, self.weights
+        running = np.r_[np.ones(N), 0.0]   # eq. (2): the terminal cost is regulation only
+        terms = [
+            ObjectRegulation(lay, self.references(x0, goal), w.object_profile(lay, N)),
+            FingerRegulation(lay, self.x_ref_a, w.finger_profile(N), N),
+            ControlRegulation(w.control, N, self.model.nu),
+        ]
+        if w.joint_limits > 0:
+            terms.append(JointLimits(lay, self.q_lower, self.q_upper, w.joint_limits * running, N))
+        if w.self_collision > 0 and self.monitored:
+            terms.append(SelfCollision(lay, self.kinematics, self.monitored,
+                                       w.self_collision_gamma, w.self_collision * running, N))
+        costs = CostSum(self.model.nv, self.model.nu, N, terms)
+        diff = lay.difference if lay.batch_difference else None
+        return ShootingProblem(x0, self.model, costs, N, -self.u_bound, self.u_bound, self.data,
+                               difference=diff)
+
+    # -- one tick ------------------------------------------------------------------------------
+
+    def plan(self, state: PlannerState, goal: Goal, warm: Plan | None = None,
+             deadline: float | None = None, callbacks=()) -> Plan:
+        """One MPC tick. deadline: time.perf_counter() seconds; past it the best plan so far.
+
+        warm: the last plan (its U* is shifted by beta1 * (state.t - warm.t0), App. D.1).
+        """
+        start = time.perf_counter()
+        x0 = np.asarray(state.x, float)
+        pb = self.problem(x0, goal)
+        tau = 0.0 if warm is None else max(0.0, (state.t - warm.t0) * 1e-9)
+        init = warm_start(pb, None if warm is None else warm.u, tau, self.h, self.beta1)
+        solver = BoxDDP(pb, reg_init=self.solver_reg)
+        res = solver.solve(init, max_iter=self.iterations, deadline=deadline,
+                           callbacks=list(callbacks))
+        self.solver_reg = float(np.clip(solver.reg, 1e-9, 1e3))   # carried to the next tick
+        ro = res.rollout
+        normals = ro.field("normals")
+        mean_n = normals.mean(axis=0)
+        norm = np.linalg.norm(mean_n, axis=-1, keepdims=True)
+        mean_n = np.divide(mean_n, norm, out=np.zeros_like(mean_n), where=norm > 1e-12)
+        plan = Plan(t0=int(state.t), h=self.h, x=ro.X.copy(), u=ro.U.copy(),
+                    forces=ro.field("forces"), normals=mean_n, points=ro.field("points"),
+                    phi=ro.field("phi"), cost=ro.cost, iterations=res.iterations,
+                    solve_time=time.perf_counter() - start, status=STATUS[res.stop],
+                    stop=res.stop, terms=pb.costs.calc_terms(ro.X, ro.U))
+        if self.auto_pairs and self.kinematics is not None:
+            gamma = self.weights.self_collision_gamma
+            for pair in colliding_pairs(self.kinematics, ro.X, gamma):
+                if pair not in self.monitored:
+                    self.monitored.append(pair)
+        return plan
+
+
+def log_iterations(log) -> Any:
+    """A solver callback that logs each DDP iteration at debug level (for ``plan(callbacks=)``)."""
+
+    def callback(info: IterationInfo) -> None:
+        log.debug("ddp it %d cost %.6g accepted %s alpha %.3g reg %.1e expected %.3g",
+                  info.iteration, info.cost, info.accepted, info.alpha, info.reg, info.expected)
+
+    return callback

@@ -1,0 +1,265 @@
+"""Candidate point contacts of a scene: signed distances, normals, witness points, Jacobians.
+
+Pairs, in this order: every fingertip sphere against every object geometry and every fixed
+environment geometry, then every object geometry against every environment geometry. For a
+pair (A, B) the normal ``n`` points from B to A (outward from the object, toward the
+fingertip: CONVENTIONS), ``phi`` is the signed distance (negative in penetration), and the
+relative Jacobian ``J = J_pA - J_pB`` (3, nv) maps generalised velocities to the velocity of
+A's witness point relative to B's, in the world (= hand) frame, so ``n^T J`` is d(phi)/dt.
+
+Sphere-sphere pairs use the closed form, vectorised over a batch of states; any other pair goes
+through ``coal.distance`` (signed distance, witness points; coal's normal points from A to B).
+Kinematics as Pinocchio's ``data.J`` (joint Jacobians, world frame) and joint placements
+``data.oMi`` (computed by ``cqdc_kinematics`` for whole batches), so the point Jacobian is
+``S_j (J_v - [p]x J_w)`` with ``S_j`` the support (ancestor dofs) of the body's joint: the
+hand's tree structure, also used to know which dofs can move which contact (eq. 10).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+from inhand.planners.cqdc_kinematics import TreeKinematics
+from inhand.runtime.errors import UserError
+
+
+@dataclass(frozen=True)
+class Contacts:
+    """Contact geometry of B states and P pairs.
+
+    phi (B, P); normal (B, P, 3); point_a, point_b (B, P, 3) witness points on A and B;
+    J (B, P, 3, nv) relative point Jacobians.
+    """
+
+    phi: np.ndarray
+    normal: np.ndarray
+    point_a: np.ndarray
+    point_b: np.ndarray
+    J: np.ndarray
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Joint placements and joint Jacobians of B states.
+
+    R (B, nj, 3, 3), p (B, nj, 3) world placements of the joints (``data.oMi``);
+    Jw (B, 6, nv) as Pinocchio's ``data.J`` (linear rows first, world frame).
+    """
+
+    R: np.ndarray
+    p: np.ndarray
+    Jw: np.ndarray
+
+
+def _geom_index(gmodel: pin.GeometryModel, name: str) -> int:
+    for k, obj in enumerate(gmodel.geometryObjects):
+        if obj.name == name:
+            return k
+    names = ", ".join(o.name for o in gmodel.geometryObjects)
+    raise UserError(f"geometry {name!r} is not in the model (has: {names})")
+
+
+class ContactSet:
+    """The candidate pairs of a scene and their evaluation (constant; share read-only).
+
+    slot (P,): fingertip slot of each pair, -1 for object-environment pairs.
+    """
+
+    def __init__(self, model: pin.Model, gmodel: pin.GeometryModel,
+                 fingertip_geoms: tuple[str, ...], object_geoms: tuple[str, ...],
+                 env_geoms: tuple[str, ...]) -> None:
+        self.nv = model.nv
+        tips = [_geom_index(gmodel, g) for g in fingertip_geoms]
+        objs = [_geom_index(gmodel, g) for g in object_geoms]
+        envs = [_geom_index(gmodel, g) for g in env_geoms]
+        for k, g in zip(tips, fingertip_geoms, strict=True):
+            if not isinstance(gmodel.geometryObjects[k].geometry, coal.Sphere):
+                raise UserError(f"fingertip geometry {g!r} must be a sphere")
+        pairs = [(a, b, slot) for slot, a in enumerate(tips) for b in objs + envs]
+        pairs += [(a, b, -1) for a in objs for b in envs]
+        self.geom_a = np.array([p[0] for p in pairs], dtype=int)
+        self.geom_b = np.array([p[1] for p in pairs], dtype=int)
+        self.slot = np.array([p[2] for p in pairs], dtype=int)
+        self.n_pairs = len(pairs)
+        self.n_slots = len(tips)
+        geoms = sorted({*self.geom_a.tolist(), *self.geom_b.tolist()})
+        objects = [gmodel.geometryObjects[g] for g in geoms]
+        self.geometry = {g: o.geometry for g, o in zip(geoms, objects, strict=True)}
+        self.tree = TreeKinematics(model)
+        gjoint = {g: o.parentJoint for g, o in zip(geoms, objects, strict=True)}
+        self.joint_a = np.array([gjoint[g] for g in self.geom_a], dtype=int)
+        self.joint_b = np.array([gjoint[g] for g in self.geom_b], dtype=int)
+        # geometry placements in their joint frames
+        local = {g: o.placement for g, o in zip(geoms, objects, strict=True)}
+        self.pa_local = np.array([local[g].translation for g in self.geom_a])
+        self.Ra_local = np.array([local[g].rotation for g in self.geom_a])
+        self.pb_local = np.array([local[g].translation for g in self.geom_b])
+        self.Rb_local = np.array([local[g].rotation for g in self.geom_b])
+        # support masks: dofs that move each joint (the tree structure)
+        support = np.zeros((model.njoints, model.nv))
+        for j in range(model.njoints):
+            for s in model.supports[j]:
+                if s == 0:
+                    continue
+                jm = model.joints[s]
+                support[j, jm.idx_v:jm.idx_v + jm.nv] = 1.0
+        self.mask_a = support[self.joint_a]  # (P, nv)
+        self.mask_b = support[self.joint_b]
+        moved = self.moved_by()
+        self.ncol = moved.sum(axis=1).astype(np.int64)  # nonzero Jacobian columns per pair
+        self.cols = np.zeros((self.n_pairs, max(int(self.ncol.max(initial=0)), 1)), np.int64)
+        for i in range(self.n_pairs):
+            self.cols[i, :self.ncol[i]] = np.flatnonzero(moved[i])
+        self.closed_form = np.array(
+            [isinstance(self.geometry[a], coal.Sphere) and isinstance(self.geometry[b], coal.Sphere)
+             for a, b in zip(self.geom_a, self.geom_b, strict=True)], dtype=bool)
+        # radii of the closed-form (sphere-sphere) pairs; 0 elsewhere (coal fills those)
+        self.radius_a = np.array(
+            [self.geometry[a].radius if cf else 0.0
+             for a, cf in zip(self.geom_a, self.closed_form, strict=True)])
+        self.radius_b = np.array(
+            [self.geometry[b].radius if cf else 0.0
+             for b, cf in zip(self.geom_b, self.closed_form, strict=True)])
+        self._coal_pairs = np.flatnonzero(~self.closed_form)
+        self._request = coal.DistanceRequest()  # read-only; results are per call (thread-safe)
+        self._request.enable_signed_distance = True
+
+    def moved_by(self) -> np.ndarray:
+        """(P, nv) bool: dof j can move pair i (j supports body A or body B)."""
+        return (self.mask_a + self.mask_b) > 0
+
+    def kinematics(self, X: np.ndarray) -> Kinematics:
+        """Joint placements and Jacobians of the states X (B, nq), one compiled call."""
+        return Kinematics(*self.tree.forward(X))
+
+    def evaluate(self, kin: Kinematics) -> Contacts:
+        """Signed distances, normals, witness points and relative Jacobians of all pairs."""
+        B, P = kin.R.shape[0], self.n_pairs
+        phi = np.empty((B, P))
+        normal = np.empty((B, P, 3))
+        point_a = np.empty((B, P, 3))
+        point_b = np.empty((B, P, 3))
+        J = np.empty((B, P, 3, self.nv))
+        _sphere_pairs(kin.R, kin.p, self.joint_a, self.joint_b, self.pa_local, self.pb_local,
+                      self.radius_a, self.radius_b, phi, normal, point_a, point_b)
+        if self._coal_pairs.size:
+            self._coal(kin, phi, normal, point_a, point_b)
+        _relative_jacobians(kin.Jw, point_a, point_b, self.mask_a, self.mask_b, J)
+        return Contacts(phi, normal, point_a, point_b, J)
+
+    def _coal(self, kin: Kinematics, phi, normal, point_a, point_b) -> None:
+        """The non-sphere pairs of every state through coal.distance (any convex shapes)."""
+        ids = self._coal_pairs
+        B, K = phi.shape[0], ids.size
+        RA, pA = np.empty((B, K, 3, 3)), np.empty((B, K, 3))
+        RB, pB = np.empty((B, K, 3, 3)), np.empty((B, K, 3))
+        _placements(kin.R, kin.p, self.joint_a[ids], self.Ra_local[ids], self.pa_local[ids], RA, pA)
+        _placements(kin.R, kin.p, self.joint_b[ids], self.Rb_local[ids], self.pb_local[ids], RB, pB)
+        req, res = self._request, coal.DistanceResult()
+        TA, TB = coal.Transform3s(), coal.Transform3s()
+        for k, i in enumerate(ids):
+            ga, gb = self.geometry[self.geom_a[i]], self.geometry[self.geom_b[i]]
+            for b in range(B):
+                TA.setRotation(RA[b, k])
+                TA.setTranslation(pA[b, k])
+                TB.setRotation(RB[b, k])
+                TB.setTranslation(pB[b, k])
+                res.clear()
+                phi[b, i] = coal.distance(ga, TA, gb, TB, req, res)
+                normal[b, i] = -res.normal
+                point_a[b, i] = res.getNearestPoint1()
+                point_b[b, i] = res.getNearestPoint2()
+
+
+@njit(cache=True, error_model="numpy")
+def _placements(R, p, joint, R_local, p_local, R_out, p_out):
+    """World placements (B, K, 3, 3), (B, K, 3) of K geometries on the given joints."""
+    for b in range(R.shape[0]):
+        for k in range(joint.shape[0]):
+            j = joint[k]
+            for r in range(3):
+                t = p[b, j, r]
+                for c in range(3):
+                    t += R[b, j, r, c] * p_local[k, c]
+                    s = 0.0
+                    for m in range(3):
+                        s += R[b, j, r, m] * R_local[k, m, c]
+                    R_out[b, k, r, c] = s
+                p_out[b, k, r] = t
+
+
+@njit(cache=True, error_model="numpy")
+def _sphere_pairs(R, p, joint_a, joint_b, pa_local, pb_local, ra, rb, phi, normal, point_a,
+                  point_b):
+    """Closed-form sphere-sphere geometry of every pair (coal overwrites the other pairs)."""
+    B, P = phi.shape
+    ca = np.empty(3)
+    cb = np.empty(3)
+    for b in range(B):
+        for i in range(P):
+            ja, jb = joint_a[i], joint_b[i]
+            for k in range(3):
+                ca[k] = p[b, ja, k]
+                cb[k] = p[b, jb, k]
+                for m in range(3):
+                    ca[k] += R[b, ja, k, m] * pa_local[i, m]
+                    cb[k] += R[b, jb, k, m] * pb_local[i, m]
+            dist = np.sqrt((ca[0] - cb[0]) ** 2 + (ca[1] - cb[1]) ** 2 + (ca[2] - cb[2]) ** 2)
+            inv = 1.0 / max(dist, 1e-12)
+            phi[b, i] = dist - ra[i] - rb[i]
+            for k in range(3):
+                nk = (ca[k] - cb[k]) * inv
+                normal[b, i, k] = nk
+                point_a[b, i, k] = ca[k] - ra[i] * nk
+                point_b[b, i, k] = cb[k] + rb[i] * nk
+
+
+@njit(cache=True, error_model="numpy")
+def _relative_jacobians(Jw, point_a, point_b, mask_a, mask_b, J):
+    """J = S_a (J_v - [p_a]x J_w) - S_b (J_v - [p_b]x J_w) for every pair (world frame)."""
+    B, P = point_a.shape[:2]
+    nv = Jw.shape[2]
+    for b in range(B):
+        for i in range(P):
+            ax, ay, az = point_a[b, i, 0], point_a[b, i, 1], point_a[b, i, 2]
+            bx, by, bz = point_b[b, i, 0], point_b[b, i, 1], point_b[b, i, 2]
+            for a in range(nv):
+                vx, vy, vz = Jw[b, 0, a], Jw[b, 1, a], Jw[b, 2, a]
+                wx, wy, wz = Jw[b, 3, a], Jw[b, 4, a], Jw[b, 5, a]
+                sa, sb = mask_a[i, a], mask_b[i, a]
+                # v_p = v_O + w x p
+                J[b, i, 0, a] = sa * (vx + wy * az - wz * ay) - sb * (vx + wy * bz - wz * by)
+                J[b, i, 1, a] = sa * (vy + wz * ax - wx * az) - sb * (vy + wz * bx - wx * bz)
+                J[b, i, 2, a] = sa * (vz + wx * ay - wy * ax) - sb * (vz + wx * by - wy * bx)
+
+
+@njit(cache=True, error_model="numpy")
+def slot_summary(LAM, phi, normal, point_a, slot, h, forces, phis, normals, points):
+    """Per fingertip slot: the sum of its pairs' forces (LAM / h) and the nearest pair's geometry.
+
+    LAM, normal, point_a (B, P, 3); phi (B, P); slot (P,). Outputs forces, normals, points
+    (B, nc, 3) and phis (B, nc).
+    """
+    B, P = phi.shape
+    nc = phis.shape[1]
+    for b in range(B):
+        for k in range(nc):
+            phis[b, k] = np.inf
+            for c in range(3):
+                forces[b, k, c] = 0.0
+        for i in range(P):
+            k = slot[i]
+            if k < 0:
+                continue
+            for c in range(3):
+                forces[b, k, c] += LAM[b, i, c] / h
+            if phi[b, i] < phis[b, k]:
+                phis[b, k] = phi[b, i]
+                for c in range(3):
+                    normals[b, k, c] = normal[b, i, c]
+                    points[b, k, c] = point_a[b, i, c]

@@ -1,0 +1,591 @@
+"""CIMPC cost terms (paper eqs. 2, 11-14) with analytic derivatives, and the object references.
+
+Every term is vectorised over the N+1 knots of one horizon (running knots 0..N-1, terminal knot
+N) and over any leading batch axes (the line search evaluates all step lengths at once). Its
+derivatives are in the tangent space of the configuration x = [x_u; x_a]: a perturbation dx
+(nv,) acts as x (+) dx, the object part as Pinocchio's joint ``integrate`` does (ball: q exp(w),
+rotation in the body frame; free: the same for the rotation, p + R v for the position).
+Hessians are Gauss-Newton (J' W J).
+
+Scaling: every quadratic term is 1/2 r' W r (Crocoddyl's weighted-quadratic activation, which the
+authors' weights assume); the paper's ||r||^2_W (eq. 11) is the same up to a factor 2 in W.
+
+Quaternions are (x, y, z, w) (CONVENTIONS.md).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from inhand.planners.ddp import CostDerivatives
+
+# ---------------------------------------------------------------------------------------------
+# Quaternions (x, y, z, w), vectorised over leading axes
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a b; a, b (..., 4)."""
+    ax, ay, az, aw = np.moveaxis(np.asarray(a), -1, 0)
+    bx, by, bz, bw = np.moveaxis(np.asarray(b), -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+
+
+def quat_conj(q: np.ndarray) -> np.ndarray:
+    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
+
+
+def quat_exp(w: np.ndarray) -> np.ndarray:
+    """Unit quaternion of the rotation vector w (..., 3) (exp3)."""
+    th = np.linalg.norm(w, axis=-1, keepdims=True)
+    half = 0.5 * th
+    # sin(th/2)/th, with its series near 0
+    s = np.where(th > 1e-8, np.sin(half) / np.where(th > 1e-8, th, 1.0), 0.5 - th**2 / 48.0)
+    return np.concatenate([s * w, np.cos(half)], axis=-1)
+
+
+def quat_log(q: np.ndarray) -> np.ndarray:
+    """Rotation vector (..., 3) of the unit quaternion q (..., 4) (log3), angle in [0, pi]."""
+    q = np.where(q[..., 3:] < 0, -q, q)
+    v, w = q[..., :3], q[..., 3:]
+    sn = np.linalg.norm(v, axis=-1, keepdims=True)
+    th = 2.0 * np.arctan2(sn, w)
+    k = np.where(sn > 1e-10, th / np.where(sn > 1e-10, sn, 1.0), 2.0 / np.maximum(w, 1e-300))
+    return k * v
+
+
+def relative_log(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """log3(qa* qb) (..., 3) for unit quaternions qa, qb (..., 4) (broadcast): the rotation
+    vector of qb relative to qa in qa's frame, angle in [0, pi]. Compiled: the hot path of the
+    object cost and of the line search's feedback."""
+    qa, qb = np.asarray(qa, float), np.asarray(qb, float)
+    shape = np.broadcast_shapes(qa.shape, qb.shape)
+    a = np.array(np.broadcast_to(qa, shape)).reshape(-1, 4)
+    b = np.array(np.broadcast_to(qb, shape)).reshape(-1, 4)
+    out = np.empty((*shape[:-1], 3))
+    _relative_log(a, b, out.reshape(-1, 3))
+    return out
+
+
+@njit(cache=True)
+def _relative_log(a, b, out):
+    for m in range(a.shape[0]):
+        ax, ay, az, aw = -a[m, 0], -a[m, 1], -a[m, 2], a[m, 3]
+        bx, by, bz, bw = b[m, 0], b[m, 1], b[m, 2], b[m, 3]
+        x = aw * bx + ax * bw + ay * bz - az * by
+        y = aw * by - ax * bz + ay * bw + az * bx
+        z = aw * bz + ax * by - ay * bx + az * bw
+        w = aw * bw - ax * bx - ay * by - az * bz
+        if w < 0.0:
+            x, y, z, w = -x, -y, -z, -w
+        sn = np.sqrt(x * x + y * y + z * z)
+        k = 2.0 * np.arctan2(sn, w) / sn if sn > 1e-10 else 2.0 / max(w, 1e-300)
+        out[m, 0], out[m, 1], out[m, 2] = k * x, k * y, k * z
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4)."""
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def quat_slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Spherical interpolation q0 exp(s log(q0* q1)); q0, q1 (4,), s (K,) -> (K, 4)."""
+    r = quat_log(quat_mul(quat_conj(q0), q1))
+    return quat_mul(np.broadcast_to(q0, (len(s), 4)), quat_exp(np.asarray(s)[:, None] * r))
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    """[w]x (..., 3, 3) of w (..., 3)."""
+    x, y, z = np.moveaxis(w, -1, 0)
+    o = np.zeros_like(x)
+    return np.stack([np.stack([o, -z, y], -1), np.stack([z, o, -x], -1),
+                     np.stack([-y, x, o], -1)], -2)
+
+
+def jlog3(r: np.ndarray) -> np.ndarray:
+    """d log3(R exp(dw)) / d dw at dw = 0, for r = log3(R) (..., 3): the inverse right Jacobian.
+
+    Jr^-1(r) = I + [r]x / 2 + (1/th^2 - (1 + cos th) / (2 th sin th)) [r]x^2 (..., 3, 3).
+    """
+    th = np.linalg.norm(r, axis=-1)[..., None, None]
+    big = th > 1e-5
+    ths = np.where(big, th, 1.0)
+    c = np.where(big, 1.0 / ths**2 - (1.0 + np.cos(ths)) / (2.0 * ths * np.sin(ths)),
+                 1.0 / 12.0 + th**2 / 720.0)
+    S = skew(r)
+    return np.eye(3) + 0.5 * S + c * (S @ S)
+
+
+# ---------------------------------------------------------------------------------------------
+# Configuration layout
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """x = [x_u (nq_u); x_a (nq_a)], dx = [dx_u (nv_u); dx_a (nq_a)].
+
+    object_joint: "ball" (quaternion), "free" (position + quaternion), "fixed" (nothing), or a
+    Euclidean joint ("hinge", "slide", "planar": x_u in R^nq_u).
+    """
+
+    object_joint: str
+    nq_u: int
+    nv_u: int
+    nq_a: int
+
+    @classmethod
+    def from_scene(cls, scene: Any) -> StateLayout:
+        return cls(scene.object_joint, scene.nq_u, scene.nv_u, scene.nq_a)
+
+    @property
+    def nq(self) -> int:
+        return self.nq_u + self.nq_a
+
+    @property
+    def nv(self) -> int:
+        return self.nv_u + self.nq_a
+
+    @property
+    def batch_difference(self) -> bool:
+        """Whether :meth:`difference` is available (ball, fixed and Euclidean objects)."""
+        return self.object_joint != "free"
+
+    def difference(self, x0: np.ndarray, X1: np.ndarray) -> np.ndarray:
+        """X1 (-) x0 for x0 (nq,) and a batch X1 (B, nq) -> (B, nv), vectorised; the same as
+        Pinocchio's ``difference`` (ball: log3(R0' R1); hinge, slide, hand joints: x1 - x0)."""
+        if not self.batch_difference:
+            raise ValueError("batched difference: free joints go through the model")
+        out = np.empty((len(X1), self.nv))
+        if self.object_joint == "ball":
+            out[:, :3] = relative_log(x0[:4], X1[:, :4])
+        else:
+            out[:, : self.nv_u] = X1[:, : self.nq_u] - x0[: self.nq_u]
+        out[:, self.nv_u:] = X1[:, self.nq_u:] - x0[self.nq_u:]
+        return out
+
+    def object_residual(self, xu: np.ndarray, ref: np.ndarray,
+                        jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """r = x_u (-) x_ref_u (..., nv_u) and dr/d(dx_u) (..., nv_u, nv_u) (None if not asked).
+
+        ball: log3(R_ref' R); free: [p - p_ref; log3(R_ref' R)], position Jacobian R.
+        """
+        if self.object_joint in ("ball", "free"):
+            qo = xu[..., -4:]
+            r_rot = relative_log(ref[..., -4:], qo)
+            if self.object_joint == "ball":
+                return r_rot, jlog3(r_rot) if jacobian else None
+            r = np.concatenate([xu[..., :3] - ref[..., :3], r_rot], axis=-1)
+            if not jacobian:
+                return r, None
+            J = np.zeros((*xu.shape[:-1], 6, 6))
+            J[..., :3, :3] = quat_to_matrix(qo)
+            J[..., 3:, 3:] = jlog3(r_rot)
+            return r, J
+        r = xu - ref
+        return r, np.broadcast_to(np.eye(self.nv_u), (*r.shape, self.nv_u)) if jacobian else None
+
+
+# ---------------------------------------------------------------------------------------------
+# Terms
+
+
+def _knots(w: np.ndarray | float, n: int, width: int | None = None) -> np.ndarray:
+    """Broadcast a weight to (n,) or (n, width) per knot."""
+    shape = (n,) if width is None else (n, width)
+    w = np.asarray(w, float)
+    if width is not None and w.ndim == 1 and w.shape[0] == n and n != width:
+        w = w[:, None]
+    return np.array(np.broadcast_to(w, shape))
+
+
+class CostTerm:
+    """One named cost term. ``value`` -> (..., N+1) per knot; ``add_derivatives`` accumulates.
+
+    ``state_knots`` / ``control_knots``: attributes holding per-knot rows (N+1 / N of them), for
+    :meth:`window`.
+    """
+
+    name: str
+    state_knots: tuple[str, ...] = ()
+    control_knots: tuple[str, ...] = ()
+
+    def window(self, t: int, horizon: int) -> CostTerm:
+        """This term on the one-step horizon of knots (t, t+1) (for per-knot action models)."""
+        out = copy.copy(self)
+        for attrs, n, stop in ((self.state_knots, horizon + 1, t + 2),
+                               (self.control_knots, horizon, t + 1)):
+            for a in attrs:
+                v = getattr(self, a)
+                if v.ndim >= 1 and v.shape[0] == n:
+                    setattr(out, a, v[t:stop])
+        return out
+
+    def value(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def add_derivatives(self, X: np.ndarray, U: np.ndarray, d: CostDerivatives) -> None:
+        raise NotImplementedError
+
+
+class ObjectRegulation(CostTerm):
+    """1/2 ||x_u (-) x_ref_u||^2_W per knot (eq. 11). ref (N+1, nq_u), weight (N+1, nv_u)."""
+
+    state_knots = ("ref", "weight")
+
+    def __init__(self, layout: StateLayout, ref: np.ndarray, weight: np.ndarray,
+                 name: str = "object") -> None:
+        self.layout, self.name = layout, name
+        self.ref = np.asarray(ref, float)
+        self.weight = _knots(weight, len(self.ref), layout.nv_u)
+
+    def value(self, X, U):
+        r, _ = self.layout.object_residual(X[..., : self.layout.nq_u], self.ref, jacobian=False)
+        return 0.5 * np.sum(self.weight * r * r, axis=-1)
+
+    def add_derivatives(self, X, U, d):
+        nv_u = self.layout.nv_u
+        r, J = self.layout.object_residual(X[..., : self.layout.nq_u], self.ref)
+        d.lx[:, :nv_u] += np.einsum("kij,ki->kj", J, self.weight * r)
+        d.lxx[:, :nv_u, :nv_u] += np.einsum("kij,ki,kil->kjl", J, self.weight, J)
+
+
+class FingerRegulation(CostTerm):
+    """1/2 ||x_a - x_ref_a||^2_W per knot (eq. 11).
+
+    ref (nq_a,) or (N+1, nq_a), weight (N+1, nq_a).
+    """
+
+    state_knots = ("ref", "weight")
+
+    def __init__(self, layout: StateLayout, ref: np.ndarray, weight: np.ndarray, horizon: int,
+                 name: str = "fingers") -> None:
+        self.layout, self.name = layout, name
+        self.ref = np.asarray(ref, float)
+        self.weight = _knots(weight, horizon + 1, layout.nq_a)
+
+    def value(self, X, U):
+        r = X[..., self.layout.nq_u:] - self.ref
+        return 0.5 * np.sum(self.weight * r * r, axis=-1)
+
+    def add_derivatives(self, X, U, d):
+        nv_u = self.layout.nv_u
+        r = X[:, self.layout.nq_u:] - self.ref
+        d.lx[:, nv_u:] += self.weight * r
+        idx = np.arange(nv_u, self.layout.nv)
+        d.lxx[:, idx, idx] += self.weight
+
+
+class ControlRegulation(CostTerm):
+    """1/2 ||u||^2_W on the running knots (eq. 11). weight (N, nu)."""
+
+    control_knots = ("weight",)
+
+    def __init__(self, weight: np.ndarray, horizon: int, nu: int, name: str = "control") -> None:
+        self.name = name
+        self.weight = _knots(weight, horizon, nu)
+
+    def value(self, X, U):
+        out = np.zeros(X.shape[:-1])
+        out[..., :-1] = 0.5 * np.sum(self.weight * U * U, axis=-1)
+        return out
+
+    def add_derivatives(self, X, U, d):
+        d.lu += self.weight * U
+        idx = np.arange(U.shape[-1])
+        d.luu[:, idx, idx] += self.weight
+
+
+class JointLimits(CostTerm):
+    """w/2 (||min(x_a - lower, 0)||^2 + ||max(x_a - upper, 0)||^2) (eq. 12). weight (N+1,)."""
+
+    state_knots = ("weight",)
+
+    def __init__(self, layout: StateLayout, lower: np.ndarray, upper: np.ndarray,
+                 weight: np.ndarray, horizon: int, name: str = "joint_limits") -> None:
+        self.layout, self.name = layout, name
+        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+        self.weight = _knots(weight, horizon + 1)
+
+    def _violation(self, X):
+        xa = X[..., self.layout.nq_u:]
+        return np.minimum(xa - self.lower, 0.0) + np.maximum(xa - self.upper, 0.0)
+
+    def value(self, X, U):
+        v = self._violation(X)
+        return 0.5 * self.weight * np.sum(v * v, axis=-1)
+
+    def add_derivatives(self, X, U, d):
+        nv_u = self.layout.nv_u
+        v = self._violation(X)
+        d.lx[:, nv_u:] += self.weight[:, None] * v
+        idx = np.arange(nv_u, self.layout.nv)
+        d.lxx[:, idx, idx] += self.weight[:, None] * (v != 0)
+
+
+class SelfCollision(CostTerm):
+    """w_sc sum_pairs sigma(d_ij), sigma(a) = 1/2 (a - gamma)^2 for a < gamma (eqs. 13-14).
+
+    d_ij = ||p_i - p_j||: translational distance between two monitored points (the centres of
+    the collision geometries of two links) by forward kinematics. Each unordered pair counts
+    once (eq. 13 sums ordered pairs: a factor 2 in w_sc). Monitored pairs: see
+    :func:`colliding_pairs` (monitor only what collides in a solve without this term).
+
+    kinematics: the monitored points; pairs: [(name_i, name_j)]; weight (N+1,).
+    """
+
+    state_knots = ("weight",)
+
+    def __init__(self, layout: StateLayout, kinematics: LinkKinematics,
+                 pairs: list[tuple[str, str]], gamma: float, weight: np.ndarray, horizon: int,
+                 name: str = "self_collision") -> None:
+        self.layout, self.name, self.kin = layout, name, kinematics
+        self.pairs = [(kinematics.index(a), kinematics.index(b)) for a, b in pairs]
+        self.gamma = float(gamma)
+        self.weight = _knots(weight, horizon + 1)
+
+    def _sigma(self, dist: np.ndarray) -> np.ndarray:
+        gap = np.minimum(dist - self.gamma, 0.0)
+        return 0.5 * np.sum(gap * gap, axis=-1)
+
+    def value(self, X, U):
+        if not self.pairs:
+            return np.zeros(X.shape[:-1])
+        P = self.kin.positions(X.reshape(-1, X.shape[-1]))      # (M, n_points, 3)
+        i, j = np.array(self.pairs).T
+        dist = np.linalg.norm(P[:, i] - P[:, j], axis=-1)       # (M, n_pairs)
+        return self.weight * self._sigma(dist).reshape(X.shape[:-1])
+
+    def add_derivatives(self, X, U, d):
+        for t, x in enumerate(X):
+            if self.weight[t] == 0:
+                continue
+            P, Jp = self.kin.positions_jacobians(x)
+            for i, j in self.pairs:
+                delta = P[i] - P[j]
+                dist = np.linalg.norm(delta)
+                if dist >= self.gamma:
+                    continue
+                jd = (delta / max(dist, 1e-12)) @ (Jp[i] - Jp[j])   # d dist / d dx (nv,)
+                d.lx[t] += self.weight[t] * (dist - self.gamma) * jd
+                d.lxx[t] += self.weight[t] * np.outer(jd, jd)
+
+
+class LinkKinematics:
+    """World positions and translational Jacobians of named points on the hand's links.
+
+    model: pinocchio.Model of the configuration x (object joint first, CONVENTIONS);
+    points: {name: (parent_joint_id, placement pinocchio.SE3)}.
+    """
+
+    def __init__(self, model: Any, points: dict[str, tuple[int, Any]]) -> None:
+        import pinocchio as pin
+
+        self.pin = pin
+        self.model = pin.Model(model)
+        self.names = list(points)
+        self.frames = []
+        for name, (joint, placement) in points.items():
+            jname = self.model.names[joint]
+            parent = self.model.getFrameId(jname) if self.model.existFrame(jname) else 0
+            self.frames.append(self.model.addFrame(
+                pin.Frame(f"sc_{name}", joint, parent, placement, pin.FrameType.OP_FRAME)))
+        self.data = self.model.createData()
+
+    @classmethod
+    def from_geometries(cls, model: Any, geom_model: Any, names: list[str]) -> LinkKinematics:
+        """Points at the centres of the named collision geometries."""
+        points = {}
+        for n in names:
+            g = geom_model.geometryObjects[geom_model.getGeometryId(n)]
+            points[n] = (g.parentJoint, g.placement)
+        return cls(model, points)
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+    def positions(self, X: np.ndarray) -> np.ndarray:
+        """X (M, nq) -> point positions (M, n_points, 3)."""
+        pin, m, d = self.pin, self.model, self.data
+        out = np.empty((len(X), len(self.frames), 3))
+        for k, x in enumerate(X):
+            pin.forwardKinematics(m, d, x)
+            for p, f in enumerate(self.frames):
+                out[k, p] = pin.updateFramePlacement(m, d, f).translation
+        return out
+
+    def positions_jacobians(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """x (nq,) -> positions (n_points, 3), translational Jacobians (n_points, 3, nv)."""
+        pin, m, d = self.pin, self.model, self.data
+        pin.computeJointJacobians(m, d, x)
+        pin.updateFramePlacements(m, d)
+        P = np.stack([d.oMf[f].translation for f in self.frames])
+        J = np.stack([pin.getFrameJacobian(m, d, f, pin.LOCAL_WORLD_ALIGNED)[:3]
+                      for f in self.frames])
+        return P, J
+
+
+def colliding_pairs(kinematics: LinkKinematics, X: np.ndarray,
+                    gamma: float) -> list[tuple[str, str]]:
+    """Pairs of points closer than gamma anywhere along trajectories X (..., nq).
+
+    How the monitored links are chosen (paper App. C.3): solve without the self-collision term,
+    collect the pairs this function finds along the plans, and monitor only those from then on
+    (``Cimpc`` does it online: ``self_collision: auto``).
+    """
+    P = kinematics.positions(np.asarray(X).reshape(-1, X.shape[-1]))
+    n = len(kinematics.names)
+    found = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            if np.min(np.linalg.norm(P[:, i] - P[:, j], axis=-1)) < gamma:
+                found.append((kinematics.names[i], kinematics.names[j]))
+    return found
+
+
+# ---------------------------------------------------------------------------------------------
+# Sum of named terms
+
+
+@dataclass
+class CostSum:
+    """The CIMPC cost (eq. 2): a sum of named terms over N running knots and the terminal one."""
+
+    nv: int
+    nu: int
+    horizon: int
+    terms: list[CostTerm] = field(default_factory=list)
+
+    def calc(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """X (..., N+1, nq), U (..., N, nu) -> per-knot cost (..., N+1)."""
+        out = np.zeros(X.shape[:-1])
+        for term in self.terms:
+            out += term.value(X, U)
+        return out
+
+    def calc_terms(self, X: np.ndarray, U: np.ndarray) -> dict[str, float]:
+        """Total of each named term along one trajectory (for logging)."""
+        return {t.name: float(np.sum(t.value(X, U))) for t in self.terms}
+
+    def calc_diff(self, X: np.ndarray, U: np.ndarray) -> CostDerivatives:
+        N, nv, nu = self.horizon, self.nv, self.nu
+        d = CostDerivatives(np.zeros((N + 1, nv)), np.zeros((N + 1, nv, nv)), np.zeros((N, nu)),
+                            np.zeros((N, nu, nu)), np.zeros((N, nu, nv)))
+        for term in self.terms:
+            term.add_derivatives(X, U, d)
+        return d
+
+    def window(self, t: int) -> CostSum:
+        """The costs of knots (t, t+1) as a one-step horizon: knot t's running cost is
+        ``calc(...)[..., 0]`` of it; ``window(N - 1)`` gives the terminal cost at index 1."""
+        return CostSum(self.nv, self.nu, 1, [term.window(t, self.horizon) for term in self.terms])
+
+
+# ---------------------------------------------------------------------------------------------
+# Weights and references from the task parameters
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights of the CIMPC cost; defaults = the authors' rotate-sphere settings (DESIGN.md).
+
+    Read from ``Scene.params["weights"]`` (same keys). ``finger_reg_last_quarter`` applies on the
+    last quarter of the running knots; ``*_terminal`` on knot N. Euclidean object joints (hinge,
+    slide) use the ``object_pos*`` weights.
+    """
+
+    finger_reg: float = 0.03
+    finger_reg_last_quarter: float = 3.0
+    finger_terminal: float = 3e3
+    object_rot: float = 50.0
+    object_rot_terminal: float = 1e3
+    object_pos: float = 50.0
+    object_pos_terminal: float = 1e3
+    control: float = 0.04
+    joint_limits: float = 0.0
+    self_collision: float = 0.0
+    self_collision_gamma: float = 0.03   # m: distance threshold gamma (eq. 14)
+
+    @classmethod
+    def from_params(cls, params: dict) -> CostWeights:
+        w = dict(params.get("weights") or {})
+        known = set(cls.__dataclass_fields__)
+        unknown = set(w) - known
+        if unknown:
+            raise ValueError(f"unknown cost weights {sorted(unknown)}; valid: {sorted(known)}")
+        return cls(**{k: float(v) for k, v in w.items()})
+
+    def finger_profile(self, horizon: int) -> np.ndarray:
+        """Finger regulation weight per knot (N+1,): rises on the last quarter, terminal at N."""
+        w = np.full(horizon + 1, self.finger_reg)
+        w[horizon - max(1, horizon // 4): horizon] = self.finger_reg_last_quarter
+        w[horizon] = self.finger_terminal
+        return w
+
+    def object_profile(self, layout: StateLayout, horizon: int) -> np.ndarray:
+        """Object regulation weight per knot and tangent direction (N+1, nv_u)."""
+        if layout.object_joint == "free":
+            run = [self.object_pos] * 3 + [self.object_rot] * 3
+            term = [self.object_pos_terminal] * 3 + [self.object_rot_terminal] * 3
+        elif layout.object_joint == "ball":
+            run, term = [self.object_rot] * 3, [self.object_rot_terminal] * 3
+        else:
+            run, term = [self.object_pos] * layout.nv_u, [self.object_pos_terminal] * layout.nv_u
+        w = np.tile(np.asarray(run, float), (horizon + 1, 1))
+        w[horizon] = term
+        return w
+
+
+def object_reference(layout: StateLayout, xu_init: np.ndarray, horizon: int, h: float, *,
+                     target: np.ndarray | None = None,
+                     angular_velocity: np.ndarray | None = None,
+                     velocity: np.ndarray | None = None,
+                     max_step: float | None = None) -> np.ndarray:
+    """x_ref_u at the N+1 knots (N+1, nq_u) (App. C.1).
+
+    Fixed target pose: interpolated from x_init_u (knot 0) to the target (knot N): slerp for the
+    orientation, linear for positions; ``max_step`` (rad or m per knot, of the largest of the
+    rotation angle and the position distance) caps how fast the reference moves toward a far
+    target (the door task's ``task.step``). Continuous motion (``angular_velocity`` (3,) rad/s
+    in the hand frame, ``velocity`` (3,) or (nq_u,) for positions): x_init_u advanced at
+    constant velocity.
+    """
+    xu_init = np.asarray(xu_init, float)
+    s = np.arange(horizon + 1) / horizon
+    if target is not None and max_step is not None and layout.nq_u:
+        r, _ = layout.object_residual(np.asarray(target, float), xu_init, jacobian=False)
+        if layout.object_joint in ("ball", "free"):   # rotation angle, position distance
+            dist = max(np.linalg.norm(r[-3:]), np.linalg.norm(r[:-3]))
+        else:
+            dist = float(np.max(np.abs(r)))
+        if dist > 0:
+            s = np.minimum(s, np.arange(horizon + 1) * max_step / dist)
+    t = np.arange(horizon + 1) * h
+    if layout.object_joint == "fixed":
+        return np.zeros((horizon + 1, 0))
+    rot = layout.object_joint in ("ball", "free")
+    ref = np.empty((horizon + 1, layout.nq_u))
+    npos = layout.nq_u - 4 if rot else layout.nq_u
+    if target is not None:
+        target = np.asarray(target, float)
+        ref[:, :npos] = xu_init[:npos] + s[:, None] * (target[:npos] - xu_init[:npos])
+        if rot:
+            ref[:, npos:] = quat_slerp(xu_init[npos:], target[npos:], s)
+        return ref
+    vel = np.zeros(npos) if velocity is None else np.asarray(velocity, float)[:npos]
+    ref[:, :npos] = xu_init[:npos] + t[:, None] * vel
+    if rot:
+        w = np.zeros(3) if angular_velocity is None else np.asarray(angular_velocity, float)
+        ref[:, npos:] = quat_mul(quat_exp(t[:, None] * w), xu_init[npos:])  # world-frame rate
+    return ref

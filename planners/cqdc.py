@@ -1,0 +1,331 @@
+"""The smoothed CQDC contact model (paper Appendix B, eqs. 7-10; Pang et al.).
+
+Quasi-dynamic time stepping ``x+ = f(x, u) = x (+) h v`` where ``v`` solves the log-barrier
+smoothed SOCP of eq. (8) (see ``cqdc_solver``) with
+
+- ``Q = blkdiag(M_u scaled, K_a h^2)`` (object dofs first, as in ``x = [x_u; x_a]``); the
+  object's mass matrix is scaled as in the reference code: its largest diagonal entry becomes
+  ``min(K_a) h^2 / mass_scale`` (``mass_scale`` <= 0: the unscaled mass matrix),
+- ``c = -h [tau_u; K_a u]``: the joint stiffness pulls the hand toward the commanded position
+  ``q_a + u`` (``tau = K_a (q_a_cmd - q_a)``); ``tau_u`` is gravity on the object. The hand is
+  taken as gravity-compensated (position-controlled servos), so no gravity acts on it,
+- one point contact per candidate pair (``contacts.ContactSet``), active when ``phi <= phi_active``
+  (0.1 m) and the dofs can change its distance (``n^T J != 0``), friction coefficient ``mu``.
+
+Paper notation: eq. (7)'s ``dx`` is this ``v`` (a velocity) and its ``phi_i`` is ``phi_i / h``,
+which is how the authors' code (Pang's quasistatic simulator) states the problem; ``kappa``
+keeps its meaning (log-barrier weight, 100 in the paper).
+
+Forces are the cone duals divided by h: the force the object (or the environment) exerts on
+the fingertip, in the hand frame, positive along the outward normal when pressing
+(CONVENTIONS). Gradients (eq. 9) by the implicit function theorem on the stationarity
+condition ``F(v, x, u) = Q v + c - sum_i J_i^T lambda_i = 0``: ``dv = -H^-1 dF``, with
+``dF/dx`` by numerical differences of the contact terms (eq. 10) that perturb several dofs at
+once when they move disjoint sets of contacts (the hand's tree structure: one joint of every
+finger per evaluation), and ``dF/du`` in closed form.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from inhand.planners import cqdc_solver
+from inhand.planners.contacts import Contacts, ContactSet, slot_summary
+from inhand.runtime.errors import UserError
+
+DEFAULTS: dict[str, Any] = {
+    "h": 0.1,  # s, time step
+    "kappa": 100.0,  # log-barrier weight of eq. (8)
+    "K_a": 200.0,  # N m / rad, planning-model joint stiffness (scalar or per joint)
+    "mass_scale": 5.0,  # "unactuated mass scale" of the reference code
+    "mu": 1.0,  # friction coefficient (scalar or per fingertip)
+    "mu_env": 1.0,  # friction coefficient of object-environment contacts
+    "phi_active": 0.1,  # m, contacts with phi <= phi_active enter the problem
+    "newton_tol": 1e-6,  # Newton decrement^2 / 2 stopping threshold
+    "fd_eps": 1e-8,  # perturbation of the (forward) numerical differences of eq. (10)
+}
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One step. x_next (nq,); forces (nc, 3) [N, on the fingertip, hand frame]; normals (nc, 3)
+    (outward from the object); points (nc, 3) (witness point on the fingertip); phi (nc,) [m]
+    (per fingertip slot: the nearest pair's geometry, the sum of its pairs' forces);
+    v (nv,) the solved velocity; status (0 = converged, see cqdc_solver); iterations."""
+
+    x_next: np.ndarray
+    forces: np.ndarray
+    normals: np.ndarray
+    points: np.ndarray
+    phi: np.ndarray
+    v: np.ndarray
+    status: int
+    iterations: int
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """B steps: the fields of StepResult with a leading B axis."""
+
+    x_next: np.ndarray
+    forces: np.ndarray
+    normals: np.ndarray
+    points: np.ndarray
+    phi: np.ndarray
+    v: np.ndarray
+    status: np.ndarray
+    iterations: np.ndarray
+
+
+@dataclass(frozen=True)
+class Problem:
+    """The smoothed SOCP of B states: Q (B, nv, nv), c (B, nv), contacts of all pairs, active
+    (B, P). Stationarity: Q v + c = sum_i J_i^T lambda_i."""
+
+    Q: np.ndarray
+    c: np.ndarray
+    contacts: Contacts
+    active: np.ndarray
+
+
+class CqdcData:
+    """Per-user workspace: Pinocchio data (not thread-safe; one per thread or process)."""
+
+    def __init__(self, model: pin.Model) -> None:
+        self.pin = model.createData()
+
+
+class CqdcModel:
+    """The CQDC dynamics of one scene (constant after construction; share it read-only).
+
+    nq, nv: configuration / tangent sizes of x = [x_u; x_a]; nu = nq_a; nc = fingertip slots.
+    """
+
+    def __init__(self, scene: Any, **overrides: Any) -> None:
+        unknown = set(overrides) - set(DEFAULTS)
+        if unknown:
+            raise UserError(f"unknown CQDC parameter(s): {', '.join(sorted(unknown))}")
+        params = {k: scene.params.get(k, v) for k, v in DEFAULTS.items()} | overrides
+        self.params = params
+        self.model, gmodel = scene.pin_model()
+        self.nq, self.nv = self.model.nq, self.model.nv
+        self.nq_u, self.nv_u, self.nu = scene.nq_u, scene.nv_u, scene.nq_a
+        if self.nv - self.nv_u != self.nu or self.nq - self.nq_u != self.nu:
+            raise UserError("CQDC needs 1-dof hand joints after the object's joints")
+        if "gravity" in scene.params:
+            self.model.gravity = pin.Motion(np.r_[scene.params["gravity"], 0.0, 0.0, 0.0])
+        self.h = float(params["h"])
+        self.kappa = float(params["kappa"])
+        self.phi_active = float(params["phi_active"])
+        self.newton_tol = float(params["newton_tol"])
+        self.fd_eps = float(params["fd_eps"])
+        self.K_a = np.broadcast_to(np.asarray(params["K_a"], dtype=float), (self.nu,)).copy()
+        self.contacts = ContactSet(self.model, gmodel, tuple(scene.fingertip_geoms),
+                                   tuple(scene.object_geoms), tuple(scene.env_geoms))
+        self.nc = self.contacts.n_slots
+        mu_tip = np.broadcast_to(np.asarray(params["mu"], dtype=float), (self.nc,))
+        slot = self.contacts.slot
+        self.mu = np.where(slot >= 0, mu_tip[np.maximum(slot, 0)], float(params["mu_env"]))
+        self._mass_scale = float(params["mass_scale"])
+        object_joints = [j for j in range(1, self.model.njoints)
+                         if self.model.joints[j].idx_v < self.nv_u]
+        self._mass_varies = len(object_joints) > 1
+        data = self.model.createData()
+        self._object_gravity = self.nv_u > 0 and any(
+            np.abs(pin.computeGeneralizedGravity(self.model, data, pin.randomConfiguration(
+                self.model, -np.ones(self.nq), np.ones(self.nq)))[:self.nv_u]).max() > 1e-12
+            for _ in range(8))
+        self._Q = np.zeros((self.nv, self.nv))
+        self._Q[self.nv_u:, self.nv_u:] = np.diag(self.K_a * self.h**2)
+        self._Q[:self.nv_u, :self.nv_u] = self._object_mass(data, pin.neutral(self.model))
+        self._dc_du = np.zeros((self.nv, self.nu))
+        self._dc_du[self.nv_u:] = -self.h * np.diag(self.K_a)
+        self._groups = self._colour_groups()
+        structure = (self._Q != 0).astype(float)  # Q's pattern; the object's block as dense
+        structure[:self.nv_u, :self.nv_u] = 1.0
+        self._perm = np.empty(self.nv, dtype=np.int64)
+        self._first = np.empty(self.nv, dtype=np.int64)
+        cqdc_solver.profile(structure, self.contacts.cols, self.contacts.ncol, self._perm,
+                            self._first)
+        self._group_of = np.empty(self.nv, dtype=int)
+        for g, dofs in enumerate(self._groups):
+            self._group_of[dofs] = g
+        self._moved = self.contacts.moved_by().astype(float)  # (P, nv)
+        self._perturb = np.zeros((len(self._groups), self.nv))  # one tangent step per group
+        for g, dofs in enumerate(self._groups):
+            self._perturb[g, dofs] = self.fd_eps
+
+    # ---------------------------------------------------------------- configuration manifold
+    def integrate(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        """x (+) dx: x (nq,), dx (nv,) -> (nq,); quaternions stay unit."""
+        return pin.integrate(self.model, np.asarray(x, float), np.asarray(dx, float))
+
+    def difference(self, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
+        """x1 (-) x0: the tangent dx (nv,) with x0 (+) dx = x1."""
+        return pin.difference(self.model, np.asarray(x0, float), np.asarray(x1, float))
+
+    def make_data(self) -> CqdcData:
+        return CqdcData(self.model)
+
+    # ---------------------------------------------------------------- the problem (eq. 8)
+    def _object_mass(self, data: pin.Data, x: np.ndarray) -> np.ndarray:
+        M_u = pin.crba(self.model, data, x)[:self.nv_u, :self.nv_u]
+        M_u = np.triu(M_u) + np.triu(M_u, 1).T
+        if self._mass_scale > 0 and self.nv_u:
+            M_u = M_u * (self.K_a.min() * self.h**2 / M_u.diagonal().max() / self._mass_scale)
+        return M_u
+
+    def _object_terms(self, data: pin.Data, X: np.ndarray, U: np.ndarray | None) -> tuple:
+        """Q (B, nv, nv) and c (B, nv) of the states X (B, nq), commands U (B, nu) or None."""
+        B = X.shape[0]
+        Q = np.repeat(self._Q[None], B, axis=0)
+        c = np.zeros((B, self.nv))
+        for b in range(B):
+            if self._mass_varies:
+                Q[b, :self.nv_u, :self.nv_u] = self._object_mass(data, X[b])
+            if self._object_gravity:  # c_u = -h tau_u = h g_u(x)
+                c[b, :self.nv_u] = self.h * pin.computeGeneralizedGravity(
+                    self.model, data, X[b])[:self.nv_u]
+        if U is not None:
+            c[:, self.nv_u:] = -self.h * U * self.K_a
+        return Q, c
+
+    def problem(self, data: CqdcData, X: np.ndarray, U: np.ndarray) -> Problem:
+        """Assemble the smoothed SOCPs of the states X (B, nq) and commands U (B, nu)."""
+        X, U = self._check(X, U)
+        Q, c = self._object_terms(data.pin, X, U)
+        contacts = self.contacts.evaluate(self.contacts.kinematics(X))
+        # active: near enough, and the dofs can change the pair's distance (a pair whose normal
+        # the joints already constrain, e.g. a hinged handle over a plate, a planar board on a
+        # table, would only add friction at a distance, or be infeasible in penetration)
+        rate = np.abs(np.einsum("bpk,bpkn->bpn", contacts.normal, contacts.J)).max(axis=2)
+        return Problem(Q, c, contacts, (contacts.phi <= self.phi_active) & (rate > 1e-9))
+
+    def _check(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X = np.ascontiguousarray(X, dtype=float)
+        U = np.ascontiguousarray(U, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.nq or U.shape != (X.shape[0], self.nu):
+            raise UserError(f"CQDC expects X (B, {self.nq}) and U (B, {self.nu}); "
+                            f"got {X.shape} and {U.shape}")
+        if not (np.isfinite(X).all() and np.isfinite(U).all()):
+            raise UserError("CQDC got a non-finite state or command")
+        return X, U
+
+    def _solve(self, prob: Problem) -> tuple[np.ndarray, ...]:
+        B = prob.c.shape[0]
+        P = self.contacts.n_pairs
+        V = np.empty((B, self.nv))
+        LAM = np.empty((B, P, 3))
+        H = np.empty((B, self.nv, self.nv))
+        status = np.empty(B, dtype=np.int64)
+        iters = np.empty(B, dtype=np.int64)
+        con = prob.contacts
+        cs = self.contacts
+        cqdc_solver.solve_batch(prob.Q, prob.c, con.J, cs.cols, cs.ncol, self._perm, self._first,
+                                con.normal, con.phi / self.h, self.mu, prob.active, self.kappa,
+                                self.newton_tol, V, LAM, H, status, iters)
+        return V, LAM, H, status, iters
+
+    # ---------------------------------------------------------------- forward
+    def step_batch(self, data: CqdcData, X: np.ndarray, U: np.ndarray) -> BatchResult:
+        """B forward steps: X (B, nq), U (B, nu) -> BatchResult."""
+        prob = self.problem(data, X, U)
+        V, LAM, _, status, iters = self._solve(prob)
+        return self._result(np.asarray(X, float), prob, V, LAM, status, iters)
+
+    def step(self, data: CqdcData, x: np.ndarray, u: np.ndarray) -> StepResult:
+        """One forward step x+ = f(x, u): x (nq,), u (nu,) -> StepResult."""
+        r = self.step_batch(data, np.asarray(x, float)[None], np.asarray(u, float)[None])
+        return StepResult(r.x_next[0], r.forces[0], r.normals[0], r.points[0], r.phi[0],
+                          r.v[0], int(r.status[0]), int(r.iterations[0]))
+
+    def _result(self, X, prob, V, LAM, status, iters) -> BatchResult:
+        B = X.shape[0]
+        con = prob.contacts
+        Xn = self.contacts.tree.integrate(X, self.h * V)
+        forces = np.empty((B, self.nc, 3))
+        normals = np.empty((B, self.nc, 3))
+        points = np.empty((B, self.nc, 3))
+        phis = np.empty((B, self.nc))
+        slot_summary(LAM, con.phi, con.normal, con.point_a, self.contacts.slot, self.h, forces,
+                     phis, normals, points)
+        return BatchResult(Xn, forces, normals, points, phis, V, status, iters)
+
+    # ---------------------------------------------------------------- gradients (eqs. 9-10)
+    def _colour_groups(self) -> list[np.ndarray]:
+        """Dofs perturbed together: their contact sets (and the object's own terms) disjoint."""
+        moved = self.contacts.moved_by()  # (P, nv)
+        groups: list[list[int]] = []
+        used: list[np.ndarray] = []
+        for j in range(self.nv):
+            terms = np.r_[moved[:, j], j < self.nv_u]
+            for g, u in zip(groups, used, strict=True):
+                if not (u & terms).any():
+                    g.append(j)
+                    u |= terms
+                    break
+            else:
+                groups.append([j])
+                used.append(terms.copy())
+        return [np.array(g) for g in groups]
+
+    def derivatives_batch(self, data: CqdcData, X: np.ndarray,
+                          U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A (B, nv, nv) = d x+/d x, Bu (B, nv, nu) = d x+/d u in the tangent spaces (eq. 9)."""
+        X, U = self._check(X, U)
+        B, nv, P = X.shape[0], self.nv, self.contacts.n_pairs
+        prob = self.problem(data, X, U)
+        V, _, H, _, _ = self._solve(prob)
+        con, eps = prob.contacts, self.fd_eps
+        G = len(self._groups)
+        # perturbed states: every group of every state
+        Xp = self.contacts.tree.integrate(np.repeat(X, G, axis=0), np.tile(self._perturb, (B, 1)))
+        conp = self.contacts.evaluate(self.contacts.kinematics(Xp))
+        Qp, cp = self._object_terms(data.pin, Xp, None)
+        activep = np.repeat(prob.active, G, axis=0)
+        Vp = np.repeat(V, G, axis=0)
+        gen0 = self._generalised(con, prob.active, V)  # (B, P, nv)
+        genp = self._generalised(conp, activep, Vp).reshape(B, G, P, nv)
+        Qp = Qp.reshape(B, G, nv, nv)
+        cp = cp.reshape(B, G, nv)
+        c0 = prob.c.copy()
+        c0[:, self.nv_u:] = 0.0  # U's part of c does not depend on x
+        dgen = (genp - gen0[:, None]) / eps  # (B, G, P, nv)
+        dF = np.zeros((B, nv, nv + self.nu))
+        # column j: the pairs dof j moves, from the evaluation that perturbed j
+        dF[:, :, :nv] = -np.einsum("bjpn,pj->bnj", dgen[:, self._group_of], self._moved)
+        for j in range(self.nv_u):  # the object's own terms (its mass matrix and gravity)
+            g = self._group_of[j]
+            dF[:, :, j] += (np.einsum("bij,bj->bi", Qp[:, g] - prob.Q, V) + cp[:, g] - c0) / eps
+        dF[:, :, nv:] = self._dc_du
+        dv = -np.linalg.solve(H, dF)  # (B, nv, nv + nu)
+        A = np.empty((B, nv, nv))
+        Bu = np.empty((B, nv, self.nu))
+        for b in range(B):
+            dq = self.h * V[b]
+            Jq = pin.dIntegrate(self.model, X[b], dq, pin.ARG0)
+            Jv = pin.dIntegrate(self.model, X[b], dq, pin.ARG1) * self.h
+            A[b] = Jq + Jv @ dv[b, :, :nv]
+            Bu[b] = Jv @ dv[b, :, nv:]
+        return A, Bu
+
+    def derivatives(self, data: CqdcData, x: np.ndarray,
+                    u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A (nv, nv) = d x+/d x and B (nv, nu) = d x+/d u at (x, u), tangent spaces (eq. 9)."""
+        A, Bu = self.derivatives_batch(data, np.asarray(x, float)[None],
+                                       np.asarray(u, float)[None])
+        return A[0], Bu[0]
+
+    def _generalised(self, con: Contacts, active: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """J_i^T lambda_i (B, P, nv) of every pair at the velocities V (B, nv)."""
+        B, P = con.phi.shape
+        LAM = np.empty((B, P, 3))
+        GEN = np.empty((B, P, self.nv))
+        cs = self.contacts
+        cqdc_solver.contact_impulses(con.J, cs.cols, cs.ncol, con.normal, con.phi / self.h,
+                                     self.mu, active, self.kappa, V, LAM, GEN)
+        return GEN

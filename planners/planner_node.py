@@ -1,0 +1,145 @@
+"""The planner node: the CIMPC at 10 Hz on the bus (a thin wrapper of ``Cimpc``).
+
+Reads the latest ``joint_state`` (x_a = q), ``object_pose`` (x_u) and ``goal``; publishes
+``plan``. Under the wall clock each tick plans against a deadline (the budget minus a margin,
+from the start of the period): the solver returns its best plan so far when time runs out, and a
+tick that still ends past its budget is not published (the tracker keeps interpolating the last
+plan) and is counted as ``skipped_plan``. Bad input (NaN, a zero quaternion) is counted as
+``rejected`` and the tick is skipped. The goal: the newest ``goal`` record; before one
+arrives, the ``goal`` parameter (mode, quaternion, position, angular_velocity, as in the goal
+message), else the object's current pose (hold).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import ClassVar
+
+import numpy as np
+
+from inhand.planners.cimpc import FIXED_TARGET, Cimpc, Goal, Plan, PlannerState, log_iterations
+from inhand.runtime import messages
+from inhand.runtime.errors import UserError
+from inhand.runtime.node import Node, NodeContext
+
+
+class PlannerNode(Node):
+    """CIMPC planner. Params: scene (name or path), iterations (0: the scene's ddp_iterations),
+    margin [s] (kept free before the budget ends, for publishing), goal (a default goal, see
+    the module docstring)."""
+
+    period = 0.1
+    defaults: ClassVar[dict] = {"scene": "rotate_sphere", "iterations": 0, "margin": 0.004,
+                                "goal": {}}
+
+    def __init__(self, ctx: NodeContext) -> None:
+        super().__init__(ctx)
+        from inhand.models import load_scene
+
+        p = ctx.params
+        scene = load_scene(str(p["scene"]))
+        if scene.object_joint not in ("ball", "free", "fixed"):
+            raise UserError(f"planner node: object joint {scene.object_joint!r} has no pose "
+                            "on the object_pose topic (ball, free or fixed objects only)")
+        self.default_goal = self._goal_param(p["goal"])
+        overrides = {"ddp_iterations": int(p["iterations"])} if int(p["iterations"]) > 0 else {}
+        self.cimpc = Cimpc(scene, **overrides)
+        self.scene, self.margin = scene, float(p["margin"])
+        model = self.cimpc.model
+        self.joint_state = ctx.bus.subscriber("joint_state", messages.joint_state(scene.nq_a))
+        self.object_pose = ctx.bus.subscriber("object_pose", messages.object_pose())
+        self.goal_sub = ctx.bus.subscriber("goal", messages.goal())
+        self.pub = ctx.bus.publisher("plan", messages.plan(model.nq, model.nu, model.nc,
+                                                           self.cimpc.N))
+        self.last: Plan | None = None
+        self.callbacks = [log_iterations(ctx.log)]
+
+    def _state(self, now: int) -> tuple[PlannerState | None, bool]:
+        """(the current state or None, whether the input was bad)."""
+        js = self.joint_state.latest()
+        ball_or_free = self.scene.object_joint != "fixed"
+        pose = self.object_pose.latest() if ball_or_free else None
+        if js is None or (ball_or_free and pose is None):
+            return None, False                      # waiting for the first records
+        xu = np.zeros(0)
+        if ball_or_free:
+            quat = np.array(pose["quaternion"], float)
+            qn = np.linalg.norm(quat)
+            if not np.isfinite(qn) or qn < 0.5:
+                return None, True
+            quat /= qn
+            xu = quat if self.scene.object_joint == "ball" else np.r_[pose["position"], quat]
+        x = np.r_[xu, np.array(js["q"], float)]
+        return (PlannerState(now, x), False) if np.all(np.isfinite(x)) else (None, True)
+
+    @staticmethod
+    def _goal_param(values: dict) -> Goal | None:
+        if not values:
+            return None
+        known = {"mode", "position", "quaternion", "angular_velocity"}
+        if not isinstance(values, dict) or set(values) - known:
+            raise UserError(f"planner goal: a mapping of {sorted(known)}, got {values!r}")
+        rec = messages.goal().zeros()
+        rec["quaternion"] = [0.0, 0.0, 0.0, 1.0]
+        try:
+            for key, value in values.items():
+                rec[key] = value
+        except (TypeError, ValueError) as exc:
+            raise UserError(f"planner goal: {exc}") from None
+        goal = _goal_of(rec)
+        if goal is None:
+            raise UserError(f"planner goal: mode 0 or 1 and finite values, got {values!r}")
+        return goal
+
+    def _goal(self, x: np.ndarray) -> Goal:
+        g = self.goal_sub.latest()
+        goal = None if g is None else _goal_of(g)
+        if goal is not None:
+            return goal
+        if g is not None:
+            self.count("rejected")                  # a bad goal record: keep the fallback
+        if self.default_goal is not None:
+            return self.default_goal
+        lay = self.cimpc.layout   # hold the current pose
+        xu = x[: lay.nq_u]
+        return Goal(FIXED_TARGET, position=xu[:3] if lay.nq_u == 7 else np.zeros(3),
+                    quaternion=xu[-4:] if lay.nq_u else np.r_[0.0, 0, 0, 1])
+
+    def step(self, now: int) -> None:
+        state, bad = self._state(now)
+        if state is None:
+            if bad:
+                self.count("rejected")
+            return
+        wall = self.ctx.clock.kind == "wall"
+        deadline = None
+        if wall:
+            elapsed = (self.ctx.clock.now() - now) * 1e-9
+            deadline = time.perf_counter() + self.budget - self.margin - elapsed
+        plan = self.cimpc.plan(state, self._goal(state.x), self.last, deadline=deadline,
+                               callbacks=self.callbacks)
+        if not (np.isfinite(plan.cost) and np.all(np.isfinite(plan.x))):
+            self.count("rejected")
+            self.last = None
+            return
+        self.last = plan
+        if wall and (self.ctx.clock.now() - now) * 1e-9 > self.budget:
+            self.count("skipped_plan")
+            return
+        rec = self.pub.loan()
+        for name in ("t0", "h", "x", "u", "forces", "normals", "points", "phi", "cost",
+                     "iterations", "solve_time", "status"):
+            rec[name] = getattr(plan, name)
+        self.pub.publish(stamp=now)
+
+
+def _goal_of(rec: np.ndarray) -> Goal | None:
+    """A Goal from a goal record (quaternion normalised); None if the record is unusable."""
+    quat = np.array(rec["quaternion"], float)
+    pos, omega = np.array(rec["position"], float), np.array(rec["angular_velocity"], float)
+    qn = np.linalg.norm(quat)
+    mode = int(rec["mode"])
+    if mode not in (0, 1) or not (np.isfinite(qn) and qn > 0.5 and np.all(np.isfinite(pos))
+                                  and np.all(np.isfinite(omega))):
+        return None
+    return Goal(mode, position=pos, quaternion=quat / qn, angular_velocity=omega)

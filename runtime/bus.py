@@ -1,0 +1,917 @@
+"""The bus: typed publish/subscribe over zenoh, zero-copy through shared memory on one host.
+
+Design
+------
+*Transport and discovery.* Every process opens one zenoh session (scouting off, zenoh's own
+SHM off). A Bus with ``listen=`` runs as a zenoh router (the supervisor's hub, see
+:func:`free_endpoint`); a Bus with ``connect=`` is a client of it (every node), so all nodes reach
+each other through one loopback hub without multicast or gossip. Keys:
+``inhand/<run_id>/<topic>`` carries whole records (the network path);
+``inhand/<run_id>/@pub/<host>/<segment>/<fingerprint>/<topic>`` and
+``inhand/<run_id>/@sub/<host>/<socket>/<topic>`` are liveliness tokens announcing publishers
+and subscribers; the queryable ``inhand/<run_id>/@type/<topic>`` answers with the publisher's
+``MessageType.describe()``. Different run ids share no key (and no segment name, no socket name),
+so two runs on one host never see each other.
+
+*Data plane (same host).* Each publisher owns a segment ``/dev/shm/inhand.<run>.<pid>.<n>``: a
+ring of slots, each with a generation word (:mod:`inhand.runtime.shm`). ``loan()`` write-locks a
+free slot (an OFD byte-range lock) and returns a writable numpy view of it; ``publish()`` writes
+the header, sets the slot's generation to seq, records it as the segment's latest, unlocks, and
+sends a ~60-byte descriptor (type fingerprint, seq, stamp, slot, segment name) as a datagram to
+every same-host subscriber's abstract unix socket. That datagram is the wake-up: it bypasses
+zenoh's callback thread, so a subscriber blocked in ``wait()`` wakes in its own thread. The
+descriptor only says "this segment has news": the subscriber reads the segment's latest slot
+(latest-value mode) or every slot newer than what it delivered (queued mode, ``subscribe_all``),
+so a lost wake-up loses nothing that is still in the ring and a late joiner gets the last value.
+
+*Validity rule of a view.* A subscriber pins a slot with an OFD read lock before it hands out
+a read-only numpy view of it, and the writer never acquires a pinned slot (it skips to the next
+free one; a reader whose pin fails, or finds another generation, treats the slot as gone). So:
+a record returned by ``Subscriber.latest()`` (or ``take()`` in latest-value mode) is a view of
+shared memory that is never modified until that subscriber's next ``latest()``/``take()`` call
+or its ``close()``; copy it (``rec.copy()``) to keep it longer. ``wait()`` and
+``wait_for_seq()`` never invalidate it. Records handed to a ``subscribe_all`` callback are valid
+during the call. Queued mode copies each record once on arrival (a consumer that needs every
+sample must not hold the writer's slots). Locks die with their process: a crashed reader never
+blocks a writer, and a writer that dies mid-write leaves generation 0, which no reader accepts.
+
+*Fallback.* A publisher with ``shm=False`` (or no /dev/shm), a publisher on another host, or a
+segment the subscriber cannot open: the subscriber subscribes to the record key; the publisher,
+seeing a matching zenoh subscriber, also puts the whole record there, and the subscriber hands
+out a read-only view of the received bytes. The API is the same on both paths.
+
+*Type check.* The publisher's token, every descriptor and every record carry the type's
+fingerprint. A subscriber of another type gets :class:`TypeMismatch` from ``subscriber()`` when
+the publisher already runs, else from its next ``latest()``/``take()``/``wait()``.
+
+*Discovery takes a moment.* Records published before a subscriber is known to the publisher
+reach it only through the ring (its newest few slots); ``Publisher.wait_for_subscribers()``
+waits until they are known.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import json
+import logging
+import math
+import os
+import re
+import select
+import socket
+import struct
+import threading
+import time
+import weakref
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from inhand.runtime import shm as _shm
+from inhand.runtime.errors import UserError
+from inhand.runtime.messages import MessageType
+
+log = logging.getLogger("inhand.bus")
+
+TOPIC_CHUNK = r"[A-Za-z0-9_-]+"
+# magic, kind, pad, names length, fingerprint, seq, stamp, slot
+_ENV = struct.Struct("<4sBBH8sQqI")
+_MAGIC = b"INH1"
+_SLOT, _INLINE = 1, 2                   # descriptor of a shm slot / full record follows
+_WAKE = b"w"                            # internal nudge: control events or inline records pending
+_TYPE_QUERY_TIMEOUT = 2.0               # s
+
+
+class TypeMismatch(UserError):  # noqa: N818 (name fixed by the interface contract)
+    """A subscriber's declared type differs from the publisher's."""
+
+
+def _host_id() -> str:
+    try:
+        return Path("/proc/sys/kernel/random/boot_id").read_text().strip().replace("-", "")[:16]
+    except OSError:
+        return f"h{os.getpid()}"
+
+
+_HOST = _host_id()
+_counter = iter(range(1, 1 << 62))      # unique publisher / subscriber numbers in this process
+
+
+def _check_topic(topic: str) -> str:
+    if not isinstance(topic, str) or not re.fullmatch(rf"{TOPIC_CHUNK}(/{TOPIC_CHUNK})*", topic):
+        raise UserError(f"bad topic {topic!r}: use snake_case words separated by '/'")
+    return topic
+
+
+def _pack(kind: int, fp: bytes, seq: int, stamp: int, slot: int, seg: str, topic: str) -> bytes:
+    names = f"{seg}\0{topic}".encode()
+    return _ENV.pack(_MAGIC, kind, 0, len(names), fp, seq, stamp, slot) + names
+
+
+def _unpack(data: bytes | memoryview) -> tuple[int, bytes, int, int, int, str, str, int]:
+    """(kind, fingerprint, seq, stamp, slot, segment, topic, payload offset) of an envelope."""
+    magic, kind, _, n, fp, seq, stamp, slot = _ENV.unpack_from(data, 0)
+    if magic != _MAGIC:
+        raise ValueError("not an inhand envelope")
+    seg, topic = bytes(data[_ENV.size:_ENV.size + n]).decode().split("\0")
+    return kind, fp, seq, stamp, slot, seg, topic, _ENV.size + n
+
+
+def _sock_addr(run_id: str, name: str) -> str:
+    return f"\0inhand.{run_id}.{name}"
+
+
+def _direct(fn: Callable[[Any], None]) -> zenoh.handlers.Callback:
+    """A zenoh callback run in zenoh's own thread: our callbacks only queue and nudge, and
+    zenoh's default (one Python thread per callback, not a daemon) would block interpreter exit
+    before atexit can close the session."""
+    return zenoh.handlers.Callback(fn, indirect=False)
+
+
+def _raw(rec: np.ndarray) -> np.ndarray:
+    """The bytes of a contiguous 0-d record as a uint8 view (a plain memcpy to assign)."""
+    return rec.reshape(1).view(np.uint8)
+
+
+def _float_fields(dtype: np.dtype) -> list[str]:
+    return [n for n in dtype.names if (dtype[n].base if dtype[n].shape else dtype[n]).kind == "f"]
+
+
+def _all_finite(rec: np.ndarray, fields: list[str]) -> bool:
+    for name in fields:
+        if not np.isfinite(rec[name].sum()) and not np.isfinite(rec[name]).all():
+            return False
+    return True
+
+
+class Bus:
+    """One per process: a zenoh session plus this process's publishers and subscribers.
+
+    ``listen="tcp/127.0.0.1:PORT"`` makes this bus the run's hub (zenoh router), ``connect=`` a
+    client of that hub; with neither the bus only reaches buses of the same process. ``shm=False``
+    sends and receives every record over zenoh's network transport.
+    """
+
+    def __init__(self, run_id: str, connect: str | None = None, listen: str | None = None,
+                 shm: bool = True) -> None:
+        if not isinstance(run_id, str) or not _shm.RUN_ID_RE.match(run_id):
+            raise UserError(f"bad run id {run_id!r}: 1-64 of A-Z a-z 0-9 _ -")
+        self.run_id = run_id
+        self.listen, self.connect = listen, connect
+        self.shm = bool(shm) and _shm.available()
+        self.host = _HOST
+        mode = "router" if listen else "client" if connect else "peer"
+        try:
+            conf = zenoh.Config()
+            conf.insert_json5("scouting/multicast/enabled", "false")
+            conf.insert_json5("scouting/gossip/enabled", "false")
+            conf.insert_json5("transport/shared_memory/enabled", "false")   # our own data plane
+            conf.insert_json5("mode", json.dumps(mode))
+            conf.insert_json5("listen/endpoints", json.dumps(_endpoints(listen)))
+            conf.insert_json5("connect/endpoints", json.dumps(_endpoints(connect)))
+            self.session = zenoh.open(conf)
+        except zenoh.ZError as exc:
+            text = str(exc).splitlines()[0] if str(exc) else repr(exc)
+            quoted = re.search(r'msg: "([^"]*)"', text)
+            reason = re.sub(r"\s*at /\S+", "", quoted.group(1) if quoted else text)   # no paths
+            raise UserError(f"cannot open the bus (listen={listen!r}, connect={connect!r}): "
+                            f"{reason}") from None
+        self._sender = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._sender.setblocking(False)
+        self._endpoints: list[Any] = []
+        self._topics: set[str] = set()
+        self._closed = False
+        # runs on close() or at interpreter exit, whichever comes first
+        self._finalizer = weakref.finalize(self, Bus._shutdown, self._endpoints, self.session,
+                                           self._sender)
+
+    def key(self, topic: str) -> str:
+        """The zenoh key of a topic's records."""
+        return f"inhand/{self.run_id}/{topic}"
+
+    def publisher(self, topic: str, mtype: MessageType) -> Publisher:
+        """The (one) publisher of ``topic`` in this process."""
+        self._check_open()
+        if _check_topic(topic) in self._topics:
+            raise UserError(f"topic {topic!r} already has a publisher in this process")
+        pub = Publisher(self, topic, mtype)
+        self._topics.add(topic)
+        self._endpoints.append(pub)
+        return pub
+
+    def subscriber(self, topic: str, mtype: MessageType, queue: int = 0) -> Subscriber:
+        """A subscriber of ``topic``; ``queue`` 0 keeps the latest value only, N > 0 keeps up to
+        N records for :meth:`Subscriber.take`."""
+        self._check_open()
+        if isinstance(queue, bool) or not isinstance(queue, int) or queue < 0:
+            raise UserError(f"queue must be an integer >= 0, got {queue!r}")
+        sub = Subscriber(self, _check_topic(topic), mtype, queue)
+        self._endpoints.append(sub)
+        return sub
+
+    def subscribe_all(self, callback: Callable[[str, MessageType, np.ndarray], None]) -> AllTopics:
+        """Call ``callback(topic, mtype, record)`` for every record of every topic of the run,
+        from one background thread (``record`` is valid during the call). For the recorder."""
+        self._check_open()
+        sub = AllTopics(self, callback)
+        self._endpoints.append(sub)
+        return sub
+
+    def close(self) -> None:
+        """Close every publisher and subscriber (removing this process's segments), then zenoh."""
+        if not self._closed:
+            self._closed = True
+            self._finalizer()
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise UserError("the bus is closed")
+
+    def _forget(self, endpoint: Any) -> None:
+        with contextlib.suppress(ValueError):
+            self._endpoints.remove(endpoint)
+        if isinstance(endpoint, Publisher):
+            self._topics.discard(endpoint.topic)
+
+    def _nudge(self, addr: str) -> None:
+        with contextlib.suppress(OSError):
+            self._sender.sendto(_WAKE, addr)
+
+    def _fetch_type(self, topic: str) -> MessageType | None:
+        """The type the publisher of ``topic`` announces, or None if none answers."""
+        key = f"inhand/{self.run_id}/@type/{topic}"
+        for reply in self.session.get(key, timeout=_TYPE_QUERY_TIMEOUT):
+            if reply.ok is not None:
+                with contextlib.suppress(ValueError, UserError, KeyError):
+                    return MessageType.from_description(json.loads(reply.ok.payload.to_bytes()))
+        return None
+
+    @staticmethod
+    def _shutdown(endpoints: list, session: zenoh.Session, sender: socket.socket) -> None:
+        for ep in list(endpoints):
+            with contextlib.suppress(Exception):
+                ep.close()
+        endpoints.clear()
+        with contextlib.suppress(Exception):
+            session.close()
+        sender.close()
+
+
+def free_endpoint(host: str = "127.0.0.1") -> str:
+    """A zenoh TCP endpoint on a free port of ``host`` (for the hub's ``listen=``)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind((host, 0))
+        return f"tcp/{host}:{probe.getsockname()[1]}"
+
+
+def _endpoints(value: str | list[str] | None) -> list[str]:
+    if value is None:
+        return []
+    return [value] if isinstance(value, str) else list(value)
+
+
+def _mismatch(topic: str, mine: MessageType, theirs: MessageType | None, fp: str) -> TypeMismatch:
+    if theirs is None:
+        return TypeMismatch(f"topic {topic!r}: subscriber expects {mine.name} "
+                            f"(fingerprint {mine.fingerprint()}) but the publisher sends "
+                            f"fingerprint {fp}")
+    ours = {f["name"]: f for f in mine.describe()["fields"]}
+    other = {f["name"]: f for f in theirs.describe()["fields"]}
+    diff = [n for n in {**ours, **other} if ours.get(n) != other.get(n)]
+    return TypeMismatch(f"topic {topic!r}: subscriber expects {mine.name} ({mine.itemsize} B) but "
+                        f"the publisher sends {theirs.name} ({theirs.itemsize} B); fields that "
+                        f"differ: {', '.join(diff) or '(names)'}")
+
+
+class Publisher:
+    """Publishes records of one type on one topic. ``seq``: last published sequence number
+    (0 = none yet); ``nonfinite``: records published with NaN/Inf; ``dropped``: records the
+    same-host subscribers could not get because every slot was pinned."""
+
+    # ring sizes by record size: room for queued readers to catch up after a burst, and for
+    # up to slots - 1 same-host latest-value readers, each pinning one slot
+    SLOTS = ((64 << 10, 64), (1 << 20, 16), (None, 8))
+
+    def __init__(self, bus: Bus, topic: str, mtype: MessageType) -> None:
+        if not isinstance(mtype, MessageType):
+            raise UserError(f"topic {topic!r}: the type must be a MessageType, got {mtype!r}")
+        self.bus, self.topic, self.mtype = bus, topic, mtype
+        self.seq = 0
+        self.nonfinite = 0
+        self.dropped = 0
+        self._fp = bytes.fromhex(mtype.fingerprint())
+        self._floats = _float_fields(mtype.dtype)
+        index = next(_counter)
+        name = _shm.segment_name(bus.run_id, os.getpid(), index)
+        self._seg: _shm.WriterSegment | None = None
+        if bus.shm:
+            slots = next(n for size, n in self.SLOTS if size is None or mtype.itemsize <= size)
+            try:
+                self._seg = _shm.WriterSegment(name, mtype.itemsize, slots)
+            except OSError as exc:
+                log.warning("topic %s: no shared memory (%s); records go over zenoh", topic, exc)
+        self._seg_name = name
+        head = _pack(_INLINE, self._fp, 0, 0, 0, name, topic)
+        self._head = len(head)                          # record offset in an envelope
+        self._names = self._head - _ENV.size
+        self._desc = bytearray(head)                    # the descriptor sent to same-host readers
+        self._net = bytearray(self._head + mtype.itemsize)
+        self._net[:self._head] = head
+        self._net_view = np.frombuffer(self._net, dtype=mtype.dtype, count=1,
+                                       offset=self._head).reshape(())
+        self._slot: int | None = None        # acquired slot (loaned or being published)
+        self._loaned: np.ndarray | None = None
+        self._peers: tuple[str, ...] = ()     # same-host shm subscribers' sockets
+        self._subs: dict[str, str] = {}                # every subscriber: name -> host | "net"
+        self._subs_changed = threading.Condition()
+        where = bus.host if self._seg is not None else "net"
+        s = bus.session
+        self._zpub = s.declare_publisher(bus.key(topic), express=True)
+        desc = json.dumps(mtype.describe())
+        self._queryable = s.declare_queryable(
+            f"inhand/{bus.run_id}/@type/{topic}", _direct(lambda q: q.reply(q.key_expr, desc)))
+        self._token = s.liveliness().declare_token(   # after the queryable: types resolve
+            f"inhand/{bus.run_id}/@pub/{where}/{name}/{mtype.fingerprint()}/{topic}")
+        self._watch = s.liveliness().declare_subscriber(
+            f"inhand/{bus.run_id}/@sub/*/*/{topic}", _direct(self._on_peer), history=True)
+
+    def _on_peer(self, sample: zenoh.Sample) -> None:
+        parts = str(sample.key_expr).split("/")
+        where, name = parts[3], parts[4]
+        with self._subs_changed:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._subs[name] = where
+            else:
+                self._subs.pop(name, None)
+            if self._seg is not None:
+                run, host = self.bus.run_id, self.bus.host
+                self._peers = tuple(_sock_addr(run, n) for n, w in self._subs.items() if w == host)
+            self._subs_changed.notify_all()
+
+    @property
+    def subscribers(self) -> int:
+        """How many subscribers (of any process) this publisher knows of."""
+        return len(self._subs)
+
+    def wait_for_subscribers(self, n: int = 1, timeout: float = 5.0) -> bool:
+        """Block up to ``timeout`` s until at least ``n`` subscribers are known (records
+        published before a subscriber is known may not reach it, except the ring's last few)."""
+        with self._subs_changed:
+            return self._subs_changed.wait_for(lambda: len(self._subs) >= n, timeout)
+
+    def loan(self) -> np.ndarray:
+        """A writable 0-d record (in shared memory when available) to fill, then publish().
+        Its header is set by publish(); other fields keep whatever the slot held before."""
+        if self._loaned is None:
+            self._check_open()
+            self._slot = self._seg.acquire() if self._seg is not None else None
+            if self._slot is not None:
+                self._loaned = self._seg.view(self._slot, self.mtype.dtype)
+            else:
+                if self._seg is not None and self._peers:
+                    self.dropped += 1
+                self._loaned = self._net_view
+        return self._loaned
+
+    def publish(self, record: np.ndarray | None = None, stamp: int | None = None) -> int:
+        """Publish ``record`` (one copy into the loaned slot) or, with None, the loaned record.
+        ``stamp``: ns of the run clock (default: time.monotonic_ns()). Returns the new seq."""
+        t = time.monotonic_ns() if stamp is None else int(stamp)
+        if record is None:
+            if self._loaned is None:
+                self._check_open()
+                raise UserError(f"topic {self.topic!r}: publish() without a record needs loan()")
+            buf = self._loaned
+        else:
+            record = np.asarray(record)
+            if record.dtype != self.mtype.dtype:
+                raise UserError(f"topic {self.topic!r}: record dtype does not match "
+                                f"{self.mtype.name}")
+            buf = self.loan()
+            _raw(buf)[:] = _raw(np.ascontiguousarray(record))
+        self.seq = seq = self.seq + 1
+        slot, self._slot, self._loaned = self._slot, None, None
+        if slot is not None:
+            self._seg.commit(slot, seq, t)
+            if self._peers:
+                _ENV.pack_into(self._desc, 0, _MAGIC, _SLOT, 0, self._names, self._fp, seq, t, slot)
+                send = self.bus._sender.sendto
+                for addr in self._peers:
+                    try:
+                        send(self._desc, addr)
+                    except OSError:
+                        pass        # a full queue: that reader still finds it in the segment
+        else:
+            _shm.RECORD_HEAD.pack_into(self._net, self._head, t, seq)
+        if self._zpub.matching_status.matching:      # a zenoh subscriber wants the bytes
+            self._zpub.put(self._full(buf, t))
+        if self._floats and not _all_finite(buf, self._floats):
+            self.nonfinite += 1
+        return self.seq
+
+    def _check_open(self) -> None:
+        if self._net_view is None:
+            raise UserError(f"the publisher of {self.topic!r} is closed")
+
+    def _full(self, buf: np.ndarray, stamp: int) -> bytes:
+        """The envelope with the whole record, for the network path."""
+        if buf is not self._net_view:
+            _raw(self._net_view)[:] = _raw(buf)
+        _ENV.pack_into(self._net, 0, _MAGIC, _INLINE, 0, self._names, self._fp, self.seq, stamp, 0)
+        return bytes(self._net)
+
+    def close(self) -> None:
+        """Withdraw the publisher and remove its segment."""
+        for entity in (self._watch, self._queryable, self._token, self._zpub):
+            if entity is not None:
+                with contextlib.suppress(Exception):
+                    entity.undeclare()
+        self._loaned = None
+        self._net_view = None
+        if self._seg is not None:
+            self._seg.close()
+            self._seg = None
+        self.bus._forget(self)
+
+
+class _Endpoint:
+    """What Subscriber and AllTopics share: a wake-up socket, announcements on zenoh, mapped
+    segments, and record-key subscriptions for publishers that shared memory cannot serve.
+
+    A descriptor only says "segment S (topic, type) has news": the reader then looks at the
+    segment itself (slot generations, the latest slot), so a lost or late wake-up loses nothing
+    that is still in the ring, and records published before discovery finished are recovered.
+    """
+
+    POLL = 0.05          # s: longest sleep between looks at the mapped segments
+
+    def __init__(self, bus: Bus, backlog: int) -> None:
+        self.bus = bus
+        self.name = f"{os.getpid()}x{next(_counter)}"
+        self.addr = _sock_addr(bus.run_id, self.name)
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(self.addr)
+        self.sock.setblocking(False)
+        self._poller = select.poll()
+        self._poller.register(self.sock, select.POLLIN)
+        self.segments: dict[str, _shm.ReaderSegment] = {}
+        self.seg_topic: dict[str, tuple[str, bytes]] = {}   # segment -> (topic, fingerprint)
+        self.delivered: dict[str, int] = {}                  # segment -> newest seq handed on
+        self.unservable: set[str] = set()          # segments we cannot map: use the network path
+        self.retired: set[str] = set()             # segments whose publisher has gone
+        self.control: collections.deque = collections.deque()   # events from zenoh threads
+        # records received over zenoh, not handled yet (the oldest go first when it is full)
+        self.inline: collections.deque = collections.deque(maxlen=backlog)
+        self.lost = 0                    # records overwritten before this endpoint could read them
+        self.closed = False
+        self._tokens: dict[str, Any] = {}
+        self._net_subs: dict[str, Any] = {}
+        self._known: set[bytes] = set()      # descriptor name parts already mapped and checked
+        self._watch: Any = None
+        self._thread: threading.Thread | None = None
+
+    # --- called from zenoh threads: only queue and nudge ---
+    def _on_record(self, sample: zenoh.Sample) -> None:
+        data = sample.payload.to_bytes()
+        try:
+            kind, fp, seq, _, _, seg, topic, off = _unpack(data)
+        except (ValueError, struct.error, UnicodeDecodeError):
+            return
+        if kind != _INLINE or seg in self.segments:
+            return       # served through shared memory already
+        self.inline.append((topic, fp, seq, data, off, seg))
+        self.bus._nudge(self.addr)
+
+    def _on_publisher(self, sample: zenoh.Sample) -> None:
+        parts = str(sample.key_expr).split("/")
+        where, seg, fp, topic = parts[3], parts[4], parts[5], "/".join(parts[6:])
+        self.control.append((sample.kind == zenoh.SampleKind.PUT, where, seg, fp, topic))
+        self.bus._nudge(self.addr)
+
+    # --- caller / worker thread side ---
+    def _announce(self, topic: str) -> None:
+        """Tell publishers of ``topic`` about this endpoint (same host: where to send wake-ups)."""
+        if topic not in self._tokens:
+            where = self.bus.host if self.bus.shm else "net"
+            self._tokens[topic] = self.bus.session.liveliness().declare_token(
+                f"inhand/{self.bus.run_id}/@sub/{where}/{self.name}/{topic}")
+
+    def _listen_net(self, topic: str) -> None:
+        """Receive full records of ``topic`` over zenoh (publishers shm cannot serve)."""
+        if topic not in self._net_subs:
+            self._net_subs[topic] = self.bus.session.declare_subscriber(
+                self.bus.key(topic), _direct(self._on_record))
+
+    def _map(self, seg: str, topic: str, fp: bytes) -> None:
+        """Map a same-host publisher's segment; fall back to the network path if we cannot."""
+        if seg in self.segments or seg in self.unservable or not self._accept(topic, fp):
+            return
+        parsed = _shm.parse_name(seg)
+        try:
+            if parsed is None or parsed[0] != self.bus.run_id:
+                raise OSError(f"foreign segment {seg!r}")
+            mapped = _shm.ReaderSegment(seg)
+            if mapped.size != self._dtype(topic, fp).itemsize:
+                mapped.close()
+                raise OSError(f"segment {seg!r} holds records of another size")
+            self.segments[seg] = mapped
+            self.seg_topic[seg] = (topic, fp)
+        except OSError as exc:
+            log.info("segment %s unavailable (%s): using the network path", seg, exc)
+            self.unservable.add(seg)
+            self._listen_net(topic)
+
+    def _publisher_event(self, alive: bool, where: str, seg: str, fp: str, topic: str) -> None:
+        if not alive:
+            if seg in self.segments:
+                self.retired.add(seg)      # closed once what it still holds is delivered
+            else:
+                self.delivered.pop(seg, None)
+                self._forget_publisher(seg)
+            return
+        if where == self.bus.host and self.bus.shm:
+            self._map(seg, topic, bytes.fromhex(fp))
+        elif self._wanted(topic, bytes.fromhex(fp)):
+            self._listen_net(topic)
+        self._announce(topic)
+
+    def _drain(self) -> list[tuple[str, bytes, int, bytes, int, str]]:
+        """Handle wake-ups and zenoh events; return the records received over zenoh since the
+        last call as (topic, fingerprint, seq, data, offset, publisher's segment name)."""
+        recv, ready, known = self.sock.recv, self._poller.poll, self._known
+        while ready(0):                      # (cheaper than recv raising EAGAIN)
+            try:
+                data = recv(4096)
+            except OSError:
+                break
+            if data[_ENV.size:] in known or data == _WAKE:
+                continue                     # a wake-up from a segment we already handled
+            try:
+                kind, fp, _, _, _, seg, topic, _ = _unpack(data)
+            except (ValueError, struct.error, UnicodeDecodeError):
+                continue
+            if kind == _SLOT:
+                self._map(seg, topic, fp)
+                if seg in self.segments or seg in self.unservable:
+                    known.add(data[_ENV.size:])
+        while self.control:
+            self._publisher_event(*self.control.popleft())
+        out = []
+        while self.inline:
+            topic, fp, seq, data, off, seg = self.inline.popleft()
+            done = self.delivered.get(seg)
+            if self._accept(topic, fp) and (done is None or seq > done):
+                if done is not None and seq > done + 1:
+                    self.lost += seq - done - 1
+                self.delivered[seg] = seq
+                out.append((topic, fp, seq, data, off, seg))
+        return out
+
+    def _catch_up(self, deliver: Callable[[str, bytes, np.ndarray, int, str], None]) -> None:
+        """Hand every record of the mapped segments not delivered yet, oldest first, to
+        ``deliver(topic, fingerprint, pinned view, seq, segment)`` (the view is valid during the
+        call)."""
+        for name, seg in list(self.segments.items()):
+            topic, fp = self.seg_topic[name]
+            done = self.delivered.get(name)
+            for gen, slot in seg.fresh(done or 0):
+                if not seg.pin(slot, gen):
+                    continue            # overwritten meanwhile; counted as a gap below
+                try:
+                    if done is not None and gen > done + 1:
+                        self.lost += gen - done - 1
+                    deliver(topic, fp, seg.view(slot, self._dtype(topic, fp)), gen, name)
+                finally:
+                    seg.unpin(slot)
+                done = self.delivered[name] = gen
+        self._reap()
+
+    def _reap(self) -> None:
+        """Unmap the segments of gone publishers once their newest record was delivered."""
+        if not self.retired:
+            return
+        self._known.clear()
+        for name in list(self.retired):
+            seg = self.segments.get(name)
+            if seg is None or self.delivered.get(name, 0) >= seg.last()[1]:
+                self.retired.discard(name)
+                self.segments.pop(name, None)
+                self.seg_topic.pop(name, None)
+                self.delivered.pop(name, None)
+                if seg is not None:
+                    self._drop_segment(seg)
+
+    def _accept(self, topic: str, fp: bytes) -> bool:
+        """Whether records of this topic and type are for us (records TypeMismatch)."""
+        return True
+
+    def _wanted(self, topic: str, fp: bytes) -> bool:
+        """Whether to receive this publisher's records over the network."""
+        return self._accept(topic, fp)
+
+    def _dtype(self, topic: str, fp: bytes) -> np.dtype:
+        raise NotImplementedError
+
+    def _drop_segment(self, seg: _shm.ReaderSegment) -> None:
+        seg.close()
+
+    def _forget_publisher(self, seg: str) -> None:
+        """A publisher that was not served through shared memory has gone; overridden."""
+
+    def _start(self, target: Callable[[], None], name: str) -> None:
+        self._thread = threading.Thread(target=target, name=name, daemon=True)
+        self._thread.start()
+
+    def _sleep(self, seconds: float) -> None:
+        """Sleep until a wake-up arrives or ``seconds`` have passed."""
+        self._poller.poll(max(1, math.ceil(seconds * 1000)))
+
+    def _idle(self) -> bool:
+        """Sleep until a wake-up or POLL s; False once closed."""
+        self._sleep(self.POLL)
+        return not self.closed
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            self.bus._nudge(self.addr)
+            thread.join(timeout=2.0)
+        for entity in [*self._tokens.values(), *self._net_subs.values(), self._watch]:
+            if entity is not None:
+                with contextlib.suppress(Exception):
+                    entity.undeclare()
+        for seg in self.segments.values():
+            seg.close()
+        self.segments.clear()
+        self.sock.close()
+        self.bus._forget(self)
+
+
+class Subscriber(_Endpoint):
+    """Receives one topic. Latest-value mode (queue 0) hands out zero-copy views of the newest
+    record; queued mode (queue N) keeps copies of up to the N newest records for take().
+    ``lost``: records this subscriber never got because they were overwritten first."""
+
+    def __init__(self, bus: Bus, topic: str, mtype: MessageType, queue: int) -> None:
+        if not isinstance(mtype, MessageType):
+            raise UserError(f"topic {topic!r}: the type must be a MessageType, got {mtype!r}")
+        super().__init__(bus, max(queue, 1))
+        self.topic, self.mtype, self.queue = topic, mtype, queue
+        self._fp = bytes.fromhex(mtype.fingerprint())
+        self._error: TypeMismatch | None = None
+        self._cur: tuple[_shm.ReaderSegment | None, int, np.ndarray] | None = None
+        self._inline_new: np.ndarray | None = None   # newest record received over zenoh
+        self._records: collections.deque = collections.deque(maxlen=max(queue, 1))
+        self._last: np.ndarray | None = None
+        self._queued: dict[str, int] = {}    # publisher's segment -> newest seq queued
+        self._cond = threading.Condition()
+        theirs = bus._fetch_type(topic)
+        if theirs is not None and theirs != mtype:
+            self.close()
+            raise _mismatch(topic, mtype, theirs, theirs.fingerprint())
+        if not bus.shm:
+            self._listen_net(topic)
+        self._announce(topic)
+        self._watch = bus.session.liveliness().declare_subscriber(
+            f"inhand/{bus.run_id}/@pub/*/*/*/{topic}", _direct(self._on_publisher), history=True)
+        if queue:
+            self._start(self._pump, f"inhand-sub-{topic}")
+
+    def _accept(self, topic: str, fp: bytes) -> bool:
+        if fp == self._fp:
+            return True
+        if self._error is None:
+            self._error = _mismatch(self.topic, self.mtype, self.bus._fetch_type(topic), fp.hex())
+        return False
+
+    def _dtype(self, topic: str, fp: bytes) -> np.dtype:
+        return self.mtype.dtype
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            raise self._error
+        if self.closed:
+            raise UserError(f"subscriber of {self.topic!r} is closed")
+
+    def _from_bytes(self, data: bytes, offset: int) -> np.ndarray:
+        return np.frombuffer(data, dtype=self.mtype.dtype, count=1, offset=offset).reshape(())
+
+    # --- latest-value mode: everything runs in the caller's thread ---
+    def _take_inline(self) -> None:
+        """Drain wake-ups; keep the newest record received over zenoh."""
+        for _, _, _, data, off, _ in self._drain():
+            self._inline_new = self._from_bytes(data, off)
+
+    def _poll(self) -> bool:
+        """Drain wake-ups; return whether a record newer than the one handed out exists."""
+        self._take_inline()
+        fresh = self._inline_new is not None
+        delivered = self.delivered
+        for name, seg in self.segments.items():
+            fresh = fresh or seg.last()[1] > delivered.get(name, 0)
+        return fresh
+
+    def _received(self) -> int:
+        """The newest seq received from the publishers still alive (latest-value mode: what
+        the segments hold; queued mode: what reached the queue, under self._cond)."""
+        if self.queue:
+            return max(self._queued.values(), default=0)
+        seqs = [seg.last()[1] for seg in self.segments.values()]
+        seqs += [seq for name, seq in self.delivered.items() if name not in self.segments]
+        return max(seqs, default=0)
+
+    def _hand_out(self, seg: _shm.ReaderSegment | None, slot: int, view: np.ndarray) -> None:
+        if self._cur is not None and self._cur[0] is not None:
+            self._cur[0].unpin(self._cur[1])
+        self._cur = (seg, slot, view)
+
+    def _drop_segment(self, seg: _shm.ReaderSegment) -> None:
+        if self._cur is not None and self._cur[0] is seg:
+            self._cur = (None, -1, self._cur[2])   # its publisher is gone: nothing overwrites it
+        seg.close()
+        self._forget_publisher(seg.name)
+
+    def _forget_publisher(self, seg: str) -> None:
+        with self._cond:
+            self._queued.pop(seg, None)   # a restarted publisher counts from 1 again
+
+    def latest(self) -> np.ndarray | None:
+        """The newest record as a read-only 0-d view (None before the first one). Valid until
+        this subscriber's next latest()/take() or close() (see the module docstring)."""
+        if self.queue:
+            self._raise()
+            with self._cond:
+                return self._last
+        self._take_inline()
+        if self._error is not None or self.closed:
+            self._raise()
+        if self._inline_new is not None:
+            self._hand_out(None, -1, self._inline_new)
+            self._inline_new = None
+        for name, seg in self.segments.items():
+            for _ in range(3):          # the writer may lap us between last() and pin()
+                slot, seq = seg.last()
+                handed = self.delivered.get(name, 0)
+                if seq <= handed:
+                    break
+                got = seg.pin(slot)
+                if got > handed:
+                    self.delivered[name] = got
+                    self._hand_out(seg, slot, seg.view(slot, self.mtype.dtype))
+                    break
+                if got:
+                    seg.unpin(slot)
+        self._reap()
+        return self._cur[2] if self._cur is not None else None
+
+    # --- queued mode: a worker thread copies records as they arrive ---
+    def _pump(self) -> None:
+        while self._idle():
+            try:
+                for _, _, seq, data, off, seg in self._drain():
+                    self._store(self._from_bytes(data, off), seq, seg)
+                self._catch_up(lambda _t, _f, view, seq, seg: self._store(view.copy(), seq, seg))
+            except Exception:                # keep receiving; a bug here must not go silent
+                log.exception("subscriber of %s failed to receive", self.topic)
+            with self._cond:
+                self._cond.notify_all()
+
+    def _store(self, rec: np.ndarray, seq: int, seg: str) -> None:
+        rec.flags.writeable = False
+        with self._cond:
+            self._records.append(rec)
+            self._last = rec
+            self._queued[seg] = seq
+
+    def take(self) -> list[np.ndarray]:
+        """Queued mode: every record since the last take(), oldest first (at most ``queue``).
+        Latest-value mode: [the newest record] if it is new, else []."""
+        self._raise()
+        if not self.queue:
+            before = self._cur[2] if self._cur is not None else None
+            rec = self.latest()
+            return [] if rec is None or rec is before else [rec]
+        with self._cond:
+            out = list(self._records)
+            self._records.clear()
+        return out
+
+    def wait(self, timeout: float) -> bool:
+        """Block up to ``timeout`` s until a record not yet handed out is available."""
+        if self.queue:
+            return self._wait(lambda: bool(self._records), timeout)
+        deadline = time.monotonic() + max(0.0, timeout)
+        while True:
+            fresh = self._poll()
+            if self._error is not None or self.closed:
+                self._raise()
+            if fresh:
+                return True
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            self._sleep(min(left, self.POLL))
+
+    def wait_for_seq(self, seq: int, timeout: float) -> bool:
+        """Block up to ``timeout`` s until a record with seq >= ``seq`` has been received."""
+        def reached() -> bool:
+            if not self.queue:
+                self._poll()
+            return self._received() >= seq
+        return self._wait(reached, timeout)
+
+    def _wait(self, ready: Callable[[], bool], timeout: float) -> bool:
+        deadline = time.monotonic() + max(0.0, timeout)
+        while True:
+            self._raise()
+            if self.queue:
+                with self._cond:
+                    if ready():
+                        return True
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        return False
+                    self._cond.wait(min(left, self.POLL))
+                continue
+            if ready():
+                self._raise()
+                return True
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            self._sleep(min(left, self.POLL))
+
+    def close(self) -> None:
+        """Release pins and withdraw the subscriber."""
+        if self._cur is not None and self._cur[0] is not None:
+            self._cur[0].unpin(self._cur[1])
+        self._cur = None
+        super().close()
+        with self._cond:
+            self._cond.notify_all()
+
+
+class AllTopics(_Endpoint):
+    """Every topic of the run, delivered to one callback from a background thread (recorder).
+    ``lost``: records overwritten before they could be delivered (or of an unknown type)."""
+
+    BACKLOG = 4096       # records received over zenoh and not yet handed to the callback
+
+    def __init__(self, bus: Bus, callback: Callable[[str, MessageType, np.ndarray], None]) -> None:
+        super().__init__(bus, self.BACKLOG)
+        self.callback = callback
+        self.types: dict[bytes, MessageType] = {}
+        self._watch = bus.session.liveliness().declare_subscriber(
+            f"inhand/{bus.run_id}/@pub/*/*/*/**", _direct(self._on_publisher), history=True)
+        self._start(self._pump, "inhand-subscribe-all")
+
+    def _type(self, topic: str, fp: bytes) -> MessageType | None:
+        found = self.types.get(fp)
+        if found is None:
+            found = self.bus._fetch_type(topic)
+            if found is None or bytes.fromhex(found.fingerprint()) != fp:
+                return None
+            self.types[fp] = found
+        return found
+
+    def _accept(self, topic: str, fp: bytes) -> bool:
+        if self._type(topic, fp) is None:
+            self.lost += 1
+            return False
+        return True
+
+    def _wanted(self, topic: str, fp: bytes) -> bool:
+        return True       # the type is resolved (or retried) per record
+
+    def _dtype(self, topic: str, fp: bytes) -> np.dtype:
+        return self.types[fp].dtype
+
+    def _pump(self) -> None:
+        while self._idle():
+            try:
+                for topic, fp, _, data, off, _ in self._drain():
+                    mtype = self.types[fp]
+                    self._call(topic, mtype, np.frombuffer(data, dtype=mtype.dtype, count=1,
+                                                           offset=off).reshape(()))
+                self._catch_up(lambda t, fp, view, _s, _n: self._call(t, self.types[fp], view))
+            except Exception:                # keep receiving; a bug here must not go silent
+                log.exception("subscribe_all failed to receive")
+
+    def _call(self, topic: str, mtype: MessageType, rec: np.ndarray) -> None:
+        try:
+            self.callback(topic, mtype, rec)
+        except Exception:
+            log.exception("subscribe_all callback failed on %s", topic)

@@ -1,0 +1,117 @@
+"""Entry point of a node process: ``python -m inhand.runtime.host --run-id R --connect E ...``.
+
+The supervisor starts one per node. The host opens the run's Bus (connecting to the
+supervisor's endpoint, scouting off), builds the node from its launch-file spec, runs its loop
+under the run clock and stops cleanly on SIGTERM/SIGINT or when the supervisor disappears
+(then it also removes the supervisor's shared-memory segments).
+
+Exit codes: 0 clean stop, 1 the node raised, 2 bad input (a UserError while building the
+node: the supervisor does not restart it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+import traceback
+
+from inhand.runtime.errors import UserError
+
+
+def _logger(name: str) -> logging.Logger:
+    log = logging.getLogger(f"inhand.node.{name}")
+    if not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter(f"[{name}] %(levelname)s: %(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+        log.propagate = False
+    return log
+
+
+def apply_realtime(priority: int) -> str | None:
+    """Make the calling thread SCHED_FIFO at ``priority``; a warning text if not permitted."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        return f"real-time priority {priority} not permitted ({exc}); running normally"
+    return None
+
+
+def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
+          stop: threading.Event, shm: bool = True, wait_start: bool = False) -> None:
+    """Build the node of ``spec_json`` (a NodeSpec) and run it until ``stop`` is set.
+    ``wait_start``: under the wall clock, step only after the supervisor's START."""
+    from inhand.runtime.bus import Bus
+    from inhand.runtime.clock import make_clock
+    from inhand.runtime.launchfile import NodeSpec
+    from inhand.runtime.node import LoopConfig, NodeBus, NodeContext, NodeRunner
+    from inhand.runtime.shm import remove_segments
+
+    spec = NodeSpec.from_json(spec_json)
+    cls = spec.node_class()
+    parent = os.getppid()
+    clock = make_clock(clock_kind)
+    bus = Bus(run_id, connect=connect, shm=shm)
+    node = None
+    try:
+        ctx = NodeContext(name=spec.name, run_id=run_id, params=dict(spec.params),
+                          bus=NodeBus(bus, clock), clock=clock, log=_logger(spec.name),
+                          period=spec.period, budget=spec.budget)
+        node = cls(ctx)
+        if spec.realtime:
+            warning = apply_realtime(spec.realtime)
+            if warning:
+                ctx.log.warning(warning)
+        config = LoopConfig(period=spec.period, budget=spec.budget,
+                            skip=spec.on_overrun == "skip", warmup=spec.warmup,
+                            wait_start=wait_start)
+        NodeRunner(node, ctx, config, stop, alive=lambda: os.getppid() == parent).run()
+    finally:
+        try:
+            if node is not None:
+                node.close()
+        finally:
+            bus.close()
+            if os.getppid() != parent:        # the supervisor died: clean up after it too
+                remove_segments(run_id, parent)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="inhand.runtime.host")
+    parser.add_argument("--run-id", required=True)
+    parser.add_argument("--connect", default=None, help="zenoh endpoint of the supervisor")
+    parser.add_argument("--clock", choices=("wall", "lockstep"), default="wall")
+    parser.add_argument("--spec", required=True, help="the node's NodeSpec as JSON")
+    parser.add_argument("--no-shm", action="store_true")
+    parser.add_argument("--wait-start", action="store_true",
+                        help="wall clock: step only after the supervisor's START")
+    args = parser.parse_args(argv)
+    stop = threading.Event()
+
+    def _on_signal(signum: int, _frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGINT, _on_signal)
+    name = "node"
+    try:
+        from inhand.runtime.launchfile import NodeSpec
+        name = NodeSpec.from_json(args.spec).name
+        serve(args.run_id, args.connect, args.clock, args.spec, stop, shm=not args.no_shm,
+              wait_start=args.wait_start)
+    except UserError as exc:
+        print(f"[{name}] error: {exc}", file=sys.stderr)
+        return 2
+    except Exception:
+        print(f"[{name}] crashed:\n{traceback.format_exc()}", file=sys.stderr, end="")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

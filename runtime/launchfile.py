@@ -1,0 +1,381 @@
+"""Launch files: load, override (``--set``) and validate a YAML run description.
+
+One file is the whole graph::
+
+    name: demo                 # str, default: the file's stem
+    description: free text     # optional, ignored
+    clock: wall                # wall | lockstep                        (default wall)
+    duration: 10               # s > 0, or null = until Ctrl-C           (default null)
+    order: [sensor, controller]  # lockstep tick order among nodes due at the same time
+                               # (default: file order; unlisted nodes follow in file order)
+    startup_timeout: 60        # s > 0: every node must report ready within it (default 60)
+    nodes:
+      sensor:                  # node name: a letter, then letters, digits, _
+        class: inhand.runtime.demo:Sensor   # module:Class of a Node subclass, or
+        driver: mujoco                      # a driver plugin name (exactly one of the two)
+        rate: 60               # Hz > 0, or period: s > 0 (at most one; default: the class's)
+        budget: 0.01           # s > 0 (default: the class's budget, else the period)
+        params: {n_joints: 16} # mapping handed to the node (checked against Class.defaults)
+        on_overrun: warn       # count | warn | skip | restart | stop    (default warn)
+        on_crash: stop         # stop | restart | {action: restart|stop (restart),
+                               #   max_restarts: int >= 0 (3), backoff: s >= 0 (0.5), doubled
+                               #   per restart}                         (default stop)
+        role: actuator         # node | actuator (holds on safe stop) | recorder (stopped last)
+        warmup: 10             # first ticks not counted as overruns, int >= 0 (default 10)
+        realtime: false        # true (= 10) or 1..98: run the node's loop thread SCHED_FIFO at
+                               # that priority when the OS permits (else a warning), default false
+
+Errors are one line that names the file, the line and the field, e.g.
+``launch/x.yaml:7: nodes.planner.rate: must be a positive number, got -10``.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from inhand.runtime.errors import UserError
+from inhand.runtime.plugins import load_class, load_driver
+
+CLOCKS = ("wall", "lockstep")
+OVERRUN_POLICIES = ("count", "warn", "skip", "restart", "stop")
+CRASH_ACTIONS = ("restart", "stop")
+ROLES = ("node", "actuator", "recorder")
+RUN_KEYS = ("name", "description", "clock", "duration", "order", "startup_timeout", "nodes")
+NODE_KEYS = ("class", "driver", "rate", "period", "budget", "params", "on_overrun", "on_crash",
+             "role", "warmup", "realtime")
+CRASH_KEYS = ("action", "max_restarts", "backoff")
+DEFAULT_RT_PRIORITY = 10
+NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+Path_ = tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class CrashPolicy:
+    action: str = "stop"        # restart | stop
+    max_restarts: int = 3
+    backoff: float = 0.5        # s before the first restart, doubled for each further one
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One validated node of a launch file (JSON-serialisable: handed to the node process)."""
+
+    name: str
+    target: str                 # "module:Class" when kind == "class", else the driver name
+    kind: str                   # "class" | "driver"
+    period: float               # s
+    budget: float               # s
+    params: dict = field(default_factory=dict)
+    on_overrun: str = "warn"
+    on_crash: CrashPolicy = field(default_factory=CrashPolicy)
+    role: str = "node"
+    warmup: int = 10
+    realtime: int = 0           # SCHED_FIFO priority of the loop thread, 0 = normal scheduling
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+    @staticmethod
+    def from_json(text: str) -> NodeSpec:
+        d = json.loads(text)
+        d["on_crash"] = CrashPolicy(**d["on_crash"])
+        return NodeSpec(**d)
+
+    def node_class(self) -> type:
+        return load_node_class(self.kind, self.target)
+
+
+@dataclass(frozen=True)
+class LaunchSpec:
+    """A validated launch file; ``nodes`` are in lockstep tick order."""
+
+    name: str
+    clock: str
+    duration: float | None
+    startup_timeout: float
+    nodes: tuple[NodeSpec, ...]
+    source: str                  # the file (or "<string>") it came from
+    text: str = ""               # the launch file as run (with its --set overrides), for the log
+
+    def node(self, name: str) -> NodeSpec:
+        return next(n for n in self.nodes if n.name == name)
+
+
+def load_node_class(kind: str, target: str) -> type:
+    """The Node subclass a launch file names (UserError when it is not one)."""
+    from inhand.runtime.node import Node  # node imports the bus; keep this module light
+
+    cls = load_class(target) if kind == "class" else load_driver(target)
+    if not issubclass(cls, Node):
+        raise UserError(f"{target!r} is not a subclass of inhand.runtime.node.Node")
+    return cls
+
+
+class _Doc:
+    """A YAML document as plain Python data plus where every value came from."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+        self.where: dict[Path_, str] = {}
+
+    def fail(self, path: Path_, message: str) -> UserError:
+        loc = self.where.get(path)
+        probe = path
+        while loc is None and probe:
+            probe = probe[:-1]
+            loc = self.where.get(probe)
+        dotted = ".".join(path)
+        return UserError(f"{loc or self.source}: {dotted + ': ' if dotted else ''}{message}")
+
+    def convert(self, node: yaml.Node, path: Path_, constructor: yaml.SafeLoader) -> Any:
+        self.where.setdefault(path, f"{self.source}:{node.start_mark.line + 1}")
+        if isinstance(node, yaml.MappingNode):
+            out: dict = {}
+            for key_node, value_node in node.value:
+                if not isinstance(key_node, yaml.ScalarNode):
+                    raise self.fail(path, "mapping keys must be plain names")
+                key = str(constructor.construct_object(key_node))
+                if key in out:
+                    line = key_node.start_mark.line + 1
+                    raise UserError(f"{self.source}:{line}: {'.'.join((*path, key))}: "
+                                    "duplicate key")
+                self.where[(*path, key)] = f"{self.source}:{key_node.start_mark.line + 1}"
+                out[key] = self.convert(value_node, (*path, key), constructor)
+            return out
+        if isinstance(node, yaml.SequenceNode):
+            return [self.convert(v, (*path, str(i)), constructor) for i, v in enumerate(node.value)]
+        return constructor.construct_object(node, deep=True)
+
+
+def parse_yaml(text: str, source: str) -> tuple[Any, _Doc]:
+    doc = _Doc(source)
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f":{mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise UserError(f"{source}{line}: malformed YAML: {problem}") from None
+    if root is None:
+        raise UserError(f"{source}: empty launch file")
+    try:
+        data = doc.convert(root, (), yaml.SafeLoader(""))
+    except yaml.YAMLError as exc:
+        raise UserError(f"{source}: malformed YAML: {exc}") from None
+    return data, doc
+
+
+def apply_overrides(data: dict, doc: _Doc, overrides: list[str]) -> None:
+    """Apply ``--set`` overrides in place.
+
+    ``node.param=value`` (also ``node.a.b=value`` for nested params) sets a node parameter;
+    a path starting with a run-level key (``duration=5``, ``nodes.planner.rate=5``) sets that
+    field (a node's rate replaces its period and vice versa). Values are YAML (``5`` is an
+    int, ``[1, 2]`` a list, ``'5'`` a string).
+    """
+    for expr in overrides:
+        lhs, sep, rhs = expr.partition("=")
+        parts = tuple(lhs.strip().split("."))
+        if not sep or not all(parts):
+            raise UserError(f"--set {expr}: expected node.param=value")
+        try:
+            value = yaml.safe_load(rhs)
+        except yaml.YAMLError:
+            raise UserError(f"--set {expr}: the value is not valid YAML") from None
+        if parts[0] not in RUN_KEYS:
+            nodes = data.get("nodes") if isinstance(data, dict) else None
+            if not isinstance(nodes, dict) or parts[0] not in nodes:
+                known = ", ".join(nodes) if isinstance(nodes, dict) else "none"
+                raise UserError(f"--set {expr}: no node named {parts[0]!r} (nodes: {known})")
+            if len(parts) < 2:
+                raise UserError(f"--set {expr}: expected node.param=value")
+            parts = ("nodes", parts[0], "params", *parts[1:])
+        target = data
+        for i, key in enumerate(parts[:-1]):
+            if not isinstance(target, dict):
+                raise UserError(f"--set {expr}: {'.'.join(parts[:i])} is not a mapping")
+            if target.get(key) is None:
+                target[key] = {}
+            target = target[key]
+        if not isinstance(target, dict):
+            raise UserError(f"--set {expr}: {'.'.join(parts[:-1])} is not a mapping")
+        target[parts[-1]] = value
+        if len(parts) == 3 and parts[0] == "nodes" and parts[2] in ("rate", "period"):
+            target.pop("period" if parts[2] == "rate" else "rate", None)   # the override wins
+        for i in range(1, len(parts) + 1):
+            doc.where.setdefault(parts[:i], f"--set {expr}")
+        doc.where[parts] = f"--set {expr}"
+
+
+def _positive(doc: _Doc, path: Path_, value: Any, allow_zero: bool = False) -> float:
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and (
+        value >= 0 if allow_zero else value > 0) and value == value and value != float("inf")
+    if not ok:
+        what = "a number >= 0" if allow_zero else "a positive number"
+        raise doc.fail(path, f"must be {what}, got {value!r}")
+    return float(value)
+
+
+def _choice(doc: _Doc, path: Path_, value: Any, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise doc.fail(path, f"must be one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def _check_keys(doc: _Doc, path: Path_, mapping: dict, allowed: tuple[str, ...]) -> None:
+    for key in mapping:
+        if key not in allowed:
+            raise doc.fail((*path, key), f"unknown field; valid: {', '.join(allowed)}")
+
+
+def _type_name(value: Any) -> str:
+    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
+            list: "a list", dict: "a mapping"}.get(type(value), type(value).__name__)
+
+
+def _check_params(doc: _Doc, path: Path_, params: dict, defaults: dict | None) -> dict:
+    if defaults is None:
+        return dict(params)
+    merged = dict(defaults)
+    for key, value in params.items():
+        if key not in defaults:
+            valid = ", ".join(defaults) or "none"
+            hint = f" (the node's own {key} is {'.'.join(path[:-1])}.{key})" \
+                if key in NODE_KEYS else ""
+            raise doc.fail((*path, key), f"unknown parameter; valid: {valid}{hint}")
+        default = defaults[key]
+        if default is not None and value is not None:
+            if isinstance(default, bool) or isinstance(value, bool):
+                ok = type(value) is type(default)
+            elif isinstance(default, float):
+                ok = isinstance(value, int | float)
+                value = float(value) if ok else value
+            else:
+                ok = isinstance(value, type(default))
+            if not ok:
+                raise doc.fail((*path, key), f"must be {_type_name(default)}, got {value!r}")
+        merged[key] = value
+    return merged
+
+
+def _crash_policy(doc: _Doc, path: Path_, value: Any) -> CrashPolicy:
+    if value is None:
+        return CrashPolicy()
+    if isinstance(value, str):
+        return CrashPolicy(action=_choice(doc, path, value, CRASH_ACTIONS))
+    if not isinstance(value, dict):
+        raise doc.fail(path, f"must be restart, stop or a mapping, got {value!r}")
+    _check_keys(doc, path, value, CRASH_KEYS)
+    action = _choice(doc, (*path, "action"), value.get("action", "restart"), CRASH_ACTIONS)
+    restarts = value.get("max_restarts", 3)
+    if not isinstance(restarts, int) or isinstance(restarts, bool) or restarts < 0:
+        raise doc.fail((*path, "max_restarts"), f"must be an integer >= 0, got {restarts!r}")
+    backoff = _positive(doc, (*path, "backoff"), value.get("backoff", 0.5), allow_zero=True)
+    return CrashPolicy(action=action, max_restarts=restarts, backoff=backoff)
+
+
+def _node_spec(doc: _Doc, name: str, raw: Any) -> NodeSpec:
+    path = ("nodes", name)
+    if not NAME_RE.match(name):
+        raise doc.fail(path, "a node name is a letter followed by letters, digits or _")
+    if not isinstance(raw, dict):
+        raise doc.fail(path, f"must be a mapping with class or driver, got {raw!r}")
+    _check_keys(doc, path, raw, NODE_KEYS)
+    has = [k for k in ("class", "driver") if k in raw]
+    if len(has) != 1:
+        raise doc.fail(path, "needs exactly one of class (module:Class) or driver (plugin name)")
+    kind = has[0]
+    target = raw[kind]
+    if not isinstance(target, str) or not target:
+        raise doc.fail((*path, kind), f"must be a string, got {target!r}")
+    try:
+        cls = load_node_class(kind, target)
+    except UserError as exc:
+        raise doc.fail((*path, kind), str(exc)) from None
+    if "rate" in raw and "period" in raw:
+        raise doc.fail((*path, "period"), "give rate (Hz) or period (s), not both")
+    if "rate" in raw:
+        period = 1.0 / _positive(doc, (*path, "rate"), raw["rate"])
+    elif "period" in raw:
+        period = _positive(doc, (*path, "period"), raw["period"])
+    else:
+        period = _positive(doc, (*path, "period"), cls.period)
+    budget = cls.budget if raw.get("budget") is None else raw["budget"]
+    budget = period if budget is None else _positive(doc, (*path, "budget"), budget)
+    params = raw.get("params") or {}
+    if not isinstance(params, dict):
+        raise doc.fail((*path, "params"), f"must be a mapping, got {params!r}")
+    params = _check_params(doc, (*path, "params"), params, getattr(cls, "defaults", None))
+    warmup = raw.get("warmup", 10)
+    if not isinstance(warmup, int) or isinstance(warmup, bool) or warmup < 0:
+        raise doc.fail((*path, "warmup"), f"must be an integer >= 0, got {warmup!r}")
+    realtime = raw.get("realtime", False)
+    if realtime is True:
+        realtime = DEFAULT_RT_PRIORITY
+    if realtime is False or realtime is None:
+        realtime = 0
+    if isinstance(realtime, bool) or not isinstance(realtime, int) or not 0 <= realtime <= 98:
+        raise doc.fail((*path, "realtime"), f"must be true, false or 1..98, got {realtime!r}")
+    return NodeSpec(
+        name=name, target=target, kind=kind, period=period, budget=budget, params=params,
+        on_overrun=_choice(doc, (*path, "on_overrun"), raw.get("on_overrun", "warn"),
+                           OVERRUN_POLICIES),
+        on_crash=_crash_policy(doc, (*path, "on_crash"), raw.get("on_crash")),
+        role=_choice(doc, (*path, "role"), raw.get("role", getattr(cls, "role", "node")), ROLES),
+        warmup=warmup, realtime=realtime,
+    )
+
+
+def validate(data: Any, doc: _Doc, default_name: str, text: str = "") -> LaunchSpec:
+    """Check the whole document and build a LaunchSpec (imports every node class)."""
+    if not isinstance(data, dict):
+        raise doc.fail((), "a launch file is a mapping with a nodes: section")
+    _check_keys(doc, (), data, RUN_KEYS)
+    name = data.get("name", default_name)
+    if not isinstance(name, str) or not name:
+        raise doc.fail(("name",), f"must be a non-empty string, got {name!r}")
+    clock = _choice(doc, ("clock",), data.get("clock", "wall"), CLOCKS)
+    duration = data.get("duration")
+    duration = None if duration is None else _positive(doc, ("duration",), duration)
+    startup = _positive(doc, ("startup_timeout",), data.get("startup_timeout", 60))
+    nodes = data.get("nodes")
+    if not isinstance(nodes, dict) or not nodes:
+        raise doc.fail(("nodes",), "needs at least one node (a mapping name -> node)")
+    specs = {name_: _node_spec(doc, str(name_), raw) for name_, raw in nodes.items()}
+    order = data.get("order") or []
+    if not isinstance(order, list):
+        raise doc.fail(("order",), f"must be a list of node names, got {order!r}")
+    for i, item in enumerate(order):
+        if item not in specs or item in order[:i]:
+            problem = "listed twice" if item in specs else "is not a node of this file"
+            raise doc.fail(("order", str(i)), f"{item!r} {problem}")
+    ordered = [specs[n] for n in order] + [s for n, s in specs.items() if n not in order]
+    return LaunchSpec(name=name, clock=clock, duration=duration, startup_timeout=startup,
+                      nodes=tuple(ordered), source=doc.source, text=text)
+
+
+def load_text(text: str, source: str = "<string>", overrides: list[str] | None = None,
+              default_name: str = "run") -> LaunchSpec:
+    """Parse, override and validate launch-file text (UserError on any problem)."""
+    data, doc = parse_yaml(text, source)
+    if overrides:
+        apply_overrides(data, doc, overrides)
+        text = "".join(f"# --set {o}\n" for o in overrides) + yaml.safe_dump(data, sort_keys=False)
+    return validate(data, doc, default_name, text)
+
+
+def load(path: str | Path, overrides: list[str] | None = None) -> LaunchSpec:
+    """Load the launch file at ``path``; ``overrides`` are ``--set`` expressions."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise UserError(f"cannot read launch file {str(path)!r}: {exc.strerror}") from None
+    return load_text(text, str(path), overrides, default_name=p.stem)

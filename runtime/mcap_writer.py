@@ -1,0 +1,97 @@
+"""A thin MCAP writer for inhand logs: channels from ChannelSpecs, small chunks, explicit flush.
+
+Used by the recorder (live) and by ``inhand info --repair`` (rewrite). Single-threaded: the
+caller owns it from one thread. ``flush()`` closes the current chunk and pushes it to the OS,
+so a process killed afterwards loses nothing written before the flush.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from mcap.writer import CompressionType, IndexType, Writer
+
+from inhand.runtime.mcap_codec import MESSAGE_ENCODING, SCHEMA_ENCODING, ChannelSpec
+
+PROFILE = "inhand"
+CHANNEL_BACKUP = "inhand.channel/"  # metadata name prefix of the channel copies
+CHUNK_SIZE = 256 * 1024  # bytes; the recorder also closes a chunk on its flush timer
+
+
+class LogWriter:
+    """Writes one MCAP file. ``channel(spec)`` returns a channel id for ``write``."""
+
+    def __init__(self, path: str | Path, chunk_size: int = CHUNK_SIZE,
+                 compression: str = "zstd") -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        kind = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE}[compression]
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=kind,
+                              index_types=IndexType.ALL)
+        self._writer.start(profile=PROFILE, library="inhand")
+        self._schemas: dict[tuple[str, str, str], int] = {}
+        self._channels: dict[tuple[str, str], int] = {}
+        self.bytes_written = 0
+        self.messages = 0
+        self.closed = False
+
+    def schema(self, name: str, encoding: str, text: str | bytes) -> int:
+        data = text.encode() if isinstance(text, str) else text
+        key = (name, encoding, data.decode("utf-8", "replace"))
+        sid = self._schemas.get(key)
+        if sid is None:
+            sid = self._schemas[key] = self._writer.register_schema(name, encoding, data)
+        return sid
+
+    def raw_channel(self, topic: str, message_encoding: str, schema_id: int,
+                    metadata: dict) -> int:
+        return self._writer.register_channel(topic, message_encoding, schema_id, dict(metadata))
+
+    def channel(self, spec: ChannelSpec) -> int:
+        """The channel id of a spec (registered on first use).
+
+        Besides the Schema and Channel records (which the MCAP writer puts inside the next
+        chunk), a copy goes out at once as a Metadata record ``inhand.channel/<id>`` outside
+        any chunk, so a reader still knows the channel when that chunk is lost.
+        """
+        key = (spec.topic, json.dumps(spec.metadata, sort_keys=True) + spec.schema_text)
+        cid = self._channels.get(key)
+        if cid is None:
+            sid = self.schema(spec.schema_name, SCHEMA_ENCODING, spec.schema_text)
+            cid = self._channels[key] = self.raw_channel(spec.topic, MESSAGE_ENCODING, sid,
+                                                         spec.metadata)
+            self.metadata(f"{CHANNEL_BACKUP}{cid}", {
+                "topic": spec.topic, "message_encoding": MESSAGE_ENCODING,
+                "schema_name": spec.schema_name, "schema_encoding": SCHEMA_ENCODING,
+                "schema": spec.schema_text, "metadata": json.dumps(spec.metadata)})
+        return cid
+
+    def write(self, channel_id: int, log_time: int, data: bytes, publish_time: int | None = None,
+              sequence: int = 0) -> None:
+        self._writer.add_message(channel_id, log_time, data,
+                                 log_time if publish_time is None else publish_time,
+                                 sequence & 0xFFFFFFFF)
+        self.bytes_written += len(data)
+        self.messages += 1
+
+    def metadata(self, name: str, data: dict) -> None:
+        self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+
+    def attachment(self, name: str, media_type: str, data: bytes, log_time: int = 0) -> None:
+        self._writer.add_attachment(log_time, log_time, name, media_type, data)
+
+    def flush(self) -> None:
+        """Close the current chunk and hand everything written so far to the OS."""
+        self._writer.flush()
+
+    def close(self) -> None:
+        """Write the summary and footer (a complete, indexed file) and close."""
+        if not self.closed:
+            self.closed = True
+            try:
+                self._writer.finish()
+            finally:
+                self._file.close()

@@ -1,0 +1,348 @@
+"""The Node base class and its run loop (deadline pacing, timing figures, heartbeat).
+
+A node declares its period and budget (class attributes; the launch file overrides them) and
+implements ``step(now)``. The node host (:mod:`inhand.runtime.host`) builds it with a
+:class:`NodeContext` and runs a :class:`NodeRunner`:
+
+- ``wall`` clock: (after the supervisor's START, when hosted) absolute deadlines
+  ``t_k = t_0 + k P`` (``t_0`` a multiple of P), never
+  ``sleep(P)``; lateness = start of step - t_k; exec time = duration of step(). A tick
+  overruns when exec > budget or when it ends after the next period has started. After a
+  late tick the loop does not catch up in a burst: by default it runs the newest period whose
+  start has passed (late, once) and counts the periods in between as skipped; with the
+  ``skip`` policy it never runs a late period and resumes at the next future one. The first
+  ``warmup`` ticks are timed but not counted as overruns.
+- ``lockstep`` clock: the loop waits for the supervisor's ticks (see :mod:`inhand.runtime.clock`);
+  no overruns are counted (time is simulated), exec times still are.
+
+Every node publishes a heartbeat on ``status/<node>`` (``messages.status()``) about 4 times a
+second of its clock, with its timing figures, counts from ``self.count()`` and the NaN/Inf
+counts of its publishers, and stops cleanly on SIGTERM/SIGINT (the host sets ``stop``).
+A ``safe_stop`` request calls ``Node.safe_stop()`` once; the node then stops stepping (it
+holds) and keeps heartbeating until it is stopped.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from inhand.runtime import messages
+from inhand.runtime.clock import CONTROL, DONE, SAFE_STOP, START, TICK, Clock, get_seqs, put_seqs
+
+# heartbeat states
+STARTING, RUNNING, HOLDING, STOPPED = 0, 1, 2, 3
+STATE_NAMES = {STARTING: "starting", RUNNING: "running", HOLDING: "holding", STOPPED: "stopped"}
+
+HEARTBEAT_PERIOD = 0.25        # s of the node's clock
+SEQ_TIMEOUT = 10.0             # s a lockstep tick waits for the records it requires
+
+
+@dataclass
+class NodeContext:
+    """What the node host hands every node."""
+
+    name: str
+    run_id: str
+    params: dict
+    bus: Any                    # a NodeBus (the run's Bus, publishers stamped by the run clock)
+    clock: Clock
+    log: logging.Logger
+    period: float = 0.1         # s, from the launch file (or the class default)
+    budget: float | None = None
+
+
+class Node:
+    """Base class of every node: declare publishers/subscribers in ``__init__``, work in ``step``.
+
+    Class attributes a subclass may set:
+      ``period`` [s] and ``budget`` [s] (defaults; the launch file's rate/period/budget win),
+      ``role`` ("node"; "actuator": gets ``safe_stop()`` when the run stops; "recorder":
+      stopped last, after the stop event),
+      ``defaults`` (a dict of parameter defaults: when set, the launch file may only give these
+      parameters, with the same types, and ``ctx.params`` holds all of them).
+    """
+
+    period: float = 0.1
+    budget: float | None = None
+    role: ClassVar[str] = "node"
+    defaults: ClassVar[dict | None] = None
+
+    def __init__(self, ctx: NodeContext) -> None:
+        self.ctx = ctx
+        self.period = ctx.period
+        self.budget = ctx.period if ctx.budget is None else ctx.budget
+        self.counters: Counter[str] = Counter()
+
+    @property
+    def log(self) -> logging.Logger:
+        return self.ctx.log
+
+    def step(self, now: int) -> None:
+        """One tick; ``now`` = run-clock time [ns] at the START of this period."""
+        raise NotImplementedError
+
+    def safe_stop(self) -> None:
+        """The supervisor's safe stop: actuators hold their position. Default: nothing."""
+
+    def close(self) -> None:
+        """Release resources (the bus is closed by the host)."""
+
+    def save_state(self) -> dict:
+        return {}
+
+    def restore_state(self, state: dict) -> None:
+        """Restore what :meth:`save_state` returned (replay)."""
+
+    def count(self, kind: str = "rejected", n: int = 1) -> None:
+        """Count a rejected/degraded event (heartbeat: ``nonfinite`` or else ``rejected``)."""
+        self.counters[kind] += n
+
+
+class StampedPublisher:
+    """A bus Publisher whose default stamp is the run clock (so lockstep stamps are sim time)."""
+
+    def __init__(self, pub: Any, clock: Clock) -> None:
+        self._pub = pub
+        self._clock = clock
+
+    def publish(self, record: np.ndarray | None = None, stamp: int | None = None) -> int:
+        return self._pub.publish(record, self._clock.now() if stamp is None else stamp)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._pub, name)
+
+
+class NodeBus:
+    """The Bus as a node sees it: records the topics the node publishes and reads."""
+
+    def __init__(self, bus: Any, clock: Clock) -> None:
+        self.raw = bus
+        self._clock = clock
+        self.publishers: dict[str, StampedPublisher] = {}
+        self.subscribers: dict[str, list[Any]] = {}
+
+    def publisher(self, topic: str, mtype: messages.MessageType) -> StampedPublisher:
+        pub = StampedPublisher(self.raw.publisher(topic, mtype), self._clock)
+        self.publishers[topic] = pub
+        return pub
+
+    def subscriber(self, topic: str, mtype: messages.MessageType, queue: int = 0) -> Any:
+        sub = self.raw.subscriber(topic, mtype, queue=queue)
+        self.subscribers.setdefault(topic, []).append(sub)
+        return sub
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.raw, name)
+
+
+class TickStats:
+    """Rolling timing figures of the last ``window`` ticks (plain object)."""
+
+    def __init__(self, window: int = 256) -> None:
+        self.window = window
+        self.exec = np.zeros(window)
+        self.late = np.zeros(window)
+        self.start = np.zeros(window, dtype=np.int64)
+        self.n = 0
+
+    def add(self, start: int, late: float, exec_s: float) -> None:
+        """start [ns of the run clock], late [s], exec_s [s]."""
+        i = self.n % self.window
+        self.start[i], self.late[i], self.exec[i] = start, late, exec_s
+        self.n += 1
+
+    def summary(self) -> dict[str, float]:
+        """exec_p50/p99, late_p50/p99 [s] and rate [Hz] over the window (zeros before a tick)."""
+        m = min(self.n, self.window)
+        if m == 0:
+            return dict.fromkeys(("exec_p50", "exec_p99", "late_p50", "late_p99", "rate"), 0.0)
+        ex, la = np.percentile(self.exec[:m], [50, 99]), np.percentile(self.late[:m], [50, 99])
+        starts = self.start[:m]
+        span = (int(starts.max()) - int(starts.min())) * 1e-9
+        rate = (m - 1) / span if m > 1 and span > 0 else 0.0
+        return {"exec_p50": ex[0], "exec_p99": ex[1], "late_p50": la[0], "late_p99": la[1],
+                "rate": rate}
+
+
+@dataclass
+class LoopConfig:
+    period: float
+    budget: float
+    skip: bool = False          # on_overrun == "skip": never run a period whose start passed
+    warmup: int = 10
+    heartbeat: float = HEARTBEAT_PERIOD
+    seq_timeout: float = SEQ_TIMEOUT
+    wait_start: bool = False    # wall clock: step only after the supervisor's START
+
+
+@dataclass
+class _Counts:
+    ticks: int = 0
+    overruns: int = 0
+    skipped: int = 0
+
+
+class NodeRunner:
+    """Runs one node under its clock until ``stop`` is set (or ``alive()`` turns False)."""
+
+    def __init__(self, node: Node, ctx: NodeContext, config: LoopConfig,
+                 stop: threading.Event, alive: Callable[[], bool] = lambda: True) -> None:
+        self.node, self.ctx, self.config = node, ctx, config
+        self.stop, self.alive = stop, alive
+        self.node_bus: NodeBus | None = ctx.bus if isinstance(ctx.bus, NodeBus) else None
+        raw = ctx.bus.raw if self.node_bus is not None else ctx.bus
+        self.status_pub = raw.publisher(f"status/{ctx.name}", messages.status())
+        self.control = raw.subscriber(f"control/{ctx.name}", CONTROL)
+        self.done_pub = raw.publisher(f"done/{ctx.name}", DONE)
+        self.stats = TickStats()
+        self.counts = _Counts()
+        self.state = STARTING
+        self._last_request = 0
+
+    # --- helpers -----------------------------------------------------------------------------
+    def stopping(self) -> bool:
+        return self.stop.is_set() or not self.alive()
+
+    def heartbeat(self) -> None:
+        rec = self.status_pub.loan()
+        rec["node"] = self.ctx.name.encode()[:32]
+        rec["pid"] = os.getpid()
+        rec["ticks"] = self.counts.ticks
+        rec["period"] = self.config.period
+        rec["budget"] = self.config.budget
+        for key, value in self.stats.summary().items():
+            rec[key] = value
+        rec["overruns"] = self.counts.overruns
+        rec["skipped"] = self.counts.skipped
+        pubs = self.node_bus.publishers.values() if self.node_bus is not None else ()
+        counters = self.node.counters
+        rec["nonfinite"] = sum(int(p.nonfinite) for p in pubs) + counters.get("nonfinite", 0)
+        rec["rejected"] = sum(v for k, v in counters.items() if k != "nonfinite")
+        rec["state"] = self.state
+        self.status_pub.publish(stamp=self.ctx.clock.now())
+
+    def published_seqs(self) -> dict[str, int]:
+        pubs = self.node_bus.publishers if self.node_bus is not None else {}
+        return {topic: int(p.seq) for topic, p in pubs.items()}
+
+    def reply(self, kind: int, request: int, now: int) -> None:
+        rec = DONE.zeros()
+        rec["kind"], rec["request"], rec["now"] = kind, request, now
+        put_seqs(rec, self.published_seqs())
+        self.done_pub.publish(rec, stamp=now)
+
+    def next_request(self) -> np.ndarray | None:
+        """The newest control record if it is one we have not handled yet."""
+        rec = self.control.latest()
+        if rec is None or int(rec["header"]["seq"]) == self._last_request:
+            return None
+        self._last_request = int(rec["header"]["seq"])
+        return rec
+
+    def do_safe_stop(self, rec: np.ndarray) -> None:
+        if self.state != HOLDING:
+            self.ctx.log.debug("safe stop")
+            self.node.safe_stop()
+            self.state = HOLDING
+        self.reply(SAFE_STOP, int(rec["header"]["seq"]), self.ctx.clock.now())
+        self.heartbeat()
+
+    def timed_step(self, period_start: int) -> tuple[int, int]:
+        """Run step(period_start); returns (end [ns of the run clock], exec time [ns])."""
+        clock = self.ctx.clock
+        start = clock.now()
+        t = time.perf_counter_ns()
+        self.node.step(period_start)
+        exec_ns = time.perf_counter_ns() - t
+        self.stats.add(start, (start - period_start) * 1e-9, exec_ns * 1e-9)
+        self.counts.ticks += 1
+        return clock.now(), exec_ns
+
+    # --- loops -------------------------------------------------------------------------------
+    def run(self) -> None:
+        try:
+            if self.ctx.clock.kind == "lockstep":
+                self._run_lockstep()
+            else:
+                self._run_wall()
+        finally:
+            self.state = STOPPED
+            self.heartbeat()
+
+    def _run_wall(self) -> None:
+        clock, cfg = self.ctx.clock, self.config
+        P = max(1, round(cfg.period * 1e9))
+        budget_ns = cfg.budget * 1e9
+        hb_ns = round(cfg.heartbeat * 1e9)
+        now = clock.now()
+        self.state = RUNNING
+        self.heartbeat()                  # "ready"
+        next_hb = now + hb_ns
+        started = not cfg.wait_start
+        deadline = -(-now // P) * P      # the next multiple of the period
+        while True:
+            while True:                   # wait for the deadline, heartbeating meanwhile
+                rec = self.next_request()
+                if rec is not None and int(rec["kind"]) == SAFE_STOP:
+                    self.do_safe_stop(rec)
+                elif rec is not None and int(rec["kind"]) == START and not started:
+                    started = True
+                    deadline = -(-clock.now() // P) * P
+                now = clock.now()
+                if now >= next_hb:
+                    self.heartbeat()
+                    next_hb = now + hb_ns
+                if self.stopping() or now >= deadline:
+                    break
+                clock.sleep_until(min(deadline, next_hb), self.stop)
+            if self.stopping():
+                return
+            if self.state == HOLDING or not started:
+                deadline += P
+                continue
+            end, exec_ns = self.timed_step(deadline)
+            passed = (end - deadline) // P          # later period starts already past
+            if self.counts.ticks > cfg.warmup and (exec_ns > budget_ns or passed >= 1):
+                self.counts.overruns += 1
+            advance = passed + 1 if cfg.skip else max(1, passed)
+            self.counts.skipped += advance - 1
+            deadline += advance * P
+
+    def _run_lockstep(self) -> None:
+        clock = self.ctx.clock
+        hb_ns = round(self.config.heartbeat * 1e9)
+        subs = self.node_bus.subscribers if self.node_bus is not None else {}
+        self.state = RUNNING
+        self.heartbeat()                  # "ready": the supervisor waits for it before ticking
+        next_hb = clock.now() + hb_ns
+        while not self.stopping():
+            rec = self.next_request()
+            if rec is None:
+                self.control.wait(0.1)
+                continue
+            request = int(rec["header"]["seq"])
+            if int(rec["kind"]) == SAFE_STOP:
+                self.do_safe_stop(rec)
+                continue
+            for topic, seq in get_seqs(rec).items():
+                for sub in subs.get(topic, ()):
+                    if not sub.wait_for_seq(seq, self.config.seq_timeout):
+                        raise RuntimeError(f"lockstep: record {seq} of {topic!r} did not arrive "
+                                           f"within {self.config.seq_timeout} s")
+            now = int(rec["now"])
+            clock.advance(now)
+            if self.state != HOLDING:
+                self.timed_step(now)
+            if now >= next_hb:
+                self.heartbeat()
+                next_hb = now + hb_ns
+            self.reply(TICK, request, now)

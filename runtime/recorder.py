@@ -1,0 +1,328 @@
+"""The recorder: every topic of a run (heartbeats and events included) into one MCAP file.
+
+:class:`McapRecorder` is the plain object: ``feed(topic, mtype, record)`` may be called from
+any thread (the bus's subscribe_all callback); it copies the record into a bounded queue and
+returns at once. A writer thread encodes (:mod:`inhand.runtime.mcap_codec`), writes small
+zstd chunks and, every ``flush_period`` seconds, closes the current chunk and hands it to
+the OS, so a SIGKILL loses at most about ``flush_period`` plus what was still queued.
+A full queue (``queue_max`` records or 256 MiB) drops the record and counts it; gaps in a
+topic's sequence numbers are counted too (every record missing from the file: lost on the
+bus or dropped here). Both go into the file's ``recorder`` metadata, the drops also into the
+node's heartbeat (``rejected``, via ``Node.count("dropped")``).
+
+Times: a message's MCAP log time is its header stamp (the run clock: Unix ns under the wall
+clock, simulated ns from 0 under lockstep; an unstamped record (stamp <= 0) gets the receive
+time under the wall clock, 0 under lockstep), its publish time the recorder's wall-clock
+receive time.
+
+:class:`RecorderNode` wraps it as a node (its own process, so it never slows a control loop):
+default file ``runs/<launch-name>-<UTC time>.mcap`` (an existing file is never overwritten:
+a numeric suffix is added, e.g. after a restart); the resolved launch file (param
+``launch``, else the environment variable ``INHAND_LAUNCH`` that the supervisor sets), the
+package version and the host go in as metadata and an attachment. The launch name comes
+from the param ``launch_name``, else ``INHAND_LAUNCH_NAME``, else the supervisor's run id.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import datetime
+import getpass
+import os
+import platform
+import re
+import socket
+import sys
+import threading
+import time
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from inhand.runtime.errors import UserError
+from inhand.runtime.mcap_codec import record_channel, view_channels
+from inhand.runtime.mcap_writer import CHUNK_SIZE, LogWriter
+from inhand.runtime.messages import MessageType
+from inhand.runtime.node import Node, NodeContext
+
+FLUSH_PERIOD = 0.5  # s between forced chunk flushes (crash loses at most about this)
+QUEUE_MAX = 200_000  # records waiting for the writer thread before drops start
+QUEUE_BYTES = 256 * 1024 * 1024  # ... or bytes of them
+CLOSE_GRACE, QUIET = 1.0, 0.15  # s: on close, wait (at most) until no record came for QUIET
+
+
+def package_version() -> str:
+    try:
+        return version("inhand")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def host_info() -> dict[str, str]:
+    """Who/where recorded: host name, OS, Python, user, pid."""
+    try:
+        user = getpass.getuser()
+    except (KeyError, OSError):
+        user = "unknown"
+    return {"host": socket.gethostname(), "platform": platform.platform(),
+            "python": sys.version.split()[0], "user": user, "pid": str(os.getpid())}
+
+
+def default_path(directory: str | Path, launch_name: str, when: float | None = None) -> Path:
+    """``<directory>/<launch-name>-<UTC time>.mcap`` (a numeric suffix if it exists)."""
+    stamp = datetime.datetime.fromtimestamp(time.time() if when is None else when,
+                                            datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
+    return unused_path(Path(directory) / f"{launch_name or 'run'}-{stamp}.mcap")
+
+
+def unused_path(path: str | Path) -> Path:
+    """``path``, or ``<stem>-1<suffix>``, ``-2``, ... if it exists: a recorder restarted by
+    the supervisor must never overwrite the file of its previous process."""
+    path = Path(path)
+    out, k = path, 1
+    while out.exists():
+        out, k = path.with_name(f"{path.stem}-{k}{path.suffix}"), k + 1
+    return out
+
+
+def launch_text(spec: Any) -> str:
+    """A resolved LaunchSpec (after ``--set`` overrides) as launch-file YAML, for the log.
+
+    Loading the text again gives the same nodes, periods, budgets, params and policies."""
+    import dataclasses
+
+    import yaml
+
+    nodes = {}
+    for n in spec.nodes:  # every other NodeSpec field is a launch-file key of the same name
+        fields = {k: v for k, v in dataclasses.asdict(n).items()
+                  if k not in ("name", "target", "kind")}
+        nodes[n.name] = {"class" if n.kind == "class" else "driver": n.target, **fields}
+    doc = {"name": spec.name, "clock": spec.clock, "duration": spec.duration,
+           "startup_timeout": spec.startup_timeout, "order": [n.name for n in spec.nodes],
+           "nodes": nodes}
+    return f"# resolved from {spec.source}\n" + yaml.safe_dump(doc, sort_keys=False)
+
+
+def launch_name_of(run_id: str) -> str:
+    """The launch name in a supervisor run id ``<name>-<yyyymmdd-hhmmss>-<6 hex>``, else the
+    run id itself."""
+    match = re.match(r"^(.+)-\d{8}-\d{6}-[0-9a-f]{6}$", run_id)
+    return match.group(1) if match else run_id
+
+
+class _Topic:
+    """Per (topic, type): channel ids with their encoders, and sequence tracking."""
+
+    __slots__ = ("channels", "count", "gaps", "last_seq")
+
+    def __init__(self, channels: list[tuple[int, Any]]) -> None:
+        self.channels = channels
+        self.last_seq = 0
+        self.gaps = 0
+        self.count = 0
+
+
+class McapRecorder:
+    """Records fed bus records into ``path`` on a writer thread (see the module docstring)."""
+
+    def __init__(self, path: str | Path, flush_period: float = FLUSH_PERIOD,
+                 queue_max: int = QUEUE_MAX, views: bool = True, chunk_size: int = CHUNK_SIZE,
+                 compression: str = "zstd", wall_clock: bool = False) -> None:
+        """``wall_clock``: the run clock is Unix time, so an unstamped record (stamp <= 0) is
+        logged at its receive time instead of at 1970."""
+        self.path = Path(path)
+        self.wall_clock = bool(wall_clock)
+        self.flush_period = float(flush_period)
+        self.queue_max = int(queue_max)
+        self.views = bool(views)
+        self._writer = LogWriter(self.path, chunk_size=chunk_size, compression=compression)
+        self._queue: collections.deque = collections.deque()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._topics: dict[tuple[str, MessageType], _Topic] = {}
+        self._lock = threading.Lock()  # guards the writer for metadata calls from other threads
+        self.received = 0
+        self._bytes_in = 0  # queued bytes: added by feed(), taken by the writer thread
+        self._bytes_out = 0
+        self.dropped = 0
+        self.dropped_by_topic: collections.Counter[str] = collections.Counter()
+        self.encode_errors = 0
+        self.error: BaseException | None = None
+        self.flushes = 0
+        self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
+        self._thread.start()
+
+    # --- any thread -----------------------------------------------------------------------
+
+    def feed(self, topic: str, mtype: MessageType, record: np.ndarray) -> None:
+        """Queue a copy of ``record`` (never blocks; drops and counts when the queue is full)."""
+        self.received += 1
+        if (len(self._queue) >= self.queue_max or self.error is not None
+                or self._bytes_in - self._bytes_out >= QUEUE_BYTES):
+            self.dropped += 1
+            self.dropped_by_topic[topic] += 1
+            return
+        self._bytes_in += mtype.itemsize
+        self._queue.append((topic, mtype, np.array(record, copy=True), time.time_ns()))
+        self._wake.set()
+
+    def metadata(self, name: str, data: dict) -> None:
+        with self._lock:
+            self._writer.metadata(name, data)
+
+    def attachment(self, name: str, media_type: str, data: bytes) -> None:
+        with self._lock:
+            self._writer.attachment(name, media_type, data, time.time_ns())
+
+    @property
+    def seq_gaps(self) -> dict[str, int]:
+        return {t: s.gaps for (t, _), s in list(self._topics.items()) if s.gaps}
+
+    @property
+    def pending(self) -> int:
+        return len(self._queue)
+
+    def stats(self) -> dict[str, int]:
+        return {"received": self.received, "written": self._writer.messages,
+                "dropped": self.dropped, "seq_gaps": sum(self.seq_gaps.values()),
+                "encode_errors": self.encode_errors, "flushes": self.flushes}
+
+    def close(self) -> None:
+        """Write what is queued, the final counts and the summary; close the file."""
+        self._stop.set()
+        self._wake.set()
+        self._thread.join()
+        with self._lock:
+            if self.error is not None:  # the file is damaged already: close what we can
+                with contextlib.suppress(OSError, ValueError):
+                    self._writer.close()
+                return
+            stats = {k: str(v) for k, v in self.stats().items()}
+            for topic, n in self.dropped_by_topic.items():
+                stats[f"dropped.{topic}"] = str(n)
+            for topic, n in self.seq_gaps.items():
+                stats[f"seq_gaps.{topic}"] = str(n)
+            self._writer.metadata("recorder", stats)
+            self._writer.close()
+
+    # --- writer thread --------------------------------------------------------------------
+
+    def _run(self) -> None:
+        next_flush = time.monotonic() + self.flush_period
+        try:
+            while True:
+                self._wake.wait(max(0.0, min(0.05, next_flush - time.monotonic())))
+                self._wake.clear()
+                self._drain()
+                if time.monotonic() >= next_flush or self._stop.is_set():
+                    with self._lock:
+                        self._writer.flush()
+                    self.flushes += 1
+                    next_flush = time.monotonic() + self.flush_period
+                if self._stop.is_set() and not self._queue:
+                    return
+        except BaseException as exc:  # disk full, closed file: stop writing, keep counting
+            self.error = exc
+            self.dropped += len(self._queue)
+            self._queue.clear()
+
+    def _drain(self) -> None:
+        queue = self._queue
+        while queue:
+            topic, mtype, record, received = queue.popleft()
+            self._bytes_out += mtype.itemsize
+            entry = self._topics.get((topic, mtype))
+            if entry is None:
+                entry = self._register(topic, mtype)
+            header = record["header"]
+            stamp, seq = int(header["stamp"]), int(header["seq"])
+            if entry.count and seq > entry.last_seq + 1:
+                entry.gaps += seq - entry.last_seq - 1
+            entry.last_seq = seq
+            entry.count += 1
+            log_time = stamp if stamp > 0 else (received if self.wall_clock else 0)
+            with self._lock:
+                for cid, encode in entry.channels:
+                    try:
+                        data = encode(record)
+                    except (ValueError, TypeError):  # a record its own type cannot encode
+                        self.encode_errors += 1
+                        continue
+                    self._writer.write(cid, log_time, data, received, seq)
+
+    def _register(self, topic: str, mtype: MessageType) -> _Topic:
+        specs = [record_channel(topic, mtype)]
+        if self.views:
+            specs += view_channels(topic, mtype)
+        with self._lock:
+            channels = [(self._writer.channel(s), s.encode) for s in specs]
+        entry = self._topics[(topic, mtype)] = _Topic(channels)
+        return entry
+
+
+class RecorderNode(Node):
+    """The recorder as a node of the run (see the module docstring for its parameters)."""
+
+    period = 0.5
+    role: ClassVar[str] = "recorder"   # the supervisor stops it last
+    defaults: ClassVar[dict] = {
+        "path": "",  # output file; "" = <dir>/<launch_name>-<UTC time>.mcap
+        "dir": "runs",
+        "launch_name": "",  # "" = the run id
+        "launch": "",  # the resolved launch file (YAML or JSON text), stored in the log
+        "flush_period": FLUSH_PERIOD,
+        "queue": QUEUE_MAX,
+        "views": True,  # also write the Foxglove pose views
+        "compression": "zstd",
+    }
+
+    def __init__(self, ctx: NodeContext) -> None:
+        super().__init__(ctx)
+        p = {**self.defaults, **ctx.params}
+        if p["compression"] not in ("zstd", "lz4", "none"):
+            raise UserError(f"recorder: compression must be zstd, lz4 or none, "
+                            f"got {p['compression']!r}")
+        name = p["launch_name"] or os.environ.get("INHAND_LAUNCH_NAME") or \
+            launch_name_of(ctx.run_id)
+        path = unused_path(p["path"]) if p["path"] else default_path(p["dir"], name)
+        self.recorder = McapRecorder(path, flush_period=p["flush_period"], queue_max=p["queue"],
+                                     views=p["views"], compression=p["compression"],
+                                     wall_clock=ctx.clock.kind == "wall")
+        launch = p["launch"] or os.environ.get("INHAND_LAUNCH", "")
+        self.recorder.metadata("run", {
+            "run_id": ctx.run_id, "launch_name": name, "clock": ctx.clock.kind,
+            "inhand_version": package_version(),
+            "start_utc": datetime.datetime.now(datetime.UTC).isoformat(), **host_info()})
+        if launch:
+            self.recorder.attachment("launch.yaml", "application/yaml", launch.encode())
+        self._reported_drops = 0
+        self._subscription = ctx.bus.subscribe_all(self.recorder.feed)
+        self.log.info("recording to %s", path)
+
+    def step(self, now: int) -> None:
+        drops = self.recorder.dropped + int(getattr(self._subscription, "lost", 0))
+        if drops > self._reported_drops:
+            self.count("dropped", drops - self._reported_drops)
+            self.log.warning("recorder dropped %d records (%d in total)",
+                             drops - self._reported_drops, drops)
+            self._reported_drops = drops
+        if self.recorder.error is not None:
+            raise RuntimeError(f"recorder cannot write {self.recorder.path}: "
+                               f"{self.recorder.error}")
+
+    def close(self) -> None:
+        # records still in flight when the run stops: wait until the bus is quiet (bounded)
+        deadline, last = time.monotonic() + CLOSE_GRACE, -1
+        while time.monotonic() < deadline and self.recorder.received != last:
+            last = self.recorder.received
+            time.sleep(QUIET)
+        self._subscription.close()
+        lost = int(getattr(self._subscription, "lost", 0))
+        if lost:
+            self.recorder.metadata("bus", {"lost": str(lost)})
+        self.recorder.close()
+        self.log.info("recorded %s: %s", self.recorder.path, self.recorder.stats())

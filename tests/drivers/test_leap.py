@@ -1,0 +1,345 @@
+"""The LEAP Hand driver against the servo emulator, through the real dynamixel-sdk."""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import numpy as np
+import pytest
+
+from inhand.drivers import dxl_protocol as dp
+from inhand.drivers.dxl_emulator import DxlEmulator
+from inhand.drivers.leap import (
+    Command,
+    LeapConfig,
+    LeapDriver,
+    LeapHand,
+    LeapLoop,
+    SafetyConfig,
+    hand_model,
+    health_type,
+    model_to_pulses,
+    motor_of_joint,
+    pulses_to_model,
+)
+from inhand.runtime import messages
+from inhand.runtime.bus import Bus
+from inhand.runtime.clock import make_clock
+from inhand.runtime.node import NodeBus, NodeContext
+
+MODEL = hand_model("leap_right")
+LOWER, UPPER, MOTORS = MODEL.q_lower, MODEL.q_upper, MODEL.motor_ids
+MS = 1_000_000  # ns
+WAIT = 10.0  # s: a generous bound for things to happen, never a timing assertion
+
+
+def _inside(fraction: np.ndarray) -> np.ndarray:
+    return LOWER + fraction * (UPPER - LOWER)
+
+
+@pytest.fixture(autouse=True)
+def _quick_thread_switch():
+    """The emulator thread answers while the SDK polls the port in this process: let the GIL
+    change hands every 0.5 ms instead of 5 ms (a separate process needs no such thing)."""
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(0.0005)
+    yield
+    sys.setswitchinterval(before)
+
+
+@pytest.fixture
+def emu():
+    rng = np.random.default_rng(0)
+    q0 = _inside(rng.uniform(0.2, 0.8, 16))  # model order
+    positions = np.zeros(16)
+    positions[list(MOTORS)] = model_to_pulses(q0)  # by motor ID
+    emulator = DxlEmulator(ids=range(16), positions=positions).start()
+    emulator.q0 = q0
+    try:
+        yield emulator
+    finally:
+        emulator.stop()
+
+
+def _hand(emu, **config) -> LeapHand:
+    return LeapHand(LeapConfig(port=emu.port, **config), LOWER, UPPER, MOTORS)
+
+
+@pytest.fixture
+def hand(emu):
+    h = _hand(emu)
+    h.connect()
+    try:
+        yield h
+    finally:
+        h.close()
+
+
+def _goals(emu, hand: LeapHand) -> np.ndarray:
+    """The servos' goal positions in model order [pulses], after every packet sent so far
+    was handled (a sync write has no reply: a read behind it is the barrier)."""
+    hand.read()
+    return np.array([emu.get(m, "goal_position") for m in MOTORS])
+
+
+def test_angle_convention() -> None:
+    assert model_to_pulses(np.zeros(1))[0] == 2048  # hardware = model + pi
+    assert pulses_to_model(np.array([3072]))[0] == pytest.approx(math.pi / 2)
+    q = np.linspace(-2, 2, 16)
+    assert np.allclose(pulses_to_model(model_to_pulses(q)), q, atol=math.pi / 4096)
+
+
+def test_model_joints_map_onto_all_motors() -> None:
+    assert sorted(MOTORS) == list(range(16))
+    assert MOTORS == tuple(motor_of_joint(n) for n in MODEL.joint_names)
+    scene = hand_model(scene="leap_open_door")  # the scene's motor_ids agree with the names
+    assert scene.motor_ids == MOTORS and scene.joint_names == MODEL.joint_names
+    assert np.array_equal(scene.q_lower, LOWER) and np.array_equal(scene.q_upper, UPPER)
+    assert motor_of_joint("if_side") == 0 and motor_of_joint("if_flex") == 1
+    assert motor_of_joint("th_ipl") == 15
+    assert np.all(LOWER < UPPER)
+
+
+def test_connect_configures_every_servo(emu, hand) -> None:
+    for m in range(16):
+        side = m in (0, 4, 8)
+        assert emu.get(m, "operating_mode") == 5
+        assert emu.get(m, "return_delay_time") == 0
+        assert emu.get(m, "position_p_gain") == (600 if side else 800)
+        assert emu.get(m, "position_d_gain") == (150 if side else 200)
+        assert emu.get(m, "position_i_gain") == 0
+        assert emu.get(m, "goal_current") == 350
+    assert set(emu.torque().values()) == {1}
+    assert hand.fast  # the emulated firmware answers the fast sync read
+    assert np.allclose(pulses_to_model(_goals(emu, hand)), emu.q0, atol=1e-3)  # holds still
+
+
+def test_missing_servo_is_a_clear_error(emu) -> None:
+    emu.silence(11)
+    from inhand.runtime.errors import UserError
+
+    with pytest.raises(UserError, match=r"servos \[11\] do not answer"):
+        _hand(emu).connect()
+
+
+def test_plain_sync_read_when_fast_is_not_answered() -> None:
+    with DxlEmulator(ids=range(16), fast_sync_read=False) as emu:
+        h = _hand(emu)
+        state = h.connect()
+        try:
+            assert not h.fast
+            assert np.allclose(state.q, 0.0)  # 2048 pulses everywhere
+        finally:
+            h.close()
+
+
+def test_positions_round_trip_with_the_offset(emu, hand) -> None:
+    state = hand.read()
+    assert np.allclose(state.q, emu.q0, atol=2 * math.pi / 4096)  # per joint, model order
+    q = _inside(np.linspace(0.1, 0.9, 16))
+    assert hand.write(q) == 0
+    assert np.array_equal(_goals(emu, hand), model_to_pulses(q))
+    assert np.array_equal(_goals(emu, hand) - 2048, np.round(q * 4096 / (2 * math.pi)))
+
+
+def test_limits_clip_and_count(emu, hand) -> None:
+    q = _inside(np.full(16, 0.5))
+    q[[0, 5, 13]] = [UPPER[0] + 1.0, LOWER[5] - 0.5, 10.0]
+    assert hand.write(q) == 3
+    sent = pulses_to_model(_goals(emu, hand))
+    assert np.all(sent >= LOWER - 1e-3) and np.all(sent <= UPPER + 1e-3)
+    assert sent[0] == pytest.approx(UPPER[0], abs=1e-3)
+    assert sent[5] == pytest.approx(LOWER[5], abs=1e-3)
+    assert hand.clipped_joints == 3
+    before = _goals(emu, hand)
+    with pytest.raises(ValueError):
+        hand.write(np.full(16, np.nan))
+    assert np.array_equal(_goals(emu, hand), before)  # nothing sent
+
+
+def _loop(hand: LeapHand, **safety) -> LeapLoop:
+    return LeapLoop(hand, SafetyConfig(**safety), hand.read())
+
+
+def test_fresh_command_then_stale_holds(emu, hand) -> None:
+    loop = _loop(hand)
+    q_d = _inside(np.full(16, 0.3))
+    t0 = 1000 * MS
+    assert loop.cycle(t0 + 10 * MS, Command(t0, 1, q_d)) is not None
+    assert np.array_equal(_goals(emu, hand), model_to_pulses(q_d))
+    state = loop.cycle(t0 + 101 * MS, Command(t0, 1, q_d))  # > 3 x 1/30 s old
+    assert loop.take()[0]["stale"] == 1
+    assert np.array_equal(_goals(emu, hand), model_to_pulses(np.clip(state.q, LOWER, UPPER)))
+
+
+def test_bad_commands_are_rejected_or_clipped(emu, hand) -> None:
+    loop = _loop(hand)
+    before = _goals(emu, hand)
+    loop.cycle(5 * MS, Command(0, 1, np.full(16, np.inf)))
+    loop.cycle(6 * MS, Command(0, 2, np.zeros(3)))
+    counts, _ = loop.take()
+    assert counts["rejected"] == 2
+    assert np.abs(_goals(emu, hand) - before).max() <= 1  # still holding
+    wild = np.full(16, 5.0)
+    loop.cycle(7 * MS, Command(0, 3, wild))
+    assert loop.take()[0]["clipped"] == 1
+    assert np.array_equal(_goals(emu, hand), model_to_pulses(UPPER))
+
+
+@pytest.mark.parametrize("fault", ["drop", "corrupt"])
+def test_lost_or_corrupt_reply_is_retried(emu, hand, fault) -> None:
+    loop = _loop(hand)
+    (emu.drop_replies if fault == "drop" else emu.corrupt_replies)(1)
+    assert loop.cycle(10 * MS, None) is None  # no exception, no state
+    assert loop.failures == 1
+    assert loop.cycle(20 * MS, None) is not None  # the next cycle works again
+    counts, events = loop.take()
+    assert (counts["comm_error"], loop.failures, loop.lost, events) == (1, 0, False, [])
+    assert set(emu.torque().values()) == {1}
+
+
+def test_silent_servo_leads_to_safe_stop(emu, hand) -> None:
+    loop = _loop(hand, max_retries=2)
+    emu.silence(7)
+    for k in range(3):
+        assert loop.cycle((k + 1) * 10 * MS, None) is None
+    assert loop.lost
+    counts, events = loop.take()
+    assert counts["comm_error"] == 3 and counts["comm_lost"] == 1
+    assert len(events) == 1 and events[0][0] == "safe_stop" and "[7]" in events[0][1]
+    torque = emu.torque()
+    assert torque.pop(7) == 1 and set(torque.values()) == {0}  # all reachable ones off
+    assert loop.cycle(100 * MS, None) is None  # stays stopped, quietly
+
+
+def test_overload_is_reported_and_the_loop_goes_on(emu, hand) -> None:
+    loop = _loop(hand)
+    loop.cycle(0, None)  # first health read
+    emu.set_hardware_error(MOTORS[2], dp.HW_OVERLOAD)
+    assert loop.cycle(10 * MS, None) is not None  # the alert bit triggers a health read
+    counts, events = loop.take()
+    assert counts["hw_error"] == 1
+    assert events[0][0] == "hw_error" and f"motor {MOTORS[2]}" in events[0][1]
+    assert "overload" in events[0][1]
+    assert loop.hw_error[2] == dp.HW_OVERLOAD
+    assert loop.cycle(20 * MS, None) is not None
+    assert loop.take()[0]["hw_error"] == 0  # reported once
+
+
+def test_temperatures_are_read_and_warned(emu, hand) -> None:
+    loop = _loop(hand, temperature_warn=60.0)
+    emu.set_temperature(MOTORS[4], 65.0)
+    loop.cycle(0, None)
+    assert loop.temperature[4] == 65 and loop.temperature[0] < 40
+    assert loop.take()[0]["overtemp"] == 1
+
+
+def test_safe_stop_holds_then_torque_off(emu, hand) -> None:
+    loop = _loop(hand)
+    loop.cycle(10 * MS, Command(0, 1, _inside(np.full(16, 0.7))))
+    loop.hold()
+    held = pulses_to_model(_goals(emu, hand))
+    assert np.allclose(held, np.clip(hand.read().q, LOWER, UPPER), atol=0.05)
+    assert loop.torque_off() == []
+    assert set(emu.torque().values()) == {0}
+
+
+def test_close_turns_the_torque_off(emu) -> None:
+    h = _hand(emu)
+    h.connect()
+    assert set(emu.torque().values()) == {1}
+    assert h.close() == []
+    assert set(emu.torque().values()) == {0}
+
+
+@pytest.mark.slow
+def test_sigterm_leaves_every_servo_torque_off(emu) -> None:
+    proc = subprocess.Popen([sys.executable, "-m", "inhand.drivers.leap", "--port", emu.port],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("connected"), line + proc.stderr.read()
+        assert set(emu.torque().values()) == {1}
+        time.sleep(0.2)  # a few cycles
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert set(emu.torque().values()) == {0}
+
+
+@pytest.fixture
+def node_bus():
+    bus = Bus("t" + uuid.uuid4().hex[:10])
+    try:
+        yield bus
+    finally:
+        bus.close()
+
+
+def _driver(emu, bus: Bus, **params) -> LeapDriver:
+    clock = make_clock("wall")
+    ctx = NodeContext(name="leap", run_id=bus.run_id, params={"port": emu.port, **params},
+                      bus=NodeBus(bus, clock), clock=clock, log=logging.getLogger("test.leap"),
+                      period=0.01)
+    return LeapDriver(ctx)
+
+
+def test_driver_node_publishes_state_and_follows_commands(emu, node_bus) -> None:
+    node = _driver(emu, node_bus)
+    try:
+        states = node_bus.subscriber("joint_state", messages.joint_state(16))
+        health = node_bus.subscriber("leap_health", health_type(16))
+        commands = node_bus.publisher("joint_command", messages.joint_command(16))
+        q_d = _inside(np.full(16, 0.4))
+        rec = commands.loan()
+        rec["q_d"] = q_d
+        commands.publish(stamp=node.ctx.clock.now())
+        assert node.command.wait_for_seq(1, WAIT)
+        node.step(node.ctx.clock.now())
+        assert states.wait_for_seq(1, WAIT)
+        assert np.allclose(states.latest()["q"], emu.q0, atol=2 * math.pi / 4096)
+        assert np.array_equal(_goals(emu, node.loop.hand), model_to_pulses(q_d))
+        assert health.wait_for_seq(1, WAIT)  # the first cycle reads the temperatures
+        h = health.latest()
+        assert tuple(h["motor_ids"]) == MOTORS and np.all(h["temperature"] > 20)
+    finally:
+        node.close()
+    assert set(emu.torque().values()) == {0}
+
+
+def test_driver_node_reports_a_lost_link_as_an_event(emu, node_bus) -> None:
+    node = _driver(emu, node_bus, max_retries=1)
+    events = node_bus.subscriber("events/leap", messages.event(), queue=8)
+    try:
+        emu.silence(3)
+        for _ in range(2):
+            node.step(node.ctx.clock.now())
+        assert events.wait_for_seq(1, WAIT)
+        (event,) = events.take()
+        assert event["kind"] == b"safe_stop" and b"[3]" in event["text"].item()
+        assert node.counters["comm_lost"] == 1 and node.counters["comm_error"] == 2
+    finally:
+        node.close()
+
+
+def test_driver_node_safe_stop_holds_then_turns_torque_off(emu, node_bus) -> None:
+    node = _driver(emu, node_bus, hold_time=0.05)
+    try:
+        node.safe_stop()
+        deadline = time.monotonic() + WAIT
+        while any(emu.torque().values()) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert set(emu.torque().values()) == {0}
+    finally:
+        node.close()

@@ -1,0 +1,207 @@
+"""The MuJoCo simulation's physics and sensor logic (plain objects, no processes)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import mujoco
+import numpy as np
+import pytest
+
+from inhand.drivers.mujoco_sim import (
+    MujocoSim,
+    SensorChannel,
+    SensorConfig,
+    WrenchPulse,
+    corrupt,
+    quat_mul,
+)
+from inhand.models import load_scene
+from inhand.runtime.errors import UserError
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return load_scene("rotate_sphere")
+
+
+def squeezed(scene) -> MujocoSim:
+    """The rotate-sphere hand closing its fingers and thumb onto the sphere for 0.5 s."""
+    sim = MujocoSim(scene)
+    q = np.array(scene.params["q_init"])
+    q[[1, 5, 9, 14]] += 0.15
+    assert sim.command(q) is None
+    sim.advance_to(0.5)
+    return sim
+
+
+def test_servos_track_the_command(scene) -> None:
+    sim = MujocoSim(scene)
+    q = np.array(scene.params["q_init"])
+    q[[2, 6, 10]] -= 0.3                  # open the medial joints, away from the sphere
+    assert sim.command(q) is None
+    sim.advance_to(1.0)
+    assert sim.time == pytest.approx(1.0)
+    np.testing.assert_allclose(sim.joint_state()["q"], q, atol=0.03)
+    np.testing.assert_allclose(sim.joint_state()["dq"], 0.0, atol=0.05)
+
+
+@pytest.mark.parametrize("bad", [np.zeros(3), np.full(16, np.nan), np.full(16, np.inf), "limits"])
+def test_bad_commands_are_rejected_and_the_last_safe_one_held(scene, bad) -> None:
+    sim = MujocoSim(scene)
+    good = np.array(scene.params["q_init"])
+    good[0] = 0.1
+    assert sim.command(good) is None
+    if isinstance(bad, str):
+        bad = good.copy()
+        bad[3] = scene.q_upper[3] + 0.1
+    reason = sim.command(bad)
+    assert reason and isinstance(reason, str)
+    np.testing.assert_array_equal(sim.q_d, good)
+    sim.advance_to(0.3)
+    assert np.all(np.isfinite(sim.data.qpos)) and sim.time == pytest.approx(0.3)
+    assert abs(sim.joint_state()["q"][0] - 0.1) < 0.05     # soft servo, gravity sag
+
+
+def test_tactile_force_on_the_fingertip_and_outward_normal(scene) -> None:
+    sim = squeezed(scene)
+    tac = sim.tactile()
+    centre = sim.object_pose()["position"]
+    radius = sim.model.geom("sphere").size[0]
+    touching = np.flatnonzero(tac["in_contact"])
+    assert touching.size >= 2
+    for i in touching:
+        tip = sim.data.geom_xpos[sim.tip_geoms[i]]
+        outward = (tip - centre) / np.linalg.norm(tip - centre)
+        assert np.dot(tac["normal"][i], outward) > 0.99
+        assert np.dot(tac["force"][i], tac["normal"][i]) > 0.05    # the sphere pushes back
+        assert abs(np.linalg.norm(tac["point"][i] - centre) - radius) < 0.003
+    # each summed force equals MuJoCo's own constraint force on the fingertip body
+    for i in touching:
+        body = sim.model.geom_bodyid[sim.tip_geoms[i]]
+        cfrc = np.zeros(3)
+        for k in range(sim.data.ncon):
+            c = sim.data.contact[k]
+            if sim.tip_geoms[i] in c.geom:
+                f6 = np.zeros(6)
+                mujoco.mj_contactForce(sim.model, sim.data, k, f6)
+                f = c.frame.reshape(3, 3).T @ f6[:3]
+                cfrc += f if sim.model.geom_bodyid[c.geom[1]] == body else -f
+        np.testing.assert_allclose(tac["force"][i], cfrc, atol=1e-9)
+    for i in np.flatnonzero(tac["in_contact"] == 0):
+        np.testing.assert_array_equal(tac["force"][i], 0.0)
+
+
+def test_tactile_reports_nearest_point_out_of_contact(scene) -> None:
+    sim = MujocoSim(scene)
+    tac = sim.tactile()
+    assert not tac["in_contact"].any()
+    centre = sim.object_pose()["position"]
+    for i in range(4):
+        assert abs(np.linalg.norm(tac["point"][i] - centre) - 0.06) < 1e-6
+        assert np.linalg.norm(tac["normal"][i]) == pytest.approx(1.0)
+
+
+def test_wrench_pulse_turns_the_object_only_during_the_pulse(scene) -> None:
+    pulse = WrenchPulse(t=0.2, duration=0.1, torque=(0.0, 0.0, 0.05))
+    sim = MujocoSim(scene, wrenches=(pulse,))
+    q = np.array(scene.params["q_init"])
+    q[[1, 2, 5, 6, 9, 10, 14]] -= 0.5          # fingers away from the sphere
+    sim.command(q)
+    sim.advance_to(0.19)
+    np.testing.assert_allclose(sim.object_pose()["quaternion"], [0, 0, 0, 1], atol=1e-9)
+    sim.advance_to(0.4)
+    quat = sim.object_pose()["quaternion"]
+    assert abs(quat[2]) > 0.01 and abs(quat[0]) < 1e-6 and abs(quat[1]) < 1e-6
+    np.testing.assert_allclose(sim.x()[:4], quat)        # (x, y, z, w) in both
+
+
+def test_variant_sim_differs_from_the_planning_model() -> None:
+    base = MujocoSim(load_scene("rotate_sphere"))
+    big = MujocoSim(load_scene("rotate_sphere", variant={"object_radius": 0.065}))
+    assert not base.tactile()["in_contact"].any()
+    big.step(1)
+    assert big.tactile()["in_contact"].sum() >= 3   # the larger sphere touches the fingertips
+
+
+def test_orientation_noise_has_the_requested_angle_spread() -> None:
+    rng = np.random.default_rng(0)
+    sigma = 0.1
+    ch = SensorChannel(SensorConfig(orientation_noise=sigma, noise=0.01), rng)
+    q0 = np.array([0.0, 0.0, np.sin(0.3), np.cos(0.3)])
+    angles, axes, pos = [], [], []
+    for _ in range(4000):
+        out = corrupt("object_pose", {"position": np.zeros(3), "quaternion": q0}, ch)
+        dq = quat_mul(out["quaternion"], q0 * [-1, -1, -1, 1])  # noise = q q0^-1
+        angles.append(2 * np.arctan2(np.linalg.norm(dq[:3]), abs(dq[3])))
+        axes.append(dq[:3] / max(np.linalg.norm(dq[:3]), 1e-12))
+        pos.append(out["position"])
+    assert np.sqrt(np.mean(np.square(angles))) == pytest.approx(sigma, rel=0.1)  # rms
+    assert np.all(np.abs(np.mean(axes, axis=0)) < 0.1)     # no preferred axis
+    assert np.std(pos) == pytest.approx(0.01, rel=0.1)
+
+
+def test_bias_and_latency_of_a_channel() -> None:
+    ch = SensorChannel(SensorConfig(rate=30.0, latency=0.05, bias=0.2), np.random.default_rng())
+    out = corrupt("joint_state", {"q": np.zeros(2), "dq": np.zeros(2), "effort": np.zeros(2)},
+                  ch)
+    np.testing.assert_allclose(out["q"], 0.2)
+    published = {}
+    for k in range(30):
+        t = k / 60.0
+        ch.push(t, {"t": t})
+        if ch.due(t):
+            value = ch.ready(t)
+            if value is not None:
+                published[t] = value["t"]
+    assert len(published) >= 12            # about 30 Hz over 0.5 s, minus the first 50 ms
+    for t, sampled in published.items():
+        assert t - 0.05 - 1 / 60 - 1e-9 <= sampled <= t - 0.05 + 1e-9
+
+
+def test_sensor_and_wrench_settings_are_checked() -> None:
+    with pytest.raises(UserError, match="unknown sensor settings"):
+        SensorConfig.from_params("tactile", {"hz": 3}, 30.0)
+    with pytest.raises(UserError, match="rate"):
+        SensorConfig.from_params("tactile", {"rate": 0}, 30.0)
+    with pytest.raises(UserError, match="noise"):
+        SensorConfig.from_params("tactile", {"noise": "loud"}, 30.0)
+    with pytest.raises(UserError, match="wrenches"):
+        WrenchPulse.from_params(0, {"t": 1.0})
+    assert SensorConfig.from_params("tactile", None, 30.0).rate == 30.0
+
+
+def test_saved_state_continues_bit_for_bit(scene) -> None:
+    sim = squeezed(scene)
+    saved = sim.get_state()
+    q = sim.q_d.copy()
+    q[0] += 0.1
+    sim.command(q)
+    sim.advance_to(0.8)
+    first = (sim.x(), sim.tactile()["force"])
+    sim.set_state(saved)
+    assert sim.time == pytest.approx(0.5)
+    sim.command(q)
+    sim.advance_to(0.8)
+    np.testing.assert_array_equal(sim.x(), first[0])
+    np.testing.assert_array_equal(sim.tactile()["force"], first[1])
+
+
+def test_bench_sim_reports_its_figures(inhand_cmd) -> None:
+    out = subprocess.run([*inhand_cmd, "bench", "sim", "--json", "--seconds", "0.3"],
+                         capture_output=True, text=True, timeout=120, check=True)
+    figures = json.loads(out.stdout)
+    assert {"physics_rtf", "lockstep_sensors_rtf", "physics_step_us"} <= set(figures)
+    assert all(figures[k] > 0 for k in ("physics_rtf", "lockstep_sensors_rtf"))
+    assert figures["contacts"] >= 3
+    assert figures["published_per_s"] == pytest.approx(120, rel=0.1)   # 60 + 30 + 30 Hz
+
+
+@pytest.mark.parametrize(("node_hz", "sensor_hz"), [(30, 30), (60, 30), (60, 60), (100, 30)])
+def test_channel_rate_under_integer_nanosecond_ticks(node_hz: int, sensor_hz: int) -> None:
+    ch = SensorChannel(SensorConfig(rate=float(sensor_hz)), np.random.default_rng())
+    period_ns = round(1e9 / node_hz)          # as the clocks tick
+    ticks = 3 * node_hz
+    published = sum(ch.due(k * period_ns * 1e-9) for k in range(ticks))
+    assert abs(published - 3 * sensor_hz) <= 1

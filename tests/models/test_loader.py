@@ -1,0 +1,301 @@
+"""One model, two engines: MuJoCo and the Pinocchio/Coal model built from it agree."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from inhand.models import (
+    build_pinocchio,
+    load_scene,
+    mj_qpos_to_x,
+    scene_names,
+    x_to_mj_qpos,
+)
+from inhand.models.loader import SCENE_DIR
+from inhand.runtime.errors import UserError
+
+SCENES = scene_names()
+
+
+def random_x(scene, rng) -> np.ndarray:
+    """A random configuration x = [x_u; x_a] in Pinocchio conventions."""
+    if scene.object_joint == "ball":
+        q = rng.normal(size=4)
+        x_u = q / np.linalg.norm(q)
+    else:
+        x_u = rng.uniform(-np.pi, np.pi, size=scene.nq_u)
+    return np.concatenate([x_u, rng.uniform(scene.q_lower, scene.q_upper)])
+
+
+def skew(p: np.ndarray) -> np.ndarray:
+    return np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
+
+
+def point_jacobian_pin(pm, pd, frame_id: int, point: np.ndarray) -> np.ndarray:
+    """(3, nv) Jacobian of a world point rigidly attached to a frame's joint."""
+    J = pin.getFrameJacobian(pm, pd, frame_id, pin.ReferenceFrame.WORLD)
+    return J[:3] - skew(point) @ J[3:]
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_fingertips_and_contact_jacobians_agree(name: str) -> None:
+    scene = load_scene(name)
+    m = scene.mj_model()
+    d = mujoco.MjData(m)
+    pm, gm = scene.pin_model()
+    pd, gd = pm.createData(), gm.createData()
+    assert pm.nq == m.nq == scene.nq and pm.nv == m.nv == scene.nv
+    rng = np.random.default_rng(0)
+    obj_body = m.geom(scene.object_geoms[0]).bodyid[0]
+    obj_frame = pm.getFrameId(m.body(obj_body).name, pin.FrameType.BODY)
+    for _ in range(20):
+        x = random_x(scene, rng)
+        d.qpos[:] = x_to_mj_qpos(m, x)
+        mujoco.mj_forward(m, d)
+        pin.forwardKinematics(pm, pd, x)
+        pin.updateFramePlacements(pm, pd)
+        pin.computeJointJacobians(pm, pd, x)
+        pin.updateGeometryPlacements(pm, pd, gm, gd)
+        centre = m.geom(scene.object_geoms[0]).id
+        for tip in scene.fingertip_geoms:
+            g = m.geom(tip).id
+            fid = pm.getFrameId(tip)
+            p_mj = d.geom_xpos[g]
+            np.testing.assert_allclose(pd.oMf[fid].translation, p_mj, atol=1e-9)
+            np.testing.assert_allclose(pd.oMf[fid].rotation, d.geom_xmat[g].reshape(3, 3),
+                                       atol=1e-9)
+            # a contact point: on the tip sphere, toward the object centre
+            direction = d.geom_xpos[centre] - p_mj
+            point = p_mj + m.geom_size[g, 0] * direction / np.linalg.norm(direction)
+            jacp = np.zeros((3, m.nv))
+            mujoco.mj_jac(m, d, jacp, None, point, m.geom_bodyid[g])
+            np.testing.assert_allclose(point_jacobian_pin(pm, pd, fid, point), jacp,
+                                       atol=1e-9)
+            # the same point as a point of the object
+            mujoco.mj_jac(m, d, jacp, None, point, obj_body)
+            np.testing.assert_allclose(point_jacobian_pin(pm, pd, obj_frame, point), jacp,
+                                       atol=1e-9)
+        for k, geom in enumerate(gm.geometryObjects):
+            g = m.geom(geom.name).id
+            np.testing.assert_allclose(gd.oMg[k].translation, d.geom_xpos[g], atol=1e-9)
+            np.testing.assert_allclose(gd.oMg[k].rotation, d.geom_xmat[g].reshape(3, 3),
+                                       atol=1e-9)
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_mass_matrix_and_limits_agree(name: str) -> None:
+    scene = load_scene(name)
+    m = scene.mj_model()
+    d = mujoco.MjData(m)
+    pm, _ = scene.pin_model()
+    pd = pm.createData()
+    x = random_x(scene, np.random.default_rng(1))
+    d.qpos[:] = x_to_mj_qpos(m, x)
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    Mp = pin.crba(pm, pd, x)
+    Mp = np.triu(Mp) + np.triu(Mp, 1).T
+    np.testing.assert_allclose(Mp, M, atol=1e-10)
+    hand = slice(scene.nq_u, scene.nq)
+    np.testing.assert_array_equal(pm.lowerPositionLimit[hand], scene.q_lower)
+    np.testing.assert_array_equal(pm.upperPositionLimit[hand], scene.q_upper)
+    for k, jname in enumerate(scene.hand_joint_names):
+        np.testing.assert_array_equal(m.joint(jname).range, [scene.q_lower[k], scene.q_upper[k]])
+        assert pm.names[pm.getJointId(jname)] == jname
+    np.testing.assert_allclose(pm.gravity.linear, m.opt.gravity)
+
+
+def test_quaternion_conversion_roundtrip() -> None:
+    m = load_scene("rotate_sphere").mj_model()
+    qpos = np.zeros(m.nq)
+    qpos[:4] = [0.5, 0.1, 0.2, 0.3]
+    x = mj_qpos_to_x(m, qpos)
+    np.testing.assert_array_equal(x[:4], [0.1, 0.2, 0.3, 0.5])
+    np.testing.assert_array_equal(x_to_mj_qpos(m, x), qpos)
+
+
+def test_free_and_slide_joints_agree(tmp_path: Path) -> None:
+    """A free body and a slide-slide-hinge (planar) body next to each other."""
+    xml = tmp_path / "free.xml"
+    xml.write_text(textwrap.dedent("""
+        <mujoco>
+          <worldbody>
+            <body name="box" pos="0.1 0.2 0.3" quat="0.9 0.1 0.3 0.2">
+              <freejoint name="free"/>
+              <geom name="box" type="box" size="0.02 0.03 0.04" pos="0.01 0 0" mass="0.3"/>
+            </body>
+            <body name="card" pos="0 0 0.1" euler="0.1 0.2 0.3">
+              <joint name="sx" type="slide" axis="1 0 0"/>
+              <joint name="sy" type="slide" axis="0.3 1 0"/>
+              <joint name="rz" type="hinge" axis="0 0 1" pos="0.01 0.02 0"/>
+              <geom name="card" type="cylinder" size="0.03 0.002" mass="0.05"/>
+              <body name="tip" pos="0.05 0 0">
+                <joint name="h" type="hinge" axis="0 1 1" pos="0 0 0.01"/>
+                <geom name="tip" type="sphere" size="0.01" pos="0.02 0 0" mass="0.01"/>
+              </body>
+            </body>
+          </worldbody>
+        </mujoco>"""))
+    m = mujoco.MjModel.from_xml_path(str(xml))
+    d = mujoco.MjData(m)
+    pm, _ = build_pinocchio(m, ("tip",), ("box",))
+    pd = pm.createData()
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        qpos = rng.normal(size=m.nq)
+        qpos[3:7] /= np.linalg.norm(qpos[3:7])
+        d.qpos[:] = qpos
+        mujoco.mj_forward(m, d)
+        x = mj_qpos_to_x(m, qpos)
+        pin.forwardKinematics(pm, pd, x)
+        pin.updateFramePlacements(pm, pd)
+        pin.computeJointJacobians(pm, pd, x)
+        for body in ("box", "card", "tip"):
+            fid = pm.getFrameId(body, pin.FrameType.BODY)
+            np.testing.assert_allclose(pd.oMf[fid].translation, d.body(body).xpos, atol=1e-9)
+        fid = pm.getFrameId("tip", pin.FrameType.OP_FRAME)
+        point = d.geom("tip").xpos
+        jacp = np.zeros((3, m.nv))
+        mujoco.mj_jac(m, d, jacp, None, point, m.body("tip").id)
+        np.testing.assert_allclose(point_jacobian_pin(pm, pd, fid, point)[:, 6:], jacp[:, 6:],
+                                   atol=1e-9)
+        # free joint: MuJoCo's linear velocity is in the world frame, Pinocchio's local
+        fid = pm.getFrameId("box", pin.FrameType.BODY)
+        mujoco.mj_jac(m, d, jacp, None, d.body("box").xpos, m.body("box").id)
+        R = d.body("box").xmat.reshape(3, 3)
+        Jp = point_jacobian_pin(pm, pd, fid, d.body("box").xpos)
+        np.testing.assert_allclose(Jp[:, :3] @ R.T, jacp[:, :3], atol=1e-9)
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_initial_pose_is_a_grasp(name: str) -> None:
+    """Every fingertip sphere starts within 3 mm of the object's surface, none deep inside."""
+    scene = load_scene(name)
+    m = scene.mj_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = x_to_mj_qpos(m, scene.x_init())
+    mujoco.mj_forward(m, d)
+    obj = m.geom(scene.object_geoms[0]).id
+    for tip in scene.fingertip_geoms:
+        g = m.geom(tip).id
+        dist = mujoco.mj_geomDistance(m, d, g, obj, 0.05, None)
+        assert -0.002 < dist < 0.003, (tip, dist)
+    assert np.all(scene.q_lower <= scene.params["q_init"])
+    assert np.all(np.asarray(scene.params["q_init"]) <= scene.q_upper)
+
+
+def test_rotate_sphere_facts() -> None:
+    scene = load_scene("rotate_sphere")
+    m = scene.mj_model()
+    assert scene.object_joint == "ball" and (scene.nq_u, scene.nv_u, scene.nq_a) == (4, 3, 16)
+    np.testing.assert_allclose(m.body("sphere").pos, [-0.06, 0, 0.072])
+    assert m.geom("sphere").size[0] == 0.06 and m.body("sphere").mass[0] == 1.0
+    assert m.geom("sphere").friction[0] == scene.params["mu"] == 1.0
+    assert scene.fingertips == ("index", "middle", "ring", "thumb")
+    for key in ("h", "kappa", "K_a", "mass_scale", "mu", "q_init", "x_ref_a", "weights"):
+        assert key in scene.params
+    assert {"rotate_sphere", "leap_open_door", "allegro_valve"} <= set(SCENES)
+
+
+def test_variant_changes_the_simulated_object_only() -> None:
+    base = load_scene("rotate_sphere")
+    var = load_scene("rotate_sphere", variant={"object_radius": 0.065, "object_mass": 1.5,
+                                               "object_friction": 0.6})
+    m0, m1 = base.mj_model(), var.mj_model()
+    assert var.mjcf_path != base.mjcf_path
+    assert m1.geom("sphere").size[0] == 0.065 and m1.geom("sphere").friction[0] == 0.6
+    np.testing.assert_allclose(m1.body("sphere").mass, 1.5)
+    np.testing.assert_allclose(m1.body("sphere").inertia, m0.body("sphere").inertia * 1.5)
+    np.testing.assert_array_equal(m1.body_pos, m0.body_pos)
+    assert var.params == base.params
+    again = load_scene("rotate_sphere", variant={"params": {"mu": 0.5}})
+    assert again.params["mu"] == 0.5 and again.mjcf_path == base.mjcf_path
+
+
+BAD_SCENES = {
+    "yaml": "name: x\nmjcf: [unclosed\n",
+    "missing": "name: x\nmjcf: ../mjcf/rotate_sphere.xml\n",
+    "nofile": "name: x\nmjcf: nowhere.xml\nhand: {fingertips: [a], fingertip_geoms: [a]}\n"
+              "object: {joint: ball, geoms: [sphere]}\nparams: {}\n",
+    "geom": "name: x\nmjcf: MJCF\nhand: {fingertips: [a], fingertip_geoms: [nope]}\n"
+            "object: {joint: ball, geoms: [sphere]}\nparams: {}\n",
+    "joint": "name: x\nmjcf: MJCF\nhand: {fingertips: [a], fingertip_geoms: [ff_tip]}\n"
+             "object: {joint: hinge, geoms: [sphere]}\nparams: {}\n",
+    "qinit": "name: x\nmjcf: MJCF\nhand: {fingertips: [a], fingertip_geoms: [ff_tip]}\n"
+             "object: {joint: ball, geoms: [sphere]}\nparams: {q_init: [0, 1]}\n",
+    "xml": "name: x\nmjcf: broken.xml\nhand: {fingertips: [a], fingertip_geoms: [ff_tip]}\n"
+           "object: {joint: ball, geoms: [sphere]}\nparams: {}\n",
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENES))
+def test_bad_scene_file_gives_one_line_user_error(tmp_path: Path, case: str) -> None:
+    mjcf = (SCENE_DIR.parent / "mjcf" / "rotate_sphere.xml").as_posix()
+    (tmp_path / "broken.xml").write_text("<mujoco><worldbody><body></mujoco>")
+    path = tmp_path / f"{case}.yaml"
+    path.write_text(BAD_SCENES[case].replace("MJCF", mjcf))
+    with pytest.raises(UserError) as info:
+        load_scene(str(path))
+    assert "\n" not in str(info.value) and str(info.value)
+
+
+def test_unknown_scene_and_variant() -> None:
+    with pytest.raises(UserError, match=r"valid: .*rotate_sphere"):
+        load_scene("no_such_scene")
+    with pytest.raises(UserError, match="variant"):
+        load_scene("rotate_sphere", variant={"radius": 1.0})
+    with pytest.raises(UserError, match="positive"):
+        load_scene("rotate_sphere", variant={"object_mass": float("nan")})
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_coal_signed_distances_equal_mujoco(name: str) -> None:
+    """Fingertip-object/environment distances (the CQDC's phi) agree between the engines."""
+    scene = load_scene(name)
+    m = scene.mj_model()
+    d = mujoco.MjData(m)
+    pm, gm = scene.pin_model()
+    pd, gd = pm.createData(), gm.createData()
+    assert len(gm.collisionPairs) == len(scene.fingertip_geoms) * len(
+        scene.object_geoms + scene.env_geoms)
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        x = random_x(scene, rng)
+        x[scene.nq_u:] = np.clip(scene.x_init()[scene.nq_u:] + rng.normal(0, 0.05, scene.nq_a),
+                                 scene.q_lower, scene.q_upper)
+        d.qpos[:] = x_to_mj_qpos(m, x)
+        mujoco.mj_forward(m, d)
+        pin.computeDistances(pm, pd, gm, gd, x)
+        for k, pair in enumerate(gm.collisionPairs):
+            a = gm.geometryObjects[pair.first].name
+            b = gm.geometryObjects[pair.second].name
+            phi = mujoco.mj_geomDistance(m, d, m.geom(a).id, m.geom(b).id, 10.0, None)
+            assert gd.distanceResults[k].min_distance == pytest.approx(phi, abs=1e-9)
+
+
+@pytest.mark.parametrize(("hand", "joints", "limits"), [
+    ("allegro_right", ["ffj0", "ffj1", "ffj2", "ffj3", "mfj0", "mfj1", "mfj2", "mfj3", "rfj0",
+                       "rfj1", "rfj2", "rfj3", "thj0", "thj1", "thj2", "thj3"],
+     {"ffj0": (-0.47, 0.47), "mfj1": (-0.196, 1.61), "rfj3": (-0.227, 1.618),
+      "thj0": (0.263, 1.396), "thj1": (-0.105, 2.0)}),
+    ("leap_right", [f"{f}_{j}" for f in ("if", "mf", "rf") for j in ("flex", "side", "pip", "dip")]
+     + ["th_cmc", "th_axl", "th_mcp", "th_ipl"],
+     {"if_side": (-1.047, 1.047), "mf_flex": (-0.314, 2.23), "rf_pip": (-0.506, 1.885),
+      "if_dip": (-0.366, 2.042), "th_cmc": (-0.349, 2.094), "th_axl": (-0.47, 2.443),
+      "th_mcp": (-1.2, 1.9), "th_ipl": (-1.34, 1.88)}),
+])
+def test_hand_files_load_alone_with_the_published_limits(hand, joints, limits) -> None:
+    m = mujoco.MjModel.from_xml_path(str(SCENE_DIR.parent / "mjcf" / f"{hand}.xml"))
+    assert [m.joint(j).name for j in range(m.njnt)] == joints
+    assert m.nu == 16 and all(m.actuator(a).trnid[0] == a for a in range(16))
+    for name, (lo, hi) in limits.items():
+        np.testing.assert_array_equal(m.joint(name).range, [lo, hi])
+    tips = [g for g in range(m.ngeom) if m.geom(g).name.endswith("_tip")]
+    assert len(tips) == 4 and all(m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE for g in tips)

@@ -1,0 +1,142 @@
+"""The CIMPC on the real CQDC model of the rotate-sphere scene."""
+
+from __future__ import annotations
+
+import itertools
+import time
+
+import numpy as np
+import pytest
+
+from inhand.planners.cimpc import STATUS, Cimpc, Goal, PlannerState
+from inhand.planners.costs import quat_conj, quat_exp, quat_log, quat_mul
+
+models = pytest.importorskip("inhand.models")
+cqdc = pytest.importorskip("inhand.planners.cqdc")
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return models.load_scene("rotate_sphere")
+
+
+@pytest.fixture(scope="module")
+def model(scene):
+    return cqdc.CqdcModel(scene)
+
+
+def _target(x, deg, axis=(0.0, 0.0, 1.0)):
+    return quat_mul(quat_exp(np.deg2rad(deg) * np.asarray(axis)), x[:4])
+
+
+def _err_deg(q, target):
+    return np.rad2deg(np.linalg.norm(quat_log(quat_mul(quat_conj(target), q))))
+
+
+def test_one_tick_plan(scene, model):
+    mpc = Cimpc(scene, model)
+    x0 = scene.x_init()
+    goal = Goal(0, quaternion=_target(x0, 30))
+    seen = []
+    plan = mpc.plan(PlannerState(123, x0), goal, callbacks=[seen.append])
+    N, nc = mpc.N, model.nc
+    costs = [i.cost for i in seen]
+    assert len(seen) == 2 and all(b <= a for a, b in itertools.pairwise(costs))
+    assert costs[-1] == pytest.approx(plan.cost)
+    assert plan.x.shape == (N + 1, model.nq) and plan.u.shape == (N, model.nu)
+    assert plan.forces.shape == (N, nc, 3) and plan.points.shape == (N, nc, 3)
+    assert plan.normals.shape == (nc, 3) and plan.phi.shape == (N, nc)
+    assert np.array_equal(plan.x[0], x0)                      # starts at the current state
+    assert np.all(np.abs(plan.u) <= mpc.u_bound)               # control bounds
+    assert plan.iterations == 2 and plan.status == STATUS["max_iter"]
+    assert plan.t0 == 123 and plan.h == pytest.approx(0.1)
+    # the plan is a CQDC rollout and its cost is the problem's cost
+    data = model.make_data()
+    x = x0
+    for t in range(N):
+        res = model.step(data, x, plan.u[t])
+        np.testing.assert_allclose(res.x_next, plan.x[t + 1], atol=1e-9)
+        np.testing.assert_allclose(res.forces, plan.forces[t], atol=1e-6)
+        x = res.x_next
+    pb = mpc.problem(x0, goal)
+    assert plan.cost == pytest.approx(pb.costs.calc(plan.x, plan.u).sum())
+    assert plan.cost < pb.rollout(np.zeros((N, model.nu))).cost   # better than doing nothing
+    assert sum(plan.terms.values()) == pytest.approx(plan.cost)
+    n = np.linalg.norm(plan.normals, axis=1)
+    assert np.all((np.abs(n - 1) < 1e-9) | (n == 0))
+    assert plan.forces.any()                                   # the fingers hold the sphere
+
+
+def test_deadline_returns_the_warm_start(scene, model):
+    mpc = Cimpc(scene, model)
+    x0 = scene.x_init()
+    plan = mpc.plan(PlannerState(0, x0), Goal(0, quaternion=_target(x0, 30)),
+                    deadline=time.perf_counter() - 1.0)
+    assert plan.iterations == 0 and plan.status == STATUS["deadline"]
+    assert np.all(plan.u == 0) and np.array_equal(plan.x[0], x0)
+
+
+def test_constant_velocity_goal_and_optional_terms(scene, model):
+    mpc = Cimpc(scene, model, weights={**scene.params["weights"], "joint_limits": 10.0,
+                                       "self_collision": 10.0, "self_collision_gamma": 0.5})
+    x0 = scene.x_init()
+    goal = Goal(1, angular_velocity=np.array([0.0, 0.0, 0.5]))
+    ref = mpc.references(x0, goal)
+    assert _err_deg(ref[-1], x0[:4]) == pytest.approx(np.rad2deg(0.5 * 1.0))
+    assert "joint_limits" in [t.name for t in mpc.problem(x0, goal).costs.terms]
+    assert mpc.monitored == []                  # auto: nothing monitored before a solve
+    mpc.plan(PlannerState(0, x0), goal)
+    assert len(mpc.monitored) == 6              # gamma 0.5 m: every fingertip pair is close
+    names = [t.name for t in mpc.problem(x0, goal).costs.terms]
+    assert "self_collision" in names
+
+
+@pytest.mark.slow
+def test_planning_only_closed_loop_rotates_the_sphere_with_finger_gaiting(scene, model):
+    """The paper's "ours (planning)": the first planned state becomes the next state."""
+    mpc = Cimpc(scene, model)
+    x = scene.x_init()
+    target = _target(x, 60, axis=(0.0, 1.0, 1.0) / np.sqrt(2))
+    goal = Goal(0, quaternion=target)
+    warm, errors, forces = None, [], []
+    for k in range(120):
+        plan = mpc.plan(PlannerState(int(k * 1e8), x), goal, warm)
+        assert np.all(np.abs(plan.u) <= mpc.u_bound)
+        forces.append(np.linalg.norm(plan.forces[0], axis=1))
+        x, warm = plan.x[1].copy(), plan
+        errors.append(_err_deg(x[:4], target))
+        if errors[-1] < 2.0:
+            break
+    assert min(errors) < 8.0, f"orientation error {min(errors):.1f} deg"
+    # finger gaiting: some finger presses, lets go (its planned force falls below a tenth of
+    # what it was; the smoothed model keeps a little force at a distance), and presses again
+    f = np.array(forces)                       # (ticks, nc) force magnitudes [N]
+
+    def breaks_and_makes(series):
+        peak, broken = 0.0, False
+        for v in series:
+            if not broken:
+                peak = max(peak, v)
+                broken = peak > 5.0 and v < 0.1 * peak
+            elif v > 0.5 * peak:
+                return True
+        return False
+
+    gaits = [i for i in range(f.shape[1]) if breaks_and_makes(f[:, i])]
+    assert gaits, f"no finger broke and made contact; forces per finger:\n{f.round(1)}"
+
+
+@pytest.mark.slow
+def test_planning_only_closed_loop_opens_the_door():
+    """A Euclidean object (hinge): the reference moves by task.step per knot toward 180 deg."""
+    scene = models.load_scene("leap_open_door")
+    mpc = Cimpc(scene)
+    assert mpc.layout.object_joint == "hinge" and mpc.ref_step == pytest.approx(0.0785)
+    x = scene.x_init()
+    goal = Goal(0, position=np.r_[np.pi, 0.0, 0.0])
+    warm = None
+    for k in range(30):
+        plan = mpc.plan(PlannerState(int(k * 1e8), x), goal, warm)
+        assert np.all(np.abs(plan.u) <= mpc.u_bound)
+        x, warm = plan.x[1].copy(), plan
+    assert x[0] > np.pi / 4, f"handle angle {x[0]:.2f} rad after 3 s"

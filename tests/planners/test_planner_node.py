@@ -1,0 +1,144 @@
+"""The planner node on a real Bus (one process): inputs -> plan, bad input, budget overrun."""
+
+from __future__ import annotations
+
+import logging
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from inhand.planners.costs import quat_conj, quat_exp, quat_log, quat_mul
+
+bus_mod = pytest.importorskip("inhand.runtime.bus")
+node_mod = pytest.importorskip("inhand.runtime.node")
+clock_mod = pytest.importorskip("inhand.runtime.clock")
+messages = pytest.importorskip("inhand.runtime.messages")
+pytest.importorskip("inhand.planners.cqdc")
+
+WAIT = 10.0   # s: upper bound for records to arrive (never a timing assertion)
+
+
+@pytest.fixture
+def bus() -> Iterator:
+    b = bus_mod.Bus("t" + uuid.uuid4().hex[:10])
+    try:
+        yield b
+    finally:
+        b.close()
+    assert not list(Path("/dev/shm").glob(f"inhand.{b.run_id}.*"))
+
+
+def _node(bus, clock_kind: str, budget: float | None = None, **params):
+    from inhand.planners.planner_node import PlannerNode
+
+    clock = clock_mod.make_clock(clock_kind)
+    ctx = node_mod.NodeContext(name="planner", run_id=bus.run_id,
+                               params={**PlannerNode.defaults, **params},
+                               bus=node_mod.NodeBus(bus, clock), clock=clock,
+                               log=logging.getLogger("test.planner"), period=0.1, budget=budget)
+    return PlannerNode(ctx), clock
+
+
+def _until(cond) -> None:
+    deadline = time.monotonic() + WAIT
+    while not cond():
+        assert time.monotonic() < deadline, "condition not reached"
+        time.sleep(0.005)
+
+
+def _publish_state(bus, node, q: np.ndarray, quat: np.ndarray, target: np.ndarray, js=None):
+    pubs = {}
+    js = js or bus.publisher("joint_state", messages.joint_state(len(q)))
+    pose = bus.publisher("object_pose", messages.object_pose())
+    goal = bus.publisher("goal", messages.goal())
+    rec = js.loan()
+    rec["q"], rec["dq"], rec["effort"] = q, 0.0, 0.0
+    js.publish()
+    rec = pose.loan()
+    rec["position"], rec["quaternion"] = 0.0, quat
+    pose.publish()
+    rec = goal.loan()
+    rec["position"], rec["quaternion"], rec["mode"], rec["angular_velocity"] = 0.0, target, 0, 0.0
+    goal.publish()
+    _until(lambda: node.joint_state.latest() is not None and node.object_pose.latest() is not None
+           and node.goal_sub.latest() is not None)
+    pubs.update(joint_state=js, object_pose=pose, goal=goal)
+    return pubs
+
+
+def test_plans_from_the_bus_and_rejects_bad_input(bus):
+    node, clock = _node(bus, "lockstep")
+    plan_sub = bus.subscriber("plan", node.pub.mtype)
+    clock.advance(1_000_000_000)
+    node.step(clock.now())                      # nothing received yet: no plan, nothing counted
+    assert plan_sub.latest() is None and not node.counters
+    js = bus.publisher("joint_state", messages.joint_state(16))
+    rec = js.loan()
+    rec["q"], rec["dq"], rec["effort"] = node.scene.x_init()[4:], 0.0, 0.0
+    js.publish()
+    _until(lambda: node.joint_state.latest() is not None)
+    node.step(clock.now())                      # joints but no object pose yet: still waiting
+    assert plan_sub.latest() is None and not node.counters
+    x0 = node.scene.x_init()
+    target = quat_mul(quat_exp(np.array([0.0, 0.0, 0.5])), x0[:4])
+    pubs = _publish_state(bus, node, x0[4:], x0[:4], target, js)
+    node.step(clock.now())
+    _until(lambda: plan_sub.latest() is not None)
+    plan = plan_sub.latest()
+    assert int(plan["t0"]) == 1_000_000_000
+    np.testing.assert_allclose(plan["x"][0], x0)
+    assert np.all(np.abs(plan["u"]) <= node.cimpc.u_bound)
+    assert int(plan["iterations"]) == 2 and np.isfinite(plan["cost"])
+    assert np.abs(plan["forces"]).sum() > 0
+    # the plan turns the sphere toward the goal read from the bus
+    def err(q):
+        return np.linalg.norm(quat_log(quat_mul(quat_conj(target), q)))
+
+    assert err(plan["x"][-1][:4]) < err(x0[:4])
+    # a NaN joint state is rejected, counted, and publishes nothing
+    rec = pubs["joint_state"].loan()
+    rec["q"], rec["dq"], rec["effort"] = np.nan, 0.0, 0.0
+    seq = pubs["joint_state"].publish()
+    _until(lambda: int(node.joint_state.latest()["header"]["seq"]) == seq)
+    clock.advance(1_100_000_000)
+    node.step(clock.now())
+    assert node.counters["rejected"] == 1
+    assert int(plan_sub.latest()["header"]["seq"]) == int(plan["header"]["seq"])
+    # a goal with a zero quaternion is rejected: the planner falls back to holding the pose
+    rec = pubs["goal"].loan()
+    rec["position"], rec["quaternion"], rec["mode"], rec["angular_velocity"] = 0.0, 0.0, 0, 0.0
+    seq = pubs["goal"].publish()
+    _until(lambda: int(node.goal_sub.latest()["header"]["seq"]) == seq)
+    g = node._goal(x0)
+    assert node.counters["rejected"] == 2 and np.allclose(g.quaternion, x0[:4])
+
+
+def test_a_tick_past_its_budget_is_skipped_and_counted(bus):
+    node, _ = _node(bus, "wall", budget=1e-6)   # no plan can finish in a microsecond
+    plan_sub = bus.subscriber("plan", node.pub.mtype)
+    x0 = node.scene.x_init()
+    _publish_state(bus, node, x0[4:], x0[:4], x0[:4])
+    node.step(time.time_ns())
+    assert node.counters["skipped_plan"] == 1
+    assert node.last is not None and node.last.status == 2   # the deadline cut it short
+    time.sleep(0.05)
+    assert plan_sub.latest() is None
+
+
+def test_goal_parameter_until_a_goal_record_arrives(bus):
+    from inhand.runtime.errors import UserError
+
+    node, _ = _node(bus, "lockstep", goal={"mode": 1, "angular_velocity": [0.0, 0.0, 0.5]})
+    x0 = node.scene.x_init()
+    g = node._goal(x0)
+    assert g.mode == 1 and np.allclose(g.angular_velocity, [0, 0, 0.5])
+    target = quat_mul(quat_exp(np.array([0.3, 0.0, 0.0])), x0[:4])
+    _publish_state(bus, node, x0[4:], x0[:4], target)
+    g = node._goal(x0)
+    assert g.mode == 0 and np.allclose(g.quaternion, target)
+    with pytest.raises(UserError, match="planner goal"):
+        _node(bus, "lockstep", goal={"quaternion": [1.0, 2.0]})

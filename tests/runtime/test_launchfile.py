@@ -1,0 +1,158 @@
+"""Launch files: schema, validation errors that name the file, line and field, --set overrides."""
+
+import subprocess
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from inhand.runtime import launchfile
+from inhand.runtime.errors import UserError
+from inhand.runtime.launch_cmd import resolve
+from inhand.runtime.plugins import driver_names, load_class, load_driver
+
+GOOD = """\
+name: t
+clock: lockstep
+duration: 2
+nodes:
+  sensor:
+    class: inhand.runtime.demo:Sensor
+    rate: 60
+    params: {n_joints: 4}
+  sink:
+    class: inhand.runtime.demo:Sink
+    period: 0.05
+    budget: 0.01
+    on_overrun: skip
+    on_crash: {action: restart, max_restarts: 2, backoff: 0.1}
+    realtime: true
+"""
+
+
+def _error(text: str, overrides: list[str] | None = None) -> str:
+    with pytest.raises(UserError) as info:
+        launchfile.load_text(textwrap.dedent(text), "x.yaml", overrides)
+    message = str(info.value)
+    assert "\n" not in message
+    return message
+
+
+def test_valid_file_gives_periods_budgets_policies_and_param_defaults() -> None:
+    spec = launchfile.load_text(GOOD, "x.yaml")
+    assert (spec.name, spec.clock, spec.duration) == ("t", "lockstep", 2.0)
+    sensor, sink = spec.node("sensor"), spec.node("sink")
+    assert sensor.period == pytest.approx(1 / 60) and sensor.budget == sensor.period
+    assert sensor.params == {"n_joints": 4, "amplitude": 0.5, "frequency": 0.5}
+    assert sensor.on_overrun == "warn" and sensor.on_crash.action == "stop"
+    assert (sink.period, sink.budget, sink.on_overrun) == (0.05, 0.01, "skip")
+    assert (sink.on_crash.max_restarts, sink.on_crash.backoff) == (2, 0.1)
+    assert sink.role == "actuator"           # the Sink class's default role
+    assert sink.realtime == launchfile.DEFAULT_RT_PRIORITY
+    assert launchfile.NodeSpec.from_json(sink.to_json()) == sink
+
+
+def test_negative_rate_names_file_line_and_field() -> None:
+    message = _error(GOOD.replace("rate: 60", "rate: -10"))
+    assert message == "x.yaml:7: nodes.sensor.rate: must be a positive number, got -10"
+
+
+@pytest.mark.parametrize(("change", "expected"), [
+    (("class: inhand.runtime.demo:Sensor", "class: inhand.nowhere:Sensor"),
+     "x.yaml:6: nodes.sensor.class: cannot import module 'inhand.nowhere'"),
+    (("class: inhand.runtime.demo:Sensor", "class: inhand.runtime.demo:Nope"),
+     "x.yaml:6: nodes.sensor.class: module 'inhand.runtime.demo' has no attribute 'Nope'"),
+    (("class: inhand.runtime.demo:Sensor", "class: inhand.runtime.launchfile:NodeSpec"),
+     "is not a subclass of inhand.runtime.node.Node"),
+    (("class: inhand.runtime.demo:Sensor", "driver: no_such_driver"),
+     "x.yaml:6: nodes.sensor.driver: unknown driver 'no_such_driver'; valid:"),
+    (("rate: 60", "rte: 60"), "x.yaml:7: nodes.sensor.rte: unknown field; valid: class,"),
+    (("rate: 60", "rate: fast"), "nodes.sensor.rate: must be a positive number, got 'fast'"),
+    (("rate: 60", "rate: 60\n    period: 0.1"), "give rate (Hz) or period (s), not both"),
+    (("budget: 0.01", "budget: 0"), "x.yaml:12: nodes.sink.budget: must be a positive number"),
+    (("{n_joints: 4}", "{n_joints: four}"), "x.yaml:8: nodes.sensor.params.n_joints: must be "
+                                            "an integer, got 'four'"),
+    (("{n_joints: 4}", "{joints: 4}"), "nodes.sensor.params.joints: unknown parameter; valid: "
+                                       "n_joints, amplitude, frequency"),
+    (("on_overrun: skip", "on_overrun: ignore"), "x.yaml:13: nodes.sink.on_overrun: must be "
+                                                 "one of count, warn, skip, restart, stop"),
+    (("max_restarts: 2", "max_restarts: -1"), "nodes.sink.on_crash.max_restarts: must be an "
+                                              "integer >= 0, got -1"),
+    (("realtime: true", "realtime: 200"), "nodes.sink.realtime: must be true, false or 1..98"),
+    (("clock: lockstep", "clock: sim"), "x.yaml:2: clock: must be one of wall, lockstep"),
+    (("duration: 2", "duration: -1"), "x.yaml:3: duration: must be a positive number, got -1"),
+    (("  sink:", "  bad-name:"), "nodes.bad-name: a node name is a letter followed by"),
+    (("  sink:", "  sensor:"), "x.yaml:9: nodes.sensor: duplicate key"),
+    (("nodes:", "order: [sink, ghost]\nnodes:"), "order.1: 'ghost' is not a node of this file"),
+])
+def test_bad_fields_are_one_line_errors(change: tuple[str, str], expected: str) -> None:
+    assert change[0] in GOOD
+    assert expected in _error(GOOD.replace(*change, 1))
+
+
+def test_malformed_yaml_and_empty_and_not_a_mapping() -> None:
+    assert _error("nodes:\n  a: [1, 2\n").startswith("x.yaml:3: malformed YAML")
+    assert _error("") == "x.yaml: empty launch file"
+    assert "a launch file is a mapping" in _error("- 1\n- 2\n")
+    assert "nodes: needs at least one node" in _error("name: x\n")
+
+
+def test_order_sets_lockstep_tick_order() -> None:
+    spec = launchfile.load_text(GOOD.replace("nodes:", "order: [sink]\nnodes:"))
+    assert [n.name for n in spec.nodes] == ["sink", "sensor"]
+
+
+def test_set_overrides_are_yaml_typed_and_validated() -> None:
+    spec = launchfile.load_text(GOOD, "x.yaml", ["sensor.amplitude=2", "sink.record='7'",
+                                                 "duration=5", "nodes.sink.rate=10"])
+    assert spec.node("sensor").params["amplitude"] == 2.0
+    assert spec.node("sink").params["record"] == "7"
+    assert spec.duration == 5.0 and spec.node("sink").period == 0.1   # rate replaced period
+    spec = launchfile.load_text(GOOD, "x.yaml", ["nodes.sink.rate=10", "nodes.sink.period=0.2"])
+    assert spec.node("sink").period == 0.2
+    assert _error(GOOD, ["ghost.x=1"]) == "--set ghost.x=1: no node named 'ghost' " \
+                                          "(nodes: sensor, sink)"
+    assert _error(GOOD, ["sensor.n_joints=[1]"]) == \
+        "--set sensor.n_joints=[1]: nodes.sensor.params.n_joints: must be an integer, got [1]"
+    assert _error(GOOD, ["nodes.sensor.rate=-3"]).startswith("--set nodes.sensor.rate=-3: "
+                                                             "nodes.sensor.rate: must be")
+    assert "expected node.param=value" in _error(GOOD, ["sensor"])
+
+
+def test_plugins_load_classes_and_list_drivers() -> None:
+    from inhand.runtime.demo import Sensor
+
+    assert load_class("inhand.runtime.demo:Sensor") is Sensor
+    with pytest.raises(UserError, match="expected 'module:Class'"):
+        load_class("inhand.runtime.demo.Sensor")
+    with pytest.raises(UserError) as info:
+        load_driver("no_such_driver")
+    for name in driver_names():
+        assert name in str(info.value)
+
+
+def test_shipped_demo_file_is_valid_and_resolvable() -> None:
+    path = resolve("demo")
+    spec = launchfile.load(path)
+    assert {n.name for n in spec.nodes} == {"sensor", "controller", "sink"}
+    assert spec.node("sink").role == "actuator"
+    assert resolve(None).name in ("sim_rotate_sphere.yaml", "demo.yaml")
+    with pytest.raises(UserError, match="no launch file 'nope'"):
+        resolve("nope")
+
+
+def test_cli_rejects_bad_file_with_exit_2_and_starts_nothing(inhand_cmd: list[str],
+                                                             tmp_path: Path) -> None:
+    marker = tmp_path / "sink-was-built.jsonl"     # the Sink creates it in its __init__
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(GOOD.replace("rate: 60", "rate: -10").replace(
+        "    realtime: true", f"    realtime: true\n    params: {{record: {marker}}}"))
+    result = subprocess.run([*inhand_cmd, "launch", str(bad)], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2
+    assert result.stderr == f"inhand: error: {bad}:7: nodes.sensor.rate: must be a positive " \
+                            "number, got -10\n"
+    assert not marker.exists()
+    result = subprocess.run([*inhand_cmd, "launch", str(bad), "--duration", "-1"],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "--duration must be a positive" in result.stderr

@@ -1,0 +1,228 @@
+"""The node loop in one process with a real Bus: heartbeats, counts, overruns, lockstep ticks."""
+
+import logging
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from inhand.runtime import messages
+from inhand.runtime.bus import Bus
+from inhand.runtime.clock import CONTROL, DONE, SAFE_STOP, START, TICK, Clock, make_clock, put_seqs
+from inhand.runtime.node import (
+    HOLDING,
+    STOPPED,
+    LoopConfig,
+    Node,
+    NodeBus,
+    NodeContext,
+    NodeRunner,
+    TickStats,
+)
+
+WAIT = 10.0     # s: generous upper bound for things to happen, never a timing assertion
+JS = messages.joint_state(2)
+
+
+@pytest.fixture
+def bus() -> Iterator[Bus]:
+    b = Bus("t" + uuid.uuid4().hex[:10])
+    try:
+        yield b
+    finally:
+        b.close()
+    assert not list(Path("/dev/shm").glob(f"inhand.{b.run_id}.*"))
+
+
+class Probe(Node):
+    """Publishes a joint_state per step (NaN when asked), counts rejects, may sleep."""
+
+    def __init__(self, ctx: NodeContext) -> None:
+        super().__init__(ctx)
+        self.pub = ctx.bus.publisher("joint_state", JS)
+        self.sub = ctx.bus.subscriber("joint_command", messages.joint_command(2))
+        self.nows: list[int] = []
+        self.seen: list[int] = []
+        self.stall = ctx.params.get("stall", 0.0)
+        self.nan = ctx.params.get("nan", False)
+        self.held = 0
+
+    def step(self, now: int) -> None:
+        self.nows.append(now)
+        cmd = self.sub.latest()
+        self.seen.append(0 if cmd is None else int(cmd["header"]["seq"]))
+        rec = self.pub.loan()
+        rec["q"] = np.nan if self.nan else 1.0
+        rec["dq"] = rec["effort"] = 0.0
+        self.pub.publish()
+        self.count("rejected")
+        if self.stall:
+            time.sleep(self.stall)
+
+    def safe_stop(self) -> None:
+        self.held += 1
+
+
+def _runner(bus: Bus, clock: Clock, period: float, **params) -> tuple[Probe, NodeRunner,
+                                                                       threading.Event]:
+    ctx = NodeContext(name="probe", run_id=bus.run_id, params=params, bus=NodeBus(bus, clock),
+                      clock=clock, log=logging.getLogger("test.probe"), period=period)
+    node = Probe(ctx)
+    stop = threading.Event()
+    skip = params.get("skip", False)
+    config = LoopConfig(period=period, budget=period, skip=skip, warmup=0, heartbeat=0.02)
+    return node, NodeRunner(node, ctx, config, stop), stop
+
+
+def _until(cond: Callable[[], bool]) -> None:
+    deadline = time.monotonic() + WAIT
+    while not cond():
+        assert time.monotonic() < deadline, "condition not reached"
+        time.sleep(0.005)
+
+
+def _status(sub) -> dict | None:
+    rec = sub.latest()
+    return None if rec is None else messages.status().to_dict(rec)
+
+
+def test_tick_stats_percentiles_and_rate() -> None:
+    stats = TickStats(window=4)
+    for i in range(6):                    # the window keeps the last 4 ticks
+        stats.add(start=i * 100_000_000, late=0.001 * i, exec_s=0.01 * i)
+    s = stats.summary()
+    assert s["exec_p50"] == pytest.approx(np.percentile([0.02, 0.03, 0.04, 0.05], 50))
+    assert s["late_p99"] == pytest.approx(np.percentile([0.002, 0.003, 0.004, 0.005], 99))
+    assert s["rate"] == pytest.approx(10.0)
+    assert TickStats().summary()["rate"] == 0.0
+
+
+def test_wall_loop_heartbeat_counts_and_clean_stop(bus: Bus) -> None:
+    node, runner, stop = _runner(bus, make_clock("wall"), 0.005, nan=True)
+    status = bus.subscriber("status/probe", messages.status())
+    thread = threading.Thread(target=runner.run)
+    thread.start()
+    try:
+        _until(lambda: (_status(status) or {}).get("ticks", 0) >= 5)
+    finally:
+        stop.set()
+        thread.join(WAIT)
+    assert not thread.is_alive()
+    final = _status(status)
+    assert final["state"] == STOPPED and final["node"] == "probe"
+    assert final["ticks"] == len(node.nows) and final["period"] == 0.005
+    assert final["nonfinite"] == len(node.nows)          # every record held NaN
+    assert final["rejected"] == len(node.nows)           # self.count("rejected") per step
+    P = 5_000_000
+    assert all(t % P == 0 for t in node.nows)            # step(now): period starts, absolute
+    assert all(b > a for a, b in zip(node.nows, node.nows[1:], strict=False))
+    sub = bus.subscriber("joint_state", JS)
+    _until(lambda: sub.latest() is not None)
+    stamp = int(sub.latest()["header"]["stamp"])         # default stamp: the run clock's now
+    assert node.nows[-1] <= stamp <= time.time_ns()
+
+
+@pytest.mark.parametrize("skip", [False, True])
+def test_overruns_counted_and_late_periods_skipped(bus: Bus, skip: bool) -> None:
+    # each step sleeps 2.5 periods: it ends after the next two period starts
+    node, runner, stop = _runner(bus, make_clock("wall"), 0.01, stall=0.025, skip=skip)
+    thread = threading.Thread(target=runner.run)
+    thread.start()
+    try:
+        _until(lambda: len(node.nows) >= 4)
+    finally:
+        stop.set()
+        thread.join(WAIT)
+    ticks = runner.counts.ticks
+    assert runner.counts.overruns == ticks
+    steps = np.diff(node.nows) // 10_000_000
+    # default: run the newest passed period late (skip 1 of the 2 passed); skip: resume at the
+    # next future period start (skip both): 3 periods later, or more when the machine is slow
+    assert np.all(steps >= (3 if skip else 2))
+    # skipped periods between the steps seen (+ those passed after the last step)
+    assert runner.counts.skipped >= int(np.sum(steps - 1)) > 0
+
+
+def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus) -> None:
+    node, runner, stop = _runner(bus, make_clock("lockstep"), 0.1)
+    control = bus.publisher("control/probe", CONTROL)
+    done = bus.subscriber("done/probe", DONE)
+    cmd_pub = bus.publisher("joint_command", messages.joint_command(2))
+    status = bus.subscriber("status/probe", messages.status())
+    thread = threading.Thread(target=runner.run)
+    thread.start()
+
+    def request(kind: int, now: int, seqs: dict) -> np.ndarray:
+        rec = CONTROL.zeros()
+        rec["kind"], rec["now"] = kind, now
+        put_seqs(rec, seqs)
+        seq = control.publish(rec, stamp=now)
+        _until(lambda: (r := done.latest()) is not None and int(r["request"]) == seq)
+        return done.latest().copy()
+
+    try:
+        _until(lambda: _status(status) is not None)      # ready
+        for k in range(3):
+            cmd_seq = cmd_pub.publish(cmd_pub.loan(), stamp=k)
+            reply = request(TICK, k * 100_000_000, {"joint_command": cmd_seq, "other": 99})
+            assert int(reply["n"]) == 1 and reply["topics"][0] == b"joint_state"
+            assert int(reply["seqs"][0]) == k + 1
+        reply = request(SAFE_STOP, 300_000_000, {})
+        assert int(reply["kind"]) == SAFE_STOP and node.held == 1
+        request(TICK, 300_000_000, {})                    # holding: no more steps
+        _until(lambda: _status(status)["state"] == HOLDING)
+    finally:
+        stop.set()
+        thread.join(WAIT)
+    assert node.nows == [0, 100_000_000, 200_000_000]
+    assert node.seen == [1, 2, 3]         # each step saw exactly the command the tick required
+    sub = bus.subscriber("joint_state", JS)
+    _until(lambda: sub.latest() is not None)
+    assert sub.latest()["header"]["stamp"] == 200_000_000  # stamps are simulated time
+    assert runner.counts.overruns == 0
+
+
+def test_hosted_wall_loop_waits_for_start_then_safe_stop_holds(bus: Bus) -> None:
+    node, runner, stop = _runner(bus, make_clock("wall"), 0.005)
+    runner.config.wait_start = True
+    control = bus.publisher("control/probe", CONTROL)
+    done = bus.subscriber("done/probe", DONE)
+    status = bus.subscriber("status/probe", messages.status())
+    thread = threading.Thread(target=runner.run)
+    thread.start()
+
+    def send(kind: int) -> int:
+        rec = CONTROL.zeros()
+        rec["kind"] = kind
+        return control.publish(rec)
+
+    try:
+        _until(lambda: (r := status.latest()) is not None and r["header"]["seq"] >= 5)
+        assert node.nows == []                    # heartbeating, but not stepping yet
+        send(START)
+        _until(lambda: len(node.nows) >= 3)
+        request = send(SAFE_STOP)
+        _until(lambda: (r := done.latest()) is not None and int(r["request"]) == request)
+        steps = len(node.nows)
+        _until(lambda: _status(status)["state"] == HOLDING)
+        hb = int(status.latest()["header"]["seq"])
+        _until(lambda: status.latest()["header"]["seq"] >= hb + 3)
+        assert node.held == 1 and len(node.nows) == steps    # holding: no more steps
+    finally:
+        stop.set()
+        thread.join(WAIT)
+
+
+@pytest.mark.slow
+def test_jitter_bench_runs_a_node_process_and_reports_figures() -> None:
+    from inhand.runtime.bench_node import run_jitter
+
+    figures = run_jitter(seconds=0.5)
+    assert figures["ticks"] == 15 and figures["rate_hz"] == 30.0
+    assert 0 <= figures["jitter_p50_us"] <= figures["jitter_p99_us"] <= figures["jitter_max_us"]
+    assert figures["late_p50_us"] <= figures["late_p99_us"]
+    assert figures["busy_neighbour"] == 1 and figures["realtime"] in (0, 1)
