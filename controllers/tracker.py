@@ -125,7 +125,7 @@ class TrackerConfig:
             t.setdefault("K_t", t["K_e"])
         names = {"K_P": "K_P", "K_D": "K_D", "K_e": "k_e", "K_t": "k_t", "T": "horizon",
                  "dt": "dt", "force_threshold": "force_threshold", "Qf": "Q_f", "Qp": "Q_p",
-                 "Qp_orientation": "Q_p_ori", "Qq": "Q_q", "R": "Q_u"}  # fmt: skip
+                 "Qp_orientation": "Q_p_ori"}  # fmt: skip
         mpc = replace(MpcParams(), **{names[k]: float(v) for k, v in t.items() if k in names})
         cfg = cls(mpc=mpc, beta2=float(params.get("beta2", BETA2)),
                   force_soft_k=float(t.get("force_soft_k", FORCE_SOFT_K)),

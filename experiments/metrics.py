@@ -26,7 +26,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 SUCCESS_DEG = 8.0          # paper: success when the minimum error is below 8 degrees
-ACC_RATE = 60.0            # Hz, the uniform rate joint positions are resampled at
+# Hz, the uniform rate joint positions are resampled at: the paper does not give it; 10 Hz is
+# the lowest rate any method has joint data at (the planner-only method's states), so every
+# method is sampled alike. The figure depends on it (30 Hz command steps add acceleration at
+# higher rates; measured for ours: 0.96 / 4.2 / 6.1 rad/s^2 at 10 / 30 / 60 Hz).
+ACC_RATE = 10.0
 
 
 def orientation_error(quats: np.ndarray, target: np.ndarray) -> np.ndarray:

@@ -7,8 +7,12 @@ a summary (success = minimum orientation error below the threshold, minimum and 
 time to success, per-node rates and overruns) and writes it as JSON (``report``).
 
 :class:`OpenLoopNode` is the ``openloop`` baseline of Table II (paper App. G.6: the proposed
-method without the low-level tracking controller): each new plan's first planned hand joints
-(knot 1 of X*, at t0 + h) go straight to the hand as the servo targets.
+method without the low-level tracking controller): each new plan goes straight to the hand as
+servo targets. ``command: commanded`` (default) sends the plan's first commanded position
+``x_a + u`` (knot 0), the input of the CQDC model's joint stiffness and what the open-loop
+executions of [19] send to an impedance-controlled hand; ``command: state`` sends the planned
+joint positions of knot 1 of X* instead (in MuJoCo the fingertips then stay 2-3 mm off the
+sphere, where the smoothed planning model already has contact forces, and nothing moves).
 """
 
 from __future__ import annotations
@@ -22,14 +26,16 @@ import numpy as np
 
 from inhand.experiments import metrics
 from inhand.runtime import messages
+from inhand.runtime.errors import UserError
 from inhand.runtime.node import Node, NodeContext
 
 
 class OpenLoopNode(Node):
-    """Planned joints straight to the hand. Params: scene (name or path)."""
+    """Planned joints straight to the hand. Params: scene (name or path), command (commanded |
+    state)."""
 
     period = 0.1
-    defaults: ClassVar[dict] = {"scene": "rotate_sphere"}
+    defaults: ClassVar[dict] = {"scene": "rotate_sphere", "command": "commanded"}
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
@@ -37,6 +43,10 @@ class OpenLoopNode(Node):
 
         scene = load_scene(str(ctx.params["scene"]))
         self.nq_u = scene.nq_u
+        self.commanded = ctx.params["command"] == "commanded"
+        if ctx.params["command"] not in ("state", "commanded"):
+            raise UserError(f"openloop: command must be state or commanded, got "
+                            f"{ctx.params['command']!r}")
         horizon = int(scene.params.get("horizon", 10))
         self.plan_sub = ctx.bus.subscriber(
             "plan", messages.plan(scene.nq, scene.nq_a, len(scene.fingertips), horizon))
@@ -48,13 +58,19 @@ class OpenLoopNode(Node):
         if plan is None or int(plan["header"]["seq"]) == self._seq:
             return
         self._seq = int(plan["header"]["seq"])
-        q_d = np.array(plan["x"][1, self.nq_u:], float)
+        if self.commanded:        # CQDC: the stiffness pulls toward q_a + u
+            q_d = np.array(plan["x"][0, self.nq_u:], float) + np.array(plan["u"][0], float)
+        else:
+            q_d = np.array(plan["x"][1, self.nq_u:], float)
         if not np.all(np.isfinite(q_d)):
             self.count("nonfinite")
             return
         rec = self.pub.loan()
         rec["q_d"] = q_d
         self.pub.publish(stamp=now)
+
+
+HEARTBEAT_FIELDS = ("rate", "ticks", "overruns", "skipped", "exec_p99")
 
 
 class TaskNode(Node):
@@ -72,7 +88,6 @@ class TaskNode(Node):
         super().__init__(ctx)
         from inhand.experiments.rotate_sphere import random_targets
         from inhand.models import load_scene
-        from inhand.runtime.errors import UserError
 
         p = ctx.params
         target = np.asarray(p["target"], float)
@@ -91,6 +106,7 @@ class TaskNode(Node):
         self.t: list[float] = []
         self.quats: list[np.ndarray] = []
         self.t0: int | None = None
+        self.heartbeats: dict[str, dict] = {}
 
     def step(self, now: int) -> None:
         if self.t0 is None:
@@ -104,6 +120,10 @@ class TaskNode(Node):
         for pose in self.pose_sub.take():
             self.t.append((int(pose["header"]["stamp"]) - self.t0) * 1e-9)
             self.quats.append(np.array(pose["quaternion"], float))
+        for name, sub in self.status_subs.items():   # copied now: at close() the nodes and
+            rec = sub.latest()                         # their records may be gone already
+            if rec is not None:
+                self.heartbeats[name] = {k: rec[k].item() for k in HEARTBEAT_FIELDS}
 
     def summary(self) -> dict:
         """Success, min/final error [rad], time to success [s], per-node timing."""
@@ -114,13 +134,7 @@ class TaskNode(Node):
             hit = metrics.first_below(t, err, np.deg2rad(self.threshold))
             out.update(success=hit is not None, min_error=float(err.min()),
                        final_error=float(err[-1]), time_to_success=hit, duration=float(t[-1]))
-        nodes = {}
-        for name, sub in self.status_subs.items():
-            rec = sub.latest()
-            if rec is not None:
-                nodes[name] = {k: rec[k].item() for k in ("rate", "ticks", "overruns",
-                                                          "skipped", "exec_p99")}
-        out["nodes"] = nodes
+        out["nodes"] = dict(self.heartbeats)
         return out
 
     def close(self) -> None:

@@ -9,7 +9,8 @@ time, ``--jobs`` trials at a time in separate processes. Methods:
   a launch file run by the supervisor under the lockstep clock; the metrics are read from the
   trial's MCAP log;
 - ``openloop``: the same without the tracker; :class:`inhand.experiments.nodes.OpenLoopNode`
-  sends the planned joints of each plan straight to the hand;
+  sends each plan's commanded joint positions straight to the hand (``--set
+  openloop.command=state``: its planned joint positions);
 - ``planning``: the CIMPC alone, in this process, the first planned state becoming the next
   state (no MuJoCo);
 - ``cem``: CEM predictive sampling on MuJoCo rollouts (:mod:`inhand.planners.cem`) against a
@@ -40,14 +41,20 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from inhand.experiments import metrics
 from inhand.runtime.errors import UserError
 
+if TYPE_CHECKING:
+    from inhand.runtime.launchfile import LaunchSpec
+
 METHODS = ("ours", "planning", "openloop", "cem")
 CURVE_RATE = 10.0      # Hz of the error curves kept in the JSON / plot
+SIM_KD = 1.0          # N m s/rad, hand servo damping in the trials = the tracker model's K_D
+                      # (as in launch/sim_rotate_sphere.yaml, which says why)
 
 
 @dataclass
@@ -67,6 +74,8 @@ class TrialSpec:
     cem_rollouts: int = 120
     threshold_deg: float = metrics.SUCCESS_DEG
     clock: str = "lockstep"      # ours / openloop: the run clock
+    acc_rate: float = metrics.ACC_RATE   # Hz, joint positions resampled for the acceleration
+    overrides: list[str] = field(default_factory=list)   # ours / openloop: --set
 
 
 @dataclass
@@ -181,7 +190,7 @@ def run_planning(spec: TrialSpec) -> Trajectory:
     x = scene.x_init()
     h = float(cimpc.h)
     rng = np.random.default_rng(spec.seed + 1)
-    nu = scene.nq_u
+    nq_u = scene.nq_u
     t, xs, plan, solve = [], [], None, []
     for k in range(round(spec.duration / h) + 1):
         t.append(k * h)
@@ -189,13 +198,13 @@ def run_planning(spec: TrialSpec) -> Trajectory:
         if k * h >= spec.duration - 1e-9:
             break
         seen = x.copy()
-        seen[:nu] = noisy(x[:nu], spec.noise_sigma, rng)
+        seen[:nq_u] = noisy(x[:nq_u], spec.noise_sigma, rng)
         plan = cimpc.plan(PlannerState(round(k * h * 1e9), seen), goal, plan)
         solve.append(plan.solve_time)
         x = np.asarray(plan.x[1], float)
-        x[:nu] /= np.linalg.norm(x[:nu])
+        x[:nq_u] /= np.linalg.norm(x[:nq_u])
     ta, xa = np.array(t), np.array(xs)
-    return Trajectory(ta, xa[:, :nu], ta, xa[:, nu:], ta[:-1],
+    return Trajectory(ta, xa[:, :nq_u], ta, xa[:, nq_u:], ta[:-1],
                       extra={"solve_time_mean_s": float(np.mean(solve)) if solve else None})
 
 
@@ -203,7 +212,7 @@ def launch_text(spec: TrialSpec, log_path: Path) -> str:
     """The launch file of one ``ours`` / ``openloop`` trial (YAML text)."""
     import yaml
 
-    sim_params: dict = {"scene": "rotate_sphere", "seed": spec.seed}
+    sim_params: dict = {"scene": "rotate_sphere", "seed": spec.seed, "kd": SIM_KD}
     if spec.sim_radius is not None:
         sim_params["variant"] = {"object_radius": spec.sim_radius}
     if spec.noise_sigma > 0:
@@ -240,9 +249,9 @@ def run_launch(spec: TrialSpec) -> Trajectory:
     log_path = trial_dir / "run.mcap"
     if log_path.exists():
         log_path.unlink()
-    text = launch_text(spec, log_path)
-    (trial_dir / "launch.yaml").write_text(text)
-    launch = launchfile.load_text(text, str(trial_dir / "launch.yaml"))
+    launch = launchfile.load_text(launch_text(spec, log_path), str(trial_dir / "launch.yaml"),
+                                  spec.overrides)
+    (trial_dir / "launch.yaml").write_text(launch.text)
     code = _supervise(launch, trial_dir / "run.txt")
     if code != 0:
         raise RuntimeError(f"the run failed (exit code {code}); see {trial_dir / 'run.txt'}")
@@ -252,7 +261,7 @@ def run_launch(spec: TrialSpec) -> Trajectory:
     return traj
 
 
-def _supervise(launch, out_path: Path) -> int:
+def _supervise(launch: LaunchSpec, out_path: Path) -> int:
     """Run a LaunchSpec to its end with this process's stdout/stderr (and the nodes') sent to
     ``out_path``; returns the supervisor's exit code."""
     from inhand.runtime import shm
@@ -343,7 +352,8 @@ def run_trial(spec: TrialSpec) -> dict:
     target = np.asarray(spec.target)
     m = metrics.trial_metrics(
         traj.t_obj, traj.quats, target, traj.t_joint, traj.q, duration=spec.duration,
-        threshold_deg=spec.threshold_deg, high_rate=metrics.event_rate(traj.high_stamps),
+        threshold_deg=spec.threshold_deg, acc_rate=spec.acc_rate,
+        high_rate=metrics.event_rate(traj.high_stamps),
         low_rate=None if traj.low_stamps is None else metrics.event_rate(traj.low_stamps))
     err = metrics.orientation_error(traj.quats, target)
     grid = np.arange(0, spec.duration + 1e-9, 1.0 / CURVE_RATE)
@@ -383,8 +393,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "a list sweeps")
     parser.add_argument("--disturbance", action="append", default=[], metavar="T,DUR,TX,TY,TZ",
                         help="torque pulse on the sphere [s, s, N m]; repeatable")
+    parser.add_argument("--acc-rate", type=float, default=metrics.ACC_RATE, metavar="HZ",
+                        help="uniform rate the joint positions are resampled at for the joint "
+                        f"acceleration (default {metrics.ACC_RATE:g})")
     parser.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
                         help="ours/openloop: run clock (wall: real time, real deadlines)")
+    parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                        help="ours/openloop: override a node parameter of the trials' launch "
+                        "file (as in inhand launch); repeatable")
     parser.add_argument("--cem-rate", type=float, default=10.0, metavar="HZ",
                         help="cem: re-planning rate (default 10; the paper's MJPC: 100)")
     parser.add_argument("--cem-rollouts", type=int, default=120, help="cem: rollouts per plan")
@@ -407,6 +423,8 @@ def _check(args: argparse.Namespace) -> None:
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     if not 0 < args.max_angle <= 180:
         raise UserError(f"--max-angle must be in (0, 180] degrees, got {args.max_angle}")
+    if not args.acc_rate > 0:
+        raise UserError(f"--acc-rate must be > 0 Hz, got {args.acc_rate}")
     if not args.cem_rate > 0 or args.cem_rollouts < 2:
         raise UserError("--cem-rate must be > 0 and --cem-rollouts >= 2")
 
@@ -500,6 +518,12 @@ def run(args: argparse.Namespace) -> int:
     disturbances = [_disturbance(d) for d in args.disturbance]
     if args.method in ("ours", "openloop"):
         _require_nodes(args.method)
+    elif args.set or args.clock != "lockstep":
+        raise UserError("--set and --clock apply to the launch-file methods (ours, openloop) "
+                        "only")
+    if args.method == "planning" and (args.sim_radius is not None or disturbances):
+        raise UserError("--method planning has no simulation: --sim-radius and --disturbance "
+                        "do not apply")
     scene = load_scene("rotate_sphere")
     task = scene.params.get("task", {})
     threshold = float(task.get("success_error_deg", metrics.SUCCESS_DEG))
@@ -510,11 +534,18 @@ def run(args: argparse.Namespace) -> int:
                              args.angle_dist)
     jobs: list[tuple[Group, TrialSpec]] = []
     for g in groups:           # the same targets and seeds in every group (paired comparison)
+        jobs += [(g, TrialSpec(
+            i, args.method, targets[i].tolist(), args.duration, args.seed * 1000 + i,
+            str(g.out.absolute()), noise_sigma=g.noise_sigma, sim_radius=g.sim_radius,
+            disturbances=disturbances, cem_rate=args.cem_rate, cem_rollouts=args.cem_rollouts,
+            threshold_deg=threshold, clock=args.clock, acc_rate=args.acc_rate,
+            overrides=args.set)) for i in range(args.trials)]
+    if args.set:                # a bad --set fails here, once, not in every trial
+        from inhand.runtime import launchfile
+
+        launchfile.load_text(launch_text(jobs[0][1], out / "check.mcap"), "--set", args.set)
+    for g in groups:
         g.out.mkdir(parents=True, exist_ok=True)
-        jobs += [(g, TrialSpec(i, args.method, targets[i].tolist(), args.duration,
-                               args.seed * 1000 + i, str(g.out.resolve()), g.noise_sigma,
-                               g.sim_radius, disturbances, args.cem_rate, args.cem_rollouts,
-                               threshold, args.clock)) for i in range(args.trials)]
     start = time.perf_counter()
     progress = Progress(len(jobs), f"rotate-sphere {args.method}", delay=0.0)
     progress.update(0)

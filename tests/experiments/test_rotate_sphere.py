@@ -57,10 +57,13 @@ def test_recovery_time() -> None:
 @pytest.mark.parametrize("argv", [
     ["--trials", "0"], ["--duration", "-1"], ["--disturbance", "1,2,3"],
     ["--sim-radius", "0.5"], ["--noise-sigma", "-0.1"], ["--cem-rollouts", "1"],
-    ["--noise-sigma", "0,x"],
+    ["--noise-sigma", "0,x"], ["--set", "planner.x=1"], ["--clock", "wall"],
+    ["--method", "ours", "--set", "nosuch.x=1"], ["--method", "planning", "--sim-radius", "0.05"],
 ])
-def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture) -> None:
-    assert main(["eval", "rotate-sphere", "--method", "cem", *argv]) == 2
+def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_path) -> None:
+    out = tmp_path / "out"
+    assert main(["eval", "rotate-sphere", "--method", "cem", "--out", str(out), *argv]) == 2
+    assert not out.exists()
     err = capsys.readouterr().err
     assert err.startswith("inhand: error: ") and len(err.strip().splitlines()) == 1
 
@@ -114,17 +117,27 @@ def test_eval_cem_end_to_end(tmp_path, inhand_cmd) -> None:
 
 
 @pytest.mark.slow
-def test_eval_ours_end_to_end(tmp_path, inhand_cmd) -> None:
-    """One short trial through the supervisor (mujoco + planner + tracker + recorder)."""
-    out = tmp_path / "ours"
-    proc = subprocess.run([*inhand_cmd, "eval", "rotate-sphere", "--method", "ours", "--trials",
-                           "1", "--duration", "1", "--jobs", "1", "--out", str(out)],
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    (res,) = json.loads((out / "results.json").read_text())["groups"]
-    trial = res["trials"][0]
-    assert "error" not in trial, trial.get("error")
-    assert trial["high_rate"] == pytest.approx(10.0, rel=0.05)
-    assert trial["low_rate"] == pytest.approx(30.0, rel=0.05)
-    assert trial["nodes"]["planner"]["overruns"] == 0
-    assert (out / "trial_000" / "run.mcap").stat().st_size > 0
+def test_eval_ours_lockstep_and_wall_agree(tmp_path, inhand_cmd) -> None:
+    """One short trial through the supervisor (mujoco + planner + tracker + recorder) under
+    both clocks: the same outcome (lockstep reaches the target; under the wall clock, on a
+    shared machine, the planner's deadlines cut its iterations: the sphere turns most of the
+    way), the nominal rates under lockstep."""
+    trials = {}
+    for clock in ("lockstep", "wall"):
+        out = tmp_path / clock
+        proc = subprocess.run([*inhand_cmd, "eval", "rotate-sphere", "--method", "ours",
+                               "--trials", "1", "--duration", "8", "--jobs", "1", "--clock",
+                               clock, "--out", str(out)], capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        (res,) = json.loads((out / "results.json").read_text())["groups"]
+        trials[clock] = res["trials"][0]
+        assert "error" not in trials[clock], trials[clock].get("error")
+        assert (out / "trial_000" / "run.mcap").stat().st_size > 0
+    lock = trials["lockstep"]
+    assert lock["high_rate"] == pytest.approx(10.0, rel=0.05)
+    assert lock["low_rate"] == pytest.approx(30.0, rel=0.05)
+    assert lock["nodes"]["planner"]["overruns"] == 0
+    wall = trials["wall"]
+    assert lock["success"], lock
+    assert wall["min_error"] < 0.5 * wall["curve_error"][0], wall

@@ -18,7 +18,7 @@ def test_cem_node_turns_the_sphere(tmp_path, inhand_cmd, clock: str) -> None:
     target = Rotation.from_rotvec(np.deg2rad(30.0) * np.array([0.0, 0.0, 1.0])).as_quat()
     report = tmp_path / "summary.json"
     launch = {
-        "name": "cem_test", "clock": clock, "duration": 1.5,
+        "name": "cem_test", "clock": clock, "duration": 3.0,
         "nodes": {
             "task": {"class": "inhand.experiments.nodes:TaskNode", "rate": 10,
                      "params": {"target": target.tolist(), "nodes": ["sim", "cem"],
@@ -37,6 +37,7 @@ def test_cem_node_turns_the_sphere(tmp_path, inhand_cmd, clock: str) -> None:
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "rotate sphere summary" in proc.stderr
     s = json.loads(report.read_text())
-    assert s["final_error"] < 0.5 * np.deg2rad(30.0), s
+    # the same outcome under both clocks: the sphere reaches the target and stays there
+    assert s["success"] and s["final_error"] < np.deg2rad(8.0), s
     if clock == "lockstep":       # (wall clock: ticks and overruns depend on the machine)
         assert s["nodes"]["cem"]["ticks"] >= 100 and s["nodes"]["cem"]["overruns"] == 0

@@ -1,0 +1,54 @@
+# The default run of `inhand launch`: the rotate-sphere task (paper Sec. III) with the Allegro
+# hand and a sphere in MuJoCo, the CIMPC planner (10 Hz), the tracker (30 Hz), the MCAP
+# recorder (runs/), and the task node: it publishes the goal and, at the end, prints the run's
+# summary (success, min/final orientation error, time to success, per-node rates and overruns)
+# and writes it to runs/sim_rotate_sphere-summary.json. Schema: runtime/launchfile.py.
+#   inhand launch                                   # real time, 60 s
+#   inhand launch --clock lockstep                  # as fast as the CPU allows, reproducible
+#   inhand launch --set task.seed=3                 # another random target within 90 deg
+#   inhand launch --set task.target=[0,0,0.5,0.866] # a fixed target (x, y, z, w)
+#   inhand launch --set tracker.mode=jsc            # joint-space tracking instead of HFMC
+# Measured (lockstep, seed 0): below 8 deg at 2.9 s, min error 0.15 deg, final 4.5 deg at 60 s.
+name: sim_rotate_sphere
+clock: wall
+duration: 60
+order: [task, sim, planner, tracker, recorder]
+nodes:
+  task:
+    class: inhand.experiments.nodes:TaskNode
+    rate: 10
+    params:
+      target: []              # [] = a random one from seed, within max_angle_deg of the start
+      seed: 0
+      max_angle_deg: 90.0
+      nodes: [sim, planner, tracker]
+      report: runs/sim_rotate_sphere-summary.json
+  sim:
+    driver: mujoco
+    rate: 60
+    role: actuator
+    params:
+      scene: rotate_sphere
+      seed: 0
+      # hand servo damping [N m s/rad] = the tracker model's K_D (the paper's K_D = I); the
+      # MJCF's kv 0.1 makes the simulated hand 10x faster than the model the tracker predicts
+      # with: same success, but 2.7x the joint acceleration (0.87 vs 0.33 rad/s^2)
+      kd: 1.0
+    on_crash: stop
+  planner:
+    class: inhand.planners.planner_node:PlannerNode
+    rate: 10
+    params: {scene: rotate_sphere}   # the goal: the task node's goal topic
+    on_overrun: warn
+    on_crash: {action: restart, max_restarts: 3, backoff: 0.5}
+  tracker:
+    class: inhand.controllers.tracker_node:TrackerNode
+    rate: 30
+    params: {scene: rotate_sphere, mode: hfmc}
+    on_overrun: warn
+    on_crash: {action: restart, max_restarts: 3, backoff: 0.5}
+  recorder:
+    class: inhand.runtime.recorder:RecorderNode
+    rate: 2
+    params: {dir: runs}
+    on_crash: stop
