@@ -59,8 +59,8 @@ params:
     force_soft_k: 0.04
     force_soft_L: 2.0
     force_ref_cap: 2.0
-    Qf: 2.0
-    Qp: 50.0
+    Qf: 0.2              # placeholder: the sphere's weights (see rotate_sphere.yaml for units)
+    Qp: 10000.0
     Qp_orientation: 3.0
   task:
     goal: angle

@@ -31,7 +31,12 @@ def emu():
 
 
 @pytest.fixture
-def sdk(emu):
+def sdk(emu, monkeypatch: pytest.MonkeyPatch):
+    # The SDK's reply timeout is 2 x its latency-timer constant + 2 ms (34 ms); the emulator
+    # thread shares the GIL with the SDK's busy wait, so on a loaded machine a reply can miss
+    # 34 ms. Widen the constant (the SDK code itself is unchanged) so tests judge protocol,
+    # not scheduling.
+    monkeypatch.setattr(dxl.port_handler, "LATENCY_TIMER", 100)
     port = dxl.PortHandler(emu.port)
     assert port.openPort()
     assert port.setBaudRate(4_000_000)
