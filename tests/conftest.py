@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import uuid
 from pathlib import Path
 
 import pytest
@@ -22,3 +23,16 @@ def _no_display(monkeypatch: pytest.MonkeyPatch) -> None:
     """Tests never open windows; plotting uses the Agg backend."""
     monkeypatch.setenv("MPLBACKEND", "Agg")
     os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+@pytest.fixture
+def bus():
+    """A bus of its own run id in this process; after the test, no segment of it is left."""
+    from inhand.runtime.bus import Bus
+
+    b = Bus("t" + uuid.uuid4().hex[:10])
+    try:
+        yield b
+    finally:
+        b.close()
+    assert not list(Path("/dev/shm").glob(f"inhand.{b.run_id}.*"))

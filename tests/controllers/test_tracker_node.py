@@ -5,30 +5,15 @@ from __future__ import annotations
 
 import logging
 import time
-import uuid
-from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
-import pytest
 
-bus_mod = pytest.importorskip("inhand.runtime.bus")
-node_mod = pytest.importorskip("inhand.runtime.node")
-clock_mod = pytest.importorskip("inhand.runtime.clock")
-messages = pytest.importorskip("inhand.runtime.messages")
+from inhand.runtime import clock as clock_mod
+from inhand.runtime import messages
+from inhand.runtime import node as node_mod
 
 WAIT = 10.0  # s: upper bound for records to arrive (never a timing assertion)
 S = 1_000_000_000
-
-
-@pytest.fixture
-def bus() -> Iterator:
-    b = bus_mod.Bus("t" + uuid.uuid4().hex[:10])
-    try:
-        yield b
-    finally:
-        b.close()
-    assert not list(Path("/dev/shm").glob(f"inhand.{b.run_id}.*"))
 
 
 def _until(cond) -> None:

@@ -6,7 +6,6 @@ import json
 import logging
 import time
 import uuid
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -23,16 +22,6 @@ from inhand.runtime.node import NodeBus, NodeContext
 
 WAIT = 10.0  # s: upper bound for records to arrive (never a timing assertion)
 S = 1_000_000_000
-
-
-@pytest.fixture
-def bus() -> Iterator[Bus]:
-    b = Bus("t" + uuid.uuid4().hex[:10])
-    try:
-        yield b
-    finally:
-        b.close()
-    assert not list(Path("/dev/shm").glob(f"inhand.{b.run_id}.*"))
 
 
 def _until(cond) -> None:

@@ -8,11 +8,10 @@ import time
 import numpy as np
 import pytest
 
+from inhand import models
+from inhand.planners import cqdc
 from inhand.planners.cimpc import STATUS, Cimpc, Goal, PlannerState
 from inhand.planners.costs import quat_conj, quat_exp, quat_log, quat_mul
-
-models = pytest.importorskip("inhand.models")
-cqdc = pytest.importorskip("inhand.planners.cqdc")
 
 
 @pytest.fixture(scope="module")

@@ -8,8 +8,6 @@ import subprocess
 import numpy as np
 import pytest
 
-pytest.importorskip("inhand.planners.cqdc")
-
 
 @pytest.mark.slow
 def test_bench_planner_cli_json(inhand_cmd):

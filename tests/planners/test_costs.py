@@ -211,9 +211,8 @@ def test_weights_profile_and_params():
 
 
 def test_scene_file_weights_are_understood():
-    models = pytest.importorskip("inhand.models")
-    if not hasattr(models, "load_scene"):
-        pytest.skip("inhand.models.load_scene is not there yet (models+sim engineer)")
+    from inhand import models
+
     w = CostWeights.from_params(models.load_scene("rotate_sphere").params)
     assert w.object_rot_terminal == 1e3 and w.finger_reg == 0.03 and w.control == 0.04
     with pytest.raises(ValueError, match="unknown cost weights"):

@@ -4,32 +4,16 @@ from __future__ import annotations
 
 import logging
 import time
-import uuid
-from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from inhand.planners.costs import quat_conj, quat_exp, quat_log, quat_mul
-
-bus_mod = pytest.importorskip("inhand.runtime.bus")
-node_mod = pytest.importorskip("inhand.runtime.node")
-clock_mod = pytest.importorskip("inhand.runtime.clock")
-messages = pytest.importorskip("inhand.runtime.messages")
-pytest.importorskip("inhand.planners.cqdc")
+from inhand.runtime import clock as clock_mod
+from inhand.runtime import messages
+from inhand.runtime import node as node_mod
 
 WAIT = 10.0   # s: upper bound for records to arrive (never a timing assertion)
-
-
-@pytest.fixture
-def bus() -> Iterator:
-    b = bus_mod.Bus("t" + uuid.uuid4().hex[:10])
-    try:
-        yield b
-    finally:
-        b.close()
-    assert not list(Path("/dev/shm").glob(f"inhand.{b.run_id}.*"))
 
 
 def _node(bus, clock_kind: str, budget: float | None = None, **params):

@@ -3,9 +3,7 @@
 import logging
 import threading
 import time
-import uuid
-from collections.abc import Callable, Iterator
-from pathlib import Path
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -26,16 +24,6 @@ from inhand.runtime.node import (
 
 WAIT = 10.0     # s: generous upper bound for things to happen, never a timing assertion
 JS = messages.joint_state(2)
-
-
-@pytest.fixture
-def bus() -> Iterator[Bus]:
-    b = Bus("t" + uuid.uuid4().hex[:10])
-    try:
-        yield b
-    finally:
-        b.close()
-    assert not list(Path("/dev/shm").glob(f"inhand.{b.run_id}.*"))
 
 
 class Probe(Node):

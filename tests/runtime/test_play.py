@@ -233,9 +233,6 @@ nodes:
 def test_resim_of_planner_and_tracker_is_identical(tmp_path: Path, inhand_cmd: list[str]) -> None:
     """The regression tool on the real nodes: MuJoCo run recorded under lockstep, then the
     planner and tracker re-run on its recorded sensors publish exactly what was recorded."""
-    for module in ("inhand.drivers.mujoco_sim", "inhand.planners.planner_node",
-                   "inhand.controllers.tracker_node"):
-        pytest.importorskip(module, reason=f"{module} is not part of this installation")
     launch = tmp_path / "sim.yaml"
     recorded = tmp_path / "sim.mcap"
     launch.write_text(SIM_LOCKSTEP % recorded)
