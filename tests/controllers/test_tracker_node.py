@@ -4,23 +4,15 @@ degradations counted for the heartbeat."""
 from __future__ import annotations
 
 import logging
-import time
 
 import numpy as np
+from waiting import until
 
 from inhand.runtime import clock as clock_mod
 from inhand.runtime import messages
 from inhand.runtime import node as node_mod
 
-WAIT = 10.0  # s: upper bound for records to arrive (never a timing assertion)
 S = 1_000_000_000
-
-
-def _until(cond) -> None:
-    deadline = time.monotonic() + WAIT
-    while not cond():
-        assert time.monotonic() < deadline, "condition not reached"
-        time.sleep(0.005)
 
 
 def test_tracker_node_commands_and_counts_degradations(bus):
@@ -48,9 +40,9 @@ def test_tracker_node_commands_and_counts_degradations(bus):
     rec = js.loan()
     rec["q"], rec["dq"], rec["effort"] = q, 0.0, 0.0
     js.publish(stamp=clock.now())
-    _until(lambda: node.joint_state.latest() is not None)
+    until(lambda: node.joint_state.latest() is not None)
     node.step(clock.now())  # no plan yet: holds the current pose
-    _until(lambda: cmd_sub.latest() is not None)
+    until(lambda: cmd_sub.latest() is not None)
     np.testing.assert_allclose(cmd_sub.latest()["q_d"], q)
     assert node.counters["no_plan"] == 1
 
@@ -64,30 +56,30 @@ def test_tracker_node_commands_and_counts_degradations(bus):
     rec = tac.loan()
     rec["force"], rec["normal"], rec["point"], rec["in_contact"] = normals, normals, kin.p_tip, 1
     tac.publish(stamp=clock.now())
-    _until(lambda: node.plan_sub.latest() is not None and node.tactile_sub.latest() is not None)
+    until(lambda: node.plan_sub.latest() is not None and node.tactile_sub.latest() is not None)
     seq = cmd_sub.latest()["header"]["seq"]
     clock.advance(clock.now() + S // 30)
     node.step(clock.now())  # normal operation: HFMC
-    _until(lambda: cmd_sub.latest()["header"]["seq"] > seq)
+    until(lambda: cmd_sub.latest()["header"]["seq"] > seq)
     assert node.tracker.last_event == "" and node.tracker.last_weights.active.all()
     assert not np.allclose(cmd_sub.latest()["q_d"], q)
 
     rec = js.loan()
     rec["q"], rec["dq"], rec["effort"] = np.nan, 0.0, 0.0
     js.publish(stamp=clock.now())
-    _until(lambda: np.isnan(node.joint_state.latest()["q"][0]))
+    until(lambda: np.isnan(node.joint_state.latest()["q"][0]))
     last = np.array(cmd_sub.latest()["q_d"])
     seq = cmd_sub.latest()["header"]["seq"]
     clock.advance(clock.now() + S // 30)
     node.step(clock.now())  # NaN joints: the last command again, counted as nonfinite
-    _until(lambda: cmd_sub.latest()["header"]["seq"] > seq)
+    until(lambda: cmd_sub.latest()["header"]["seq"] > seq)
     np.testing.assert_array_equal(cmd_sub.latest()["q_d"], last)
     assert node.counters["nonfinite"] == 1
 
     rec = plan.loan()
     rec["t0"], rec["h"], rec["x"] = clock.now(), 0.1, np.nan
     plan.publish(stamp=clock.now())
-    _until(lambda: np.isnan(node.plan_sub.latest()["x"][0, 0]))
+    until(lambda: np.isnan(node.plan_sub.latest()["x"][0, 0]))
     clock.advance(clock.now() + S // 30)
     node.step(clock.now())  # a plan with NaN is rejected, the old one stays
     assert node.counters["rejected_plan"] == 1

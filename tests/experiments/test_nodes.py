@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from waiting import WAIT, until
 
 from inhand.experiments.nodes import OpenLoopNode, TaskNode
 from inhand.models import load_scene
@@ -20,15 +21,7 @@ from inhand.runtime.clock import make_clock
 from inhand.runtime.errors import UserError
 from inhand.runtime.node import NodeBus, NodeContext
 
-WAIT = 10.0  # s: upper bound for records to arrive (never a timing assertion)
 S = 1_000_000_000
-
-
-def _until(cond) -> None:
-    deadline = time.monotonic() + WAIT
-    while not cond():
-        assert time.monotonic() < deadline, "condition not reached"
-        time.sleep(0.005)
 
 
 def _ctx(bus: Bus, cls, name: str, **params) -> tuple[NodeContext, object]:
@@ -54,9 +47,9 @@ def test_openloop_sends_planned_joints(bus: Bus, command: str) -> None:
     rec["u"] = rng.normal(size=rec["u"].shape)
     x, u = np.array(rec["x"]), np.array(rec["u"])
     plan_pub.publish(stamp=clock.now())
-    _until(lambda: node.plan_sub.latest() is not None)
+    until(lambda: node.plan_sub.latest() is not None)
     node.step(clock.now())
-    _until(lambda: cmd.latest() is not None)
+    until(lambda: cmd.latest() is not None)
     expected = x[1, 4:] if command == "state" else x[0, 4:] + u[0]
     np.testing.assert_allclose(cmd.latest()["q_d"], expected)
     node.step(clock.now())                       # the same plan again: no new command
@@ -78,7 +71,7 @@ def test_task_node_publishes_goal_and_summarizes(bus: Bus, tmp_path: Path, capsy
         rec["quaternion"] = Rotation.from_rotvec([0.0, 0.0, 0.5 - a]).as_quat()
         pose.publish(stamp=k * S)
     node.step(0)
-    _until(lambda: goal.latest() is not None)
+    until(lambda: goal.latest() is not None)
     np.testing.assert_allclose(goal.latest()["quaternion"], target)
     deadline = time.monotonic() + WAIT
     while len(node.t) < len(angles) and time.monotonic() < deadline:

@@ -7,13 +7,12 @@ import time
 
 import numpy as np
 import pytest
+from waiting import until
 
 from inhand.planners.costs import quat_conj, quat_exp, quat_log, quat_mul
 from inhand.runtime import clock as clock_mod
 from inhand.runtime import messages
 from inhand.runtime import node as node_mod
-
-WAIT = 10.0   # s: upper bound for records to arrive (never a timing assertion)
 
 
 def _node(bus, clock_kind: str, budget: float | None = None, **params):
@@ -25,13 +24,6 @@ def _node(bus, clock_kind: str, budget: float | None = None, **params):
                                bus=node_mod.NodeBus(bus, clock), clock=clock,
                                log=logging.getLogger("test.planner"), period=0.1, budget=budget)
     return PlannerNode(ctx), clock
-
-
-def _until(cond) -> None:
-    deadline = time.monotonic() + WAIT
-    while not cond():
-        assert time.monotonic() < deadline, "condition not reached"
-        time.sleep(0.005)
 
 
 def _publish_state(bus, node, q: np.ndarray, quat: np.ndarray, target: np.ndarray, js=None):
@@ -48,7 +40,7 @@ def _publish_state(bus, node, q: np.ndarray, quat: np.ndarray, target: np.ndarra
     rec = goal.loan()
     rec["position"], rec["quaternion"], rec["mode"], rec["angular_velocity"] = 0.0, target, 0, 0.0
     goal.publish()
-    _until(lambda: node.joint_state.latest() is not None and node.object_pose.latest() is not None
+    until(lambda: node.joint_state.latest() is not None and node.object_pose.latest() is not None
            and node.goal_sub.latest() is not None)
     pubs.update(joint_state=js, object_pose=pose, goal=goal)
     return pubs
@@ -64,14 +56,14 @@ def test_plans_from_the_bus_and_rejects_bad_input(bus):
     rec = js.loan()
     rec["q"], rec["dq"], rec["effort"] = node.scene.x_init()[4:], 0.0, 0.0
     js.publish()
-    _until(lambda: node.joint_state.latest() is not None)
+    until(lambda: node.joint_state.latest() is not None)
     node.step(clock.now())                      # joints but no object pose yet: still waiting
     assert plan_sub.latest() is None and not node.counters
     x0 = node.scene.x_init()
     target = quat_mul(quat_exp(np.array([0.0, 0.0, 0.5])), x0[:4])
     pubs = _publish_state(bus, node, x0[4:], x0[:4], target, js)
     node.step(clock.now())
-    _until(lambda: plan_sub.latest() is not None)
+    until(lambda: plan_sub.latest() is not None)
     plan = plan_sub.latest()
     assert int(plan["t0"]) == 1_000_000_000
     np.testing.assert_allclose(plan["x"][0], x0)
@@ -87,7 +79,7 @@ def test_plans_from_the_bus_and_rejects_bad_input(bus):
     rec = pubs["joint_state"].loan()
     rec["q"], rec["dq"], rec["effort"] = np.nan, 0.0, 0.0
     seq = pubs["joint_state"].publish()
-    _until(lambda: int(node.joint_state.latest()["header"]["seq"]) == seq)
+    until(lambda: int(node.joint_state.latest()["header"]["seq"]) == seq)
     clock.advance(1_100_000_000)
     node.step(clock.now())
     assert node.counters["rejected"] == 1
@@ -96,7 +88,7 @@ def test_plans_from_the_bus_and_rejects_bad_input(bus):
     rec = pubs["goal"].loan()
     rec["position"], rec["quaternion"], rec["mode"], rec["angular_velocity"] = 0.0, 0.0, 0, 0.0
     seq = pubs["goal"].publish()
-    _until(lambda: int(node.goal_sub.latest()["header"]["seq"]) == seq)
+    until(lambda: int(node.goal_sub.latest()["header"]["seq"]) == seq)
     g = node._goal(x0)
     assert node.counters["rejected"] == 2 and np.allclose(g.quaternion, x0[:4])
 

@@ -3,10 +3,10 @@
 import logging
 import threading
 import time
-from collections.abc import Callable
 
 import numpy as np
 import pytest
+from waiting import WAIT, until
 
 from inhand.runtime import messages
 from inhand.runtime.bus import Bus
@@ -22,7 +22,6 @@ from inhand.runtime.node import (
     TickStats,
 )
 
-WAIT = 10.0     # s: generous upper bound for things to happen, never a timing assertion
 JS = messages.joint_state(2)
 
 
@@ -66,13 +65,6 @@ def _runner(bus: Bus, clock: Clock, period: float, **params) -> tuple[Probe, Nod
     return node, NodeRunner(node, ctx, config, stop), stop
 
 
-def _until(cond: Callable[[], bool]) -> None:
-    deadline = time.monotonic() + WAIT
-    while not cond():
-        assert time.monotonic() < deadline, "condition not reached"
-        time.sleep(0.005)
-
-
 def _status(sub) -> dict | None:
     rec = sub.latest()
     return None if rec is None else messages.status().to_dict(rec)
@@ -95,7 +87,7 @@ def test_wall_loop_heartbeat_counts_and_clean_stop(bus: Bus) -> None:
     thread = threading.Thread(target=runner.run)
     thread.start()
     try:
-        _until(lambda: (_status(status) or {}).get("ticks", 0) >= 5)
+        until(lambda: (_status(status) or {}).get("ticks", 0) >= 5)
     finally:
         stop.set()
         thread.join(WAIT)
@@ -109,7 +101,7 @@ def test_wall_loop_heartbeat_counts_and_clean_stop(bus: Bus) -> None:
     assert all(t % P == 0 for t in node.nows)            # step(now): period starts, absolute
     assert all(b > a for a, b in zip(node.nows, node.nows[1:], strict=False))
     sub = bus.subscriber("joint_state", JS)
-    _until(lambda: sub.latest() is not None)
+    until(lambda: sub.latest() is not None)
     stamp = int(sub.latest()["header"]["stamp"])         # default stamp: the run clock's now
     assert node.nows[-1] <= stamp <= time.time_ns()
 
@@ -121,7 +113,7 @@ def test_overruns_counted_and_late_periods_skipped(bus: Bus, skip: bool) -> None
     thread = threading.Thread(target=runner.run)
     thread.start()
     try:
-        _until(lambda: len(node.nows) >= 4)
+        until(lambda: len(node.nows) >= 4)
     finally:
         stop.set()
         thread.join(WAIT)
@@ -149,11 +141,11 @@ def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus) ->
         rec["kind"], rec["now"] = kind, now
         put_seqs(rec, seqs)
         seq = control.publish(rec, stamp=now)
-        _until(lambda: (r := done.latest()) is not None and int(r["request"]) == seq)
+        until(lambda: (r := done.latest()) is not None and int(r["request"]) == seq)
         return done.latest().copy()
 
     try:
-        _until(lambda: _status(status) is not None)      # ready
+        until(lambda: _status(status) is not None)      # ready
         for k in range(3):
             cmd_seq = cmd_pub.publish(cmd_pub.loan(), stamp=k)
             reply = request(TICK, k * 100_000_000, {"joint_command": cmd_seq, "other": 99})
@@ -162,14 +154,14 @@ def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus) ->
         reply = request(SAFE_STOP, 300_000_000, {})
         assert int(reply["kind"]) == SAFE_STOP and node.held == 1
         request(TICK, 300_000_000, {})                    # holding: no more steps
-        _until(lambda: _status(status)["state"] == HOLDING)
+        until(lambda: _status(status)["state"] == HOLDING)
     finally:
         stop.set()
         thread.join(WAIT)
     assert node.nows == [0, 100_000_000, 200_000_000]
     assert node.seen == [1, 2, 3]         # each step saw exactly the command the tick required
     sub = bus.subscriber("joint_state", JS)
-    _until(lambda: sub.latest() is not None)
+    until(lambda: sub.latest() is not None)
     assert sub.latest()["header"]["stamp"] == 200_000_000  # stamps are simulated time
     assert runner.counts.overruns == 0
 
@@ -189,16 +181,16 @@ def test_hosted_wall_loop_waits_for_start_then_safe_stop_holds(bus: Bus) -> None
         return control.publish(rec)
 
     try:
-        _until(lambda: (r := status.latest()) is not None and r["header"]["seq"] >= 5)
+        until(lambda: (r := status.latest()) is not None and r["header"]["seq"] >= 5)
         assert node.nows == []                    # heartbeating, but not stepping yet
         send(START)
-        _until(lambda: len(node.nows) >= 3)
+        until(lambda: len(node.nows) >= 3)
         request = send(SAFE_STOP)
-        _until(lambda: (r := done.latest()) is not None and int(r["request"]) == request)
+        until(lambda: (r := done.latest()) is not None and int(r["request"]) == request)
         steps = len(node.nows)
-        _until(lambda: _status(status)["state"] == HOLDING)
+        until(lambda: _status(status)["state"] == HOLDING)
         hb = int(status.latest()["header"]["seq"])
-        _until(lambda: status.latest()["header"]["seq"] >= hb + 3)
+        until(lambda: status.latest()["header"]["seq"] >= hb + 3)
         assert node.held == 1 and len(node.nows) == steps    # holding: no more steps
     finally:
         stop.set()
