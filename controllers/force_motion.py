@@ -44,6 +44,7 @@ cross-coupling term included), see ``tests/controllers/test_grasp_eval.py``.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import lapack
 
 
 def contact_stiffness(J_s: np.ndarray, K_P: np.ndarray, K_e: np.ndarray) -> np.ndarray:
@@ -66,11 +67,20 @@ def stacked_stiffness(J: np.ndarray, K_P: np.ndarray, K_e: np.ndarray) -> np.nda
     """
     nc = J.shape[0]
     K_r_inv = np.matmul(J / np.asarray(K_P, dtype=float), J.transpose(0, 2, 1))
-    K_s = np.linalg.solve(np.eye(3) + np.matmul(K_e, K_r_inv), K_e)
-    Kbar = np.zeros((nc, 3, nc, 3))
+    # one block-diagonal solve: LAPACK directly costs a fraction of a batched np.linalg.solve
+    M, K = np.zeros((2, nc, 3, nc, 3))
     idx = np.arange(nc)
-    Kbar[idx, :, idx, :] = K_s
-    return Kbar.reshape(3 * nc, 3 * nc)
+    M[idx, :, idx, :] = np.eye(3) + np.matmul(K_e, K_r_inv)
+    K[idx, :, idx, :] = K_e
+    return _solve(M.reshape(3 * nc, 3 * nc), K.reshape(3 * nc, 3 * nc))
+
+
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a^-1 b`` by LU (LAPACK dgesv), raising LinAlgError if ``a`` is singular."""
+    *_, x, info = lapack.dgesv(a, b)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular matrix (dgesv info {info})")
+    return x
 
 
 def skew(r: np.ndarray) -> np.ndarray:
@@ -109,7 +119,9 @@ def reduce_grasp_matrix(
         return G_S
     M = G_S @ Kbar @ G_S.T
     M = 0.5 * (M + M.T)
-    w, V = np.linalg.eigh(M)
+    w, V, info = lapack.dsyevd(M)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"eigenvalues did not converge (dsyevd info {info})")
     keep = w > rtol * max(float(w[-1]), 0.0) if w[-1] > 0 else np.zeros(w.shape, bool)
     return V[:, keep].T @ G_S
 
@@ -127,7 +139,7 @@ def coupled_stiffness(
     if G_r.shape[0] == 0:
         return Kbar.copy()
     KGt = Kbar @ G_r.T
-    return Kbar - KGt @ np.linalg.solve(G_r @ KGt, KGt.T)
+    return Kbar - KGt @ _solve(G_r @ KGt, KGt.T)
 
 
 def continuous_dynamics(
@@ -162,13 +174,13 @@ def continuous_dynamics(
     ns = 2 * nq + m
     kd_inv = 1.0 / np.asarray(K_D, dtype=float)
     kp = np.asarray(K_P, dtype=float)
+    i = np.arange(nq)
     A = np.zeros((ns, ns))
-    A[:nq, :nq] = np.diag(-kd_inv * kp)
-    A[:nq, nq : 2 * nq] = np.diag(kd_inv * kp)
+    A[i, i] = -kd_inv * kp
+    A[i, nq + i] = kd_inv * kp
     A[:nq, 2 * nq :] = kd_inv[:, None] * (J.T @ F)
     B = np.zeros((ns, nq))
-    B[:nq] = np.eye(nq)
-    B[nq : 2 * nq] = np.eye(nq)
+    B[i, i] = B[nq + i, i] = 1.0
     B[2 * nq :] = -F.T @ K_coup @ J
     c = np.zeros(ns)
     if f is not None:

@@ -13,8 +13,8 @@ kinematics (``FK_i(q) - FK_i(q_ref) ~= J_i (q - q_ref)``, ``J_i`` the 6 x nq fin
 and the normal-force error ``W_Lambda``. The QP's variables are the states s_1 .. s_N (the
 control is eliminated, ``u_k = (q_d,k+1 - q_d,k) / dt``), so every matrix is block-sparse with
 a pattern fixed at construction: each tick only the values of P and A and the vectors q, l, u
-change (``OSQP.update``, one factorisation), and the solver is warm started with the previous
-solution shifted by one knot. The command is ``q_d(t0) + u*_0 dt = q_d,1``.
+change (one numeric refactorisation, no new symbolic analysis), and the solver is warm started
+with the previous solution shifted by one knot. The command is ``q_d(t0) + u*_0 dt = q_d,1``.
 """
 
 from __future__ import annotations
@@ -53,6 +53,9 @@ class MpcParams:
     max_iter: int = 60  # caps the worst tick; an iteration-limited iterate is still used
     osqp_scaling: int = 1  # Ruiz equilibration passes; each one costs on every matrix update
     osqp_rho: float = 0.1  # ADMM step size at setup (OSQP's default)
+    # iterations between termination checks: a check costs about as much as an iteration, and
+    # a warm-started tick converges in 15-20 (lower rho converges sooner but less accurately)
+    osqp_check_every: int = 5
 
     @property
     def n_knots(self) -> int:
@@ -157,10 +160,11 @@ class _Pattern:
         if order.nnz != self.size:
             raise ValueError("duplicate entries in a fixed sparsity pattern")
         self._perm = order.data.astype(np.int64) - 1
+        self._csc = np.empty(self.size)
         return sp.csc_matrix((values[self._perm], order.indices, order.indptr), shape=self.shape)
 
     def csc_values(self, values: np.ndarray) -> np.ndarray:
-        return values[self._perm]
+        return np.take(values, self._perm, out=self._csc)
 
 
 class TrackerMPC:
@@ -200,18 +204,23 @@ class TrackerMPC:
         no = nq + nc
         self._oo, self._od = np.ix_(self._o, self._o), np.ix_(self._o, self._d)
 
-        # structural masks: o_{k+1} - B_o/dt q_d,k+1 - A_oo o_k - (A_od - B_o/dt) q_d,k = c_o
-        Aoo = np.zeros((no, no), bool)
-        Aoo[:nq, :nq] = eye
-        Aoo[:nq, nq:] = J_mask.T
-        Aoo[nq:, nq:] = np.eye(nc, dtype=bool)
+        # structural masks of the dynamics rows of knot k+1 (k = 0..N-1):
+        #   q rows:   q_{k+1} - B_q/dt q_d,k+1 - A_qo o_k - (A_qd - B_q/dt) q_d,k = c_q
+        #   lam rows: lam_{k+1} - B_lam/dt q_d,k+1 = lam_0 - B_lam/dt q_d,0 + (k+1) c_lam
+        # The force rows of eq. (5) integrate the command alone (d lam = -F^T K_coup J u), so
+        # their chain telescopes: each knot's force row stands alone, which halves its entries
+        # and keeps the KKT factor from filling in across knots.
+        Aqo = np.zeros((nq, no), bool)
+        Aqo[:, :nq] = eye
+        Aqo[:, nq:] = J_mask.T
         Bo = np.zeros((no, nq), bool)
         Bo[:nq] = eye
         Bo[nq:] = J_mask.any(axis=0)  # coupling: every contact sees every finger
         H_mask = np.zeros((ns, ns), bool)
         H_mask[:nq, :nq] = eye | np.einsum("iq,ir->qr", J_mask, J_mask)
         H_mask[2 * nq :, 2 * nq :] = np.eye(nc, dtype=bool)
-        self._Aoo_idx, self._Bo_idx = np.nonzero(Aoo), np.nonzero(Bo)
+        self._Aqo_idx, self._Bo_idx = np.nonzero(Aqo), np.nonzero(Bo)
+        self._Bq_idx = np.nonzero(Bo[:nq])
         self._H_idx = np.nonzero(np.triu(H_mask))
 
         def cols(k: int, local: np.ndarray) -> np.ndarray:  # column of x_k (k = 1..N) entries
@@ -231,13 +240,14 @@ class TrackerMPC:
         self.m_dyn, self.m_qd, self.m_rate = N * no, N * nq, (N - 1) * nq
         m = self.m_dyn + self.m_qd + self.m_rate
         self._A = _Pattern((m, self.nz))
-        oi, oj = self._Aoo_idx
+        oi, oj = self._Aqo_idx
         bi, bj = self._Bo_idx
+        qi, qj = self._Bq_idx
         k = np.arange(N)[:, None]  # the rows of knot k+1; each block type is one slice
         self._A_eye = self._A.add(k * no + np.arange(no), cols(k + 1, self._o))
         self._A_B1 = self._A.add(k * no + bi, cols(k + 1, self._d[bj]))
         self._A_A = self._A.add(k[1:] * no + oi, cols(k[1:], self._o[oj]))
-        self._A_B0 = self._A.add(k[1:] * no + bi, cols(k[1:], self._d[bj]))
+        self._A_B0 = self._A.add(k[1:] * no + qi, cols(k[1:], self._d[qj]))
         self._A_bnd = self._A.add(self.m_dyn + np.arange(self.m_qd), d_diag)
         rate_rows = self.m_dyn + self.m_qd + np.arange(self.m_rate)
         self._A_r1 = self._A.add(rate_rows, d_lo + ns)
@@ -265,13 +275,34 @@ class TrackerMPC:
         self.l[self.m_dyn : self.m_dyn + self.m_qd] = np.tile(self.q_lower, N)
         self.u[self.m_dyn : self.m_dyn + self.m_qd] = np.tile(self.q_upper, N)
         self._q_lin = np.zeros(self.nz)
+        # per-tick values as (knot, entry) views into the value vectors
+        self._H_vals = self._Pv[self._P_H].reshape(N, hr.size)
+        self._B1_vals = self._Av[self._A_B1].reshape(N, bi.size)
+        self._A_vals = self._Av[self._A_A].reshape(N - 1, oi.size)
+        self._B0_vals = self._Av[self._A_B0].reshape(N - 1, qi.size)
+        self._rhs = self.l[: self.m_dyn].reshape(N, no)
+        self._knot_count = np.arange(1, N)[:, None]
+
+        def shifted(start: int, n: int, size: int) -> np.ndarray:  # block i <- block i + 1
+            idx = start + np.arange(n * size)
+            return np.concatenate([idx[size:], idx[-size:]])
+
+        a, b = self.m_dyn, self.m_dyn + self.m_qd
+        self._x_shift = shifted(0, N, ns)
+        self._y_shift = np.concatenate([shifted(0, N, no), shifted(a, N, nq),
+                                        shifted(b, N - 1, nq)])  # fmt: skip
         self.solver = osqp.OSQP()
         self.solver.setup(
             P0, self._q_lin, A0, self.l, self.u,
             verbose=False, rho=params.osqp_rho, eps_abs=params.eps, eps_rel=params.eps,
             max_iter=params.max_iter, polishing=False, warm_starting=True, adaptive_rho=True,
-            adaptive_rho_interval=25, check_termination=1, scaling=params.osqp_scaling,
+            adaptive_rho_interval=25, check_termination=params.osqp_check_every,
+            scaling=params.osqp_scaling,
         )  # fmt: skip
+        # per tick, the extension's solver object directly (osqp 1.x, pinned in pyproject.toml):
+        # the wrapper's update() and solve() add ~50 us of bookkeeping (constant lookups, an
+        # info namespace) to each tick
+        self._osqp = self.solver._solver
         self._x: np.ndarray | None = None
         self._y: np.ndarray | None = None
         self.last_status = ""
@@ -300,40 +331,45 @@ class TrackerMPC:
         """
         N, ns, nq, dt = self.N, self.ns, self.nq, self.p.dt
         o, d = self._o, self._d
-        self._Pv[self._P_H] = np.tile(H[self._H_idx], N)
-        Aoo, Bo = A_d[self._oo], B_d[o] / dt
+        self._H_vals[:] = H[self._H_idx]
+        Bo = B_d[o] / dt
         Aod = A_d[self._od] - Bo
-        self._Av[self._A_B1] = np.tile(-Bo[self._Bo_idx], N)
-        self._Av[self._A_A] = np.tile(-Aoo[self._Aoo_idx], N - 1)
-        self._Av[self._A_B0] = np.tile(-Aod[self._Bo_idx], N - 1)
+        self._B1_vals[:] = -Bo[self._Bo_idx]
+        self._A_vals[:] = -A_d[self._oo][:nq][self._Aqo_idx]
+        self._B0_vals[:] = -Aod[:nq][self._Bq_idx]
         q_d0 = s0[d]
         self._q_lin[:] = -(r @ H).ravel()
         self._q_lin[d] -= self._w_u * q_d0  # u_0 = (q_d,1 - q_d0) / dt
-        rhs = np.tile(c_d[o], N)
-        rhs[: o.size] += Aoo @ s0[o] + Aod @ q_d0
-        self.l[: self.m_dyn] = rhs
-        self.u[: self.m_dyn] = rhs
+        c_o = c_d[o]
+        first = c_o + A_d[self._oo] @ s0[o] + Aod @ q_d0
+        self._rhs[0] = first
+        self._rhs[1:, :nq] = c_o[:nq]
+        self._rhs[1:, nq:] = first[nq:] + self._knot_count * c_o[nq:]  # telescoped forces
+        self.u[: self.m_dyn] = self.l[: self.m_dyn]
         rate = self.p.du_max * dt
-        first = slice(self.m_dyn, self.m_dyn + nq)
-        self.l[first] = np.maximum(self.q_lower, q_d0 - rate)
-        self.u[first] = np.minimum(self.q_upper, q_d0 + rate)
-        self.solver.update(
-            q=self._q_lin, l=self.l, u=self.u,
-            Px=self._P.csc_values(self._Pv), Ax=self._A.csc_values(self._Av),
-        )  # fmt: skip
+        first_qd = slice(self.m_dyn, self.m_dyn + nq)
+        self.l[first_qd] = np.maximum(self.q_lower, q_d0 - rate)
+        self.u[first_qd] = np.minimum(self.q_upper, q_d0 + rate)
+        self._osqp.update_data_vec(q=self._q_lin, l=self.l, u=self.u)
+        self._osqp.update_data_mat(P_x=self._P.csc_values(self._Pv), P_i=None,
+                                   A_x=self._A.csc_values(self._Av), A_i=None)  # fmt: skip
         if self._x is not None:
-            self.solver.warm_start(x=self._x, y=self._y)
-        res = self.solver.solve(raise_error=False)
-        self.last_status = res.info.status
-        self.last_iterations = int(res.info.iter)
-        if res.info.status_val in _USABLE and np.all(np.isfinite(res.x)):
-            x = res.x
-            self._x, self._y = self._shift(x, res.y)
+            self._osqp.warm_start(self._x, self._y)
+        self._osqp.solve()
+        info, sol = self._osqp.info, self._osqp.solution
+        self.last_status = info.status
+        self.last_iterations = int(info.iter)
+        x = sol.x
+        if info.status_val in _USABLE and np.isfinite(x.sum()):
+            self._x, self._y = self._shift(x, sol.y)
         else:
             x = self._x if self._x is not None else np.tile(s0, N)
             self.reset()
-        q_d = np.vstack([q_d0, x.reshape(N, ns)[:, d]])
-        return np.diff(q_d, axis=0) / dt
+        q_d = x.reshape(N, ns)[:, d]
+        u = np.empty((N, nq))
+        u[0] = q_d[0] - q_d0
+        np.subtract(q_d[1:], q_d[:-1], out=u[1:])
+        return u / dt
 
     def _shift(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Warm start for the next tick: every per-knot block moved one knot earlier.
@@ -342,25 +378,18 @@ class TrackerMPC:
         constraints decay geometrically and, warm started tick after tick, reach subnormal
         numbers, which slow every ADMM iteration down about twofold.
         """
-
-        def shift(v: np.ndarray, n: int) -> np.ndarray:
-            b = v.reshape(n, -1)
-            out = np.concatenate([b[1:], b[-1:]]).ravel()
-            out[np.abs(out) < 1e-14 * np.max(np.abs(out), initial=0.0)] = 0.0
-            return out
-
-        N, a, b = self.N, self.m_dyn, self.m_dyn + self.m_qd
-        ys = np.concatenate([shift(y[:a], N), shift(y[a:b], N), shift(y[b:], N - 1)])
-        return shift(x, N), ys
+        xs, ys = x[self._x_shift], y[self._y_shift]
+        for v in (xs, ys):
+            v[np.abs(v) < 1e-14 * np.max(np.abs(v), initial=0.0)] = 0.0
+        return xs, ys
 
 
 def force_basis(normals: np.ndarray) -> np.ndarray:
     """F = blkdiag(n_1, ..., n_nc) (3nc, nc): normal-force coordinates ``lam = F^T f``."""
     nc = normals.shape[0]
-    F = np.zeros((3 * nc, nc))
-    for i in range(nc):
-        F[3 * i : 3 * i + 3, i] = normals[i]
-    return F
+    F = np.zeros((nc, 3, nc))
+    F[np.arange(nc), :, np.arange(nc)] = normals
+    return F.reshape(3 * nc, nc)
 
 
 def state_weight(weights: Weights, J_tip: np.ndarray) -> np.ndarray:

@@ -39,15 +39,29 @@ def pchip_tangents(Y: np.ndarray, h: float) -> np.ndarray:
     return M
 
 
-def hermite(Y: np.ndarray, M: np.ndarray, h: float, s: np.ndarray) -> np.ndarray:
-    """Cubic Hermite spline through knots Y (K, ...) at i h with tangents M, at times s (n,)
-    (clamped to [0, (K-1) h]). Returns (n, ...)."""
-    x = np.clip(np.asarray(s, float) / h, 0.0, Y.shape[0] - 1)
-    i = np.minimum(x.astype(int), Y.shape[0] - 2)
-    u = (x - i).reshape(-1, *([1] * (Y.ndim - 1)))
-    u2, u3 = u * u, u * u * u
-    return ((2 * u3 - 3 * u2 + 1) * Y[i] + (u3 - 2 * u2 + u) * h * M[i]
-            + (3 * u2 - 2 * u3) * Y[i + 1] + (u3 - u2) * h * M[i + 1])  # fmt: skip
+class HermiteSpline:
+    """Cubic Hermite spline through knots Y (K, ...) at ``i h`` with tangents M (K, ...), held
+    at its end values outside ``[0, (K-1) h]``. The per-interval polynomial coefficients are
+    computed once, so an evaluation is one gather and a Horner step per power."""
+
+    def __init__(self, Y: np.ndarray, M: np.ndarray, h: float) -> None:
+        Y, M = np.asarray(Y, float), np.asarray(M, float)
+        self.h, self.K = float(h), Y.shape[0]
+        if self.K == 1:
+            Y, M = np.concatenate([Y, Y]), np.zeros((2, *Y.shape[1:]))
+        dY, hM0, hM1 = Y[1:] - Y[:-1], h * M[:-1], h * M[1:]
+        # p(u) = c0 + c1 u + c2 u^2 + c3 u^3 on interval i, u = s / h - i in [0, 1]
+        self._c = np.stack([Y[:-1], hM0, 3 * dY - 2 * hM0 - hM1, hM0 + hM1 - 2 * dY], axis=1)
+        self._u_shape = (-1,) + (1,) * (Y.ndim - 1)
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        """Values (n, ...) at times s (n,)."""
+        n_int = self._c.shape[0]
+        x = np.minimum(np.maximum(np.asarray(s, float) / self.h, 0.0), n_int)
+        i = np.minimum(x.astype(np.intp), n_int - 1)
+        c = self._c[i]  # (n, 4, ...)
+        u = (x - i).reshape(self._u_shape)
+        return c[:, 0] + u * (c[:, 1] + u * (c[:, 2] + u * c[:, 3]))
 
 
 def soft_threshold(
@@ -78,10 +92,10 @@ class PlanReference:
         self.t0, self.h = int(t0), float(h)
         self.q = np.asarray(q, float)
         N = self.q.shape[0] - 1
-        self._q_tangents = catmull_rom_tangents(self.q, self.h)
-        self._mags = np.linalg.norm(np.asarray(forces, float), axis=2)  # (N, nc), knot i at (i+1) h
-        self._f_tangents = (pchip_tangents(self._mags, self.h) if N >= 2
-                            else np.zeros_like(self._mags))  # fmt: skip
+        self._q_spline = HermiteSpline(self.q, catmull_rom_tangents(self.q, self.h), self.h)
+        mags = np.linalg.norm(np.asarray(forces, float), axis=2)  # (N, nc), knot i at (i+1) h
+        f_tangents = pchip_tangents(mags, self.h) if N >= 2 else np.zeros_like(mags)
+        self._f_spline = HermiteSpline(mags, f_tangents, self.h)
         n = np.asarray(normals, float)
         norms = np.linalg.norm(n, axis=1, keepdims=True)
         ok = np.isfinite(norms) & (norms > 1e-9)
@@ -113,15 +127,11 @@ class PlanReference:
 
     def joints(self, t: int, n: int, dt: float) -> np.ndarray:
         """q_ref (n, nq) at ``t + k dt``, k = 1..n (t int ns)."""
-        return hermite(self.q, self._q_tangents, self.h, self._times(t, n, dt))
+        return self._q_spline(self._times(t, n, dt))
 
     def force_magnitudes(self, t: int, n: int, dt: float) -> np.ndarray:
         """Soft-thresholded reference normal-force magnitudes (n, nc) [N] at ``t + k dt``."""
-        if self._mags.shape[0] == 1:
-            mags = np.repeat(self._mags, n, axis=0)
-        else:
-            s = self._times(t, n, dt) - self.h
-            mags = hermite(self._mags, self._f_tangents, self.h, s)
+        mags = self._f_spline(self._times(t, n, dt) - self.h)
         return soft_threshold(np.maximum(mags, 0.0), self.k, self.L)
 
     def age(self, t: int) -> float:

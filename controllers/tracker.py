@@ -168,7 +168,8 @@ class Tracker:
         self._hold: np.ndarray | None = None
         self.events: Counter[str] = Counter()
         self.last_event = ""  # the degradation of the last tick ("" = none)
-        self.last_weights = None
+        self.last_weights = None  # Table III weights of the last solve
+        self.last_force_ref: np.ndarray | None = None  # its reference forces (nc,) at t0 + dt
         self._weights_key: tuple | None = None
         self._weights = None
 
@@ -194,7 +195,7 @@ class Tracker:
     def step(self, now: int, q: np.ndarray, tactile: Tactile | None) -> np.ndarray | None:
         """The joint command (nq,) for this tick, or None (nothing to command yet)."""
         q = np.asarray(q, float)
-        if q.shape != (self.nq,) or not np.all(np.isfinite(q)):
+        if q.shape != (self.nq,) or not np.isfinite(q.sum()):  # NaN/Inf propagate to the sum
             return self._degrade("joint_state_nonfinite", self.last_command)
         if self.plan is None:
             return self._degrade("no_plan", self._hold_pose(q))
@@ -203,7 +204,7 @@ class Tracker:
         mode, f = self.cfg.mode, None
         if tactile is None or (now - tactile.stamp) * 1e-9 > self.cfg.tactile_max_age:
             mode, event = "jsc", "tactile_stale"
-        elif not np.all(np.isfinite(tactile.force)):
+        elif not np.isfinite(np.sum(tactile.force)):
             mode, event = "jsc", "tactile_nonfinite"
         else:
             f, event = np.asarray(tactile.force, float), ""
@@ -230,7 +231,7 @@ class Tracker:
         if f is None:
             f, mode = np.zeros((self.nc, 3)), "jsc"
         q_d0 = self.last_command if self.last_command is not None else q
-        q_d0 = np.clip(q_d0, self.q_lower, self.q_upper)
+        q_d0 = np.minimum(np.maximum(q_d0, self.q_lower), self.q_upper)
         active = f_ref[0] >= p.force_threshold
         key = (mode, active.tobytes(), np.asarray(normals, float).tobytes())
         if key != self._weights_key:  # the weights change only with the normals and modes
@@ -250,7 +251,8 @@ class Tracker:
         r[:, 2 * self.nq :] = f_ref
         u = self.mpc.solve(s0, A_d, B_d, c_d, H, r)
         self.last_weights = W
-        command = np.clip(q_d0 + u[0] * p.dt, self.q_lower, self.q_upper)
+        self.last_force_ref = f_ref[0]
+        command = np.minimum(np.maximum(q_d0 + u[0] * p.dt, self.q_lower), self.q_upper)
         self.last_command = command
         return command
 

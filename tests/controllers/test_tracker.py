@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from inhand.controllers.references import (
+    HermiteSpline,
     PlanReference,
     catmull_rom_tangents,
-    hermite,
     pchip_tangents,
     soft_threshold,
 )
@@ -54,14 +54,17 @@ def test_hermite_splines_interpolate_and_pchip_does_not_overshoot():
     t = np.arange(11) * h
     Y = np.sin(3 * t)[:, None]
     s = np.linspace(0, 1.0, 101)
-    cr = hermite(Y, catmull_rom_tangents(Y, h), h, s)[:, 0]
+    cr = HermiteSpline(Y, catmull_rom_tangents(Y, h), h)(s)[:, 0]
     np.testing.assert_allclose(cr[::10], Y[:, 0], atol=1e-12)  # through the knots
     assert np.abs(cr - np.sin(3 * s)).max() < 5e-3  # and close to the smooth curve
     # a force that drops to zero and stays there: no negative values, no overshoot above
     F = np.array([[2.0], [2.0], [1.5], [0.0], [0.0], [0.7]])
-    pf = hermite(F, pchip_tangents(F, h), h, np.linspace(0, 0.5, 201))[:, 0]
+    pf = HermiteSpline(F, pchip_tangents(F, h), h)(np.linspace(0, 0.5, 201))[:, 0]
     assert pf.min() >= -1e-12 and pf.max() <= 2.0 + 1e-12
     assert np.all(pf[60:120] <= 1e-12 + pf[60])  # monotone between 1.5 and 0
+    # one knot (a one-step plan's forces): held everywhere
+    one = HermiteSpline(F[:1], np.zeros((1, 1)), h)(np.array([-1.0, 0.0, 0.05, 3.0]))
+    np.testing.assert_array_equal(one, np.full((4, 1), 2.0))
 
 
 def q_at(q: np.ndarray, h: float, t: float) -> np.ndarray:
