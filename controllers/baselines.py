@@ -22,16 +22,25 @@ class ForceFeedback:
     ``q_d <- q_d + gain dt K_P^-1 sum_i J_i^T (-n_i) (f_des,i - f_i)``.
 
     K_P (nq,) or scalar [N m/rad]; gain [1/s] (too high and the grasp oscillates: the loop
-    gain per tick is about ``gain dt`` times the contact-to-finger stiffness ratio).
+    gain per tick is about ``gain dt`` times the contact-to-finger stiffness ratio, and the
+    force error grows once it exceeds 2; in the grasp experiment from about 70 /s).
     """
 
-    def __init__(self, K_P: np.ndarray | float, gain: float, q_lower: np.ndarray,
-                 q_upper: np.ndarray) -> None:
+    def __init__(
+        self, K_P: np.ndarray | float, gain: float, q_lower: np.ndarray, q_upper: np.ndarray
+    ) -> None:
         self.K_P, self.gain = np.asarray(K_P, float), float(gain)
         self.q_lower, self.q_upper = q_lower, q_upper
 
-    def command(self, q_d: np.ndarray, J_c: np.ndarray, normals: np.ndarray, f_n: np.ndarray,
-                f_des: np.ndarray, dt: float) -> np.ndarray:
+    def command(
+        self,
+        q_d: np.ndarray,
+        J_c: np.ndarray,
+        normals: np.ndarray,
+        f_n: np.ndarray,
+        f_des: np.ndarray,
+        dt: float,
+    ) -> np.ndarray:
         """Next command (nq,) from the last one q_d (nq,), measured normal forces f_n (nc,)."""
         step = self.gain * dt * _push_torque(J_c, normals, f_des - f_n) / self.K_P
         return np.clip(q_d + step, self.q_lower, self.q_upper)
@@ -46,8 +55,10 @@ class ForceFeedforward:
         self.K_P = np.asarray(K_P, float)
         self.q_lower, self.q_upper = q_lower, q_upper
 
-    def command(self, q_c: np.ndarray, J_c: np.ndarray, normals: np.ndarray,
-                f_des: np.ndarray) -> np.ndarray:
+    def command(
+        self, q_c: np.ndarray, J_c: np.ndarray, normals: np.ndarray, f_des: np.ndarray
+    ) -> np.ndarray:
         """The command (nq,) for contact configuration q_c (nq,) and desired forces (nc,)."""
-        return np.clip(q_c + _push_torque(J_c, normals, f_des) / self.K_P, self.q_lower,
-                       self.q_upper)
+        return np.clip(
+            q_c + _push_torque(J_c, normals, f_des) / self.K_P, self.q_lower, self.q_upper
+        )

@@ -9,8 +9,10 @@ here as MJCF in a temporary directory). Each grasp runs three stages:
    normals N and points are measured;
 3. grasp control: desired normal forces along N with magnitudes f from eq. (23),
    ``min_f |G N_aug f|^2 + lambda |f - m 1|^2`` (clipped to [0.6, 2] N), tracked for a few
-   seconds by this tracker (HFMC MPC), the FB baseline at one or more gains and the FF
-   baseline (:mod:`inhand.controllers.baselines`), each from the same state after stage 2.
+   seconds by this tracker (HFMC MPC with the contact stiffness SIM_K_E identified in this
+   simulation), the FB baseline at one or more gains (default FB_GAINS, its best included) and
+   the FF baseline (:mod:`inhand.controllers.baselines`), each from the same state after
+   stage 2.
 
 Objects that give no four-finger contact, or for which eq. (23) would leave a finger nearly
 unloaded (f < 0.1 m: not a grasp in which all fingers press), are skipped and counted. The
@@ -48,9 +50,14 @@ OPEN = 0.5  # rad the closing joints open from Q_GRASP for the pre-grasp
 CLOSE_RATE = 0.3  # rad/s of the closing joints in stage 2
 CONTACT_FORCE = 0.2  # N, stage 2 stops a finger once its normal force reaches this
 # MuJoCo's contacts (with the fingers' PD) are stiffer than the hardware's (DESIGN: K_e = 200 I);
-# pushing each finger of a grasp here gives dLambda/dP_d that eq. (4) matches with K_e ~ 1000 I
-# (tests/controllers/test_grasp_eval.py); with 200 I the MPC over-pushes and oscillates
-SIM_K_E = 1000.0
+# pushing each finger of a grasp here gives dLambda/dP_d that eq. (4) fits best with K_e of
+# 1500-2000 I (relative misfit ~0.1; 1000 I: ~0.2; tests/controllers/test_grasp_eval.py). A too
+# soft model over-pushes: 1000 I leaves a small tick-to-tick force ripple, 500 I oscillates
+SIM_K_E = 2000.0
+# FB's integral gains [1/s] of the default run (Fig. 14's "param1, param2"): a conservative one
+# and its best on the 20 default grasps (median error over gains 10-160: 20 -> 2.6 %, 40 -> 1.4 %,
+# 50 -> 1.3 %, 60 -> 1.6 % with ringing transients, >= 70 oscillates and loses the grasp)
+FB_GAINS = (20.0, 50.0)
 
 
 @dataclass(frozen=True)
@@ -184,8 +191,9 @@ class Grasp:
     f_des: np.ndarray  # desired normal forces (nc,) [N]
 
 
-def prepare(obj: GraspObject, workdir: Path, damping: float, m: float, lam: float,
-            params: MpcParams) -> Grasp | str:
+def prepare(
+    obj: GraspObject, workdir: Path, damping: float, m: float, lam: float, params: MpcParams
+) -> Grasp | str:
     """Stages 1 and 2 for one object, or why it gives no grasp to test: "no_contact" (the
     hand does not get all four contacts) or "unbalanced" (eq. 23 would load a finger with
     less than 0.1 m: not a grasp in which all four fingers press)."""
@@ -229,8 +237,7 @@ def methods(fb_gains: list[float]) -> list[str]:
     return ["ours", *(f"FB({g:g})" for g in fb_gains), "FF"]
 
 
-def track(g: Grasp, method: str, duration: float, noise: float = 0.0,
-          seed: int = 0) -> np.ndarray:
+def track(g: Grasp, method: str, duration: float, noise: float = 0.0, seed: int = 0) -> np.ndarray:
     """Stage 3 with one method ("ours", "FB(gain)", "FF") from the state at contact.
 
     noise: std [N] of white noise on each measured force component (the controllers see it,
@@ -251,7 +258,8 @@ def track(g: Grasp, method: str, duration: float, noise: float = 0.0,
         fb = ForceFeedback(K_P, float(method[3:-1]), tr.q_lower, tr.q_upper)
     elif method == "FF":
         q_d = ForceFeedforward(K_P, tr.q_lower, tr.q_upper).command(
-            g.q_c, _contact_jacobians(tr, g.q_c, sim, g.normals), g.normals, g.f_des)
+            g.q_c, _contact_jacobians(tr, g.q_c, sim, g.normals), g.normals, g.f_des
+        )
     elif method != "ours":
         raise ValueError(f"unknown method {method!r}")
     out = []
@@ -271,8 +279,9 @@ def track(g: Grasp, method: str, duration: float, noise: float = 0.0,
     return np.array(out)
 
 
-def _contact_jacobians(tr: Tracker, q: np.ndarray, sim: GraspSim,
-                       normals: np.ndarray) -> np.ndarray:
+def _contact_jacobians(
+    tr: Tracker, q: np.ndarray, sim: GraspSim, normals: np.ndarray
+) -> np.ndarray:
     kin = tr.kin.update(q, sim.x_u())
     return contact_jacobians(kin, kin.p_tip - tr.kin.tip_radius[:, None] * normals)
 
@@ -290,24 +299,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=3.0, help="s of grasp control")
     parser.add_argument("--force", type=float, default=1.0, help="m of eq. (23) [N]")
     parser.add_argument("--lam", type=float, default=0.1, help="lambda of eq. (23)")
-    parser.add_argument("--damping", type=float, default=0.2,
-                        help="damping of the object's free joint")
-    parser.add_argument("--fb-gains", default="20,40",
-                        help="FB integral gains [1/s], comma separated (here 80 oscillates)")
-    parser.add_argument("--noise", type=float, default=0.0,
-                        help="std of white noise on the measured forces [N]")
-    parser.add_argument("--k-e", type=float, default=SIM_K_E,
-                        help="tracker contact stiffness along the normal [N/m]")
-    parser.add_argument("--k-t", type=float, default=SIM_K_E,
-                        help="tracker tangential contact stiffness [N/m]")
-    parser.add_argument("--q-u", type=float, default=MpcParams.Q_u,
-                        help="tracker control weight (larger: smoother, less noise-sensitive)")
+    parser.add_argument(
+        "--damping", type=float, default=0.2, help="damping of the object's free joint"
+    )
+    parser.add_argument(
+        "--fb-gains",
+        default=",".join(f"{g:g}" for g in FB_GAINS),
+        help="FB integral gains [1/s], comma separated (here >= 70 oscillates)",
+    )
+    parser.add_argument(
+        "--noise", type=float, default=0.0, help="std of white noise on the measured forces [N]"
+    )
+    parser.add_argument(
+        "--k-e",
+        type=float,
+        default=SIM_K_E,
+        help="tracker contact stiffness along the normal [N/m]",
+    )
+    parser.add_argument(
+        "--k-t", type=float, default=SIM_K_E, help="tracker tangential contact stiffness [N/m]"
+    )
+    parser.add_argument(
+        "--q-u",
+        type=float,
+        default=MpcParams.Q_u,
+        help="tracker control weight (larger: smoother, less noise-sensitive)",
+    )
     parser.add_argument("--plot", default="grasp_eval.png", help="PNG file ('' for none)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
 
 
-def evaluate(n_grasps: int, seed: int, duration: float, force: float, lam: float,
-             damping: float, names: list[str], params: MpcParams, noise: float = 0.0) -> dict:
+def evaluate(
+    n_grasps: int,
+    seed: int,
+    duration: float,
+    force: float,
+    lam: float,
+    damping: float,
+    names: list[str],
+    params: MpcParams,
+    noise: float = 0.0,
+) -> dict:
     """Run the experiment for the methods ``names`` (see :func:`methods`).
 
     Returns {"objects": [labels], "errors": {method: [per grasp]}, "steady_errors": {...},
@@ -344,6 +376,7 @@ def plot(result: dict, path: str) -> None:
     names = list(result["errors"])
     ax.boxplot([100 * np.asarray(result["errors"][m]) for m in names])
     ax.set_xticks(range(1, len(names) + 1), names)
+    ax.set_yscale("log")  # FF's errors are ~20 times the others'
     ax.set_ylabel("relative normal-force error [%]")
     ax.set_title(f"grasp experiment ({len(result['objects'])} grasps)")
     fig.tight_layout()
@@ -352,35 +385,45 @@ def plot(result: dict, path: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.grasps < 1 or args.duration <= 0 or args.force <= 0:
-        raise UserError("--grasps, --duration and --force must be positive")
-    if not HAND_MJCF.is_file():
-        raise UserError(f"the Allegro hand model {HAND_MJCF} is missing")
-    if args.k_e <= 0 or args.k_t < 0 or args.q_u <= 0:
-        raise UserError("--k-e and --q-u must be positive and --k-t not negative")
+    numbers = (args.duration, args.force, args.lam, args.damping, args.noise, args.k_e,
+               args.k_t, args.q_u)  # fmt: skip
+    if not all(np.isfinite(numbers)):
+        raise UserError("every numeric option must be a finite number")
+    if args.grasps < 1 or args.duration <= 0 or args.force <= 0 or args.lam <= 0:
+        raise UserError("--grasps, --duration, --force and --lam must be positive")
+    if args.k_e <= 0 or args.q_u <= 0 or min(args.k_t, args.damping, args.noise) < 0:
+        raise UserError("--k-e and --q-u must be positive, --k-t, --damping, --noise not negative")
     try:
         gains = [float(v) for v in str(args.fb_gains).split(",") if v.strip()]
     except ValueError:
         raise UserError(f"--fb-gains: comma separated numbers, got {args.fb_gains!r}") from None
-    if any(g <= 0 for g in gains) or args.noise < 0:
-        raise UserError("--fb-gains must be positive and --noise not negative")
+    if not all(np.isfinite(g) and g > 0 for g in gains):
+        raise UserError(f"--fb-gains must be positive finite numbers, got {args.fb_gains!r}")
+    if args.plot and not Path(args.plot).resolve().parent.is_dir():
+        raise UserError(f"--plot: the directory of {args.plot!r} does not exist")
+    if not HAND_MJCF.is_file():
+        raise UserError(f"the Allegro hand model {HAND_MJCF} is missing")
     params = replace(MpcParams(), k_e=args.k_e, k_t=args.k_t, Q_u=args.q_u)
     names = methods(gains)
     result = evaluate(args.grasps, args.seed, args.duration, args.force, args.lam,
                       args.damping, names, params, args.noise)  # fmt: skip
-    summary: dict = {}
+    summary: dict = {"ours_k_e_N_per_m": params.k_e, "ours_k_t_N_per_m": params.k_t,
+                     "ours_Q_u": params.Q_u}  # fmt: skip
     for m in names:
         if result["errors"][m]:
             summary[f"{m}_median_rel_error"] = float(np.median(result["errors"][m]))
             summary[f"{m}_median_steady_rel_error"] = float(np.median(result["steady_errors"][m]))
-    summary.update(grasps=len(result["objects"]),
-                   **{f"skipped_{k}": v for k, v in result["skipped"].items()})
+    summary.update(
+        grasps=len(result["objects"]), **{f"skipped_{k}": v for k, v in result["skipped"].items()}
+    )
     if args.plot:
         plot(result, args.plot)
         summary["plot"] = args.plot
     if args.json:
         print(json.dumps({**summary, **result}))
     else:
+        width = max(map(len, summary))
         for key, value in summary.items():
-            print(f"{key:<26} {value:.4g}" if isinstance(value, float) else f"{key:<26} {value}")
+            print(f"{key:<{width}} {value:.4g}" if isinstance(value, float) else
+                  f"{key:<{width}} {value}")  # fmt: skip
     return 0

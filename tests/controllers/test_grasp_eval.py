@@ -72,7 +72,7 @@ def test_allegro_grasp_stiffness_matches_the_coupled_model(grasp):
 
     K_ours = fm.coupled_stiffness(Kbar, G)
     ours, plus = rel(K_ours), rel(Kbar + coupling)
-    assert ours < 0.35, (ours, measured)
+    assert ours < 0.25, (ours, measured)
     assert plus > 2 * ours, (plus, ours)
     # how pushing one finger changes the others' forces: the signs agree one by one
     off = ~np.eye(4, dtype=bool)
@@ -80,14 +80,20 @@ def test_allegro_grasp_stiffness_matches_the_coupled_model(grasp):
 
 
 @pytest.mark.slow
-def test_tracker_beats_fb_and_ff(capsys):
-    names = ge.methods([20.0])
-    result = ge.evaluate(3, 0, 1.5, 1.0, 0.1, 0.2, names, PARAMS)
-    assert len(result["objects"]) == 3
+def test_tracker_beats_fb_and_ff():
+    """Fig. 14 on four grasps: the tracker's median error is below FB's at the default gains
+    (its best among them included) and FF's; a too soft contact model (k_e = 500 N/m, the MPC
+    over-pushes) loses to FB, so the comparison can tell a worse tracker."""
+    names = ge.methods(list(ge.FB_GAINS))
+    result = ge.evaluate(4, 0, 1.5, 1.0, 0.1, 0.2, names, PARAMS)
+    assert len(result["objects"]) == 4
     med = {m: float(np.median(result["errors"][m])) for m in names}
-    assert med["ours"] < med["FB(20)"], med
-    assert med["ours"] < med["FF"], med
+    for m in names[1:]:
+        assert med["ours"] < med[m], med
     assert med["ours"] <= 0.05, med
+    soft = replace(PARAMS, k_e=500.0, k_t=500.0)
+    detuned = ge.evaluate(4, 0, 1.5, 1.0, 0.1, 0.2, ["ours"], soft)
+    assert np.median(detuned["errors"]["ours"]) > max(med[m] for m in names[1:-1]), med
 
 
 def test_cli_entry_rejects_bad_input_and_runs(tmp_path, capsys):
@@ -95,11 +101,14 @@ def test_cli_entry_rejects_bad_input_and_runs(tmp_path, capsys):
     ge.add_arguments(parser)
     with pytest.raises(ge.UserError):
         ge.run(parser.parse_args(["--fb-gains", "x"]))
-    with pytest.raises(ge.UserError):
-        ge.run(parser.parse_args(["--grasps", "0"]))
+    for bad in (["--grasps", "0"], ["--q-u", "nan"], ["--fb-gains", "20,-5"],
+                ["--plot", str(tmp_path / "missing" / "fig.png")]):  # fmt: skip
+        with pytest.raises(ge.UserError):
+            ge.run(parser.parse_args(bad))
     png = tmp_path / "fig.png"
-    args = parser.parse_args(["--grasps", "1", "--duration", "0.3", "--plot", str(png),
-                              "--fb-gains", "20"])
+    args = parser.parse_args(
+        ["--grasps", "1", "--duration", "0.3", "--plot", str(png), "--fb-gains", "20"]
+    )
     assert ge.run(args) == 0
     out = capsys.readouterr().out
     assert "ours_median_rel_error" in out and "FB(20)_median_rel_error" in out
@@ -131,8 +140,9 @@ def test_tracker_follows_a_finger_motion_in_mujoco(tmp_path, mode, final_tol):
         ramp = np.clip(t + tr.cfg.mpc.dt * np.arange(1, N + 1), 0.0, 1.0)
         q_ref = q0 + ramp[:, None] * (target - q0)
         tr.x_u = sim.x_u()
-        q_d = tr.control(sim.q, np.zeros((4, 3)), q_ref, np.zeros((N, 4)),
-                         np.tile([0.0, 0.0, 1.0], (4, 1)), mode)
+        q_d = tr.control(
+            sim.q, np.zeros((4, 3)), q_ref, np.zeros((N, 4)), np.tile([0.0, 0.0, 1.0], (4, 1)), mode
+        )
         sim.tick(q_d)
         lag.append(np.abs(sim.q - (q0 + min(t + ge.TICK, 1.0) * (target - q0))).max())
     assert max(lag) < 0.05, lag
