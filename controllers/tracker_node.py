@@ -1,6 +1,10 @@
 """The tracker node: the tactile-feedback MPC at 30 Hz on the bus (a thin wrapper of ``Tracker``).
 
-Reads the latest ``plan``, ``joint_state`` and ``tactile``; publishes ``joint_command``. The
+Reads the latest ``plan``, ``joint_state`` and ``tactile``; publishes ``joint_command`` and,
+after every MPC solve, ``tracker/reference`` (``messages.tracker_reference``): the eq. (24)
+force reference it tracked, which contacts Table III force-tracks, the measured normal forces
+and the solver's iterations and status, so logs compare the tracked reference (not the
+planner's raw CQDC forces) with the tactile forces. The
 degradations (no plan, stale plan, stale or non-finite tactile, non-finite joint state) are
 decided by :class:`inhand.controllers.tracker.Tracker`; this node counts each one in its
 heartbeat (``nonfinite`` for NaN/Inf input, else ``rejected``, by kind) and logs when the
@@ -18,6 +22,11 @@ from inhand.runtime import messages
 from inhand.runtime.node import Node, NodeContext
 
 NONFINITE = ("joint_state_nonfinite", "tactile_nonfinite")
+SOLVED = ("", "tactile_stale", "tactile_nonfinite")  # events of a tick that ran the MPC
+JSC_FALLBACK = ("tactile_stale", "tactile_nonfinite")  # ... in JSC, forces ignored
+MODE_CODE = {"hfmc": 0, "jsc": 1}
+# OSQP status codes of the usable results (controllers.mpc); 0: any other (failed solve)
+OSQP_CODE = {"solved": 1, "solved inaccurate": 2, "maximum iterations reached": 7}
 
 
 class TrackerNode(Node):
@@ -44,6 +53,7 @@ class TrackerNode(Node):
         self.joint_state = ctx.bus.subscriber("joint_state", messages.joint_state(nq))
         self.tactile_sub = ctx.bus.subscriber("tactile", messages.tactile(nc))
         self.pub = ctx.bus.publisher("joint_command", messages.joint_command(nq))
+        self.ref_pub = ctx.bus.publisher("tracker/reference", messages.tracker_reference(nc))
         self._plan_seq = 0
         self._shown = ""
 
@@ -74,6 +84,24 @@ class TrackerNode(Node):
             rec = self.pub.loan()
             rec["q_d"] = command
             self.pub.publish(stamp=now)
+            if event in SOLVED:
+                self._publish_reference(now, event, tactile)
+
+    def _publish_reference(self, now: int, event: str, tactile: Tactile | None) -> None:
+        """``tracker/reference`` of this tick's solve: the reference forces of the MPC's first
+        knot (t0 + dt), from which Table III's choice ``active`` is made."""
+        tracker, W = self.tracker, self.tracker.last_weights
+        rec = self.ref_pub.loan()
+        rec["force_ref"] = tracker.last_force_ref
+        rec["normal"] = W.normals
+        rec["active"] = W.active
+        jsc = event in JSC_FALLBACK
+        # the normal force the MPC started from (0 in the JSC fallback: no usable reading)
+        rec["force_measured"] = 0.0 if jsc else np.sum(W.normals * tactile.force, axis=1)
+        rec["mode"] = MODE_CODE["jsc" if jsc else tracker.cfg.mode]
+        rec["iterations"] = tracker.mpc.last_iterations
+        rec["status"] = OSQP_CODE.get(tracker.mpc.last_status, 0)
+        self.ref_pub.publish(stamp=now)
 
     def _set_plan(self, plan: np.ndarray, now: int) -> None:
         fields = [np.asarray(plan[k], float) for k in ("x", "forces", "normals")]

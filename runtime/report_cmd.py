@@ -8,18 +8,28 @@ Plots (matplotlib, Agg backend, time in seconds after the log's first record):
   (from successive poses, hand frame) against the commanded one instead.
 - ``joints.png``: measured joints ``q`` against the commanded ``q_d`` (``joint_state``,
   ``joint_command``), one panel per joint.
-- ``contact_forces.png``: per fingertip, the planned contact force (knot ``k`` of the newest
-  plan at ``t0 + k h``) against the measured one (``plan``, ``tactile``), both as magnitudes
-  [N], with the planned and the real contact intervals as bars underneath (as in the paper's
-  Fig. 3c; planned contact = planned force above ``--force-threshold``, real contact = the
-  tactile ``in_contact`` flag).
+- ``contact_forces.png``: per fingertip, the normal force the tracker tracked against the
+  measured one (``tracker/reference``): the eq. (24) reference (the soft-thresholded planned
+  magnitude, at most L = 2 N) and the measured normal force the tracker used, shaded where
+  Table III force-tracks the contact, with the real contact intervals (the tactile
+  ``in_contact`` flag) as a bar underneath (as in the paper's Fig. 3c). A log without
+  ``tracker/reference`` (no tracker, or recorded before the tracker published it) has no such
+  plot; the report says so (one line) and points to:
+- ``planner_forces.png``: per fingertip, the planner's RAW contact force (knot ``k`` of the
+  newest plan at ``t0 + k h``, the CQDC force before eq. (24), tens of N; not what the
+  tracker tracks) against the measured one (``plan``, ``tactile``), both as magnitudes [N],
+  with the raw planned (raw force above ``--force-threshold``) and the real contact intervals
+  as bars underneath.
 - ``timing.png``: per node (``status/*`` heartbeats) lateness p50/p99 over time, a histogram
   of the heartbeats' lateness figures, and the overruns over time.
 
 ``metrics.json`` holds the figures (final/min/mean orientation error, the time the error
 first fell below 8 degrees (the paper's success threshold), per-joint RMS tracking error,
-mean absolute joint acceleration, contact agreement and force error per fingertip, timing
-per node), the plots written and, for every plot that could not be made, the missing topics.
+mean absolute joint acceleration, per fingertip the reference-force tracking error while
+force-tracked (median relative error, RMS, mean error), the agreement of force-tracked and
+real contact (and the raw planner's), the tracker's QP iterations and failed solves, timing
+per node), the plots written and, for every plot that could not be made, the missing topics
+(with a hint where there is another view).
 """
 
 from __future__ import annotations
@@ -40,11 +50,12 @@ SUCCESS_DEG = 8.0  # paper: success when the orientation error falls below 8 deg
 
 
 class MissingTopicsError(Exception):
-    """A plot's input topics are not in the log (or not decodable)."""
+    """A plot's input topics are not in the log (or not decodable); ``hint``: what to look at
+    instead (printed once with the missing topics)."""
 
-    def __init__(self, topics: list[str]) -> None:
+    def __init__(self, topics: list[str], hint: str = "") -> None:
         super().__init__(", ".join(topics))
-        self.topics = topics
+        self.topics, self.hint = topics, hint
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,8 +63,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--out", metavar="DIR",
                         help="output directory (default: <LOG stem>_report beside the log)")
     parser.add_argument("--force-threshold", type=float, default=0.5, metavar="N",
-                        help="planned force above which a fingertip counts as in planned "
-                             "contact [N] (default 0.5, the paper's threshold)")
+                        help="raw planner force above which a fingertip counts as in planned "
+                             "contact in planner_forces.png [N] (default 0.5, the paper's "
+                             "threshold)")
 
 
 class _Data:
@@ -70,10 +82,10 @@ class _Data:
     def has(self, topic: str) -> bool:
         return topic in self.types and self.reader.topics()[topic][0].count > 0
 
-    def need(self, *topics: str) -> None:
+    def need(self, *topics: str, hint: str = "") -> None:
         missing = [t for t in topics if not self.has(t)]
         if missing:
-            raise MissingTopicsError(missing)
+            raise MissingTopicsError(missing, hint)
 
     def get(self, topic: str) -> tuple[np.ndarray, np.ndarray]:
         """(t [s] (n,), records (n,))."""
@@ -229,7 +241,90 @@ def planned_forces(plans: np.ndarray, at_ns: np.ndarray) -> np.ndarray:
     return out
 
 
-def plot_contacts(data: _Data, out: Path, args: argparse.Namespace) -> tuple[str, dict]:
+def _reference_tracking(ref: np.ndarray, measured: np.ndarray, tracked: np.ndarray) -> dict:
+    """Reference-force tracking error of one fingertip over the force-tracked ticks: ref,
+    measured (n,) [N], tracked (n,) bool. Relative errors over ticks with ref > 0."""
+    n = len(tracked)
+    out: dict = {"force_tracked_fraction": float(np.mean(tracked)) if n else None,
+                 "ref_force_median_relative_error": None, "ref_force_rms_error_n": None,
+                 "ref_force_mean_error_n": None, "ref_force_mean_n": None,
+                 "measured_force_mean_n": None}
+    if not tracked.any():
+        return out
+    r, m = ref[tracked], measured[tracked]
+    err = m - r
+    pos = r > 0
+    out.update({
+        "ref_force_median_relative_error": float(np.median(np.abs(err[pos]) / r[pos]))
+        if pos.any() else None,
+        "ref_force_rms_error_n": float(np.sqrt(np.mean(err**2))),
+        "ref_force_mean_error_n": float(np.mean(err)),
+        "ref_force_mean_n": float(np.mean(r)), "measured_force_mean_n": float(np.mean(m)),
+    })
+    return out
+
+
+def _real_contact(data: _Data, t: np.ndarray) -> np.ndarray | None:
+    """The tactile ``in_contact`` flags (len(t), nc) bool of the newest reading at each time
+    (False before the first one), None without ``tactile``."""
+    if not data.has("tactile"):
+        return None
+    tt, tac = data.get("tactile")
+    idx = _latest(tt, t)
+    return np.where((idx >= 0)[:, None], tac["in_contact"][np.maximum(idx, 0)] > 0, False)
+
+
+def plot_contacts(data: _Data, out: Path, _args: argparse.Namespace) -> tuple[str, dict]:
+    data.need("tracker/reference", hint="no tracker, or a log from before the tracker published "
+              "its reference; planner_forces.png shows the raw planner force instead")
+    t, rec = data.get("tracker/reference")
+    ref, measured = rec["force_ref"], rec["force_measured"]
+    tracked = rec["active"] > 0  # Table III; never in JSC
+    real = _real_contact(data, t)
+    nc = ref.shape[1]
+    plt, fig, axes = _figure(nc, 1, (11, 2.4 * nc + 0.6))
+    per_tip = []
+    fmax = max(float(np.nanmax(np.concatenate([ref.ravel(), measured.ravel(), [0.0]]))), 0.5)
+    for i in range(nc):
+        ax = axes[i, 0]
+        figures = _reference_tracking(ref[:, i], measured[:, i], tracked[:, i])
+        ax.fill_between(t, 0, 1, where=tracked[:, i], step="post", color="tab:green",
+                        alpha=0.15, lw=0, transform=ax.get_xaxis_transform(),
+                        label="force-tracked (Table III)")
+        ax.step(t, ref[:, i], where="post", lw=1, ls="--", label="reference (eq. 24)")
+        ax.plot(t, measured[:, i], lw=1, label="measured")
+        low = min(0.0, float(np.nanmin(measured[:, i], initial=0.0)))
+        if real is not None:
+            _bands(ax, t, real[:, i], low - 0.12 * fmax, 0.08 * fmax, "tab:gray",
+                   "real contact (tactile)")
+            figures["contact_agreement"] = float(np.mean(tracked[:, i] == real[:, i])) \
+                if len(t) else None
+            figures["real_contact_fraction"] = float(np.mean(real[:, i])) if len(t) else None
+            low -= 0.15 * fmax
+        per_tip.append(figures)
+        ax.set_ylim(low, 1.15 * fmax)
+        ax.set_ylabel(f"fingertip {i} [N]")
+        rel, rms = figures["ref_force_median_relative_error"], figures["ref_force_rms_error_n"]
+        if rel is not None:
+            ax.set_title(f"force-tracked {figures['force_tracked_fraction']:.0%} of the ticks: "
+                         f"median relative error {rel:.0%}, RMS {rms:.2f} N", fontsize=8)
+        if i == 0:
+            ax.legend(fontsize=7, ncol=4, loc="upper right")
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle("tracker's reference vs measured normal force (tracker/reference)")
+    status = rec["status"]
+    metrics = {
+        "source": "tracker/reference", "solves": len(t),
+        "hfmc_fraction": float(np.mean(rec["mode"] == 0)) if len(t) else None,
+        "qp_iterations_p50": float(np.median(rec["iterations"])) if len(t) else None,
+        "qp_iterations_max": int(np.max(rec["iterations"])) if len(t) else None,
+        "qp_iteration_limit": int(np.sum(status == 7)), "qp_failed": int(np.sum(status == 0)),
+        "fingertips": per_tip,
+    }
+    return _save(plt, fig, out, "contact_forces.png"), metrics
+
+
+def plot_planner_forces(data: _Data, out: Path, args: argparse.Namespace) -> tuple[str, dict]:
     data.need("tactile", "plan")
     t, tac = data.get("tactile")
     _, plans = data.get("plan")
@@ -242,27 +337,24 @@ def plot_contacts(data: _Data, out: Path, args: argparse.Namespace) -> tuple[str
     fmax = np.nanmax(np.concatenate([measured.ravel(), planned.ravel(), [1.0]]))
     for i in range(nc):
         ax = axes[i, 0]
-        ax.plot(t, planned[:, i], "--", lw=1, label="planned |f|")
+        ax.plot(t, planned[:, i], "--", lw=1, label="raw planner |f| (CQDC, before eq. 24)")
         ax.plot(t, measured[:, i], lw=1, label="measured |f|")
         plan_on = np.nan_to_num(planned[:, i]) > args.force_threshold
         real_on = tac["in_contact"][:, i] > 0
-        _bands(ax, t, plan_on, -0.13 * fmax, 0.1 * fmax, "tab:blue", "planned contact")
+        _bands(ax, t, plan_on, -0.13 * fmax, 0.1 * fmax, "tab:blue", "raw planned contact")
         _bands(ax, t, real_on, -0.26 * fmax, 0.1 * fmax, "tab:orange", "real contact")
         ax.set_ylim(-0.3 * fmax, 1.1 * fmax)
         ax.set_ylabel(f"fingertip {i} [N]")
         if i == 0:
             ax.legend(fontsize=7, ncol=4, loc="upper right")
-        both = plan_on & real_on & np.isfinite(planned[:, i])
         per_tip.append({
-            "contact_agreement": float(np.mean(plan_on == real_on)) if len(t) else None,
-            "planned_contact_fraction": float(np.mean(plan_on)) if len(t) else None,
+            "raw_contact_agreement": float(np.mean(plan_on == real_on)) if len(t) else None,
+            "raw_planned_contact_fraction": float(np.mean(plan_on)) if len(t) else None,
             "real_contact_fraction": float(np.mean(real_on)) if len(t) else None,
-            "force_rms_error_n": float(np.sqrt(np.mean((planned[both, i] - measured[both, i])
-                                                       ** 2))) if both.any() else None,
         })
     axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle("planned vs measured contact force")
-    return _save(plt, fig, out, "contact_forces.png"), {"fingertips": per_tip}
+    fig.suptitle("RAW planner contact force (not the tracked reference) vs measured")
+    return _save(plt, fig, out, "planner_forces.png"), {"fingertips": per_tip}
 
 
 def plot_timing(data: _Data, out: Path, _args: argparse.Namespace) -> tuple[str, dict]:
@@ -301,6 +393,7 @@ PLOTS: dict[str, Callable[[_Data, Path, argparse.Namespace], tuple[str, dict]]] 
     "orientation": plot_orientation,
     "joints": plot_joints,
     "contacts": plot_contacts,
+    "planner_forces": plot_planner_forces,
     "timing": plot_timing,
 }
 
@@ -323,6 +416,8 @@ def make_report(reader: LogReader, out: Path, args: argparse.Namespace,
             png, figures = fn(data, out, args)
         except MissingTopicsError as exc:
             metrics["missing"][name] = exc.topics
+            if exc.hint:
+                metrics.setdefault("notes", {})[name] = exc.hint
             continue
         metrics["plots"].append(png)
         metrics[name] = figures
@@ -344,7 +439,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"cannot write the report to {out}: {exc.strerror}") from None
     if reader.recovery.truncated:
         print(f"note: {reader.recovery.summary()}")
+    notes = metrics.get("notes", {})
     for name, topics in metrics["missing"].items():
-        print(f"{name}: not plotted, the log has no {' / '.join(topics)}")
+        hint = f" ({notes[name]})" if name in notes else ""
+        print(f"{name}: not plotted, the log has no {' / '.join(topics)}{hint}")
     print(f"wrote {', '.join(metrics['plots']) or 'no plot'} and metrics.json to {out}")
     return 0

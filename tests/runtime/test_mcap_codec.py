@@ -20,7 +20,7 @@ from inhand.runtime.recorder import McapRecorder
 
 ALL_TYPES = [messages.joint_state(16), messages.joint_command(7), messages.tactile(4),
              messages.object_pose(), messages.goal(), messages.plan(20, 16, 4, 10),
-             messages.status(), messages.event()]
+             messages.status(), messages.event(), messages.tracker_reference(4)]
 
 SPECIAL = np.array([np.nan, -np.nan, np.inf, -np.inf, -0.0, 5e-324, np.finfo(float).max,
                     np.finfo(float).tiny])
@@ -112,7 +112,8 @@ def test_schema_text_names_shapes() -> None:
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory):
-    """A real MCAP of a synthetic default run with every message type (plus an event)."""
+    """A real MCAP of a synthetic default run with every message type (plus an event and a
+    tracker reference)."""
     path = tmp_path_factory.mktemp("codec") / "run.mcap"
     rec = McapRecorder(path)
     fed: dict[str, list[np.ndarray]] = {}
@@ -124,6 +125,13 @@ def recorded(tmp_path_factory: pytest.TempPathFactory):
     ev["kind"], ev["node"], ev["text"] = b"restart", b"planner", b"crashed, restarting"
     rec.feed("events", messages.event(), ev)
     fed["events"] = [ev.copy()]
+    ref = messages.tracker_reference(4).zeros()
+    ref["header"]["stamp"], ref["header"]["seq"] = 1_700_000_001_000_000_000, 1
+    ref["force_ref"], ref["normal"] = [1.5, 0.0, 2.0, 0.2], np.eye(4, 3)
+    ref["active"] = [1, 0, 1, 0]
+    ref["force_measured"], ref["iterations"], ref["status"] = [1.4, 0.0, 2.2, 0.1], 23, 1
+    rec.feed("tracker/reference", messages.tracker_reference(4), ref)
+    fed["tracker/reference"] = [ref.copy()]
     rec.close()
     return path, fed
 

@@ -9,7 +9,7 @@ from inhand.runtime import messages as m
 from inhand.runtime.errors import UserError
 
 ALL = [m.joint_state(16), m.joint_command(16), m.tactile(4), m.object_pose(), m.goal(),
-       m.plan(19, 16, 4, 10), m.status(), m.event()]
+       m.plan(19, 16, 4, 10), m.tracker_reference(4), m.status(), m.event()]
 
 
 @pytest.mark.parametrize("mtype", ALL, ids=lambda t: t.name)
