@@ -44,7 +44,7 @@ cross-coupling term included), see ``tests/controllers/test_grasp_eval.py``.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import lapack
+from numba import njit
 
 
 def contact_stiffness(J_s: np.ndarray, K_P: np.ndarray, K_e: np.ndarray) -> np.ndarray:
@@ -59,28 +59,21 @@ def contact_stiffness(J_s: np.ndarray, K_P: np.ndarray, K_e: np.ndarray) -> np.n
     return np.linalg.solve(np.eye(3) + K_e @ K_r_inv, K_e)
 
 
+@njit(cache=True, error_model="numpy")
 def stacked_stiffness(J: np.ndarray, K_P: np.ndarray, K_e: np.ndarray) -> np.ndarray:
     """Decoupled stiffness of all contacts, eqs. (17)-(19): ``blkdiag(Kbar_s,1, ...)``.
 
     J (nc, 3, nq) contact Jacobians; K_P (nq,) diagonal joint stiffness; K_e (nc, 3, 3).
-    Returns (3nc, 3nc); each block is eq. (15), computed for all contacts at once.
+    Returns (3nc, 3nc); each block is eq. (15). Compiled (numba), as is the rest of the
+    per-tick model: it runs at every tracker tick, where numpy's per-call overhead dominates.
     """
     nc = J.shape[0]
-    K_r_inv = np.matmul(J / np.asarray(K_P, dtype=float), J.transpose(0, 2, 1))
-    # one block-diagonal solve: LAPACK directly costs a fraction of a batched np.linalg.solve
-    M, K = np.zeros((2, nc, 3, nc, 3))
-    idx = np.arange(nc)
-    M[idx, :, idx, :] = np.eye(3) + np.matmul(K_e, K_r_inv)
-    K[idx, :, idx, :] = K_e
-    return _solve(M.reshape(3 * nc, 3 * nc), K.reshape(3 * nc, 3 * nc))
-
-
-def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a^-1 b`` by LU (LAPACK dgesv), raising LinAlgError if ``a`` is singular."""
-    *_, x, info = lapack.dgesv(a, b)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"singular matrix (dgesv info {info})")
-    return x
+    Kbar = np.zeros((3 * nc, 3 * nc))
+    for i in range(nc):
+        K_r_inv = (J[i] / K_P) @ np.ascontiguousarray(J[i].T)
+        Kbar[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = np.linalg.solve(
+            np.eye(3) + K_e[i] @ K_r_inv, K_e[i])
+    return Kbar
 
 
 def skew(r: np.ndarray) -> np.ndarray:
@@ -91,18 +84,25 @@ def skew(r: np.ndarray) -> np.ndarray:
     return S
 
 
+@njit(cache=True, error_model="numpy")
 def grasp_matrix(points: np.ndarray, center: np.ndarray) -> np.ndarray:
     """Grasp matrix of point contacts, eq. (3): ``w = G Lambda``, ``dP_c = G^T dx_u``.
 
     points (nc, 3) contact points, center (3,) the object's reference point, both in the hand
-    frame. Returns G (6, 3nc): rows force (3) then torque about ``center`` (3); ``dx_u`` is the
-    object twist (translation, rotation vector) in the hand frame.
+    frame. Returns G (6, 3nc): rows force (3) then torque about ``center`` (3), the torque
+    block of contact i being ``[p_i - center]_x``; ``dx_u`` is the object twist (translation,
+    rotation vector) in the hand frame.
     """
     nc = points.shape[0]
-    G = np.zeros((2, 3, nc, 3))
-    G[0] = np.eye(3)[:, None, :]
-    G[1] = skew(points - center).transpose(1, 0, 2)
-    return G.reshape(6, 3 * nc)
+    G = np.zeros((6, 3 * nc))
+    for i in range(nc):
+        rx, ry, rz = points[i, 0] - center[0], points[i, 1] - center[1], points[i, 2] - center[2]
+        j = 3 * i
+        G[0, j], G[1, j + 1], G[2, j + 2] = 1.0, 1.0, 1.0
+        G[3, j + 1], G[3, j + 2] = -rz, ry
+        G[4, j], G[4, j + 2] = rz, -rx
+        G[5, j], G[5, j + 1] = -ry, rx
+    return G
 
 
 def reduce_grasp_matrix(
@@ -117,13 +117,15 @@ def reduce_grasp_matrix(
     G_S = G if motion_basis is None else motion_basis.T @ G
     if G_S.shape[0] == 0:
         return G_S
-    M = G_S @ Kbar @ G_S.T
-    M = 0.5 * (M + M.T)
-    w, V, info = lapack.dsyevd(M)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"eigenvalues did not converge (dsyevd info {info})")
-    keep = w > rtol * max(float(w[-1]), 0.0) if w[-1] > 0 else np.zeros(w.shape, bool)
-    return V[:, keep].T @ G_S
+    return _held_rows(np.ascontiguousarray(G_S), Kbar, rtol)
+
+
+@njit(cache=True, error_model="numpy")
+def _held_rows(G_S: np.ndarray, Kbar: np.ndarray, rtol: float) -> np.ndarray:
+    M = G_S @ Kbar @ np.ascontiguousarray(G_S.T)
+    w, V = np.linalg.eigh(0.5 * (M + M.T))
+    keep = w > rtol * w[-1] if w[-1] > 0 else np.zeros(w.size, np.bool_)
+    return np.ascontiguousarray(V[:, keep].T) @ G_S
 
 
 def coupled_stiffness(
@@ -138,8 +140,13 @@ def coupled_stiffness(
     G_r = reduce_grasp_matrix(G, Kbar, motion_basis)
     if G_r.shape[0] == 0:
         return Kbar.copy()
-    KGt = Kbar @ G_r.T
-    return Kbar - KGt @ _solve(G_r @ KGt, KGt.T)
+    return _coupled(Kbar, G_r)
+
+
+@njit(cache=True, error_model="numpy")
+def _coupled(Kbar: np.ndarray, G_r: np.ndarray) -> np.ndarray:
+    KGt = Kbar @ np.ascontiguousarray(G_r.T)
+    return Kbar - KGt @ np.linalg.solve(G_r @ KGt, np.ascontiguousarray(KGt.T))
 
 
 def continuous_dynamics(
@@ -168,26 +175,33 @@ def continuous_dynamics(
     torque on the fingers (J^T df_t) is left out. Returns A (ns, ns), B (ns, nq), c (ns,),
     ns = 2 nq + m.
     """
-    nf, nq = J.shape
-    F = np.eye(nf) if force_basis is None else force_basis
-    m = F.shape[1]
+    nf = J.shape[0]
+    F = np.eye(nf) if force_basis is None else np.ascontiguousarray(force_basis, dtype=float)
+    f = np.zeros(nf) if f is None else np.ascontiguousarray(f, dtype=float)
+    return _continuous_dynamics(np.ascontiguousarray(J, dtype=float), np.asarray(K_P, float),
+                                np.asarray(K_D, float), K_coup, F, f)  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _continuous_dynamics(J, K_P, K_D, K_coup, F, f):  # arrays as in continuous_dynamics
+    nq, m = J.shape[1], F.shape[1]
     ns = 2 * nq + m
-    kd_inv = 1.0 / np.asarray(K_D, dtype=float)
-    kp = np.asarray(K_P, dtype=float)
-    i = np.arange(nq)
     A = np.zeros((ns, ns))
-    A[i, i] = -kd_inv * kp
-    A[i, nq + i] = kd_inv * kp
-    A[:nq, 2 * nq :] = kd_inv[:, None] * (J.T @ F)
     B = np.zeros((ns, nq))
-    B[i, i] = B[nq + i, i] = 1.0
-    B[2 * nq :] = -F.T @ K_coup @ J
+    Jt = np.ascontiguousarray(J.T)
+    JtF = Jt @ F
+    for i in range(nq):
+        A[i, i], A[i, nq + i] = -K_P[i] / K_D[i], K_P[i] / K_D[i]
+        A[i, 2 * nq :] = JtF[i] / K_D[i]
+        B[i, i] = B[nq + i, i] = 1.0
+    Ft = np.ascontiguousarray(F.T)
+    B[2 * nq :] = -Ft @ (K_coup @ J)
     c = np.zeros(ns)
-    if f is not None:
-        c[:nq] = kd_inv * (J.T @ (f - F @ (F.T @ f)))
+    c[:nq] = (Jt @ (f - F @ (Ft @ f))) / K_D
     return A, B, c
 
 
+@njit(cache=True, error_model="numpy")
 def discretize(
     A: np.ndarray, B: np.ndarray, c: np.ndarray, dt: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from numba import njit
 
 from inhand.controllers import force_motion
 
@@ -378,18 +379,28 @@ class TrackerMPC:
         constraints decay geometrically and, warm started tick after tick, reach subnormal
         numbers, which slow every ADMM iteration down about twofold.
         """
-        xs, ys = x[self._x_shift], y[self._y_shift]
-        for v in (xs, ys):
-            v[np.abs(v) < 1e-14 * np.max(np.abs(v), initial=0.0)] = 0.0
-        return xs, ys
+        return _gather_flushed(x, self._x_shift), _gather_flushed(y, self._y_shift)
 
 
+@njit(cache=True)
+def _gather_flushed(v: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``v[idx]`` with the entries below 1e-14 of its largest magnitude set to zero."""
+    out = v[idx]
+    tiny = 1e-14 * np.max(np.abs(out)) if out.size else 0.0
+    for i in range(out.size):
+        if abs(out[i]) < tiny:
+            out[i] = 0.0
+    return out
+
+
+@njit(cache=True)
 def force_basis(normals: np.ndarray) -> np.ndarray:
     """F = blkdiag(n_1, ..., n_nc) (3nc, nc): normal-force coordinates ``lam = F^T f``."""
     nc = normals.shape[0]
-    F = np.zeros((nc, 3, nc))
-    F[np.arange(nc), :, np.arange(nc)] = normals
-    return F.reshape(3 * nc, nc)
+    F = np.zeros((3 * nc, nc))
+    for i in range(nc):
+        F[3 * i : 3 * i + 3, i] = normals[i]
+    return F
 
 
 def state_weight(weights: Weights, J_tip: np.ndarray) -> np.ndarray:
@@ -399,13 +410,19 @@ def state_weight(weights: Weights, J_tip: np.ndarray) -> np.ndarray:
     ``F^T blkdiag(W_Lambda) F`` on the normal forces. J_tip (nc, 6, nq) fingertip Jacobians
     (linear; angular) in the hand frame. Returns (ns, ns), ns = 2 nq + nc.
     """
+    return _state_weight(weights.W_q, weights.W_p, weights.W_f, weights.normals, J_tip)
+
+
+@njit(cache=True)
+def _state_weight(W_q: np.ndarray, W_p: np.ndarray, W_f: np.ndarray, normals: np.ndarray,
+                  J_tip: np.ndarray) -> np.ndarray:
     nc, _, nq = J_tip.shape
-    ns = 2 * nq + nc
-    H = np.zeros((ns, ns))
-    WJ = np.matmul(weights.W_p, J_tip)
-    H[:nq, :nq] = weights.W_q + np.matmul(J_tip.transpose(0, 2, 1), WJ).sum(axis=0)
-    w_lam = np.einsum("ia,iab,ib->i", weights.normals, weights.W_f, weights.normals)
-    H[2 * nq :, 2 * nq :] = np.diag(w_lam)
+    H = np.zeros((2 * nq + nc, 2 * nq + nc))
+    H[:nq, :nq] = W_q
+    for i in range(nc):
+        J = np.ascontiguousarray(J_tip[i])
+        H[:nq, :nq] += np.ascontiguousarray(J.T) @ (W_p[i] @ J)
+        H[2 * nq + i, 2 * nq + i] = normals[i] @ (W_f[i] @ normals[i])
     return H
 
 

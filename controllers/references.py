@@ -12,6 +12,7 @@ the receiver shifts it toward the old one by beta2 (``planners.warmstart.shift_p
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from inhand.planners.warmstart import BETA2, shift_plan
 
@@ -42,26 +43,36 @@ def pchip_tangents(Y: np.ndarray, h: float) -> np.ndarray:
 class HermiteSpline:
     """Cubic Hermite spline through knots Y (K, ...) at ``i h`` with tangents M (K, ...), held
     at its end values outside ``[0, (K-1) h]``. The per-interval polynomial coefficients are
-    computed once, so an evaluation is one gather and a Horner step per power."""
+    computed once, and an evaluation is one compiled loop (it runs at every tracker tick)."""
 
     def __init__(self, Y: np.ndarray, M: np.ndarray, h: float) -> None:
         Y, M = np.asarray(Y, float), np.asarray(M, float)
-        self.h, self.K = float(h), Y.shape[0]
-        if self.K == 1:
-            Y, M = np.concatenate([Y, Y]), np.zeros((2, *Y.shape[1:]))
+        self.h, self._shape = float(h), Y.shape[1:]
+        Y, M = Y.reshape(Y.shape[0], -1), M.reshape(M.shape[0], -1)
+        if Y.shape[0] == 1:
+            Y, M = np.concatenate([Y, Y]), np.zeros((2, Y.shape[1]))
         dY, hM0, hM1 = Y[1:] - Y[:-1], h * M[:-1], h * M[1:]
         # p(u) = c0 + c1 u + c2 u^2 + c3 u^3 on interval i, u = s / h - i in [0, 1]
         self._c = np.stack([Y[:-1], hM0, 3 * dY - 2 * hM0 - hM1, hM0 + hM1 - 2 * dY], axis=1)
-        self._u_shape = (-1,) + (1,) * (Y.ndim - 1)
 
     def __call__(self, s: np.ndarray) -> np.ndarray:
         """Values (n, ...) at times s (n,)."""
-        n_int = self._c.shape[0]
-        x = np.minimum(np.maximum(np.asarray(s, float) / self.h, 0.0), n_int)
-        i = np.minimum(x.astype(np.intp), n_int - 1)
-        c = self._c[i]  # (n, 4, ...)
-        u = (x - i).reshape(self._u_shape)
-        return c[:, 0] + u * (c[:, 1] + u * (c[:, 2] + u * c[:, 3]))
+        x = np.asarray(s, float) / self.h
+        return _evaluate(self._c, x).reshape(x.shape[0], *self._shape)
+
+
+@njit(cache=True)
+def _evaluate(c: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Piecewise cubic with coefficients c (K-1, 4, m) at knot coordinates x (n,): (n, m)."""
+    n_int, m = c.shape[0], c.shape[2]
+    out = np.empty((x.shape[0], m))
+    for k in range(x.shape[0]):
+        xk = min(max(x[k], 0.0), float(n_int))
+        i = min(int(xk), n_int - 1)
+        u = xk - i
+        for j in range(m):
+            out[k, j] = c[i, 0, j] + u * (c[i, 1, j] + u * (c[i, 2, j] + u * c[i, 3, j]))
+    return out
 
 
 def soft_threshold(

@@ -17,6 +17,7 @@ from collections import Counter
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 
 from inhand.controllers import force_motion
 from inhand.controllers.mpc import MpcParams, TrackerMPC, linear_model, state_weight, table3_weights
@@ -99,7 +100,19 @@ class HandKinematics:
 def contact_jacobians(kin: Kinematics, points: np.ndarray) -> np.ndarray:
     """Linear Jacobians (nc, 3, nq) of the fingertip points ``points`` (nc, 3):
     ``J_v - [p - p_tip]_x J_w`` (the points move rigidly with their fingertips)."""
-    return kin.J_tip[:, :3] - np.matmul(force_motion.skew(points - kin.p_tip), kin.J_tip[:, 3:])
+    return _point_jacobians(kin.J_tip, np.ascontiguousarray(points - kin.p_tip))
+
+
+@njit(cache=True)
+def _point_jacobians(J_tip: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``J_v - [r]_x J_w`` per fingertip: J_tip (nc, 6, nq), r (nc, 3) offsets from the tips."""
+    J = J_tip[:, :3].copy()
+    for i in range(J_tip.shape[0]):
+        Jw = J_tip[i, 3:]
+        J[i, 0] -= r[i, 1] * Jw[2] - r[i, 2] * Jw[1]
+        J[i, 1] -= r[i, 2] * Jw[0] - r[i, 0] * Jw[2]
+        J[i, 2] -= r[i, 0] * Jw[1] - r[i, 1] * Jw[0]
+    return J
 
 
 @dataclass

@@ -113,7 +113,7 @@ def test_lq_with_active_bounds_equals_qp():
     solver.setup(sparse.csc_matrix(np.triu(H)), g, sparse.eye(len(g), format="csc"),
                  np.full(len(g), -bound), np.full(len(g), bound), eps_abs=1e-10, eps_rel=1e-10,
                  polishing=True, verbose=False, max_iter=100000)
-    U_qp = solver.solve().x.reshape(N, dyn.nu)
+    U_qp = solver.solve(raise_error=True).x.reshape(N, dyn.nu)
     active = np.isclose(np.abs(U_qp), bound, atol=1e-7)
     assert active.sum() >= 2, "the test needs active bounds"
     np.testing.assert_allclose(res.rollout.U, U_qp, atol=1e-5)
@@ -210,7 +210,7 @@ def test_box_qp_matches_osqp():
         s = osqp.OSQP()
         s.setup(sparse.csc_matrix(np.triu(H)), g, sparse.eye(n, format="csc"), lo, hi,
                 eps_abs=1e-10, eps_rel=1e-10, polishing=True, verbose=False)
-        np.testing.assert_allclose(res.x, s.solve().x, atol=1e-6)
+        np.testing.assert_allclose(res.x, s.solve(raise_error=True).x, atol=1e-6)
         assert res.ok and np.all(res.x >= lo) and np.all(res.x <= hi)
         at = np.isclose(res.x, lo) | np.isclose(res.x, hi)
         assert np.all(res.free | at)
