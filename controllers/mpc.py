@@ -51,7 +51,7 @@ class MpcParams:
     Q_u: float = 0.02  # control weight (u = dq_d/dt [rad/s])
     du_max: float = 2.0  # command-rate limit |dq_d/dt| [rad/s]
     eps: float = 1e-3  # OSQP absolute and relative tolerance (1e-4: ~30 iterations, up to 70)
-    max_iter: int = 60  # caps the worst tick; an iteration-limited iterate is still used
+    max_iter: int = 40  # caps the worst tick (deterministically); its iterate is still used
     osqp_scaling: int = 1  # Ruiz equilibration passes; each one costs on every matrix update
     osqp_rho: float = 0.1  # ADMM step size at setup (OSQP's default)
     # iterations between termination checks: a check costs about as much as an iteration, and
@@ -79,17 +79,22 @@ class Weights:
     normals: np.ndarray
 
 
+@njit(cache=True)
 def tangent_bases(normals: np.ndarray) -> np.ndarray:
     """Tangent bases T = [t1, t2] (nc, 3, 2) of unit normals (nc, 3), {n, t1, t2} orthonormal
     and right-handed (App. F.2): the QR decomposition of [n, a] (a the coordinate axis least
-    aligned with n) by Gram-Schmidt, in closed form for all contacts at once."""
+    aligned with n) by Gram-Schmidt, in closed form."""
     nc = normals.shape[0]
-    a = np.zeros((nc, 3))
-    a[np.arange(nc), np.argmin(np.abs(normals), axis=1)] = 1.0
-    t1 = a - np.sum(a * normals, axis=1, keepdims=True) * normals
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.einsum("iab,ib->ia", force_motion.skew(normals), t1)
-    return np.stack([t1, t2], axis=2)
+    T = np.zeros((nc, 3, 2))
+    for i in range(nc):
+        n = normals[i]
+        t1 = np.zeros(3)
+        t1[np.argmin(np.abs(n))] = 1.0
+        t1 -= (t1 @ n) * n
+        t1 /= np.sqrt(t1 @ t1)
+        T[i, :, 0] = t1
+        T[i, :, 1] = np.cross(n, t1)
+    return T
 
 
 def table3_weights(
@@ -105,25 +110,52 @@ def table3_weights(
     """
     if mode not in ("hfmc", "jsc"):
         raise ValueError(f"unknown tracker mode {mode!r}; valid: hfmc, jsc")
-    nc = normals.shape[0]
-    W_p = np.zeros((nc, 6, 6))
-    unit = np.tile([0.0, 0.0, 1.0], (nc, 1))
-    norms = np.linalg.norm(normals, axis=1)
-    has_normal = np.isfinite(norms) & (norms > 1e-9)
-    unit[has_normal] = normals[has_normal] / norms[has_normal, None]
+    unit, has_normal = _unit_normals(np.ascontiguousarray(normals, dtype=float))
+    nc = unit.shape[0]
     if mode == "jsc":
         zero = np.zeros((nc, 3, 3))
-        return Weights(params.Q_q * np.eye(nq), W_p, zero, zero.copy(), np.zeros(nc, bool), unit)
-    active = (np.asarray(ref_force) >= params.force_threshold) & has_normal
-    nn = np.einsum("ia,ib->iab", unit, unit)
-    T = tangent_bases(unit)
-    TT = np.matmul(T, T.transpose(0, 2, 1))
-    on = active[:, None, None]
-    W_f = np.where(on, params.Q_f * nn, 0.0)
-    K_e = np.where(on, params.k_e * nn + params.k_t * TT, 0.0)
-    W_p[:, :3, :3] = params.Q_p * np.where(on, TT, np.eye(3))
-    W_p[:, 3:, 3:] = params.Q_p_ori * np.eye(3)
+        return Weights(params.Q_q * np.eye(nq), np.zeros((nc, 6, 6)), zero, zero.copy(),
+                       np.zeros(nc, bool), unit)  # fmt: skip
+    active = (np.asarray(ref_force, float) >= params.force_threshold) & has_normal
+    W_p, W_f, K_e = _hfmc_weights(unit, active, params.Q_f, params.Q_p, params.Q_p_ori,
+                                  params.k_e, params.k_t)  # fmt: skip
     return Weights(np.zeros((nq, nq)), W_p, W_f, K_e, active, unit)
+
+
+@njit(cache=True)
+def _unit_normals(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (nc, 3), e_z where a contact has none (zero, tiny or not finite), and
+    which contacts have one (nc,) bool."""
+    nc = normals.shape[0]
+    unit, has = np.zeros((nc, 3)), np.zeros(nc, np.bool_)
+    for i in range(nc):
+        norm = np.sqrt(normals[i] @ normals[i])
+        has[i] = np.isfinite(norm) and norm > 1e-9
+        if has[i]:
+            unit[i] = normals[i] / norm
+        else:
+            unit[i, 2] = 1.0
+    return unit, has
+
+
+@njit(cache=True)
+def _hfmc_weights(unit: np.ndarray, active: np.ndarray, Q_f: float, Q_p: float, Q_p_ori: float,
+                  k_e: float, k_t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """W_p (nc, 6, 6), W_Lambda (nc, 3, 3), K_e (nc, 3, 3) of Table III (see table3_weights)."""
+    nc = unit.shape[0]
+    W_p, W_f, K_e = np.zeros((nc, 6, 6)), np.zeros((nc, 3, 3)), np.zeros((nc, 3, 3))
+    T = tangent_bases(unit)
+    for i in range(nc):
+        nn = np.outer(unit[i], unit[i])
+        TT = T[i] @ np.ascontiguousarray(T[i].T)
+        if active[i]:
+            W_f[i] = Q_f * nn
+            K_e[i] = k_e * nn + k_t * TT
+            W_p[i, :3, :3] = Q_p * TT
+        else:
+            W_p[i, :3, :3] = Q_p * np.eye(3)
+        W_p[i, 3:, 3:] = Q_p_ori * np.eye(3)
+    return W_p, W_f, K_e
 
 
 # solved, solved inaccurate, iteration limit (an ADMM iterate within the bounds' tolerance)

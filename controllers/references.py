@@ -20,23 +20,28 @@ FORCE_SOFT_K = 0.04  # eq. (24) k
 FORCE_SOFT_L = 2.0  # eq. (24) L [N]
 
 
+@njit(cache=True)
 def catmull_rom_tangents(Y: np.ndarray, h: float) -> np.ndarray:
-    """Tangents (K, ...) of knots Y (K, ...) spaced h: central differences, one-sided at ends."""
+    """Tangents (K, m) of knots Y (K, m), K >= 2, spaced h: central differences, one-sided at
+    the ends."""
     M = np.empty_like(Y)
     M[1:-1] = (Y[2:] - Y[:-2]) / (2 * h)
     M[0], M[-1] = (Y[1] - Y[0]) / h, (Y[-1] - Y[-2]) / h
     return M
 
 
+@njit(cache=True)
 def pchip_tangents(Y: np.ndarray, h: float) -> np.ndarray:
-    """Fritsch-Carlson tangents (K, ...): zero at local extrema, else the harmonic mean of the
-    neighbouring slopes (monotone intervals stay monotone); one-sided slopes at the ends."""
-    d = np.diff(Y, axis=0) / h
+    """Fritsch-Carlson tangents (K, m) of knots Y (K, m), K >= 2: zero at local extrema, else
+    the harmonic mean of the neighbouring slopes (monotone intervals stay monotone); one-sided
+    slopes at the ends."""
+    K, m = Y.shape
     M = np.empty_like(Y)
-    M[0], M[-1] = d[0], d[-1]
-    a, b = d[:-1], d[1:]
-    same = a * b > 0
-    M[1:-1] = np.where(same, 2 * a * b / np.where(same, a + b, 1.0), 0.0)
+    for j in range(m):
+        M[0, j], M[K - 1, j] = (Y[1, j] - Y[0, j]) / h, (Y[K - 1, j] - Y[K - 2, j]) / h
+        for i in range(1, K - 1):
+            a, b = (Y[i, j] - Y[i - 1, j]) / h, (Y[i + 1, j] - Y[i, j]) / h
+            M[i, j] = 2 * a * b / (a + b) if a * b > 0 else 0.0
     return M
 
 
@@ -48,17 +53,28 @@ class HermiteSpline:
     def __init__(self, Y: np.ndarray, M: np.ndarray, h: float) -> None:
         Y, M = np.asarray(Y, float), np.asarray(M, float)
         self.h, self._shape = float(h), Y.shape[1:]
-        Y, M = Y.reshape(Y.shape[0], -1), M.reshape(M.shape[0], -1)
-        if Y.shape[0] == 1:
-            Y, M = np.concatenate([Y, Y]), np.zeros((2, Y.shape[1]))
-        dY, hM0, hM1 = Y[1:] - Y[:-1], h * M[:-1], h * M[1:]
-        # p(u) = c0 + c1 u + c2 u^2 + c3 u^3 on interval i, u = s / h - i in [0, 1]
-        self._c = np.stack([Y[:-1], hM0, 3 * dY - 2 * hM0 - hM1, hM0 + hM1 - 2 * dY], axis=1)
+        self._c = _coefficients(np.ascontiguousarray(Y.reshape(Y.shape[0], -1)),
+                                np.ascontiguousarray(M.reshape(M.shape[0], -1)), self.h)
 
     def __call__(self, s: np.ndarray) -> np.ndarray:
         """Values (n, ...) at times s (n,)."""
         x = np.asarray(s, float) / self.h
         return _evaluate(self._c, x).reshape(x.shape[0], *self._shape)
+
+
+@njit(cache=True)
+def _coefficients(Y: np.ndarray, M: np.ndarray, h: float) -> np.ndarray:
+    """c (max(K-1, 1), 4, m) of ``p(u) = c0 + c1 u + c2 u^2 + c3 u^3`` on interval i, with
+    u = s / h - i in [0, 1], through knots Y (K, m) with tangents M (K, m); one knot: held."""
+    K, m = Y.shape
+    c = np.zeros((max(K - 1, 1), 4, m))
+    if K == 1:
+        c[0, 0] = Y[0]
+    for i in range(K - 1):
+        dY, hM0, hM1 = Y[i + 1] - Y[i], h * M[i], h * M[i + 1]
+        c[i, 0], c[i, 1] = Y[i], hM0
+        c[i, 2], c[i, 3] = 3 * dY - 2 * hM0 - hM1, hM0 + hM1 - 2 * dY
+    return c
 
 
 @njit(cache=True)
@@ -101,10 +117,11 @@ class PlanReference:
         L: float = FORCE_SOFT_L,
     ) -> None:
         self.t0, self.h = int(t0), float(h)
-        self.q = np.asarray(q, float)
+        self.q = np.ascontiguousarray(q, dtype=float)
         N = self.q.shape[0] - 1
         self._q_spline = HermiteSpline(self.q, catmull_rom_tangents(self.q, self.h), self.h)
-        mags = np.linalg.norm(np.asarray(forces, float), axis=2)  # (N, nc), knot i at (i+1) h
+        forces = np.asarray(forces, float)
+        mags = np.sqrt(np.einsum("kia,kia->ki", forces, forces))  # (N, nc), knot i at (i+1) h
         f_tangents = pchip_tangents(mags, self.h) if N >= 2 else np.zeros_like(mags)
         self._f_spline = HermiteSpline(mags, f_tangents, self.h)
         n = np.asarray(normals, float)

@@ -6,6 +6,8 @@ Both are pure functions over arrays and time stamps; the planner uses ``warm_sta
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from inhand.planners.ddp import Rollout, ShootingProblem
@@ -61,8 +63,8 @@ def sample_plan(X: np.ndarray, t0: int, h: float, t: int) -> np.ndarray:
     t0, t: int ns of the run clock (as on the bus); h: s.
     """
     s = (t - t0) * 1e-9 / h
-    i = int(np.clip(np.floor(s), 0, len(X) - 2))
-    a = float(np.clip(s - i, 0.0, 1.0))
+    i = min(max(math.floor(s), 0), len(X) - 2)
+    a = min(max(s - i, 0.0), 1.0)
     return (1.0 - a) * X[i] + a * X[i + 1]
 
 
