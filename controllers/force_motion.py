@@ -114,14 +114,21 @@ def reduce_grasp_matrix(
     (None: free object, S = I; hinge: the axis twist; fixed: shape (6, 0)). Returns
     G_r (r, 3nc) with ``G_r Kbar G_r^T`` full rank r <= m.
     """
-    G_S = G if motion_basis is None else motion_basis.T @ G
-    if G_S.shape[0] == 0:
-        return G_S
-    return _held_rows(np.ascontiguousarray(G_S), Kbar, rtol)
+    return held_rows(free_rows(G, motion_basis), Kbar, rtol)
+
+
+def free_rows(G: np.ndarray, motion_basis: np.ndarray | None) -> np.ndarray:
+    """``G_S = S^T G`` (m, 3nc): the rows of G for the object's allowed twists S (6, m)
+    (None: a free object, G itself)."""
+    return np.ascontiguousarray(G if motion_basis is None else motion_basis.T @ G, dtype=float)
 
 
 @njit(cache=True, error_model="numpy")
-def _held_rows(G_S: np.ndarray, Kbar: np.ndarray, rtol: float) -> np.ndarray:
+def held_rows(G_S: np.ndarray, Kbar: np.ndarray, rtol: float = 1e-9) -> np.ndarray:
+    """Of the free rows G_S (m, 3nc), the combinations along which the contacts hold the
+    object: G_r (r, 3nc), ``G_r Kbar G_r^T`` full rank (see :func:`reduce_grasp_matrix`)."""
+    if G_S.shape[0] == 0:
+        return G_S
     M = G_S @ Kbar @ np.ascontiguousarray(G_S.T)
     w, V = np.linalg.eigh(0.5 * (M + M.T))
     keep = w > rtol * w[-1] if w[-1] > 0 else np.zeros(w.size, np.bool_)
@@ -137,25 +144,27 @@ def coupled_stiffness(
     motion_basis as in :func:`reduce_grasp_matrix`. Returns (3nc, 3nc):
     ``Kbar - Kbar G_r^T (G_r Kbar G_r^T)^-1 G_r Kbar`` (see the module docstring).
     """
-    G_r = reduce_grasp_matrix(G, Kbar, motion_basis)
-    if G_r.shape[0] == 0:
-        return Kbar.copy()
-    return _coupled(Kbar, G_r)
+    return coupled_stiffness_free_rows(Kbar, free_rows(G, motion_basis))
 
 
 @njit(cache=True, error_model="numpy")
-def _coupled(Kbar: np.ndarray, G_r: np.ndarray) -> np.ndarray:
+def coupled_stiffness_free_rows(Kbar: np.ndarray, G_S: np.ndarray) -> np.ndarray:
+    """:func:`coupled_stiffness` from the free rows ``G_S`` (m, 3nc) of :func:`free_rows`."""
+    G_r = held_rows(G_S, Kbar)
+    if G_r.shape[0] == 0:
+        return Kbar.copy()
     KGt = Kbar @ np.ascontiguousarray(G_r.T)
     return Kbar - KGt @ np.linalg.solve(G_r @ KGt, np.ascontiguousarray(KGt.T))
 
 
+@njit(cache=True, error_model="numpy")
 def continuous_dynamics(
     J: np.ndarray,
     K_P: np.ndarray,
     K_D: np.ndarray,
     K_coup: np.ndarray,
-    force_basis: np.ndarray | None = None,
-    f: np.ndarray | None = None,
+    force_basis: np.ndarray,
+    f: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Linear force-motion model, eq. (5), in the state ``s = [q; q_d; lam]``.
 
@@ -167,23 +176,16 @@ def continuous_dynamics(
         df   = -K_coup J u
 
     The force enters the state in the coordinates ``lam = F^T f`` of an orthonormal basis
-    F = force_basis (3nc, m) (None: F = I, the full model); the rest of the measured force f
-    (3nc,), ``f - F F^T f``, is held constant and enters c. With Table III's ``K_e = k_e n n^T``,
-    ``K_coup`` maps into the span of the normals (``Kbar_s = k n n^T / (1 + k n^T K_r^-1 n)``),
+    F = force_basis (3nc, m) (F = I: the full model); the rest of the measured force f (3nc,),
+    ``f - F F^T f``, is held constant and enters c (f = 0: no constant term). With Table III's
+    ``K_e = k_e n n^T``, ``K_coup`` maps into the span of the normals
+    (``Kbar_s = k n n^T / (1 + k n^T K_r^-1 n)``),
     so F = blkdiag(n_i) (lam = normal forces) is exact; with a tangential (friction) stiffness
     too, the normal forces are still exact and only the change of the tangential forces'
     torque on the fingers (J^T df_t) is left out. Returns A (ns, ns), B (ns, nq), c (ns,),
     ns = 2 nq + m.
     """
-    nf = J.shape[0]
-    F = np.eye(nf) if force_basis is None else np.ascontiguousarray(force_basis, dtype=float)
-    f = np.zeros(nf) if f is None else np.ascontiguousarray(f, dtype=float)
-    return _continuous_dynamics(np.ascontiguousarray(J, dtype=float), np.asarray(K_P, float),
-                                np.asarray(K_D, float), K_coup, F, f)  # fmt: skip
-
-
-@njit(cache=True, error_model="numpy")
-def _continuous_dynamics(J, K_P, K_D, K_coup, F, f):  # arrays as in continuous_dynamics
+    F = force_basis
     nq, m = J.shape[1], F.shape[1]
     ns = 2 * nq + m
     A = np.zeros((ns, ns))

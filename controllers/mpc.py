@@ -472,12 +472,20 @@ def linear_model(
     G (6, 3nc) grasp matrix; motion_basis (6, m) object twists its joint allows (None: free).
     Returns A_d (ns, ns), B_d (ns, nq), c_d (ns,).
     """
+    nq = J_c.shape[2]
+    return _linear_model(np.ascontiguousarray(J_c, dtype=float),
+                         np.ascontiguousarray(f, dtype=float).reshape(-1), weights.K_e,
+                         weights.normals, np.full(nq, params.K_P), np.full(nq, params.K_D),
+                         force_motion.free_rows(G, motion_basis), params.dt)  # fmt: skip
+
+
+@njit(cache=True)
+def _linear_model(J_c: np.ndarray, f: np.ndarray, K_e: np.ndarray, normals: np.ndarray,
+                  K_P: np.ndarray, K_D: np.ndarray, G_S: np.ndarray,
+                  dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     nc, _, nq = J_c.shape
-    K_P = np.full(nq, params.K_P)
-    Kbar = force_motion.stacked_stiffness(J_c, K_P, weights.K_e)
-    K_coup = force_motion.coupled_stiffness(Kbar, G, motion_basis)
-    A, B, c = force_motion.continuous_dynamics(
-        J_c.reshape(3 * nc, nq), K_P, np.full(nq, params.K_D), K_coup,
-        force_basis(weights.normals), f.reshape(-1),
-    )  # fmt: skip
-    return force_motion.discretize(A, B, c, params.dt)
+    Kbar = force_motion.stacked_stiffness(J_c, K_P, K_e)
+    K_coup = force_motion.coupled_stiffness_free_rows(Kbar, G_S)
+    A, B, c = force_motion.continuous_dynamics(np.ascontiguousarray(J_c.reshape(3 * nc, nq)),
+                                               K_P, K_D, K_coup, force_basis(normals), f)
+    return force_motion.discretize(A, B, c, dt)

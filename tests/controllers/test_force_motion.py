@@ -71,7 +71,8 @@ def test_discrete_model_is_eq5():
     rng = np.random.default_rng(3)
     J = rng.normal(size=(6, 4)) * 0.05
     K_coup = np.eye(6) * 50.0
-    A, B, c = fm.continuous_dynamics(J, np.full(4, 4.0), np.full(4, 1.0), K_coup)
+    A, B, c = fm.continuous_dynamics(J, np.full(4, 4.0), np.full(4, 1.0), K_coup, np.eye(6),
+                                     np.zeros(6))
     s = rng.normal(size=4 + 4 + 6)
     u = rng.normal(size=4)
     q, q_d, f = s[:4], s[4:8], s[8:]
