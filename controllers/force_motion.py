@@ -76,14 +76,6 @@ def stacked_stiffness(J: np.ndarray, K_P: np.ndarray, K_e: np.ndarray) -> np.nda
     return Kbar
 
 
-def skew(r: np.ndarray) -> np.ndarray:
-    """Cross-product matrices [r]_x (..., 3, 3) of vectors r (..., 3): [r]_x v = r x v."""
-    S = np.zeros((*r.shape[:-1], 3, 3))
-    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -r[..., 2], r[..., 1], -r[..., 0]
-    S[..., 1, 0], S[..., 2, 0], S[..., 2, 1] = r[..., 2], -r[..., 1], r[..., 0]
-    return S
-
-
 @njit(cache=True, error_model="numpy")
 def grasp_matrix(points: np.ndarray, center: np.ndarray) -> np.ndarray:
     """Grasp matrix of point contacts, eq. (3): ``w = G Lambda``, ``dP_c = G^T dx_u``.

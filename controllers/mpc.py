@@ -54,8 +54,8 @@ class MpcParams:
     max_iter: int = 40  # caps the worst tick (deterministically); its iterate is still used
     osqp_scaling: int = 1  # Ruiz equilibration passes; each one costs on every matrix update
     osqp_rho: float = 0.1  # ADMM step size at setup (OSQP's default)
-    # iterations between termination checks: a check costs about as much as an iteration, and
-    # a warm-started tick converges in 15-20 (lower rho converges sooner but less accurately)
+    # iterations between termination checks: a check costs most of an iteration, and a
+    # warm-started tick converges in 15-40 (lower rho converges sooner but less accurately)
     osqp_check_every: int = 5
 
     @property
@@ -368,13 +368,14 @@ class TrackerMPC:
         Bo = B_d[o] / dt
         Aod = A_d[self._od] - Bo
         self._B1_vals[:] = -Bo[self._Bo_idx]
-        self._A_vals[:] = -A_d[self._oo][:nq][self._Aqo_idx]
+        Aoo = A_d[self._oo]
+        self._A_vals[:] = -Aoo[:nq][self._Aqo_idx]
         self._B0_vals[:] = -Aod[:nq][self._Bq_idx]
         q_d0 = s0[d]
         self._q_lin[:] = -(r @ H).ravel()
         self._q_lin[d] -= self._w_u * q_d0  # u_0 = (q_d,1 - q_d0) / dt
         c_o = c_d[o]
-        first = c_o + A_d[self._oo] @ s0[o] + Aod @ q_d0
+        first = c_o + Aoo @ s0[o] + Aod @ q_d0
         self._rhs[0] = first
         self._rhs[1:, :nq] = c_o[:nq]
         self._rhs[1:, nq:] = first[nq:] + self._knot_count * c_o[nq:]  # telescoped forces
