@@ -191,6 +191,20 @@ class Tracker:
         cfg = TrackerConfig.from_scene_params(scene.params, **overrides)
         return cls(HandKinematics(scene), scene.q_lower, scene.q_upper, cfg)
 
+    def compile_kernels(self, scene) -> None:
+        """One throwaway tick at the scene's initial grasp, every contact force-tracked, so
+        that numba compiles (or loads from its cache) the kernels of a tick. Leaves this
+        tracker with a plan: use a tracker of its own."""
+        x0 = scene.x_init()
+        q = x0[scene.nq_u :]
+        kin = self.kin.update(q, x0[: scene.nq_u])
+        normals = kin.p_tip - kin.center
+        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-9)
+        N = int(scene.params.get("horizon", 10))
+        self.set_plan(0, float(scene.params.get("h", 0.1)), np.tile(x0, (N + 1, 1)),
+                      np.tile(normals, (N, 1, 1)), normals, 0)  # fmt: skip
+        self.step(0, q, Tactile(normals, normals, kin.p_tip, np.ones(self.nc, bool), 0))
+
     # ---- inputs
 
     def set_plan(self, t0: int, h: float, x: np.ndarray, forces: np.ndarray,

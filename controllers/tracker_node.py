@@ -54,6 +54,7 @@ class TrackerNode(Node):
         self.tactile_sub = ctx.bus.subscriber("tactile", messages.tactile(nc))
         self.pub = ctx.bus.publisher("joint_command", messages.joint_command(nq))
         self.ref_pub = ctx.bus.publisher("tracker/reference", messages.tracker_reference(nc))
+        Tracker.from_scene(scene).compile_kernels(scene)  # before ready, not on the first tick
         self._plan_seq = 0
         self._shown = ""
 

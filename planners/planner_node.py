@@ -53,6 +53,11 @@ class PlannerNode(Node):
                                                            self.cimpc.N))
         self.last: Plan | None = None
         self.callbacks = [log_iterations(ctx.log)]
+        # one throwaway plan from the scene's initial state: numba compiles (or loads from its
+        # cache) the kernels now, before the node reports ready, not on the first tick
+        rest = messages.goal().zeros()
+        rest["quaternion"] = [0.0, 0.0, 0.0, 1.0]
+        self.cimpc.plan(PlannerState(0, scene.x_init()), _goal_of(rest))
 
     def _state(self, now: int) -> tuple[PlannerState | None, bool]:
         """(the current state or None, whether the input was bad)."""
