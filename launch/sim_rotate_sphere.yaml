@@ -13,6 +13,7 @@ name: sim_rotate_sphere
 clock: wall
 duration: 60
 order: [task, sim, planner, tracker, recorder]
+startup_timeout: 300  # a fresh checkout compiles the planner and tracker kernels at start-up
 nodes:
   task:
     class: inhand.experiments.nodes:TaskNode
