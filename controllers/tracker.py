@@ -22,8 +22,8 @@ from numba import njit
 from inhand.controllers import force_motion
 from inhand.controllers.mpc import MpcParams, TrackerMPC, linear_model, state_weight, table3_weights
 from inhand.controllers.references import FORCE_SOFT_K, FORCE_SOFT_L, PlanReference
+from inhand.core.errors import UserError
 from inhand.planners.warmstart import BETA2
-from inhand.runtime.errors import UserError
 
 
 @dataclass

@@ -18,7 +18,7 @@ from typing import ClassVar
 import numpy as np
 
 from inhand.controllers.tracker import Tactile, Tracker
-from inhand.runtime import messages
+from inhand.core import messages
 from inhand.runtime.node import Node, NodeContext
 
 NONFINITE = ("joint_state_nonfinite", "tactile_nonfinite")

@@ -11,7 +11,7 @@ third party adds a driver by installing a package that declares, in its own pypr
 What a driver implements:
 
 - ``sensors`` / ``actuators``: class attributes, topic -> message type (the name of a
-  constructor in :mod:`inhand.runtime.messages` with its size parameters, e.g.
+  constructor in :mod:`inhand.core.messages` with its size parameters, e.g.
   ``"joint_state(n_joints)"``); ``inhand drivers`` lists them without building the driver.
 - ``defaults``: the parameters the launch file may give (``params:``), with their defaults;
   the launch file is checked against it (unknown names and wrong types are errors).
@@ -20,7 +20,7 @@ What a driver implements:
   command; ``safe_stop()``: hold position (then torque off on hardware); ``close()``.
 - Bad commands (wrong length, NaN/Inf, outside the joint limits): log the reason, count them
   with ``self.count("rejected")`` (shown in the heartbeat), hold the last safe command and keep
-  running. See :class:`inhand.drivers.mujoco_sim.MujocoDriver` for a complete driver.
+  running. See :class:`inhand.drivers.mujoco_driver.MujocoDriver` for a complete driver.
 
 How a driver is tested: keep the device logic in a plain class that tests drive directly, and
 run the node once from a launch file (``tests/drivers/test_plugins.py`` shows a third-party
@@ -30,8 +30,6 @@ driver registered at test time).
 from __future__ import annotations
 
 from typing import Any, ClassVar
-
-import numpy as np
 
 from inhand.runtime.node import Node
 
@@ -55,19 +53,3 @@ def describe(cls: type) -> dict[str, Any]:
         "actuators": dict(getattr(cls, "actuators", {}) or {}),
         "params": sorted(getattr(cls, "defaults", None) or {}),
     }
-
-
-def check_joint_command(q_d: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                        tol: float = 1e-9) -> str | None:
-    """Why a joint command (n,) is unsafe, or None if it is fine: length, NaN/Inf, limits."""
-    q_d = np.asarray(q_d)
-    if q_d.shape != lower.shape:
-        return f"expected {lower.shape[0]} joints, got shape {q_d.shape}"
-    bad = ~np.isfinite(q_d)
-    if bad.any():
-        return f"non-finite value at joint {int(np.flatnonzero(bad)[0])}"
-    out = np.flatnonzero((q_d < lower - tol) | (q_d > upper + tol))
-    if out.size:
-        j = int(out[0])
-        return f"joint {j} = {q_d[j]:.4g} outside [{lower[j]:.4g}, {upper[j]:.4g}]"
-    return None

@@ -1,9 +1,10 @@
-"""LEAP Hand driver: 16 Dynamixel XC330-M288-T over dynamixel-sdk (Protocol 2.0, 4 Mbps).
+"""LEAP Hand device logic: 16 Dynamixel XC330-M288-T over dynamixel-sdk (Protocol 2.0, 4 Mbps).
 
 `LeapHand` is the servo I/O and `LeapLoop` one driver cycle with its safety reactions, both
-plain objects (no processes; tested against `inhand.drivers.dxl_emulator`); `LeapDriver` is
-the thin node (entry point ``leap``). ``python -m inhand.drivers.leap --port ...`` is a
-bring-up tool (connect, hold, print the joints, torque off on Ctrl-C / SIGTERM).
+plain objects (no processes; tested against `inhand.drivers.dxl_emulator`);
+`inhand.drivers.leap_driver.LeapDriver` is the thin node (entry point ``leap``) and
+``inhand leap --port ...`` a bring-up tool (connect, hold, print the joints, torque off on
+Ctrl-C / SIGTERM).
 
 Angles: model angle = hardware angle - pi (hardware 2048 pulses = model 0; 4096 pulses/rev).
 Joint order: the hand model's file order; `motor_ids[j]` is the motor of model joint j (LEAP
@@ -33,27 +34,21 @@ Safety reactions (`LeapLoop`; the node forwards counts to its heartbeat and even
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import logging
 import math
 import select
 import termios
-import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
 
 import dynamixel_sdk as dxl
 import numpy as np
 import serial
 
-from inhand.drivers.api import Driver
+from inhand.core.errors import UserError
 from inhand.drivers.dxl_protocol import hw_error_text
-from inhand.runtime import messages
-from inhand.runtime.errors import UserError
-from inhand.runtime.node import NodeContext
 
 N_JOINTS = 16
 PULSES_PER_REV = 4096
@@ -586,172 +581,3 @@ class LeapLoop:
         if not_off:
             self.log.error("torque off not confirmed for motors %s", not_off)
         return not_off
-
-
-def health_type(n: int) -> messages.MessageType:
-    """``leap_health``: per joint (model order) temperature [C], Hardware Error Status bits and
-    motor ID, published after every health read."""
-    return messages.define("leap_health", [("temperature", "<f8", (n,)), ("hw_error", "u1", (n,)),
-                                           ("motor_ids", "u1", (n,))])
-
-
-class LeapDriver(Driver):
-    """The LEAP Hand as an actuator and joint sensor node (entry point ``leap``).
-
-    Publishes ``joint_state`` (model order; effort = current x torque constant) every tick and
-    ``leap_health`` (`health_type`) every ``health_period``, subscribes ``joint_command``,
-    publishes its events on ``events/<node>``. ``port:
-    emulator`` opens the `leap_emulator` node of the same run. Parameters: `defaults`
-    (`LeapConfig` and `SafetyConfig` fields, plus the hand model / scene for the limits).
-    """
-
-    period = 0.01
-    summary = "LEAP Hand (16 Dynamixel XC330) over dynamixel-sdk"
-    sensors: ClassVar[dict] = {"joint_state": "joint_state(n_joints)",
-                               "leap_health": "inhand.drivers.leap.health_type(n_joints)"}
-    actuators: ClassVar[dict] = {"joint_command": "joint_command(n_joints)"}
-    defaults: ClassVar[dict] = {
-        "port": "/dev/ttyUSB0", "baud": 4_000_000, "model": "leap_right", "scene": "",
-        "motor_ids": [], "kp": 800, "ki": 0, "kd": 200, "side_ids": [0, 4, 8],
-        "side_scale": 0.75, "goal_current": 350, "fast_read": True, "latency_timer_ms": 16.0,
-        "connect_timeout": 5.0, "torque_constant": TORQUE_CONSTANT, "command_period": 1 / 30,
-        "stale_periods": 3.0, "max_retries": 3, "hold_time": 1.0, "health_period": 1.0,
-        "temperature_warn": 60.0,
-    }
-
-    def __init__(self, ctx: NodeContext) -> None:
-        super().__init__(ctx)
-        p = {**self.defaults, **ctx.params}
-        self.hold_time = float(p["hold_time"])
-        port = p["port"]
-        if port == "emulator":
-            from inhand.drivers.leap_emulator import emulator_link
-
-            port = str(emulator_link(ctx.run_id))
-        model = hand_model(p["model"], p["scene"])
-        motor_ids = tuple(p["motor_ids"]) or model.motor_ids
-        hand = LeapHand(_fields(LeapConfig, {**p, "port": port}), model.q_lower, model.q_upper,
-                        motor_ids)
-        try:
-            state = hand.connect()
-        except DxlCommError as exc:
-            hand.close()
-            raise UserError(f"LEAP hand on {port}: {exc}") from None
-        self.loop = LeapLoop(hand, _fields(SafetyConfig, p), state, self.log)
-        self.lock = threading.Lock()  # the hold timer and close() share the port
-        self.timer: threading.Timer | None = None
-        n = len(motor_ids)
-        self.state_pub = ctx.bus.publisher("joint_state", messages.joint_state(n))
-        self.health_pub = ctx.bus.publisher("leap_health", health_type(n))
-        self.health_reads = 0
-        self.event_pub = ctx.bus.publisher(f"events/{ctx.name}", messages.event())
-        self.command = ctx.bus.subscriber("joint_command", messages.joint_command(n))
-        self.log.info("LEAP hand on %s: %d servos, %s sync read", port, n,
-                      "fast" if hand.fast else "plain")
-
-    def step(self, now: int) -> None:
-        rec = self.command.latest()
-        command = None if rec is None else Command(int(rec["header"]["stamp"]),
-                                                   int(rec["header"]["seq"]), rec["q_d"])
-        with self.lock:
-            state = self.loop.cycle(now, command)
-        if state is not None:
-            out = self.state_pub.loan()
-            out["q"], out["dq"] = state.q, state.dq
-            out["effort"] = state.current * self.loop.hand.config.torque_constant
-            self.state_pub.publish()
-        if self.loop.health_reads != self.health_reads:
-            self.health_reads = self.loop.health_reads
-            out = self.health_pub.loan()
-            out["temperature"], out["hw_error"] = self.loop.temperature, self.loop.hw_error
-            out["motor_ids"] = self.loop.hand.ids
-            self.health_pub.publish()
-        self._forward()
-
-    def _forward(self) -> None:
-        counts, events = self.loop.take()
-        for kind, n in counts.items():
-            if n:
-                self.count(kind, n)
-        for kind, text in events:
-            rec = self.event_pub.loan()
-            rec["kind"], rec["node"] = kind.encode()[:32], self.ctx.name.encode()[:32]
-            rec["text"] = text.encode()[:256]
-            self.event_pub.publish()
-
-    def safe_stop(self) -> None:
-        """Hold the measured position now; torque off after ``hold_time``."""
-        with self.lock:
-            self.loop.hold()
-        self.timer = threading.Timer(self.hold_time, self._torque_off)
-        self.timer.daemon = True
-        self.timer.start()
-
-    def _torque_off(self) -> None:
-        with self.lock:
-            self.loop.torque_off()
-
-    def close(self) -> None:
-        if self.timer is not None:
-            self.timer.cancel()
-        with self.lock:
-            not_off = self.loop.hand.close()
-        if not_off:
-            self.log.error("torque off not confirmed for motors %s", not_off)
-
-
-def _fields(cls: type, params: dict):
-    """A config dataclass from the matching keys of a parameter dict (lists become tuples)."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in params.items()
-                  if k in names})
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Bring-up tool: ``python -m inhand.drivers.leap --port /dev/ttyUSB0`` connects, holds the
-    present pose (torque on), prints the joint angles once a second, and turns the torque off
-    on Ctrl-C or SIGTERM."""
-    import argparse
-    import signal
-    import sys
-
-    parser = argparse.ArgumentParser(prog="python -m inhand.drivers.leap", description=main.__doc__)
-    parser.add_argument("--port", default=LeapConfig.port)
-    parser.add_argument("--baud", type=int, default=LeapConfig.baud)
-    parser.add_argument("--model", default="leap_right")
-    parser.add_argument("--rate", type=float, default=100.0, help="cycles per second")
-    parser.add_argument("--duration", type=float, default=None, help="s (default: until stopped)")
-    args = parser.parse_args(argv)
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
-    try:
-        model = hand_model(args.model)
-        hand = LeapHand(LeapConfig(port=args.port, baud=args.baud), model.q_lower,
-                        model.q_upper, model.motor_ids)
-        loop = LeapLoop(hand, SafetyConfig(), hand.connect())
-    except (UserError, DxlCommError) as exc:
-        print(f"leap: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"connected: {len(model.joint_names)} servos on {args.port}; holding "
-          "(Ctrl-C: torque off)", flush=True)
-    t0 = time.monotonic()
-    next_print = t0
-    try:
-        while not stop.is_set():
-            now = time.monotonic()
-            if args.duration is not None and now - t0 >= args.duration:
-                break
-            state = loop.cycle(round(now * 1e9), None)
-            if state is not None and now >= next_print:
-                next_print = now + 1.0
-                print(" ".join(f"{q:+.3f}" for q in state.q), flush=True)
-            stop.wait(1.0 / args.rate)
-    finally:
-        not_off = hand.close()
-    print("torque off" + (f" NOT confirmed for motors {not_off}" if not_off else ""))
-    return 1 if not_off else 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

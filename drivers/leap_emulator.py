@@ -14,10 +14,10 @@ from typing import ClassVar
 
 import numpy as np
 
+from inhand.core.errors import UserError
 from inhand.drivers.dxl_emulator import DxlEmulator, Faults
 from inhand.drivers.dxl_protocol import HW_OVERLOAD
 from inhand.drivers.leap import N_JOINTS, model_to_pulses
-from inhand.runtime.errors import UserError
 from inhand.runtime.node import Node, NodeContext
 
 

@@ -15,8 +15,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from inhand.runtime import messages
-from inhand.runtime.errors import UserError
+from inhand.core import messages
+from inhand.core.errors import UserError
 from inhand.runtime.node import Node, NodeContext
 
 OPEN = [0.0] * 16

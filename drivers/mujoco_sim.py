@@ -1,11 +1,12 @@
-"""The MuJoCo simulation driver (plugin ``mujoco``): a hand and an object on real physics.
+"""The MuJoCo simulation (device logic of the ``mujoco`` driver): a hand and an object on real
+physics.
 
 :class:`MujocoSim` is the physics and sensor logic as a plain object (no processes): the
 hand's joint-space PD as MuJoCo position servos (``kp``, ``kd``), per-fingertip tactile
 sensing, the object's pose, scheduled external wrench pulses on the object, and a simulated
 object that may differ from the planning model (``variant``: radius, mass, friction).
 :class:`SensorChannel` adds a sensor's rate, latency, Gaussian noise and bias.
-:class:`MujocoDriver` is the thin node around them.
+:class:`inhand.drivers.mujoco_driver.MujocoDriver` is the thin node around them.
 
 Conventions (CONVENTIONS.md): the MJCF world frame is the hand frame; quaternions leave this
 module as (x, y, z, w) (MuJoCo's (w, x, y, z) is converted here and in ``inhand.models`` only);
@@ -15,18 +16,17 @@ fingertip's contacts; normal = unit vector outward from the object toward the fi
 
 from __future__ import annotations
 
-import time
 from collections import deque
 from dataclasses import dataclass, fields
-from typing import Any, ClassVar
+from typing import Any
 
 import mujoco
 import numpy as np
 
-from inhand.drivers.api import Driver, check_joint_command
-from inhand.models import Scene, load_scene, mj_qpos_to_x, quat_wxyz_to_xyzw, x_to_mj_qpos
-from inhand.runtime import messages
-from inhand.runtime.errors import UserError
+from inhand.core import messages
+from inhand.core.errors import UserError
+from inhand.drivers.joint_limits import check_joint_command
+from inhand.models import Scene, mj_qpos_to_x, quat_wxyz_to_xyzw, x_to_mj_qpos
 
 SENSORS = ("joint_state", "tactile", "object_pose")
 MAX_CATCH_UP = 0.25   # s of sim time one tick may simulate to catch up with the wall clock
@@ -430,139 +430,3 @@ def fill(record: np.ndarray, values: dict) -> None:
     """Copy a reading into a 0-d message record (same field names)."""
     for key, value in values.items():
         record[key] = value
-
-
-# ---------------------------------------------------------------------------------------------
-# the node
-
-
-class MujocoDriver(Driver):
-    """MuJoCo simulation of a scene: hand servos, tactile fingertips, object pose."""
-
-    summary: ClassVar[str] = ("MuJoCo simulation: hand joint servos, tactile fingertips, "
-                              "object pose, disturbances, sensor noise and latency")
-    sensors: ClassVar[dict[str, str]] = {"joint_state": "joint_state(nq_a)",
-                                         "tactile": "tactile(n_fingertips)",
-                                         "object_pose": "object_pose()"}
-    actuators: ClassVar[dict[str, str]] = {"joint_command": "joint_command(nq_a)"}
-    period = 1.0 / 60.0
-    defaults: ClassVar[dict] = {
-        "scene": "rotate_sphere",     # scene name or YAML path
-        "variant": None,              # {object_radius, object_mass, object_friction}: model error
-        "timestep": None,             # s, physics step (None: the MJCF's)
-        "kp": None,                   # N m/rad, hand servo stiffness (None: the MJCF's)
-        "kd": None,                   # N m s/rad, hand servo damping (None: the MJCF's)
-        "x_init": None,               # initial [x_u; x_a] (None: the scene's)
-        "joint_state": {},            # {rate: 60, latency, noise, bias}
-        "tactile": {},                # {rate: 30, latency, noise, bias}
-        "object_pose": {},            # {rate: 30, latency, noise, orientation_noise, bias}
-        "wrenches": [],               # [{t, duration, force: [3], torque: [3]}], hand frame
-        "seed": 0,
-        "report_every": 5.0,          # s of sim time between real-time-factor log lines
-        "snapshots": None,            # {dir, every: s, width, height}: PNGs (needs MUJOCO_GL)
-    }
-    DEFAULT_RATES: ClassVar[dict[str, float]] = {"joint_state": 60.0, "tactile": 30.0,
-                                                 "object_pose": 30.0}
-
-    def __init__(self, ctx) -> None:
-        super().__init__(ctx)
-        p = {**self.defaults, **ctx.params}
-        scene = load_scene(p["scene"], variant=p["variant"])
-        wrenches = tuple(WrenchPulse.from_params(i, w) for i, w in enumerate(p["wrenches"]))
-        self.sim = MujocoSim(scene, kp=p["kp"], kd=p["kd"], timestep=p["timestep"],
-                             wrenches=wrenches)
-        if p["x_init"] is not None:
-            x = np.asarray(p["x_init"], dtype=float)
-            if x.shape != (scene.nq,) or not np.all(np.isfinite(x)):
-                raise UserError(f"x_init must be a list of {scene.nq} numbers")
-            self.sim.reset(x)
-        configs = sensor_configs(p, self.DEFAULT_RATES)
-        for name, config in configs.items():
-            if config.rate > 1.0 / self.period + 1e-6:
-                self.log.warning("%s rate %.1f Hz exceeds the node rate %.1f Hz; capped",
-                                 name, config.rate, 1.0 / self.period)
-        self.sensors = SensorSuite(self.sim, configs, np.random.default_rng(p["seed"]))
-        self.pubs = {name: ctx.bus.publisher(name, mtype)
-                     for name, mtype in sensor_messages(scene).items()}
-        self.cmd_sub = ctx.bus.subscriber("joint_command", messages.joint_command(scene.nq_a))
-        self.report_every = float(p["report_every"])
-        self.t0: int | None = None
-        self.last_cmd_seq = 0
-        self._report = (0.0, time.perf_counter(), 0.0)   # sim time, wall time, compute time
-        self.rtf = 0.0
-        self.snapshotter = None
-        if p["snapshots"] is not None:
-            self.snapshotter = self._open_snapshotter(p["snapshots"])
-
-    def _open_snapshotter(self, options: dict):
-        from inhand.drivers.mujoco_render import open_snapshotter
-
-        if not isinstance(options, dict) or "dir" not in options:
-            raise UserError(f"snapshots must be a mapping with dir (and every, width, height), "
-                            f"got {options!r}")
-        options = dict(options)
-        snap, reason = open_snapshotter(self.sim, options.pop("dir"), **options)
-        if snap is None:
-            self.log.warning("%s", reason)
-        return snap
-
-    def _apply_command(self) -> None:
-        rec = self.cmd_sub.latest()
-        if rec is None or int(rec["header"]["seq"]) == self.last_cmd_seq:
-            return
-        self.last_cmd_seq = int(rec["header"]["seq"])
-        reason = self.sim.command(np.array(rec["q_d"]))
-        if reason is not None:
-            self.count("rejected")
-            self.log.warning("joint command %d rejected (%s); holding the last safe command",
-                             self.last_cmd_seq, reason)
-
-    def step(self, now: int) -> None:
-        """Apply the newest command, simulate up to ``now``, publish the sensors due."""
-        if self.t0 is None:
-            self.t0 = now
-        t = (now - self.t0) * 1e-9
-        if self.ctx.clock.kind == "wall" and t - self.sim.time > MAX_CATCH_UP + self.period:
-            # after a stall: do not burst through the backlog
-            self.log.warning("simulation %.2f s behind the clock; skipping ahead without "
-                             "simulating the gap", t - self.sim.time)
-            self.t0 += round((t - self.sim.time) * 1e9)
-            t = self.sim.time
-        self._apply_command()
-        c = time.perf_counter()
-        self.sim.advance_to(t)
-        compute = time.perf_counter() - c
-        for name, values in self.sensors.sample(t).items():
-            pub = self.pubs[name]
-            fill(pub.loan(), values)
-            pub.publish(stamp=now)
-        if self.snapshotter is not None:
-            self.snapshotter.maybe_write()
-        self._account(t, compute)
-
-    def _account(self, t: float, compute: float) -> None:
-        """Log the real-time factor every ``report_every`` s of sim time."""
-        t_last, wall_last, busy = self._report
-        busy += compute
-        if t - t_last >= self.report_every:
-            wall = time.perf_counter()
-            self.rtf = (t - t_last) / max(wall - wall_last, 1e-9)
-            self.log.info("real-time factor %.2f (%s clock); physics alone %.1fx real time",
-                          self.rtf, self.ctx.clock.kind, (t - t_last) / max(busy, 1e-9))
-            self._report = (t, wall, 0.0)
-        else:
-            self._report = (t_last, wall_last, busy)
-
-    def safe_stop(self) -> None:
-        self.sim.hold()
-
-    def close(self) -> None:
-        if self.snapshotter is not None:
-            self.snapshotter.close()
-
-    def save_state(self) -> dict:
-        return {"sim": self.sim.get_state(), "t0": self.t0, "last_cmd_seq": self.last_cmd_seq}
-
-    def restore_state(self, state: dict) -> None:
-        self.sim.set_state(state["sim"])
-        self.t0, self.last_cmd_seq = state["t0"], state["last_cmd_seq"]

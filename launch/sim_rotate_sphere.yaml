@@ -16,7 +16,7 @@ order: [task, sim, planner, tracker, recorder]
 startup_timeout: 300  # a fresh checkout compiles the planner and tracker kernels at start-up
 nodes:
   task:
-    class: inhand.experiments.nodes:TaskNode
+    class: inhand.tasks.task_node:TaskNode
     rate: 10
     params:
       target: []              # [] = a random one from seed, within max_angle_deg of the start

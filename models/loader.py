@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 import yaml
 
-from inhand.runtime.errors import UserError
+from inhand.core.errors import UserError
 
 SCENE_DIR = Path(__file__).resolve().parent / "scenes"
 OBJECT_JOINTS = ("ball", "free", "hinge", "slide", "planar", "fixed")

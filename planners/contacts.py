@@ -24,8 +24,8 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from inhand.core.errors import UserError
 from inhand.planners.cqdc_kinematics import TreeKinematics
-from inhand.runtime.errors import UserError
 
 
 @dataclass(frozen=True)

@@ -33,9 +33,9 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from inhand.core.errors import UserError
 from inhand.planners import cqdc_solver
 from inhand.planners.contacts import Contacts, ContactSet, slot_summary
-from inhand.runtime.errors import UserError
 
 DEFAULTS: dict[str, Any] = {
     "h": 0.1,  # s, time step

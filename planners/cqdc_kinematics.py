@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from inhand.runtime.errors import UserError
+from inhand.core.errors import UserError
 
 REVOLUTE, PRISMATIC, SPHERICAL, FREE = 0, 1, 2, 3
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}

@@ -17,9 +17,9 @@ from typing import ClassVar
 
 import numpy as np
 
+from inhand.core import messages
+from inhand.core.errors import UserError
 from inhand.planners.cimpc import FIXED_TARGET, Cimpc, Goal, Plan, PlannerState, log_iterations
-from inhand.runtime import messages
-from inhand.runtime.errors import UserError
 from inhand.runtime.node import Node, NodeContext
 
 

@@ -71,9 +71,9 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from inhand.core.errors import UserError
+from inhand.core.messages import MessageType
 from inhand.runtime import shm as _shm
-from inhand.runtime.errors import UserError
-from inhand.runtime.messages import MessageType
 
 log = logging.getLogger("inhand.bus")
 

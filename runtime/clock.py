@@ -28,8 +28,8 @@ import time
 
 import numpy as np
 
-from inhand.runtime import messages
-from inhand.runtime.errors import UserError
+from inhand.core import messages
+from inhand.core.errors import UserError
 
 MAX_TOPICS = 64
 TOPIC_CHARS = 64

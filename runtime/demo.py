@@ -15,7 +15,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from inhand.runtime import messages
+from inhand.core import messages
 from inhand.runtime.node import Node, NodeContext
 
 

@@ -19,7 +19,7 @@ import sys
 import threading
 import traceback
 
-from inhand.runtime.errors import UserError
+from inhand.core.errors import UserError
 
 
 def _logger(name: str) -> logging.Logger:

@@ -39,7 +39,7 @@ from typing import Any
 
 import yaml
 
-from inhand.runtime.errors import UserError
+from inhand.core.errors import UserError
 from inhand.runtime.plugins import load_class, load_driver
 
 CLOCKS = ("wall", "lockstep")

@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from inhand.runtime.errors import UserError
+from inhand.core.errors import UserError
+from inhand.core.messages import MessageType
 from inhand.runtime.mcap_codec import (
     MESSAGE_ENCODING,
     META_VIEW_OF,
@@ -37,7 +38,6 @@ from inhand.runtime.mcap_codec import (
     type_from_metadata,
 )
 from inhand.runtime.mcap_writer import CHANNEL_BACKUP
-from inhand.runtime.messages import MessageType
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05

@@ -45,8 +45,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from inhand.runtime.errors import UserError
-from inhand.runtime.messages import MessageType
+from inhand.core.errors import UserError
+from inhand.core.messages import MessageType
 
 SCHEMA_ENCODING = "ros2msg"
 MESSAGE_ENCODING = "cdr"

@@ -35,7 +35,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from inhand.runtime import messages
+from inhand.core import messages
 from inhand.runtime.clock import CONTROL, DONE, SAFE_STOP, START, TICK, Clock, get_seqs, put_seqs
 
 # heartbeat states

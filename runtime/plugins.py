@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from importlib.metadata import entry_points
 
-from inhand.runtime.errors import UserError
+from inhand.core.errors import UserError
 
 DRIVER_GROUP = "inhand.drivers"
 

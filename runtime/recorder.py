@@ -42,10 +42,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from inhand.runtime.errors import UserError
+from inhand.core.errors import UserError
+from inhand.core.messages import MessageType
 from inhand.runtime.mcap_codec import record_channel, view_channels
 from inhand.runtime.mcap_writer import CHUNK_SIZE, LogWriter
-from inhand.runtime.messages import MessageType
 from inhand.runtime.node import Node, NodeContext
 
 FLUSH_PERIOD = 0.5  # s between forced chunk flushes (crash loses at most about this)

@@ -39,7 +39,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from inhand.runtime import messages, shm
+from inhand.core import messages
+from inhand.runtime import shm
 from inhand.runtime.clock import (
     CONTROL,
     DONE,

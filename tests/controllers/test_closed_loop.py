@@ -12,9 +12,9 @@ from scipy.spatial.transform import Rotation
 
 from inhand.controllers.tracker import Tactile, Tracker
 from inhand.drivers.mujoco_sim import MujocoSim
-from inhand.experiments.metrics import orientation_error
 from inhand.models import load_scene
 from inhand.planners.cimpc import FIXED_TARGET, Cimpc, Goal, PlannerState
+from inhand.tasks.metrics import orientation_error
 
 
 def closed_loop(scene, target: np.ndarray, duration: float, mode: str = "hfmc") -> np.ndarray:

@@ -13,8 +13,8 @@ from inhand.controllers.references import (
     soft_threshold,
 )
 from inhand.controllers.tracker import Tactile, Tracker
+from inhand.core.errors import UserError
 from inhand.models import load_scene
-from inhand.runtime.errors import UserError
 
 S = 1_000_000_000  # ns per s
 

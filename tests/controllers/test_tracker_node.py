@@ -8,8 +8,8 @@ import logging
 import numpy as np
 from waiting import until
 
+from inhand.core import messages
 from inhand.runtime import clock as clock_mod
-from inhand.runtime import messages
 from inhand.runtime import node as node_mod
 
 S = 1_000_000_000

@@ -13,22 +13,21 @@ import uuid
 import numpy as np
 import pytest
 
+from inhand.core import messages
 from inhand.drivers import dxl_protocol as dp
 from inhand.drivers.dxl_emulator import DxlEmulator
 from inhand.drivers.leap import (
     Command,
     LeapConfig,
-    LeapDriver,
     LeapHand,
     LeapLoop,
     SafetyConfig,
     hand_model,
-    health_type,
     model_to_pulses,
     motor_of_joint,
     pulses_to_model,
 )
-from inhand.runtime import messages
+from inhand.drivers.leap_driver import LeapDriver, health_type
 from inhand.runtime.bus import Bus
 from inhand.runtime.clock import make_clock
 from inhand.runtime.node import NodeBus, NodeContext
@@ -122,7 +121,7 @@ def test_connect_configures_every_servo(emu, hand) -> None:
 
 def test_missing_servo_is_a_clear_error(emu) -> None:
     emu.silence(11)
-    from inhand.runtime.errors import UserError
+    from inhand.core.errors import UserError
 
     with pytest.raises(UserError, match=r"servos \[11\] do not answer"):
         _hand(emu).connect()
@@ -260,7 +259,8 @@ def test_close_turns_the_torque_off(emu) -> None:
 
 @pytest.mark.slow
 def test_sigterm_leaves_every_servo_torque_off(emu) -> None:
-    proc = subprocess.Popen([sys.executable, "-m", "inhand.drivers.leap", "--port", emu.port],
+    proc = subprocess.Popen([sys.executable, "-m", "inhand.commands.cli", "leap",
+                             "--port", emu.port],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()

@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from inhand.core.errors import UserError
 from inhand.drivers.mujoco_sim import (
     MujocoSim,
     SensorChannel,
@@ -18,7 +19,6 @@ from inhand.drivers.mujoco_sim import (
     quat_mul,
 )
 from inhand.models import load_scene
-from inhand.runtime.errors import UserError
 
 
 @pytest.fixture(scope="module")

@@ -23,7 +23,7 @@ MODULE = textwrap.dedent('''
 
     import numpy as np
     from inhand.drivers.api import Driver
-    from inhand.runtime import messages
+    from inhand.core import messages
     from inhand.runtime.node import Node
 
 
@@ -109,7 +109,7 @@ def install(tmp: Path) -> dict[str, str]:
 
 def cli(*args: str) -> list[str]:
     """argv of the inhand CLI of this interpreter."""
-    return [sys.executable, "-m", "inhand.runtime.cli", *args]
+    return [sys.executable, "-m", "inhand.commands.cli", *args]
 
 
 def test_inhand_drivers_lists_builtin_and_third_party_drivers(tmp_path: Path) -> None:

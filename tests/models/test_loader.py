@@ -10,6 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from inhand.core.errors import UserError
 from inhand.models import (
     build_pinocchio,
     load_scene,
@@ -18,7 +19,6 @@ from inhand.models import (
     x_to_mj_qpos,
 )
 from inhand.models.loader import SCENE_DIR
-from inhand.runtime.errors import UserError
 
 SCENES = scene_names()
 

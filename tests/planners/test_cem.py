@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from inhand.core.errors import UserError
 from inhand.drivers.mujoco_sim import MujocoSim
-from inhand.experiments.metrics import orientation_error
 from inhand.models import load_scene
 from inhand.planners.cem import CemConfig, CemPlanner, clamp_deltas, spline_basis
-from inhand.runtime.errors import UserError
+from inhand.tasks.metrics import orientation_error
 
 
 def test_spline_basis_interpolates() -> None:

@@ -20,7 +20,7 @@ def test_cem_node_turns_the_sphere(tmp_path, inhand_cmd, clock: str) -> None:
     launch = {
         "name": "cem_test", "clock": clock, "duration": 3.0,
         "nodes": {
-            "task": {"class": "inhand.experiments.nodes:TaskNode", "rate": 10,
+            "task": {"class": "inhand.tasks.task_node:TaskNode", "rate": 10,
                      "params": {"target": target.tolist(), "nodes": ["sim", "cem"],
                                 "report": str(report)}},
             "sim": {"driver": "mujoco", "rate": 100, "role": "actuator",

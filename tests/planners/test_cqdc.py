@@ -15,11 +15,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from inhand.core.errors import UserError
 from inhand.models import load_scene
 from inhand.planners import cqdc_solver
 from inhand.planners.cqdc import CqdcModel
 from inhand.planners.cqdc_kinematics import TreeKinematics
-from inhand.runtime.errors import UserError
 
 TIP_RADIUS = 0.01
 BALL_RADIUS = 0.06

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from waiting import until
 
+from inhand.core import messages
 from inhand.planners.costs import quat_conj, quat_exp, quat_log, quat_mul
 from inhand.runtime import clock as clock_mod
-from inhand.runtime import messages
 from inhand.runtime import node as node_mod
 
 
@@ -106,7 +106,7 @@ def test_a_tick_past_its_budget_is_skipped_and_counted(bus):
 
 
 def test_goal_parameter_until_a_goal_record_arrives(bus):
-    from inhand.runtime.errors import UserError
+    from inhand.core.errors import UserError
 
     node, _ = _node(bus, "lockstep", goal={"mode": 1, "angular_velocity": [0.0, 0.0, 0.5]})
     x0 = node.scene.x_init()

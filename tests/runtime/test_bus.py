@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from inhand.runtime import messages as m
+from inhand.core import messages as m
+from inhand.core.errors import UserError
 from inhand.runtime import shm
 from inhand.runtime.bus import Bus, TypeMismatch, free_endpoint
-from inhand.runtime.errors import UserError
 
 JS = m.joint_state(4)
 WAIT = 5.0   # s: generous upper bound, never a timing assertion

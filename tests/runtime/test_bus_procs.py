@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from inhand.runtime import messages as m
+from inhand.core import messages as m
 from inhand.runtime import shm
 from inhand.runtime.bus import Bus, TypeMismatch, free_endpoint
 
@@ -22,7 +22,7 @@ TIMEOUT = 60.0   # s: upper bound for a child, never a timing assertion
 CHILD = r"""
 import json, os, sys, time
 import numpy as np
-from inhand.runtime import messages as m
+from inhand.core import messages as m
 from inhand.runtime.bus import Bus
 
 a = json.loads(sys.argv[1])

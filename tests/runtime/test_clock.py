@@ -4,6 +4,7 @@ import threading
 
 import pytest
 
+from inhand.core.errors import UserError
 from inhand.runtime.clock import (
     CONTROL,
     DONE,
@@ -15,7 +16,6 @@ from inhand.runtime.clock import (
     make_clock,
     put_seqs,
 )
-from inhand.runtime.errors import UserError
 
 
 def test_schedule_orders_by_due_time_then_given_order() -> None:

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
+from inhand.commands.launch import resolve
+from inhand.core.errors import UserError
 from inhand.runtime import launchfile
-from inhand.runtime.errors import UserError
-from inhand.runtime.launch_cmd import resolve
 from inhand.runtime.plugins import driver_names, load_class, load_driver
 
 GOOD = """\

@@ -11,9 +11,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from inhand.runtime import messages
-from inhand.runtime.bench_recorder import default_topics, synthetic_run
-from inhand.runtime.errors import UserError
+from inhand.bench.recorder import default_topics, synthetic_run
+from inhand.core import messages
+from inhand.core.errors import UserError
 from inhand.runtime.logread import LogReader
 from inhand.runtime.mcap_codec import CdrCodec, CodecError, codec_for, view_channels
 from inhand.runtime.recorder import McapRecorder

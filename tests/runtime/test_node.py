@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from waiting import WAIT, until
 
-from inhand.runtime import messages
+from inhand.core import messages
 from inhand.runtime.bus import Bus
 from inhand.runtime.clock import CONTROL, DONE, SAFE_STOP, START, TICK, Clock, make_clock, put_seqs
 from inhand.runtime.node import (
@@ -199,7 +199,7 @@ def test_hosted_wall_loop_waits_for_start_then_safe_stop_holds(bus: Bus) -> None
 
 @pytest.mark.slow
 def test_jitter_bench_runs_a_node_process_and_reports_figures() -> None:
-    from inhand.runtime.bench_node import run_jitter
+    from inhand.bench.node import run_jitter
 
     figures = run_jitter(seconds=0.5)
     assert figures["ticks"] == 15 and figures["rate_hz"] == 30.0

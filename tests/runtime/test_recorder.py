@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from inhand.runtime import messages
-from inhand.runtime.bench_recorder import default_topics
+from inhand.bench.recorder import default_topics
+from inhand.core import messages
 from inhand.runtime.logread import LogReader
 from inhand.runtime.recorder import (
     McapRecorder,

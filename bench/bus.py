@@ -1,0 +1,393 @@
+"""`inhand bench bus`: this bus against plain zenoh-python, side by side, between two processes.
+
+For each transport, the bench (the publisher) starts one subscriber process, then per payload
+size (1 KB, 64 KB, 1 MB, 8 MB) measures
+
+* one-way latency, p50/p99 [us]: from the publish call (a time.monotonic_ns() stamp in the
+  record, taken after the payload is filled) to the subscriber holding a numpy view of it (same
+  host, so both clocks are CLOCK_MONOTONIC). Closed loop: the next sample goes 1 ms after the
+  subscriber acknowledged the last one (on a pipe, after its clock stopped), so no transport is
+  measured with a queue in front of it; the first size starts after a 2 s warm-up;
+* messages per second the subscriber receives (holds a view of) while the publisher publishes
+  back to back (this bus hands out the latest record: the subscriber's own loop is the limit).
+
+Transports: ``inhand`` (this bus, shared memory), ``inhand_net`` (this bus with shm=False: the
+network fallback), ``zenoh_tcp`` (plain zenoh-python peers over TCP: bytes, subscriber callback in
+zenoh's thread), ``zenoh_shm`` (zenoh-python's SHM provider; the subscriber copies the buffer to
+get numpy data), and iceoryx2 when its Python binding is installed. The 30 Hz node jitter figures
+of :mod:`inhand.bench.node` are merged in when that module is present.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import queue
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from inhand.core.errors import UserError
+
+SIZES = {"1kb": 1 << 10, "64kb": 64 << 10, "1mb": 1 << 20, "8mb": 8 << 20}
+TRANSPORTS = ("inhand", "inhand_net", "zenoh_tcp", "zenoh_shm")
+_HEAD = 24                      # stamp i8, seq i8, phase i8 at the start of a zenoh payload
+_WARM, _LAT, _THR, _END = 0, 1, 2, 3
+_STARTUP = 30.0                 # s: longest wait for a child to get ready
+_WARM_FIRST = 2.0               # s: warm-up before the first size (start-up transients of the
+                                #    new session show as ms outliers for about 2 s)
+_PACE = 0.001                   # s: idle time between latency samples
+_ACK_TIMEOUT = 0.5              # s: a sample the subscriber skipped is not acknowledged
+_ACK = "a\n"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--samples", type=int, default=300,
+                        help="latency samples per payload size (default 300; slow transports "
+                             "stop after 1.5 s with at least 20)")
+    parser.add_argument("--quick", action="store_true",
+                        help="60 samples per size and no jitter run (a few seconds)")
+    parser.add_argument("--transports", default=",".join(TRANSPORTS),
+                        help=f"comma-separated subset of {','.join(TRANSPORTS)}")
+    parser.add_argument("--sizes", default=",".join(SIZES),
+                        help=f"comma-separated subset of {','.join(SIZES)}")
+    parser.add_argument("--jitter-seconds", type=float, default=5.0,
+                        help="duration of the 30 Hz node jitter run (0: skip)")
+
+
+def run(args: argparse.Namespace) -> dict:
+    samples = 60 if args.quick else int(args.samples)
+    if samples < 10:
+        raise UserError("--samples must be at least 10")
+    transports = _choose(args.transports, TRANSPORTS, "transport")
+    sizes = {k: SIZES[k] for k in _choose(args.sizes, tuple(SIZES), "size")}
+    figures: dict[str, Any] = {"samples": samples, "load_avg_1m": round(os.getloadavg()[0], 2)}
+    for transport in transports:
+        figures.update(_bench_transport(transport, sizes, samples, 0.5 if args.quick else 1.5,
+                                        0.1 if args.quick else 0.25))
+    try:
+        import iceoryx2  # noqa: F401
+        print("bench bus: iceoryx2 is installed but not benchmarked here", file=sys.stderr)
+        figures["iceoryx2_installed"] = 1
+    except ImportError:
+        print("bench bus: iceoryx2's Python binding is not installed: skipped", file=sys.stderr)
+        figures["iceoryx2_installed"] = 0
+    figures.update(_ratios(figures, sizes))
+    if not args.quick and args.jitter_seconds > 0:
+        figures.update(_jitter(args.jitter_seconds))
+    return figures
+
+
+def _ratios(f: dict, sizes: dict[str, int]) -> dict:
+    """The targets' comparisons: inhand p50 against zenoh's, and 8 MB against 1 KB."""
+    out = {}
+    for name in sizes:
+        ours = f.get(f"inhand_{name}_p50_us")
+        for other in ("zenoh_tcp", "zenoh_shm"):
+            theirs = f.get(f"{other}_{name}_p50_us")
+            if ours and theirs:
+                out[f"speedup_vs_{other}_{name}_p50_x"] = round(theirs / ours, 2)
+    if f.get("inhand_8mb_p50_us") and f.get("inhand_1kb_p50_us"):
+        out["inhand_8mb_over_1kb_p50_x"] = round(f["inhand_8mb_p50_us"] / f["inhand_1kb_p50_us"], 2)
+    return out
+
+
+def _choose(text: str, valid: tuple[str, ...], what: str) -> list[str]:
+    chosen = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in chosen if t not in valid]
+    if bad or not chosen:
+        raise UserError(f"unknown {what} {', '.join(bad) or '(none)'}; valid: {', '.join(valid)}")
+    return chosen
+
+
+def _jitter(seconds: float) -> dict:
+    try:
+        from inhand.bench.node import run_jitter
+    except ImportError:
+        print("bench bus: inhand.bench.node is missing: no jitter figures",
+              file=sys.stderr)
+        return {}
+    return {f"node30hz_{k}": v for k, v in run_jitter(seconds=seconds).items()}
+
+
+# --- the publisher side (this process) ------------------------------------------------------
+
+def _bench_transport(transport: str, sizes: dict[str, int], samples: int, budget: float,
+                     burst: float) -> dict:
+    """Figures of one transport: per size up to ``samples`` latency samples within ``budget``
+    seconds (at least 20), then ``burst`` seconds of back-to-back publishing."""
+    from inhand.runtime.bus import free_endpoint
+
+    endpoint = free_endpoint()
+    run_id = f"bench{os.getpid()}{transport.replace('_', '')}"
+    side = _Side(transport, endpoint, run_id)
+    cfg = {"transport": transport, "endpoint": endpoint, "run_id": run_id, "sizes": sizes}
+    child = subprocess.Popen([sys.executable, "-m", "inhand.bench.bus", json.dumps(cfg)],
+                             stdout=subprocess.PIPE, text=True)
+    lines = _Lines(child)
+    out: dict[str, Any] = {}
+    first = True
+    try:
+        for name, size in sizes.items():
+            lines.expect("ready")
+            pub = side.publisher(f"bench/{name}", size)
+            warm_until = time.monotonic() + (_WARM_FIRST if first else 0.05)
+            first = False
+            while time.monotonic() < warm_until:   # start-up work, page faults, mappings
+                pub.send(_WARM)
+                time.sleep(_PACE)
+            # closed loop: the next sample goes once the subscriber acknowledged this one (or
+            # missed it), so no transport is measured with a queue in front of it
+            sent, stop = 0, time.monotonic() + budget
+            while sent < samples and (sent < 20 or time.monotonic() < stop):
+                pub.send(_LAT)
+                sent += 1
+                lines.ack(_ACK_TIMEOUT)
+                time.sleep(_PACE)
+            time.sleep(0.05)
+            end, burst_sent = time.monotonic() + burst, 0
+            while burst_sent < 10 or time.monotonic() < end:        # back to back
+                pub.send(_THR)
+                burst_sent += 1
+            while not lines.waiting(0.05):     # until the subscriber reports
+                pub.send(_END)
+            res = lines.expect("lat_us")
+            pub.close()
+            lat = np.asarray(res["lat_us"], dtype=float)
+            key = f"{transport}_{name}"
+            if lat.size:
+                out[f"{key}_p50_us"] = round(float(np.percentile(lat, 50)), 1)
+                out[f"{key}_p99_us"] = round(float(np.percentile(lat, 99)), 1)
+            span = (res["thr_last_ns"] - res["thr_first_ns"]) / 1e9
+            if span > 0 and res["thr_count"] > 1:
+                out[f"{key}_msgs_per_s"] = round((res["thr_count"] - 1) / span, 1)
+            out[f"{key}_received_pct"] = round(100.0 * lat.size / sent, 1)
+    finally:
+        side.close()
+        if child.poll() is None:
+            child.kill()
+        child.wait(10)
+        child.stdout.close()
+    return out
+
+
+class _Lines:
+    """The JSON lines a child prints, read by a thread (no select on a buffered pipe)."""
+
+    def __init__(self, child: subprocess.Popen) -> None:
+        self.child = child
+        self.queue: queue.Queue[str] = queue.Queue()
+        self.acks: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.child.stdout:
+            (self.acks if line == _ACK else self.queue).put(line)
+        self.queue.put("")
+
+    def ack(self, timeout: float) -> bool:
+        """Wait for the subscriber to acknowledge a latency sample."""
+        try:
+            self.acks.get(timeout=timeout)
+        except queue.Empty:
+            return False
+        return True
+
+    def waiting(self, timeout: float) -> bool:
+        """Whether a line is there (waiting up to ``timeout`` s for one)."""
+        deadline = time.monotonic() + timeout
+        while self.queue.empty() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        return not self.queue.empty()
+
+    def expect(self, key: str) -> dict:
+        try:
+            line = self.queue.get(timeout=_STARTUP)
+        except queue.Empty:
+            line = ""
+        if not line:
+            raise UserError(f"bench bus: the subscriber process stopped (exit {self.child.poll()})")
+        msg = json.loads(line)
+        if key not in msg:
+            raise UserError(f"bench bus: unexpected reply from the subscriber: {line.strip()}")
+        return msg
+
+
+class _Side:
+    """This process's end of one transport: an inhand Bus (the hub) or a plain zenoh peer."""
+
+    def __init__(self, transport: str, endpoint: str, run_id: str) -> None:
+        self.transport = transport
+        if transport.startswith("inhand"):
+            from inhand.runtime.bus import Bus
+
+            self.bus = Bus(run_id, listen=endpoint, shm=transport == "inhand")
+        else:
+            self.session = _zenoh_session(listen=endpoint, shm=transport == "zenoh_shm")
+
+    def publisher(self, topic: str, size: int) -> Any:
+        if self.transport.startswith("inhand"):
+            return _InhandPub(self.bus, topic, size)
+        return _ZenohPub(self.session, topic, size, self.transport == "zenoh_shm")
+
+    def close(self) -> None:
+        if self.transport.startswith("inhand"):
+            self.bus.close()
+        else:
+            self.session.close()
+
+
+def _zenoh_session(listen: str | None = None, connect: str | None = None, shm: bool = False):
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/shared_memory/enabled", json.dumps(shm))
+    conf.insert_json5("listen/endpoints", json.dumps([listen] if listen else []))
+    conf.insert_json5("connect/endpoints", json.dumps([connect] if connect else []))
+    return zenoh.open(conf)
+
+
+def _bench_type(size: int):
+    from inhand.core import messages
+
+    return messages.define("bench", [("phase", "<i8"), ("data", "u1", (max(0, size - _HEAD),))])
+
+
+class _InhandPub:
+    def __init__(self, bus, topic: str, size: int) -> None:
+        self.pub = bus.publisher(topic, _bench_type(size))
+        if not self.pub.wait_for_subscribers(1, _STARTUP):
+            raise UserError("bench bus: the subscriber never showed up")
+
+    def send(self, phase: int) -> None:
+        rec = self.pub.loan()            # filled in place: only the phase changes
+        rec["phase"] = phase
+        self.pub.publish(stamp=time.monotonic_ns())
+
+    def close(self) -> None:
+        self.pub.close()
+
+
+class _ZenohPub:
+    def __init__(self, session, topic: str, size: int, shm: bool) -> None:
+        import zenoh
+
+        self.pub = session.declare_publisher(topic, express=True,
+                                             congestion_control=zenoh.CongestionControl.BLOCK)
+        deadline = time.monotonic() + _STARTUP
+        while not self.pub.matching_status.matching:
+            if time.monotonic() > deadline:
+                raise UserError("bench bus: the zenoh subscriber never showed up")
+            time.sleep(0.01)
+        self.size, self.seq = size, 0
+        self.buf = bytearray(size)
+        self.provider = None
+        if shm:
+            from zenoh import shm as zshm
+
+            self.zshm = zshm
+            self.provider = zshm.ShmProvider.default_backend(max(32 << 20, 4 * size))
+
+    def send(self, phase: int) -> None:
+        self.seq += 1
+        if self.provider is not None:
+            z = self.zshm
+            buf = self.provider.alloc(self.size, z.BlockOn(z.GarbageCollect()))
+            buf[_HEAD:self.size] = self.buf[_HEAD:]      # fill (the payload), then stamp
+            buf[0:_HEAD] = np.array([time.monotonic_ns(), self.seq, phase], "<i8").tobytes()
+            self.pub.put(buf)
+        else:
+            self.buf[0:_HEAD] = np.array([time.monotonic_ns(), self.seq, phase], "<i8").tobytes()
+            self.pub.put(bytes(self.buf))
+
+    def close(self) -> None:
+        self.pub.undeclare()
+
+
+# --- the subscriber side (child process) ----------------------------------------------------
+
+class _Tally:
+    """What the subscriber saw in one size phase."""
+
+    def __init__(self) -> None:
+        self.lat_us: list[float] = []
+        self.thr_count = 0
+        self.thr_first_ns = self.thr_last_ns = 0
+        self.last_seq = -1
+        self.done = False
+
+    def see(self, now: int, stamp: int, seq: int, phase: int) -> None:
+        if seq == self.last_seq:
+            return
+        self.last_seq = seq
+        if phase == _LAT:
+            self.lat_us.append((now - stamp) / 1e3)
+            sys.stdout.write(_ACK)
+            sys.stdout.flush()
+        elif phase == _THR:
+            self.thr_count += 1
+            self.thr_first_ns = self.thr_first_ns or now
+            self.thr_last_ns = now
+        elif phase == _END:
+            self.done = True
+
+    def report(self) -> None:
+        print(json.dumps({"lat_us": self.lat_us, "thr_count": self.thr_count,
+                          "thr_first_ns": self.thr_first_ns, "thr_last_ns": self.thr_last_ns}),
+              flush=True)
+
+
+def _child(cfg: dict) -> None:
+    transport, sizes = cfg["transport"], cfg["sizes"]
+    gc.freeze()      # start-up objects out of the collector's way (as a node host would)
+    if transport.startswith("inhand"):
+        from inhand.runtime.bus import Bus
+
+        bus = Bus(cfg["run_id"], connect=cfg["endpoint"], shm=transport == "inhand")
+        for name, size in sizes.items():
+            sub = bus.subscriber(f"bench/{name}", _bench_type(size))
+            print(json.dumps({"ready": name}), flush=True)
+            tally = _Tally()
+            while not tally.done:
+                if sub.wait(1.0):
+                    rec = sub.latest()       # the subscriber holds its view: stop the clock
+                    now = time.monotonic_ns()
+                    head = rec["header"]
+                    tally.see(now, int(head["stamp"]), int(head["seq"]), int(rec["phase"]))
+            sub.close()
+            tally.report()
+        bus.close()
+        return
+    import zenoh
+
+    session = _zenoh_session(connect=cfg["endpoint"], shm=transport == "zenoh_shm")
+    for name in sizes:
+        tally = _Tally()
+        finished = threading.Event()
+
+        def on_sample(sample, tally=tally, finished=finished) -> None:
+            data = np.frombuffer(sample.payload.to_bytes(), dtype=np.uint8)   # a numpy view
+            now = time.monotonic_ns()
+            stamp, seq, phase = data[:_HEAD].view("<i8")
+            tally.see(now, int(stamp), int(seq), int(phase))
+            if tally.done:
+                finished.set()
+
+        sub = session.declare_subscriber(f"bench/{name}",
+                                         zenoh.handlers.Callback(on_sample, indirect=False))
+        print(json.dumps({"ready": name}), flush=True)
+        finished.wait()
+        sub.undeclare()
+        tally.report()
+    session.close()
+
+
+if __name__ == "__main__":
+    _child(json.loads(sys.argv[1]))

@@ -1,0 +1,61 @@
+"""The ``openloop`` baseline of Table II (paper App. G.6: the proposed method without the
+low-level tracking controller): each new plan goes straight to the hand as servo targets.
+
+``command: commanded`` (default) sends the plan's first commanded position ``x_a + u`` (knot 0),
+the input of the CQDC model's joint stiffness and what the open-loop executions of [19] send to
+an impedance-controlled hand; ``command: state`` sends the planned joint positions of knot 1 of
+X* instead (in MuJoCo the fingertips then stay 2-3 mm off the sphere, where the smoothed
+planning model already has contact forces, and nothing moves).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from inhand.core import messages
+from inhand.core.errors import UserError
+from inhand.runtime.node import Node, NodeContext
+
+
+class OpenLoopNode(Node):
+    """Planned joints straight to the hand. Params: scene (name or path), command (commanded |
+    state)."""
+
+    period = 0.1
+    defaults: ClassVar[dict] = {"scene": "rotate_sphere", "command": "commanded"}
+
+    def __init__(self, ctx: NodeContext) -> None:
+        super().__init__(ctx)
+        from inhand.models import load_scene
+
+        scene = load_scene(str(ctx.params["scene"]))
+        self.nq_u = scene.nq_u
+        self.commanded = ctx.params["command"] == "commanded"
+        if ctx.params["command"] not in ("state", "commanded"):
+            raise UserError(f"openloop: command must be state or commanded, got "
+                            f"{ctx.params['command']!r}")
+        horizon = int(scene.params.get("horizon", 10))
+        self.plan_sub = ctx.bus.subscriber(
+            "plan", messages.plan(scene.nq, scene.nq_a, len(scene.fingertips), horizon))
+        self.pub = ctx.bus.publisher("joint_command", messages.joint_command(scene.nq_a))
+        self._seq = 0
+
+    def step(self, now: int) -> None:
+        plan = self.plan_sub.latest()
+        if plan is None or int(plan["header"]["seq"]) == self._seq:
+            return
+        self._seq = int(plan["header"]["seq"])
+        if self.commanded:        # CQDC: the stiffness pulls toward q_a + u
+            q_d = np.array(plan["x"][0, self.nq_u:], float) + np.array(plan["u"][0], float)
+        else:
+            q_d = np.array(plan["x"][1, self.nq_u:], float)
+        if not np.all(np.isfinite(q_d)):
+            self.count("nonfinite")
+            return
+        rec = self.pub.loan()
+        rec["q_d"] = q_d
+        self.pub.publish(stamp=now)
+
+

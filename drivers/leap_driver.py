@@ -1,0 +1,142 @@
+"""The LEAP Hand driver node (plugin ``leap``): a thin node around
+:class:`inhand.drivers.leap.LeapLoop` and :class:`inhand.drivers.leap.LeapHand`."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from typing import ClassVar
+
+from inhand.core import messages
+from inhand.core.errors import UserError
+from inhand.drivers.api import Driver
+from inhand.drivers.leap import (
+    TORQUE_CONSTANT,
+    Command,
+    DxlCommError,
+    LeapConfig,
+    LeapHand,
+    LeapLoop,
+    SafetyConfig,
+    hand_model,
+)
+from inhand.runtime.node import NodeContext
+
+
+def health_type(n: int) -> messages.MessageType:
+    """``leap_health``: per joint (model order) temperature [C], Hardware Error Status bits and
+    motor ID, published after every health read."""
+    return messages.define("leap_health", [("temperature", "<f8", (n,)), ("hw_error", "u1", (n,)),
+                                           ("motor_ids", "u1", (n,))])
+
+
+class LeapDriver(Driver):
+    """The LEAP Hand as an actuator and joint sensor node (entry point ``leap``).
+
+    Publishes ``joint_state`` (model order; effort = current x torque constant) every tick and
+    ``leap_health`` (`health_type`) every ``health_period``, subscribes ``joint_command``,
+    publishes its events on ``events/<node>``. ``port:
+    emulator`` opens the `leap_emulator` node of the same run. Parameters: `defaults`
+    (`LeapConfig` and `SafetyConfig` fields, plus the hand model / scene for the limits).
+    """
+
+    period = 0.01
+    summary = "LEAP Hand (16 Dynamixel XC330) over dynamixel-sdk"
+    sensors: ClassVar[dict] = {"joint_state": "joint_state(n_joints)",
+                               "leap_health": "inhand.drivers.leap_driver.health_type(n_joints)"}
+    actuators: ClassVar[dict] = {"joint_command": "joint_command(n_joints)"}
+    defaults: ClassVar[dict] = {
+        "port": "/dev/ttyUSB0", "baud": 4_000_000, "model": "leap_right", "scene": "",
+        "motor_ids": [], "kp": 800, "ki": 0, "kd": 200, "side_ids": [0, 4, 8],
+        "side_scale": 0.75, "goal_current": 350, "fast_read": True, "latency_timer_ms": 16.0,
+        "connect_timeout": 5.0, "torque_constant": TORQUE_CONSTANT, "command_period": 1 / 30,
+        "stale_periods": 3.0, "max_retries": 3, "hold_time": 1.0, "health_period": 1.0,
+        "temperature_warn": 60.0,
+    }
+
+    def __init__(self, ctx: NodeContext) -> None:
+        super().__init__(ctx)
+        p = {**self.defaults, **ctx.params}
+        self.hold_time = float(p["hold_time"])
+        port = p["port"]
+        if port == "emulator":
+            from inhand.drivers.leap_emulator import emulator_link
+
+            port = str(emulator_link(ctx.run_id))
+        model = hand_model(p["model"], p["scene"])
+        motor_ids = tuple(p["motor_ids"]) or model.motor_ids
+        hand = LeapHand(_fields(LeapConfig, {**p, "port": port}), model.q_lower, model.q_upper,
+                        motor_ids)
+        try:
+            state = hand.connect()
+        except DxlCommError as exc:
+            hand.close()
+            raise UserError(f"LEAP hand on {port}: {exc}") from None
+        self.loop = LeapLoop(hand, _fields(SafetyConfig, p), state, self.log)
+        self.lock = threading.Lock()  # the hold timer and close() share the port
+        self.timer: threading.Timer | None = None
+        n = len(motor_ids)
+        self.state_pub = ctx.bus.publisher("joint_state", messages.joint_state(n))
+        self.health_pub = ctx.bus.publisher("leap_health", health_type(n))
+        self.health_reads = 0
+        self.event_pub = ctx.bus.publisher(f"events/{ctx.name}", messages.event())
+        self.command = ctx.bus.subscriber("joint_command", messages.joint_command(n))
+        self.log.info("LEAP hand on %s: %d servos, %s sync read", port, n,
+                      "fast" if hand.fast else "plain")
+
+    def step(self, now: int) -> None:
+        rec = self.command.latest()
+        command = None if rec is None else Command(int(rec["header"]["stamp"]),
+                                                   int(rec["header"]["seq"]), rec["q_d"])
+        with self.lock:
+            state = self.loop.cycle(now, command)
+        if state is not None:
+            out = self.state_pub.loan()
+            out["q"], out["dq"] = state.q, state.dq
+            out["effort"] = state.current * self.loop.hand.config.torque_constant
+            self.state_pub.publish()
+        if self.loop.health_reads != self.health_reads:
+            self.health_reads = self.loop.health_reads
+            out = self.health_pub.loan()
+            out["temperature"], out["hw_error"] = self.loop.temperature, self.loop.hw_error
+            out["motor_ids"] = self.loop.hand.ids
+            self.health_pub.publish()
+        self._forward()
+
+    def _forward(self) -> None:
+        counts, events = self.loop.take()
+        for kind, n in counts.items():
+            if n:
+                self.count(kind, n)
+        for kind, text in events:
+            rec = self.event_pub.loan()
+            rec["kind"], rec["node"] = kind.encode()[:32], self.ctx.name.encode()[:32]
+            rec["text"] = text.encode()[:256]
+            self.event_pub.publish()
+
+    def safe_stop(self) -> None:
+        """Hold the measured position now; torque off after ``hold_time``."""
+        with self.lock:
+            self.loop.hold()
+        self.timer = threading.Timer(self.hold_time, self._torque_off)
+        self.timer.daemon = True
+        self.timer.start()
+
+    def _torque_off(self) -> None:
+        with self.lock:
+            self.loop.torque_off()
+
+    def close(self) -> None:
+        if self.timer is not None:
+            self.timer.cancel()
+        with self.lock:
+            not_off = self.loop.hand.close()
+        if not_off:
+            self.log.error("torque off not confirmed for motors %s", not_off)
+
+
+def _fields(cls: type, params: dict):
+    """A config dataclass from the matching keys of a parameter dict (lists become tuples)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in params.items()
+                  if k in names})

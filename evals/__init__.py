@@ -1,0 +1,1 @@
+"""Evaluations of the paper (``inhand eval <experiment>``): trial runners, tables and plots."""

@@ -1,0 +1,574 @@
+"""``inhand eval rotate-sphere``: the paper's Table II (rotate sphere, Sec. III, App. G.6-G.7).
+
+``--trials`` random target orientations (seeded, within ``--max-angle`` of the start: a
+uniformly random rotation conditioned on its angle, ``--angle-dist haar``, or a uniform axis
+and a uniform angle, ``uniform``), one trial per target of ``--duration`` seconds of simulated
+time, ``--jobs`` trials at a time in separate processes. Methods:
+
+- ``ours``: mujoco driver + CIMPC planner (10 Hz) + HFMC tracker (30 Hz) + MCAP recorder,
+  a launch file run by the supervisor under the lockstep clock; the metrics are read from the
+  trial's MCAP log;
+- ``openloop``: the same without the tracker; :class:`inhand.controllers.openloop_node.OpenLoopNode`
+  sends each plan's commanded joint positions straight to the hand (``--set
+  openloop.command=state``: its planned joint positions);
+- ``planning``: the CIMPC alone, in this process, the first planned state becoming the next
+  state (no MuJoCo);
+- ``cem``: CEM predictive sampling on MuJoCo rollouts (:mod:`inhand.planners.cem`) against a
+  MuJoCo simulation, in this process: the policy's servo targets every 0.01 s, re-planning at
+  ``--cem-rate`` Hz (the paper's MJPC ran at 100 Hz; each plan costs ~0.2-0.5 s of CPU here).
+
+Robustness: ``--noise-sigma`` rad of orientation noise on the observed object pose (random
+axis, N(0, sigma^2) angle; Fig. 12), ``--sim-radius`` m of the simulated sphere against the
+0.06 m planning model (Fig. 13) (each a number or a comma-separated list: a sweep, one Table II
+row per combination, the same targets in each), ``--disturbance t,duration,tx,ty,tz`` torque
+pulses [s, s, N m] on the sphere (repeatable), with the recovery time (from the pulse end
+until the error is below the success threshold again) in the JSON.
+
+Output (``--out``): ``results.json`` (settings and, per group of the sweep, its Table II row
+and every trial's figures), ``table.md`` (Table II), ``error_vs_time.png`` (orientation error
+of every trial; per group in its sub-folder when sweeping), and per trial its launch file, log
+and output (``trial_NNN/``) for the launch-file methods. Table II is printed at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import multiprocessing
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from inhand.core.errors import UserError
+from inhand.tasks import metrics
+from inhand.tasks.targets import random_targets
+
+if TYPE_CHECKING:
+    from inhand.runtime.launchfile import LaunchSpec
+
+METHODS = ("ours", "planning", "openloop", "cem")
+CURVE_RATE = 10.0      # Hz of the error curves kept in the JSON / plot
+SIM_KD = 1.0          # N m s/rad, hand servo damping in the trials = the tracker model's K_D
+                      # (as in launch/sim_rotate_sphere.yaml, which says why)
+
+
+@dataclass
+class TrialSpec:
+    """Everything one trial needs (picklable: it goes to a worker process)."""
+
+    index: int
+    method: str
+    target: list[float]          # quaternion (x, y, z, w)
+    duration: float
+    seed: int
+    out: str
+    noise_sigma: float = 0.0
+    sim_radius: float | None = None
+    disturbances: list[dict] = field(default_factory=list)
+    cem_rate: float = 10.0
+    cem_rollouts: int = 120
+    threshold_deg: float = metrics.SUCCESS_DEG
+    clock: str = "lockstep"      # ours / openloop: the run clock
+    acc_rate: float = metrics.ACC_RATE   # Hz, joint positions resampled for the acceleration
+    overrides: list[str] = field(default_factory=list)   # ours / openloop: --set
+
+
+@dataclass
+class Trajectory:
+    """What a trial recorded: times [s from the start] and values (numpy arrays)."""
+
+    t_obj: np.ndarray            # (T,)
+    quats: np.ndarray            # (T, 4) true object orientation (x, y, z, w)
+    t_joint: np.ndarray          # (K,)
+    q: np.ndarray                # (K, nq_a)
+    high_stamps: np.ndarray      # (P,) times of published plans (high level)
+    low_stamps: np.ndarray | None = None   # (C,) times of tracker commands (low level)
+    extra: dict = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------------
+# targets
+
+
+def noisy(quat: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    """quat (x,y,z,w) rotated by a random axis and an N(0, sigma^2) angle (Fig. 12)."""
+    if sigma <= 0:
+        return quat
+    from scipy.spatial.transform import Rotation
+
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    return (Rotation.from_rotvec(axis * rng.normal(0, sigma)) * Rotation.from_quat(quat)).as_quat()
+
+
+# ---------------------------------------------------------------------------------------------
+# method runners (each runs in a worker process)
+
+
+def _sim_scene(spec: TrialSpec):
+    from inhand.models import load_scene
+
+    variant = {"object_radius": spec.sim_radius} if spec.sim_radius is not None else None
+    return load_scene("rotate_sphere", variant=variant)
+
+
+def run_cem(spec: TrialSpec) -> Trajectory:
+    """CEM against MuJoCo in this process (see the module docstring)."""
+    from inhand.drivers.mujoco_sim import MujocoSim, WrenchPulse
+    from inhand.models import load_scene
+    from inhand.planners.cem import CemConfig, CemPlanner
+
+    scene = load_scene("rotate_sphere")
+    sim = MujocoSim(_sim_scene(spec), wrenches=tuple(
+        WrenchPulse.from_params(i, d) for i, d in enumerate(spec.disturbances)))
+    planner = CemPlanner(scene, CemConfig(rollouts=spec.cem_rollouts,
+                                          elites=max(1, spec.cem_rollouts // 10)), spec.seed)
+    rng = np.random.default_rng(spec.seed + 1)
+    dt = planner.cfg.dt
+    steps, every = round(spec.duration / dt), max(1, round(1.0 / (spec.cem_rate * dt)))
+    goal = np.asarray(spec.target, float)
+    t, quats, qs, plans = [], [], [], []
+    try:
+        for k in range(steps + 1):
+            x = sim.x()
+            t.append(sim.time)
+            quats.append(x[:4])
+            qs.append(x[4:])
+            if k == steps:
+                break
+            if k % every == 0:
+                seen = np.r_[noisy(x[:4], spec.noise_sigma, rng), x[4:]]
+                u = planner.plan(sim.time, seen, goal, sim.data.qvel.copy())
+                plans.append(sim.time)
+            else:
+                u = planner.action(sim.time)
+            sim.command(u)
+            sim.advance_to((k + 1) * dt)
+    finally:
+        planner.close()
+    ta = np.array(t)
+    return Trajectory(ta, np.array(quats), ta, np.array(qs), np.array(plans))
+
+
+def run_planning(spec: TrialSpec) -> Trajectory:
+    """The CIMPC alone: the first planned state is the next state (App. G.2)."""
+    from inhand.models import load_scene
+    from inhand.planners.cimpc import FIXED_TARGET, Cimpc, Goal, PlannerState
+
+    scene = load_scene("rotate_sphere")
+    cimpc = Cimpc(scene)
+    goal = Goal(FIXED_TARGET, position=np.zeros(3), quaternion=np.asarray(spec.target, float))
+    x = scene.x_init()
+    h = float(cimpc.h)
+    rng = np.random.default_rng(spec.seed + 1)
+    nq_u = scene.nq_u
+    t, xs, plan, solve = [], [], None, []
+    for k in range(round(spec.duration / h) + 1):
+        t.append(k * h)
+        xs.append(x.copy())
+        if k * h >= spec.duration - 1e-9:
+            break
+        seen = x.copy()
+        seen[:nq_u] = noisy(x[:nq_u], spec.noise_sigma, rng)
+        plan = cimpc.plan(PlannerState(round(k * h * 1e9), seen), goal, plan)
+        solve.append(plan.solve_time)
+        x = np.asarray(plan.x[1], float)
+        x[:nq_u] /= np.linalg.norm(x[:nq_u])
+    ta, xa = np.array(t), np.array(xs)
+    return Trajectory(ta, xa[:, :nq_u], ta, xa[:, nq_u:], ta[:-1],
+                      extra={"solve_time_mean_s": float(np.mean(solve)) if solve else None})
+
+
+def launch_text(spec: TrialSpec, log_path: Path) -> str:
+    """The launch file of one ``ours`` / ``openloop`` trial (YAML text)."""
+    import yaml
+
+    sim_params: dict = {"scene": "rotate_sphere", "seed": spec.seed, "kd": SIM_KD}
+    if spec.sim_radius is not None:
+        sim_params["variant"] = {"object_radius": spec.sim_radius}
+    if spec.noise_sigma > 0:
+        sim_params["object_pose"] = {"orientation_noise": spec.noise_sigma}
+    if spec.disturbances:
+        sim_params["wrenches"] = spec.disturbances
+    nodes: dict = {
+        "sim": {"driver": "mujoco", "rate": 60, "role": "actuator", "params": sim_params},
+        "planner": {"class": "inhand.planners.planner_node:PlannerNode", "rate": 10,
+                    "params": {"scene": "rotate_sphere",
+                               "goal": {"mode": 0,
+                                        "quaternion": [float(v) for v in spec.target]}}},
+    }
+    if spec.method == "ours":
+        nodes["tracker"] = {"class": "inhand.controllers.tracker_node:TrackerNode", "rate": 30,
+                            "params": {"scene": "rotate_sphere"}}
+    else:
+        nodes["openloop"] = {"class": "inhand.controllers.openloop_node:OpenLoopNode", "rate": 10,
+                             "params": {"scene": "rotate_sphere"}}
+    nodes["recorder"] = {"class": "inhand.runtime.recorder:RecorderNode", "rate": 2,
+                         "params": {"path": str(log_path)}}
+    doc = {"name": f"rotate_sphere_{spec.method}_{spec.index:03d}", "clock": spec.clock,
+           "duration": spec.duration, "nodes": nodes}
+    return yaml.safe_dump(doc, sort_keys=False)
+
+
+def run_launch(spec: TrialSpec) -> Trajectory:
+    """``ours`` / ``openloop``: the trial's launch file under the supervisor (lockstep); the
+    node processes' output goes to the trial's ``run.txt``."""
+    from inhand.runtime import launchfile
+
+    trial_dir = Path(spec.out) / f"trial_{spec.index:03d}"
+    trial_dir.mkdir(parents=True, exist_ok=True)
+    log_path = trial_dir / "run.mcap"
+    if log_path.exists():
+        log_path.unlink()
+    launch = launchfile.load_text(launch_text(spec, log_path), str(trial_dir / "launch.yaml"),
+                                  spec.overrides)
+    (trial_dir / "launch.yaml").write_text(launch.text)
+    code = _supervise(launch, trial_dir / "run.txt")
+    if code != 0:
+        raise RuntimeError(f"the run failed (exit code {code}); see {trial_dir / 'run.txt'}")
+    traj = read_log(log_path)
+    if spec.method != "ours":      # joint commands without a low-level controller
+        traj.low_stamps = None
+    return traj
+
+
+def _supervise(launch: LaunchSpec, out_path: Path) -> int:
+    """Run a LaunchSpec to its end with this process's stdout/stderr (and the nodes') sent to
+    ``out_path``; returns the supervisor's exit code."""
+    from inhand.commands.launch import free_port, make_run_id
+    from inhand.runtime import shm
+    from inhand.runtime.bus import Bus
+    from inhand.runtime.status import StatusPrinter
+    from inhand.runtime.supervisor import ProcessSpawner, Supervisor
+
+    run_id = make_run_id(launch.name)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    with open(out_path, "w") as out:
+        os.dup2(out.fileno(), 1)
+        os.dup2(out.fileno(), 2)
+        bus = Bus(run_id, listen=endpoint)
+        try:
+            supervisor = Supervisor(launch, bus, run_id,
+                                    ProcessSpawner(run_id, endpoint, launch.clock,
+                                                   launch_text=launch.text),
+                                    printer=StatusPrinter(stream=out, tty=False))
+            return supervisor.run()
+        finally:
+            bus.close()
+            shm.remove_segments(run_id)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+
+
+def read_log(path: Path) -> Trajectory:
+    """The trajectory of a trial from its MCAP log, times from the first sensor record (the
+    stamps are sim time under lockstep, Unix time under the wall clock)."""
+    from inhand.runtime.logread import open_log
+
+    reader = open_log(path)
+    topics = reader.topics()
+    missing = [t for t in ("object_pose", "joint_state", "plan") if t not in topics]
+    if missing:
+        raise RuntimeError(f"{path}: no {', '.join(missing)} in the log")
+    t_obj, poses, _ = reader.decode("object_pose")
+    t_js, js, _ = reader.decode("joint_state")
+    t_plan, _, _ = reader.decode("plan")
+    low = reader.decode("joint_command")[0] if "joint_command" in topics else None
+    status = {}
+    for topic in topics:
+        if topic.startswith("status/"):
+            _, recs, _ = reader.decode(topic)
+            if len(recs):
+                last = recs[-1]
+                status[topic[7:]] = {k: float(last[k]) for k in
+                                     ("ticks", "exec_p50", "exec_p99", "overruns", "skipped",
+                                      "rejected")}
+    t0 = min(int(t_obj[0]), int(t_js[0])) if len(t_obj) and len(t_js) else 0
+    s = 1e-9
+    return Trajectory((t_obj - t0) * s, np.array(poses["quaternion"]), (t_js - t0) * s,
+                      np.array(js["q"]), (t_plan - t0) * s,
+                      None if low is None else (low - t0) * s, extra={"nodes": status})
+
+
+RUNNERS = {"cem": run_cem, "planning": run_planning, "ours": run_launch, "openloop": run_launch}
+
+
+def recovery_time(t: np.ndarray, err: np.ndarray, disturbances: list[dict],
+                  threshold: float) -> float | None:
+    """Seconds from the end of the last pulse until the error is below threshold again (0 if
+    it never left it; None if it does not come back or there is no pulse)."""
+    if not disturbances:
+        return None
+    end = max(float(d["t"]) + float(d["duration"]) for d in disturbances)
+    after = t >= end
+    hit = metrics.first_below(t[after], err[after], threshold)
+    return None if hit is None else hit - end
+
+
+def run_trial(spec: TrialSpec) -> dict:
+    """One trial: its metrics, error curve and timing (a JSON-able dict); never raises."""
+    start = time.perf_counter()
+    try:
+        traj = RUNNERS[spec.method](spec)
+    except Exception as exc:   # a failed trial is reported, the others go on
+        return {"index": spec.index, "target": spec.target, "error": f"{type(exc).__name__}: "
+                f"{exc}", "wall_s": time.perf_counter() - start}
+    target = np.asarray(spec.target)
+    m = metrics.trial_metrics(
+        traj.t_obj, traj.quats, target, traj.t_joint, traj.q, duration=spec.duration,
+        threshold_deg=spec.threshold_deg, acc_rate=spec.acc_rate,
+        high_rate=metrics.event_rate(traj.high_stamps),
+        low_rate=None if traj.low_stamps is None else metrics.event_rate(traj.low_stamps))
+    err = metrics.orientation_error(traj.quats, target)
+    grid = np.arange(0, spec.duration + 1e-9, 1.0 / CURVE_RATE)
+    curve = np.interp(grid, traj.t_obj, err)
+    out = {"index": spec.index, "target": spec.target, **m.to_dict(),
+           "curve_t": grid.round(4).tolist(), "curve_error": curve.round(6).tolist(),
+           "wall_s": time.perf_counter() - start, **traj.extra}
+    if spec.disturbances:
+        out["recovery_time"] = recovery_time(traj.t_obj, err, spec.disturbances,
+                                             np.deg2rad(spec.threshold_deg))
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+            for k, v in out.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# the command
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--method", choices=METHODS, default="ours")
+    parser.add_argument("--trials", type=int, default=100, help="random targets (default 100)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the targets and trials")
+    parser.add_argument("--jobs", type=int, default=2, help="trials at a time (processes)")
+    parser.add_argument("--duration", type=float, default=60.0,
+                        help="seconds of simulated time per trial (default 60)")
+    parser.add_argument("--out", default=None,
+                        help="output directory (default runs/eval-rotate-sphere-<method>-<time>)")
+    parser.add_argument("--max-angle", type=float, default=90.0, metavar="DEG",
+                        help="targets within this angle of the start (default 90)")
+    parser.add_argument("--angle-dist", choices=("haar", "uniform"), default="haar",
+                        help="target sampling (see the module docs; default haar)")
+    parser.add_argument("--noise-sigma", default="0", metavar="RAD[,RAD...]",
+                        help="orientation noise on the observed object pose (Fig. 12); a list "
+                        "sweeps (one Table II row each)")
+    parser.add_argument("--sim-radius", default=None, metavar="M[,M...]",
+                        help="simulated sphere radius vs the 0.06 m planning model (Fig. 13); "
+                        "a list sweeps")
+    parser.add_argument("--disturbance", action="append", default=[], metavar="T,DUR,TX,TY,TZ",
+                        help="torque pulse on the sphere [s, s, N m]; repeatable")
+    parser.add_argument("--acc-rate", type=float, default=metrics.ACC_RATE, metavar="HZ",
+                        help="uniform rate the joint positions are resampled at for the joint "
+                        f"acceleration (default {metrics.ACC_RATE:g})")
+    parser.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
+                        help="ours/openloop: run clock (wall: real time, real deadlines)")
+    parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                        help="ours/openloop: override a node parameter of the trials' launch "
+                        "file (as in inhand launch); repeatable")
+    parser.add_argument("--cem-rate", type=float, default=10.0, metavar="HZ",
+                        help="cem: re-planning rate (default 10; the paper's MJPC: 100)")
+    parser.add_argument("--cem-rollouts", type=int, default=120, help="cem: rollouts per plan")
+
+
+def _disturbance(text: str) -> dict:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 5 or values[1] < 0 or not np.all(np.isfinite(values)):
+        raise UserError(f"--disturbance wants t,duration,tx,ty,tz (s, s, N m), got {text!r}")
+    return {"t": values[0], "duration": values[1], "torque": values[2:]}
+
+
+def _check(args: argparse.Namespace) -> None:
+    if args.trials < 1 or args.jobs < 1:
+        raise UserError("--trials and --jobs must be at least 1")
+    if not args.duration > 0:
+        raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
+    if not 0 < args.max_angle <= 180:
+        raise UserError(f"--max-angle must be in (0, 180] degrees, got {args.max_angle}")
+    if not args.acc_rate > 0:
+        raise UserError(f"--acc-rate must be > 0 Hz, got {args.acc_rate}")
+    if not args.cem_rate > 0 or args.cem_rollouts < 2:
+        raise UserError("--cem-rate must be > 0 and --cem-rollouts >= 2")
+
+
+def plot_curves(results: list[dict], threshold_deg: float, title: str, path: Path) -> None:
+    """Orientation error vs time of every trial (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for r in results:
+        if "curve_t" in r:
+            ax.plot(r["curve_t"], r["curve_error"], lw=0.8, alpha=0.6,
+                    color="tab:green" if r["success"] else "tab:red")
+    ax.axhline(np.deg2rad(threshold_deg), color="k", ls="--", lw=0.8,
+               label=f"{threshold_deg:g} deg")
+    ax.set(xlabel="time [s]", ylabel="orientation error [rad]", title=title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+@dataclass
+class Group:
+    """One setting of a sweep: a Table II row."""
+
+    label: str
+    out: Path
+    noise_sigma: float
+    sim_radius: float | None
+    results: list[dict] = field(default_factory=list)
+
+
+def _groups(args: argparse.Namespace, out: Path) -> list[Group]:
+    """Every (noise sigma, sim radius) combination of the sweep options, one output folder each
+    (the folder itself when there is one group)."""
+    sigmas = _floats(args.noise_sigma, "--noise-sigma")
+    radii: list[float | None] = [None] if args.sim_radius is None else \
+        _floats(args.sim_radius, "--sim-radius")
+    groups = []
+    for sigma in sigmas:
+        if sigma < 0:
+            raise UserError(f"--noise-sigma must be >= 0 rad, got {sigma:g}")
+        for radius in radii:
+            if radius is not None and not 0.03 <= radius <= 0.07:
+                raise UserError(f"--sim-radius must be within [0.03, 0.07] m, got {radius:g}")
+            label = args.method + (f" sigma={sigma:g}" if len(sigmas) > 1 or sigma else "") + \
+                (f" r={radius:g}" if radius is not None else "")
+            groups.append(Group(label, out, sigma, radius))
+    if len(groups) > 1:
+        for g in groups:
+            g.out = out / g.label.replace(" ", "_").replace("=", "")
+    return groups
+
+
+def _floats(text: str, option: str) -> list[float]:
+    try:
+        values = [float(v) for v in str(text).split(",")]
+    except ValueError:
+        raise UserError(f"{option} wants a number or a comma-separated list, got {text!r}") \
+            from None
+    if not values or not np.all(np.isfinite(values)):
+        raise UserError(f"{option} wants finite numbers, got {text!r}")
+    return values
+
+
+def _group_summary(group: Group, disturbances: list[dict]) -> dict:
+    results = sorted(group.results, key=lambda r: r["index"])
+    good = [metrics.TrialMetrics(**{k: r[k] for k in metrics.TrialMetrics.__dataclass_fields__})
+            for r in results if "error" not in r]
+    row = metrics.summarize(good)
+    row["trials"] = len(results)            # a failed trial counts as an unsuccessful one
+    out = {"label": group.label, "noise_sigma": group.noise_sigma,
+           "sim_radius": group.sim_radius, "row": row,
+           "failed_trials": len(results) - len(good), "trials": results}
+    if disturbances:
+        recov = [r.get("recovery_time") for r in results]
+        out["recovered"] = sum(v is not None for v in recov)
+        out["recovery_time_mean_s"] = metrics.mean_defined(recov)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from inhand.models import load_scene
+    from inhand.runtime.progress import Progress
+
+    _check(args)
+    disturbances = [_disturbance(d) for d in args.disturbance]
+    if args.method in ("ours", "openloop"):
+        _require_nodes(args.method)
+    elif args.set or args.clock != "lockstep":
+        raise UserError("--set and --clock apply to the launch-file methods (ours, openloop) "
+                        "only")
+    if args.method == "planning" and (args.sim_radius is not None or disturbances):
+        raise UserError("--method planning has no simulation: --sim-radius and --disturbance "
+                        "do not apply")
+    scene = load_scene("rotate_sphere")
+    task = scene.params.get("task", {})
+    threshold = float(task.get("success_error_deg", metrics.SUCCESS_DEG))
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = Path(args.out or f"runs/eval-rotate-sphere-{args.method}-{stamp}")
+    groups = _groups(args, out)
+    targets = random_targets(args.trials, args.seed, scene.x_init()[:4], args.max_angle,
+                             args.angle_dist)
+    jobs: list[tuple[Group, TrialSpec]] = []
+    for g in groups:           # the same targets and seeds in every group (paired comparison)
+        jobs += [(g, TrialSpec(
+            i, args.method, targets[i].tolist(), args.duration, args.seed * 1000 + i,
+            str(g.out.absolute()), noise_sigma=g.noise_sigma, sim_radius=g.sim_radius,
+            disturbances=disturbances, cem_rate=args.cem_rate, cem_rollouts=args.cem_rollouts,
+            threshold_deg=threshold, clock=args.clock, acc_rate=args.acc_rate,
+            overrides=args.set)) for i in range(args.trials)]
+    if args.set:                # a bad --set fails here, once, not in every trial
+        from inhand.runtime import launchfile
+
+        launchfile.load_text(launch_text(jobs[0][1], out / "check.mcap"), "--set", args.set)
+    for g in groups:
+        g.out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    progress = Progress(len(jobs), f"rotate-sphere {args.method}", delay=0.0)
+    progress.update(0)
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=min(args.jobs, len(jobs)), mp_context=ctx) as pool:
+        futures = {pool.submit(run_trial, spec): g for g, spec in jobs}
+        try:
+            for done, fut in enumerate(cf.as_completed(futures), 1):
+                futures[fut].results.append(fut.result())
+                if done < len(jobs):        # close() draws the 100 %
+                    progress.update(done)
+        except KeyboardInterrupt:
+            for fut in futures:
+                fut.cancel()
+            raise
+    progress.close()
+    wall = time.perf_counter() - start
+    settings = {k: v for k, v in vars(args).items() if k != "disturbance"}
+    settings.update(disturbances=disturbances, threshold_deg=threshold)
+    summaries = [_group_summary(g, disturbances) for g in groups]
+    rows = {s["label"]: s["row"] for s in summaries}
+    (out / "results.json").write_text(json.dumps(
+        {"settings": settings, "wall_s": wall, "groups": summaries}, indent=1))
+    (out / "table.md").write_text(metrics.markdown_table(rows))
+    for g, s in zip(groups, summaries, strict=True):
+        if s["failed_trials"] < len(s["trials"]):
+            plot_curves(s["trials"], threshold, f"rotate sphere, {g.label}: "
+                        f"{s['row']['successes']}/{s['row']['trials']} within {threshold:g} deg",
+                        g.out / "error_vs_time.png")
+    print(metrics.text_table(rows), end="")
+    print(f"{len(jobs)} trials in {wall:.1f} s wall ({args.jobs} jobs); results in {out}")
+    failed = [(s["label"], r) for s in summaries for r in s["trials"] if "error" in r]
+    for label, r in failed[:3]:
+        print(f"{label} trial {r['index']} failed: {r['error']}", file=sys.stderr)
+    return 1 if len(failed) == len(jobs) else 0
+
+
+def _require_nodes(method: str) -> None:
+    """UserError "not available yet" when a node class the method runs cannot be imported."""
+    import importlib
+
+    needed = ["inhand.planners.planner_node", "inhand.runtime.recorder"]
+    needed.append("inhand.controllers.tracker_node" if method == "ours" else
+                  "inhand.controllers.openloop_node")
+    for module in needed:
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise UserError(f"--method {method} not available yet: {module} ({exc})") from None

@@ -1,0 +1,144 @@
+"""``inhand eval rotate-sphere``: targets, options, launch files, and the pipeline end to end."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+from scipy.spatial.transform import Rotation
+
+from inhand.commands.cli import main
+from inhand.evals import rotate_sphere as rs
+from inhand.runtime import launchfile
+from inhand.tasks.targets import random_targets
+
+START = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def test_random_targets_within_angle_and_seeded() -> None:
+    start = Rotation.from_rotvec([0.3, -0.2, 0.1]).as_quat()
+    a = random_targets(2000, 5, start, 90.0, "haar")
+    angles = (Rotation.from_quat(start).inv() * Rotation.from_quat(a)).magnitude()
+    assert angles.max() <= np.pi / 2 + 1e-9
+    np.testing.assert_array_equal(a, random_targets(2000, 5, start, 90.0, "haar"))
+    assert not np.allclose(a[:10], random_targets(10, 6, start, 90.0, "haar"))
+    # Haar measure on SO(3): angle density proportional to 1 - cos(angle)
+    num, _ = quad(lambda x: x * (1 - np.cos(x)), 0, np.pi / 2)
+    den, _ = quad(lambda x: 1 - np.cos(x), 0, np.pi / 2)
+    assert angles.mean() == pytest.approx(num / den, abs=0.03)
+    u = random_targets(2000, 5, START, 60.0, "uniform")
+    ua = Rotation.from_quat(u).magnitude()
+    assert ua.max() <= np.deg2rad(60) + 1e-9
+    assert ua.mean() == pytest.approx(np.deg2rad(30), abs=0.03)
+
+
+def test_noisy_orientation_has_sigma() -> None:
+    rng = np.random.default_rng(0)
+    q = Rotation.from_rotvec([0.2, 0.1, 0.0]).as_quat()
+    angles = [(Rotation.from_quat(q).inv() * Rotation.from_quat(rs.noisy(q, 0.05, rng)))
+              .magnitude() for _ in range(3000)]
+    # |N(0, s^2)|: mean s sqrt(2/pi)
+    assert np.mean(angles) == pytest.approx(0.05 * np.sqrt(2 / np.pi), rel=0.05)
+    np.testing.assert_array_equal(rs.noisy(q, 0.0, rng), q)
+
+
+def test_recovery_time() -> None:
+    t = np.linspace(0, 10, 1001)
+    err = np.where((t > 4) & (t < 6.5), 0.5, 0.01)
+    pulse = [{"t": 4.0, "duration": 0.5, "torque": [0.1, 0, 0]}]
+    assert rs.recovery_time(t, err, pulse, 0.1) == pytest.approx(6.5 - 4.5, abs=0.011)
+    assert rs.recovery_time(t, np.full_like(t, 0.5), pulse, 0.1) is None
+    assert rs.recovery_time(t, err, [], 0.1) is None
+
+
+@pytest.mark.parametrize("argv", [
+    ["--trials", "0"], ["--duration", "-1"], ["--disturbance", "1,2,3"],
+    ["--sim-radius", "0.5"], ["--noise-sigma", "-0.1"], ["--cem-rollouts", "1"],
+    ["--noise-sigma", "0,x"], ["--set", "planner.x=1"], ["--clock", "wall"],
+    ["--method", "ours", "--set", "nosuch.x=1"], ["--method", "planning", "--sim-radius", "0.05"],
+])
+def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_path) -> None:
+    out = tmp_path / "out"
+    assert main(["eval", "rotate-sphere", "--method", "cem", "--out", str(out), *argv]) == 2
+    assert not out.exists()
+    err = capsys.readouterr().err
+    assert err.startswith("inhand: error: ") and len(err.strip().splitlines()) == 1
+
+
+def test_sweep_groups(tmp_path) -> None:
+    args = argparse.Namespace(method="cem", noise_sigma="0,0.05", sim_radius="0.05,0.06")
+    groups = rs._groups(args, tmp_path)
+    assert [(g.noise_sigma, g.sim_radius) for g in groups] == \
+        [(0.0, 0.05), (0.0, 0.06), (0.05, 0.05), (0.05, 0.06)]
+    assert len({g.out for g in groups}) == 4 and all(g.out.parent == tmp_path for g in groups)
+    assert groups[3].label == "cem sigma=0.05 r=0.06"
+    (single,) = rs._groups(argparse.Namespace(method="ours", noise_sigma="0", sim_radius=None),
+                           tmp_path)
+    assert single.label == "ours" and single.out == tmp_path
+
+
+def test_trial_launch_files_validate(tmp_path) -> None:
+    spec = rs.TrialSpec(3, "ours", list(START), 5.0, 7, str(tmp_path), noise_sigma=0.02,
+                        sim_radius=0.055, disturbances=[rs._disturbance("1,0.2,0,0,0.05")])
+    launch = launchfile.load_text(rs.launch_text(spec, tmp_path / "x.mcap"))
+    assert launch.clock == "lockstep" and launch.duration == 5.0
+    names = [n.name for n in launch.nodes]
+    assert names == ["sim", "planner", "tracker", "recorder"]
+    sim = launch.node("sim").params
+    assert sim["variant"] == {"object_radius": 0.055}
+    assert sim["object_pose"]["orientation_noise"] == 0.02
+    assert sim["wrenches"][0]["torque"] == [0.0, 0.0, 0.05]
+    assert launch.node("planner").params["goal"]["quaternion"] == list(START)
+    spec.method = "openloop"
+    names = [n.name for n in launchfile.load_text(rs.launch_text(spec, tmp_path / "x")).nodes]
+    assert names == ["sim", "planner", "openloop", "recorder"]
+
+
+@pytest.mark.slow
+def test_eval_cem_end_to_end(tmp_path, inhand_cmd) -> None:
+    out = tmp_path / "cem"
+    proc = subprocess.run([*inhand_cmd, "eval", "rotate-sphere", "--method", "cem", "--trials",
+                           "2", "--duration", "3", "--cem-rollouts", "16", "--jobs", "2",
+                           "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "Success rate" in proc.stdout and "cem" in proc.stdout
+    (res,) = json.loads((out / "results.json").read_text())["groups"]
+    assert res["row"]["trials"] == 2 and res["failed_trials"] == 0
+    assert len(res["trials"]) == 2 and all(len(t["curve_t"]) == 31 for t in res["trials"])
+    start_err = [t["curve_error"][0] for t in res["trials"]]
+    assert all(t["min_error"] <= e for t, e in zip(res["trials"], start_err, strict=True))
+    assert res["row"]["high_rate"] == pytest.approx(10.0, rel=0.05)
+    table = (out / "table.md").read_text().splitlines()
+    assert len(table) == 3 and table[2].startswith("| cem | ")
+    assert (out / "error_vs_time.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_eval_ours_lockstep_and_wall_agree(tmp_path, inhand_cmd) -> None:
+    """One short trial through the supervisor (mujoco + planner + tracker + recorder) under
+    both clocks: the same outcome (lockstep reaches the target; under the wall clock, on a
+    shared machine, the planner's deadlines cut its iterations: the sphere turns most of the
+    way), the nominal rates under lockstep."""
+    trials = {}
+    for clock in ("lockstep", "wall"):
+        out = tmp_path / clock
+        proc = subprocess.run([*inhand_cmd, "eval", "rotate-sphere", "--method", "ours",
+                               "--trials", "1", "--duration", "8", "--jobs", "1", "--clock",
+                               clock, "--out", str(out)], capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        (res,) = json.loads((out / "results.json").read_text())["groups"]
+        trials[clock] = res["trials"][0]
+        assert "error" not in trials[clock], trials[clock].get("error")
+        assert (out / "trial_000" / "run.mcap").stat().st_size > 0
+    lock = trials["lockstep"]
+    assert lock["high_rate"] == pytest.approx(10.0, rel=0.05)
+    assert lock["low_rate"] == pytest.approx(30.0, rel=0.05)
+    assert lock["nodes"]["planner"]["overruns"] == 0
+    wall = trials["wall"]
+    assert lock["success"], lock
+    assert wall["min_error"] < 0.5 * wall["curve_error"][0], wall

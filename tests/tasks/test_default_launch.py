@@ -1,0 +1,36 @@
+"""The default run (launch/sim_rotate_sphere.yaml): it validates, and a short lockstep run closes
+the loop and prints its summary."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+from inhand.commands.launch import resolve
+from inhand.runtime import launchfile
+
+
+def test_default_launch_is_the_rotate_sphere_run() -> None:
+    spec = launchfile.load(resolve(None))
+    assert spec.name == "sim_rotate_sphere"
+    assert [n.name for n in spec.nodes] == ["task", "sim", "planner", "tracker", "recorder"]
+    assert spec.node("sim").role == "actuator"
+    assert spec.node("planner").period == pytest.approx(0.1)
+    assert spec.node("tracker").period == pytest.approx(1 / 30)
+
+
+@pytest.mark.slow
+def test_default_launch_runs_and_summarizes(tmp_path, inhand_cmd) -> None:
+    proc = subprocess.run([*inhand_cmd, "launch", "--clock", "lockstep", "--duration", "1"],
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "rotate sphere summary" in proc.stderr
+    summary = json.loads((tmp_path / "runs" / "sim_rotate_sphere-summary.json").read_text())
+    assert 0.8 <= summary["duration"] <= 1.0     # the last poses before its last tick
+    assert 0.0 <= summary["min_error"] <= summary["final_error"]
+    for node, rate in (("sim", 60.0), ("planner", 10.0), ("tracker", 30.0)):
+        assert summary["nodes"][node]["rate"] == pytest.approx(rate, rel=0.05)
+        assert summary["nodes"][node]["overruns"] == 0
+    assert list((tmp_path / "runs").glob("sim_rotate_sphere-*.mcap"))

@@ -1,0 +1,97 @@
+"""Table II metrics on synthetic trajectories whose answers are known in closed form."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from inhand.tasks import metrics
+
+
+def _trajectory(theta: np.ndarray, target: Rotation, axis: np.ndarray) -> np.ndarray:
+    """Object orientations at angle theta (T,) about ``axis`` away from ``target`` (x,y,z,w)."""
+    return (target * Rotation.from_rotvec(np.outer(theta, axis))).as_quat()
+
+
+def test_orientation_error_matches_scipy() -> None:
+    rng = np.random.default_rng(1)
+    a, b = Rotation.random(50, random_state=rng), Rotation.random(random_state=rng)
+    expected = (b.inv() * a).magnitude()
+    quats = a.as_quat()
+    quats[::2] *= -1.0                                    # q and -q: the same rotation
+    got = metrics.orientation_error(3.0 * quats, b.as_quat())   # not normalised
+    np.testing.assert_allclose(got, expected, atol=1e-9)
+
+
+def test_converging_trial() -> None:
+    theta0, tau, dt = 1.2, 4.0, 0.01
+    t = np.arange(0, 30.0 + dt / 2, dt)
+    theta = theta0 * np.exp(-t / tau)
+    rng = np.random.default_rng(2)
+    target = Rotation.random(random_state=rng)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    quats = _trajectory(theta, target, axis)
+    m = metrics.trial_metrics(t, quats, target.as_quat(), t, np.zeros((len(t), 3)))
+    thr = np.deg2rad(metrics.SUCCESS_DEG)
+    assert m.success
+    t_cross = tau * np.log(theta0 / thr)                  # theta(t) = thr
+    assert t_cross <= m.task_time < t_cross + dt + 1e-9
+    assert m.min_error == pytest.approx(theta[-1], rel=1e-6)
+    assert m.final_error == pytest.approx(theta[-1], rel=1e-6)
+    after = theta[t >= m.task_time]
+    assert m.error_sd_after == pytest.approx(np.std(after), rel=1e-6)
+    assert m.joint_acc == 0.0
+
+
+def test_failed_trial_and_duration_cut() -> None:
+    t = np.linspace(0, 10, 1001)
+    theta = 0.5 + 0.1 * np.cos(t)                         # never below 8 deg (0.14 rad)
+    target = Rotation.identity()
+    quats = _trajectory(theta, target, np.array([0.0, 0.0, 1.0]))
+    m = metrics.trial_metrics(t, quats, target.as_quat(), t, np.zeros((len(t), 1)), duration=2.0)
+    assert not m.success and m.task_time is None and m.error_sd_after is None
+    assert m.min_error == pytest.approx(0.5 + 0.1 * np.cos(2.0), rel=1e-6)   # min on [0, 2]
+    # a dip below the threshold after the duration does not count
+    theta2 = np.where(t > 5, 0.01, 0.5)
+    m2 = metrics.trial_metrics(t, _trajectory(theta2, target, np.array([1.0, 0, 0])),
+                               target.as_quat(), t, np.zeros((len(t), 1)), duration=5.0)
+    assert not m2.success
+    m3 = metrics.trial_metrics(t, _trajectory(theta2, target, np.array([1.0, 0, 0])),
+                               target.as_quat(), t, np.zeros((len(t), 1)))
+    assert m3.success and m3.task_time == pytest.approx(t[t > 5][0])
+
+
+def test_joint_acceleration_resampled() -> None:
+    rng = np.random.default_rng(3)
+    t = np.sort(rng.uniform(0, 5, 4000))                 # irregular samples
+    c = np.array([2.0, -3.0])
+    q = 0.5 * np.outer(t**2, c)                           # constant acceleration c
+    acc = metrics.joint_acceleration(t, q, rate=50.0)
+    assert acc == pytest.approx(np.mean(np.abs(c)), rel=0.02)
+    amp, w = 0.3, 2 * np.pi
+    ts = np.linspace(0, 10, 20001)
+    acc_sin = metrics.joint_acceleration(ts, amp * np.sin(w * ts)[:, None], rate=100.0)
+    assert acc_sin == pytest.approx(amp * w**2 * 2 / np.pi, rel=0.01)   # mean |sin| = 2/pi
+    assert np.isnan(metrics.joint_acceleration(np.array([0.0, 0.01]), np.zeros((2, 1))))
+
+
+def test_event_rate_and_summary_table() -> None:
+    assert metrics.event_rate(np.arange(0, 2.0001, 0.1)) == pytest.approx(10.0)
+    assert np.isnan(metrics.event_rate(np.array([1.0])))
+    ok = metrics.TrialMetrics(True, 0.02, 0.03, 10.0, 0.004, 0.5, 10.0, 30.0)
+    ok2 = metrics.TrialMetrics(True, 0.04, 0.05, 20.0, 0.002, 0.7, 10.0, 30.0)
+    bad = metrics.TrialMetrics(False, 0.5, 0.6, None, None, 0.9, 10.0, 30.0)
+    row = metrics.summarize([ok, ok2, bad])
+    assert row["successes"] == 2 and row["trials"] == 3
+    assert row["task_error"] == pytest.approx((0.02 + 0.04 + 0.5) / 3)
+    assert row["task_error_success"] == pytest.approx(0.03)
+    assert row["task_time_success"] == pytest.approx(15.0)
+    assert row["error_sd_success"] == pytest.approx(0.003)
+    assert row["joint_acc"] == pytest.approx(0.7)
+    md = metrics.markdown_table({"ours": row})
+    lines = md.strip().splitlines()
+    assert len(lines) == 3 and lines[2].startswith("| ours | 2 / 3 |")
+    assert "0.030" in lines[2] and "15.000" in lines[2] and "10.000 / 30.000" in lines[2]
+    assert "ours" in metrics.text_table({"ours": row})
