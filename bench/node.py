@@ -78,7 +78,7 @@ def run_jitter(seconds: float = 10.0, busy: bool = True, realtime: int = DEFAULT
     ``realtime``: SCHED_FIFO priority of the node's loop (the launch file's ``realtime:``),
     0 for normal scheduling; ``realtime`` in the result says whether the OS granted it.
     """
-    from inhand.commands.launch import make_run_id
+    from inhand.runtime.session import make_run_id
     from inhand.runtime.shm import remove_segments
 
     ctx = mp.get_context("spawn")

@@ -153,10 +153,10 @@ def bench_bus(speedup: float, seconds: float, tmp: Path) -> dict:
     import subprocess
     import sys
 
-    from inhand.commands.launch import free_port
     from inhand.runtime.bus import Bus
     from inhand.runtime.launchfile import NodeSpec
     from inhand.runtime.logread import LogReader
+    from inhand.runtime.session import free_port
     from inhand.runtime.shm import remove_segments
 
     run_id, endpoint = f"benchrec{os.getpid()}", f"tcp/127.0.0.1:{free_port()}"
@@ -202,7 +202,7 @@ def bench_bus(speedup: float, seconds: float, tmp: Path) -> dict:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from inhand.commands.info import summarize
+    from inhand.runtime.loginfo import summarize
     from inhand.runtime.logread import open_log
 
     records = list(synthetic_run(args.seconds))

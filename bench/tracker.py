@@ -24,6 +24,7 @@ import numpy as np
 
 from inhand.controllers.tracker import Tactile, Tracker
 from inhand.core.errors import UserError
+from inhand.core.plan import read_plan
 
 S = 1_000_000_000
 
@@ -120,8 +121,8 @@ def _replayed_ticks(tracker: Tracker, path: str) -> Iterator[Tick]:
             continue
         plan = None
         if i_plan >= 0 and i_plan != plan_seen:
-            p, plan_seen = streams["plan"][i_plan], i_plan
-            plan = (int(p["t0"]), float(p["h"]), p["x"], p["forces"], p["normals"])
+            p, plan_seen = read_plan(streams["plan"][i_plan]), i_plan
+            plan = (p.t0, p.h, p.x, p.forces, p.normals)
         tac = streams["tactile"][i_tac] if i_tac >= 0 else None
         yield int(now), plan, np.array(streams["joint_state"][i_js]["q"], float), None \
             if tac is None else Tactile(np.array(tac["force"]), np.array(tac["normal"]),

@@ -12,16 +12,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from collections import Counter
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from inhand.core.errors import UserError
-from inhand.runtime.logread import Channel, LogReader, open_log
-from inhand.runtime.mcap_codec import type_from_metadata
-from inhand.runtime.mcap_writer import LogWriter
+from inhand.runtime.loginfo import repair, summarize, summarized
+from inhand.runtime.logread import open_log
 from inhand.runtime.progress import Progress
 
 
@@ -31,123 +26,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="rewrite the readable part into a complete indexed file "
                              "(default OUT: <LOG stem>.repaired.mcap)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-
-
-def _text(value: Any) -> str:
-    return value.decode("utf-8", "replace") if isinstance(value, bytes) else str(value)
-
-
-def _rate(times: np.ndarray) -> float:
-    if len(times) < 2:
-        return 0.0
-    span = (int(times.max()) - int(times.min())) * 1e-9
-    return (len(times) - 1) / span if span > 0 else 0.0
-
-
-def _nodes(reader: LogReader) -> tuple[dict[str, dict], int]:
-    """Per-node figures from the status/<node> heartbeats; and undecodable heartbeats."""
-    out: dict[str, dict] = {}
-    bad = 0
-    for topic in sorted(reader.topics()):
-        if not topic.startswith("status/"):
-            continue
-        try:
-            _, hb, n_bad = reader.decode(topic)
-        except UserError:
-            continue
-        bad += n_bad
-        if not len(hb) or "late_p99" not in (hb.dtype.names or ()):
-            continue
-        last: dict[int, np.ndarray] = {}
-        for rec in hb:  # counters restart with a new process: keep the last per pid
-            last[int(rec["pid"])] = rec
-        final = hb[-1]
-        out[topic[len("status/"):]] = {
-            "heartbeats": len(hb),
-            "processes": len(last),
-            "ticks": int(sum(int(r["ticks"]) for r in last.values())),
-            "rate_hz": float(final["rate"]),
-            "period_s": float(final["period"]),
-            "overruns": int(sum(int(r["overruns"]) for r in last.values())),
-            "skipped": int(sum(int(r["skipped"]) for r in last.values())),
-            "rejected": int(sum(int(r["rejected"]) for r in last.values())),
-            "nonfinite": int(sum(int(r["nonfinite"]) for r in last.values())),
-            "late_p50_ms": float(np.median(hb["late_p50"])) * 1e3,
-            "late_p99_ms": float(np.max(hb["late_p99"])) * 1e3,
-            "exec_p99_ms": float(np.max(hb["exec_p99"])) * 1e3,
-            "state": int(final["state"]),
-        }
-    return out, bad
-
-
-def _events(reader: LogReader, t0: int) -> list[dict]:
-    events: list[dict] = []
-    for topic, chans in reader.topics().items():
-        if not any(c.mtype is not None and c.mtype.name == "event" for c in chans):
-            continue
-        times, recs, _ = reader.decode(topic)
-        for t, rec in zip(times, recs, strict=True):
-            events.append({"t_s": (int(t) - t0) * 1e-9, "topic": topic,
-                           "kind": _text(rec["kind"]), "node": _text(rec["node"]),
-                           "text": _text(rec["text"])})
-    return sorted(events, key=lambda e: e["t_s"])
-
-
-def _topic_row(chans: list[Channel]) -> dict:
-    times = np.concatenate([c.log_times for c in chans])
-    mtype = chans[0].mtype
-    view = chans[0].view_of
-    if view is not None:
-        kind = chans[0].schema.name if chans[0].schema else "?"
-    elif mtype is not None:
-        kind = mtype.name
-    else:
-        schema = chans[0].schema
-        kind = f"unknown schema ({schema.encoding}:{schema.name})" if schema else "no schema"
-    return {"count": len(times), "rate_hz": _rate(times), "type": kind,
-            "view_of": view, "decodable": mtype is not None or view is not None}
-
-
-def summarize(reader: LogReader) -> dict:
-    """Everything ``inhand info`` prints, as one JSON-able dict."""
-    rec = reader.recovery
-    bus_times = [(int(c.log_times.min()), int(c.log_times.max()))
-                 for c in reader.channels.values() if c.count and c.view_of is None]
-    t0 = min((a for a, _ in bus_times), default=0)
-    t1 = max((b for _, b in bus_times), default=0)
-    topics = {t: _topic_row(chans) for t, chans in sorted(reader.topics().items())}
-    nodes, bad_heartbeats = _nodes(reader)
-    events = _events(reader, t0)
-    recorder = reader.metadata.get("recorder", {})
-    gaps = {k[len("seq_gaps."):]: int(v) for k, v in recorder.items() if k.startswith("seq_gaps.")}
-    drops_topic = {k[len("dropped."):]: int(v) for k, v in recorder.items()
-                   if k.startswith("dropped.")}
-    recorder_node = next((v for k, v in nodes.items() if k.startswith("recorder")), None)
-    return {
-        "file": str(reader.path),
-        "size_bytes": rec.file_size,
-        "truncated": rec.truncated,
-        "recovery": rec.summary(),
-        "bad_chunks": rec.bad_chunks + rec.damaged_records,
-        "run": reader.metadata.get("run", {}),
-        "launch_attached": any(name.startswith("launch") for name, _, _ in reader.attachments),
-        "start_ns": t0,
-        "duration_s": (t1 - t0) * 1e-9,
-        "messages": rec.messages,
-        "topics": topics,
-        "nodes": nodes,
-        "undecodable_heartbeats": bad_heartbeats,
-        "events": events,
-        "event_counts": dict(Counter(e["kind"] for e in events)),
-        "drops": {
-            # final counts (metadata, written on a clean close) or the recorder's heartbeat
-            "dropped": int(recorder["dropped"]) if "dropped" in recorder
-            else (recorder_node["rejected"] if recorder_node else None),
-            "dropped_by_topic": drops_topic,
-            "bus_lost": int(reader.metadata.get("bus", {}).get("lost", 0)),
-            "seq_gaps": gaps,
-        },
-    }
 
 
 def _print(info: dict) -> None:
@@ -202,46 +80,6 @@ def _print(info: dict) -> None:
           f"missing by sequence numbers {gaps}" + (f" ({detail})" if detail else ""))
 
 
-def repair(reader: LogReader, out: Path) -> int:
-    """Rewrite every recovered message (log-time order), schema, channel, metadata and
-    attachment of ``reader`` into a complete indexed MCAP at ``out``; returns messages written."""
-    if out.resolve() == reader.path.resolve():
-        raise UserError(f"--repair would overwrite its input {out}; give another OUT")
-    writer = LogWriter(out)
-    try:
-        ids: dict[int, int] = {}
-        columns = []  # per channel: log times, publish times, sequences, payloads
-        for ch in reader.channels.values():
-            sid = 0
-            if ch.schema is not None:
-                sid = writer.schema(ch.schema.name, ch.schema.encoding, ch.schema.data)
-            ids[ch.id] = writer.raw_channel(ch.topic, ch.message_encoding, sid, ch.metadata)
-            columns.append((ch.id, ch.log_times, ch.publish_times, ch.sequences, ch.payloads()))
-        if columns:
-            t = np.concatenate([c[1] for c in columns])
-            which = np.concatenate([np.full(len(c[1]), k) for k, c in enumerate(columns)])
-            index = np.concatenate([np.arange(len(c[1])) for c in columns])
-            for i in np.argsort(t, kind="stable"):
-                cid, times, pubs, seqs, payloads = columns[which[i]]
-                j = index[i]
-                writer.write(ids[cid], int(times[j]), payloads[j], int(pubs[j]), int(seqs[j]))
-        for name, meta in reader.metadata.items():
-            writer.metadata(name, meta)
-        for name, media, data in reader.attachments:
-            writer.attachment(name, media, data)
-        writer.metadata("repair", {"source": str(reader.path),
-                                   "recovery": reader.recovery.summary()})
-        return writer.messages
-    finally:
-        writer.close()
-
-
-def _summarized(channel: Channel) -> bool:
-    """Channels whose records the summary decodes: heartbeats and events."""
-    mtype = type_from_metadata(channel.metadata)
-    return mtype is not None and mtype.name in ("status", "event")
-
-
 def run(args: argparse.Namespace) -> int:
     if args.log is None:  # `inhand info --repair LOG`: argparse gave LOG to --repair
         if not args.repair:
@@ -250,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     size = os.path.getsize(args.log) if os.path.isfile(args.log) else 0
     with Progress(size, "reading log") as bar:
         # the summary decodes only heartbeats and events; --repair needs everything
-        keep = None if args.repair is not None else _summarized
+        keep = None if args.repair is not None else summarized
         reader = open_log(args.log, progress=lambda done, _total: bar.update(done), keep=keep)
     if args.repair is not None:
         out = Path(args.repair) if args.repair else \

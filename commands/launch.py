@@ -9,16 +9,14 @@ Exit code: 0 the run completed (or was stopped with Ctrl-C), 1 it failed, 2 bad 
 from __future__ import annotations
 
 import argparse
-import re
-import secrets
 import signal
-import socket
 import time
 from importlib import resources
 from pathlib import Path
 
 from inhand.core.errors import UserError
 from inhand.runtime import launchfile
+from inhand.runtime.session import free_port, make_run_id
 
 DEFAULTS = ("sim_rotate_sphere.yaml", "demo.yaml")
 
@@ -52,19 +50,6 @@ def resolve(file: str | None) -> Path:
             return Path(str(installed.joinpath(name)))
     names = sorted(p.name for p in installed.iterdir() if p.name.endswith(".yaml"))
     raise UserError(f"no launch file {file!r} (installed: {', '.join(names) or 'none'})")
-
-
-def make_run_id(name: str) -> str:
-    """A run id unique on this host: ``<name>-<yyyymmdd-hhmmss>-<6 hex>`` (A-Z a-z 0-9 _ -)."""
-    slug = re.sub(r"[^A-Za-z0-9_-]+", "_", name)[:32] or "run"
-    return f"{slug}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}"
-
-
-def free_port() -> int:
-    """A loopback TCP port that is free right now (bind to port 0)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def run(args: argparse.Namespace) -> int:

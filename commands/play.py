@@ -142,10 +142,10 @@ def resim_spec(reader: LogReader, launch_text: str, source: str, nodes: Sequence
 
 
 def resim(args: argparse.Namespace) -> int:
-    from inhand.commands.launch import free_port, make_run_id
     from inhand.runtime import shm
     from inhand.runtime.bus import Bus
     from inhand.runtime.recorder import launch_text
+    from inhand.runtime.session import free_port, make_run_id
     from inhand.runtime.supervisor import ProcessSpawner, Supervisor
 
     reader = open_log(args.log)

@@ -16,6 +16,7 @@ import numpy as np
 
 from inhand.core import messages
 from inhand.core.errors import UserError
+from inhand.core.plan import read_plan
 from inhand.runtime.node import Node, NodeContext
 
 
@@ -43,14 +44,15 @@ class OpenLoopNode(Node):
         self._seq = 0
 
     def step(self, now: int) -> None:
-        plan = self.plan_sub.latest()
-        if plan is None or int(plan["header"]["seq"]) == self._seq:
+        record = self.plan_sub.latest()
+        if record is None or int(record["header"]["seq"]) == self._seq:
             return
-        self._seq = int(plan["header"]["seq"])
+        self._seq = int(record["header"]["seq"])
+        plan = read_plan(record)
         if self.commanded:        # CQDC: the stiffness pulls toward q_a + u
-            q_d = np.array(plan["x"][0, self.nq_u:], float) + np.array(plan["u"][0], float)
+            q_d = plan.x[0, self.nq_u:] + plan.u[0]
         else:
-            q_d = np.array(plan["x"][1, self.nq_u:], float)
+            q_d = plan.x[1, self.nq_u:]
         if not np.all(np.isfinite(q_d)):
             self.count("nonfinite")
             return

@@ -6,7 +6,7 @@ through C1 cubic Hermite splines on the uniform knots, held constant outside the
 with Catmull-Rom tangents, force magnitudes with Fritsch-Carlson (PCHIP) tangents, which keep
 each interval monotone (no overshoot below zero at a contact break). Closed-form tangents keep
 a new plan cheap (scipy's CubicSpline costs ~0.3 ms to build, at every plan). On each new plan
-the receiver shifts it toward the old one by beta2 (``planners.warmstart.shift_plan``, Fig. 6).
+the receiver shifts it toward the old one by beta2 (``core.plan.shift_plan``, Fig. 6).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from inhand.planners.warmstart import BETA2, shift_plan
+from inhand.core.plan import BETA2, shift_plan
 
 FORCE_SOFT_K = 0.04  # eq. (24) k
 FORCE_SOFT_L = 2.0  # eq. (24) L [N]

@@ -23,7 +23,7 @@ from inhand.controllers import force_motion
 from inhand.controllers.mpc import MpcParams, TrackerMPC, linear_model, state_weight, table3_weights
 from inhand.controllers.references import FORCE_SOFT_K, FORCE_SOFT_L, PlanReference
 from inhand.core.errors import UserError
-from inhand.planners.warmstart import BETA2
+from inhand.core.plan import BETA2
 
 
 @dataclass

@@ -19,6 +19,7 @@ import numpy as np
 
 from inhand.controllers.tracker import Tactile, Tracker
 from inhand.core import messages
+from inhand.core.plan import read_plan
 from inhand.runtime.node import Node, NodeContext
 
 NONFINITE = ("joint_state_nonfinite", "tactile_nonfinite")
@@ -104,11 +105,12 @@ class TrackerNode(Node):
         rec["status"] = OSQP_CODE.get(tracker.mpc.last_status, 0)
         self.ref_pub.publish(stamp=now)
 
-    def _set_plan(self, plan: np.ndarray, now: int) -> None:
-        fields = [np.asarray(plan[k], float) for k in ("x", "forces", "normals")]
-        h = float(plan["h"])
-        if not (all(np.all(np.isfinite(f)) for f in fields) and np.isfinite(h) and h > 0):
+    def _set_plan(self, record: np.ndarray, now: int) -> None:
+        plan = read_plan(record)
+        fields = (plan.x, plan.forces, plan.normals)
+        if not (all(np.all(np.isfinite(f)) for f in fields) and np.isfinite(plan.h)
+                and plan.h > 0):
             self.count("rejected_plan")
             self.log.warning("tracker: rejected a plan with non-finite values")
             return
-        self.tracker.set_plan(int(plan["t0"]), h, *fields, t_recv=now)
+        self.tracker.set_plan(plan.t0, plan.h, *fields, t_recv=now)

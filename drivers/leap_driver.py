@@ -60,7 +60,7 @@ class LeapDriver(Driver):
         self.hold_time = float(p["hold_time"])
         port = p["port"]
         if port == "emulator":
-            from inhand.drivers.leap_emulator import emulator_link
+            from inhand.drivers.leap_emulator_driver import emulator_link
 
             port = str(emulator_link(ctx.run_id))
         model = hand_model(p["model"], p["scene"])

@@ -241,9 +241,9 @@ def run_launch(spec: TrialSpec) -> Trajectory:
 def _supervise(launch: LaunchSpec, out_path: Path) -> int:
     """Run a LaunchSpec to its end with this process's stdout/stderr (and the nodes') sent to
     ``out_path``; returns the supervisor's exit code."""
-    from inhand.commands.launch import free_port, make_run_id
     from inhand.runtime import shm
     from inhand.runtime.bus import Bus
+    from inhand.runtime.session import free_port, make_run_id
     from inhand.runtime.status import StatusPrinter
     from inhand.runtime.supervisor import ProcessSpawner, Supervisor
 

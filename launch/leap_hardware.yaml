@@ -22,7 +22,7 @@ nodes:
     on_overrun: warn
     on_crash: stop                  # a hardware driver is never restarted blindly
   poses:
-    class: inhand.drivers.leap_poses:LeapPoseSequence
+    class: inhand.tasks.leap_poses:LeapPoseSequence
     rate: 10
     params: {move: 2.0, hold: 1.0, output: plan, scene: leap_open_door}
     on_crash: stop

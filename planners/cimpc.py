@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from inhand.core.plan import Plan
 from inhand.planners.costs import (
     ControlRegulation,
     CostSum,
@@ -59,31 +60,6 @@ class Goal:
     quaternion: np.ndarray | None = None
     angular_velocity: np.ndarray | None = None
     velocity: np.ndarray | None = None
-
-
-@dataclass
-class Plan:
-    """A motion-contact plan (App. D), knot i at t0 + i h.
-
-    x (N+1, nq), u (N, nu), forces (N, nc, 3) [N, on the fingertip, hand frame, CONVENTIONS],
-    normals (nc, 3) averaged over the horizon, points (N, nc, 3), phi (N, nc), cost, iterations,
-    solve_time (s), status (STATUS), stop (the solver's stop reason), terms {name: cost}.
-    """
-
-    t0: int
-    h: float
-    x: np.ndarray
-    u: np.ndarray
-    forces: np.ndarray
-    normals: np.ndarray
-    points: np.ndarray
-    phi: np.ndarray
-    cost: float
-    iterations: int
-    solve_time: float
-    status: int
-    stop: str
-    terms: dict[str, float]
 
 
 class Cimpc:

@@ -19,7 +19,8 @@ import numpy as np
 
 from inhand.core import messages
 from inhand.core.errors import UserError
-from inhand.planners.cimpc import FIXED_TARGET, Cimpc, Goal, Plan, PlannerState, log_iterations
+from inhand.core.plan import Plan, write_plan
+from inhand.planners.cimpc import FIXED_TARGET, Cimpc, Goal, PlannerState, log_iterations
 from inhand.runtime.node import Node, NodeContext
 
 
@@ -131,10 +132,7 @@ class PlannerNode(Node):
         if wall and (self.ctx.clock.now() - now) * 1e-9 > self.budget:
             self.count("skipped_plan")
             return
-        rec = self.pub.loan()
-        for name in ("t0", "h", "x", "u", "forces", "normals", "points", "phi", "cost",
-                     "iterations", "solve_time", "status"):
-            rec[name] = getattr(plan, name)
+        write_plan(self.pub.loan(), plan)
         self.pub.publish(stamp=now)
 
 

@@ -1,19 +1,15 @@
-"""Warm start of the CIMPC (paper App. D.1) and the receiver's plan shift (App. D.2, Fig. 6).
+"""Warm start of the CIMPC (paper App. D.1): pure functions over arrays and time stamps.
 
-Both are pure functions over arrays and time stamps; the planner uses ``warm_start``, the tracker
-``shift_plan``.
+The receiver's side, the plan shift of App. D.2, is ``inhand.core.plan.shift_plan``.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
 from inhand.planners.ddp import Rollout, ShootingProblem
 
 BETA1 = 0.5    # warm-start shift factor (App. D.1)
-BETA2 = 0.75   # receiver shift factor (App. D.2)
 
 
 def shift_controls(U_prev: np.ndarray, tau: float, h: float, beta1: float = BETA1) -> np.ndarray:
@@ -55,27 +51,3 @@ def warm_start(problem: ShootingProblem, U_prev: np.ndarray | None, tau: float, 
     else:
         U0 = shift_controls(U_prev, tau, h, beta1)
     return problem.rollout(U0)
-
-
-def sample_plan(X: np.ndarray, t0: int, h: float, t: int) -> np.ndarray:
-    """The plan X (N+1, nx) (knot i at t0 + i h) at time t, linear between knots, held outside.
-
-    t0, t: int ns of the run clock (as on the bus); h: s.
-    """
-    s = (t - t0) * 1e-9 / h
-    i = min(max(math.floor(s), 0), len(X) - 2)
-    a = min(max(s - i, 0.0), 1.0)
-    return (1.0 - a) * X[i] + a * X[i + 1]
-
-
-def shift_plan(X_new: np.ndarray, t0_new: int, X_old: np.ndarray, t0_old: int, h: float,
-               t_recv: int, beta2: float = BETA2) -> np.ndarray:
-    """X*_new = X* + beta2 (X*_old(t_recv) - X*(t_recv)) (App. D.2, Fig. 6).
-
-    X_new, X_old (N+1, nx) with knots at t0 + i h; t0_new, t0_old, t_recv: int ns; h: s.
-    Returns the shifted new plan (N+1, nx); a constant offset, so the new plan's shape is kept
-    and the jump at t_recv shrinks to (1 - beta2) of what it was. Meant for joint coordinates
-    (the tracker's use): quaternion blocks would need re-normalising.
-    """
-    offset = sample_plan(X_old, t0_old, h, t_recv) - sample_plan(X_new, t0_new, h, t_recv)
-    return np.asarray(X_new, float) + beta2 * offset

@@ -12,9 +12,9 @@ import pytest
 from mcap.writer import Writer
 
 from inhand.bench.recorder import synthetic_run, write_synthetic
-from inhand.commands.info import repair, summarize
 from inhand.core import messages
 from inhand.core.errors import UserError
+from inhand.runtime.loginfo import repair, summarize
 from inhand.runtime.logread import LogReader, open_log
 from inhand.runtime.recorder import McapRecorder
 

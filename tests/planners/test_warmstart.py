@@ -1,4 +1,4 @@
-"""Warm start (App. D.1) and the receiver shift (App. D.2)."""
+"""Warm start (App. D.1)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 
 from inhand.planners.costs import ControlRegulation, CostSum
 from inhand.planners.ddp import LinearDynamics, ShootingProblem
-from inhand.planners.warmstart import sample_plan, shift_controls, shift_plan, warm_start
+from inhand.planners.warmstart import shift_controls, warm_start
 
 N, H = 10, 0.1
 
@@ -48,23 +48,3 @@ def test_warm_start_rollout_starts_exactly_at_the_current_state():
     np.testing.assert_allclose(ro.X[1:], x_now + np.cumsum(ro.U, axis=0))
     cold = warm_start(pb, None, 0.0, H)
     assert np.all(cold.U == 0) and np.array_equal(cold.X[0], x_now)
-
-
-def test_shift_plan_blends_toward_the_old_plan_at_receive_time():
-    rng = np.random.default_rng(1)
-    X_old = rng.standard_normal((N + 1, 5))
-    X_new = rng.standard_normal((N + 1, 5))
-    t0_old, t0_new = 1_000_000_000, 1_100_000_000
-    t_recv = 1_150_000_000
-    out = shift_plan(X_new, t0_new, X_old, t0_old, H, t_recv, beta2=0.75)
-    old_at = sample_plan(X_old, t0_old, H, t_recv)
-    new_at = sample_plan(X_new, t0_new, H, t_recv)
-    np.testing.assert_allclose(old_at, 0.5 * (X_old[1] + X_old[2]))   # 0.15 s into the old plan
-    np.testing.assert_allclose(new_at, 0.5 * (X_new[0] + X_new[1]))
-    np.testing.assert_allclose(out - X_new, np.broadcast_to(0.75 * (old_at - new_at), out.shape))
-    # the jump at t_recv shrinks to (1 - beta2)
-    jump = sample_plan(out, t0_new, H, t_recv) - old_at
-    np.testing.assert_allclose(jump, 0.25 * (new_at - old_at), atol=1e-12)
-    np.testing.assert_allclose(shift_plan(X_new, t0_new, X_old, t0_old, H, t_recv, 0.0), X_new)
-    # past the end of the old plan it holds its last knot
-    np.testing.assert_allclose(sample_plan(X_old, t0_old, H, t0_old + 5_000_000_000), X_old[-1])

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from inhand.commands.launch import free_port, make_run_id
 from inhand.runtime import launchfile
 from inhand.runtime.bus import Bus
+from inhand.runtime.session import free_port, make_run_id
 from inhand.runtime.status import StatusPrinter
 from inhand.runtime.supervisor import (
     EXIT_BAD_INPUT,

@@ -17,6 +17,7 @@ import numpy as np
 
 from inhand.core import messages
 from inhand.core.errors import UserError
+from inhand.core.plan import Plan, write_plan
 from inhand.runtime.node import Node, NodeContext
 
 OPEN = [0.0] * 16
@@ -99,13 +100,13 @@ class LeapPoseSequence(Node):
         if self.output == "joint_command":
             out["q_d"] = self.sequence.target(now)
         else:
-            knots = [self.sequence.target(now + round(k * self.h * 1e9))
-                     for k in range(self.horizon + 1)]
-            out["t0"], out["h"] = now, self.h
-            out["x"][:, : self.x_u.size] = self.x_u
-            out["x"][:, self.x_u.size :] = knots
-            out["u"] = np.diff(knots, axis=0)
-            out["forces"], out["normals"], out["points"] = 0.0, 0.0, 0.0
-            out["phi"] = 1.0  # no contact anywhere
-            out["cost"], out["iterations"], out["solve_time"], out["status"] = 0.0, 0, 0.0, 0
+            knots = np.array([self.sequence.target(now + round(k * self.h * 1e9))
+                              for k in range(self.horizon + 1)])
+            nc, n = out["normals"].shape[0], self.horizon
+            x = np.hstack([np.tile(self.x_u, (n + 1, 1)), knots])
+            write_plan(out, Plan(t0=now, h=self.h, x=x, u=np.diff(knots, axis=0),
+                                 forces=np.zeros((n, nc, 3)), normals=np.zeros((nc, 3)),
+                                 points=np.zeros((n, nc, 3)),
+                                 phi=np.ones((n, nc)),  # no contact anywhere
+                                 cost=0.0, iterations=0, solve_time=0.0, status=0))
         self.pub.publish()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from inhand.drivers.leap import hand_model
-from inhand.drivers.leap_poses import CURL, OPEN, PINCH, SPREAD, PoseSequence, blend
+from inhand.tasks.leap_poses import CURL, OPEN, PINCH, SPREAD, PoseSequence, blend
 
 S = 1_000_000_000  # ns
 
