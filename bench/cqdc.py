@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> dict:
     data = model.make_data()
     rng = np.random.default_rng(args.seed)
     x0 = scene.x_init()
-    bound = float(scene.params.get("u_bound", 0.05))
+    bound = scene.planning.u_bound
     n = args.repeats
     X = np.array([model.integrate(x0, np.r_[rng.normal(size=model.nv_u) * 0.3,
                                             rng.normal(size=model.nu) * 0.02])

@@ -18,6 +18,7 @@ import logging
 import multiprocessing as mp
 import threading
 import time
+from typing import ClassVar
 
 import numpy as np
 
@@ -29,6 +30,9 @@ RATE_HZ = 30.0
 
 class JitterProbe(Node):
     """Records the wall time of every step start; sets ``done`` after ``n`` steps."""
+
+    inputs: ClassVar[dict[str, str]] = {}      # no topics: only its heartbeat
+    outputs: ClassVar[dict[str, str]] = {}
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
@@ -57,7 +61,8 @@ def _probe_process(run_id: str, n: int, realtime: int, conn: mp.connection.Conne
     clock = WallClock()
     with Bus(run_id) as bus:
         ctx = NodeContext(name="probe", run_id=run_id, params={"n": n},
-                          bus=NodeBus(bus, clock), clock=clock,
+                          bus=NodeBus(bus, clock, "probe", JitterProbe.topics_for({})),
+                          clock=clock,
                           log=logging.getLogger("inhand.bench.probe"), period=1 / RATE_HZ)
         probe = JitterProbe(ctx)
         config = LoopConfig(period=1 / RATE_HZ, budget=1 / RATE_HZ)

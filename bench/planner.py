@@ -30,9 +30,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict:
+    from inhand.core import so3
+    from inhand.core.goal import Goal
     from inhand.models import load_scene
-    from inhand.planners.cimpc import Cimpc, Goal, PlannerState
-    from inhand.planners.costs import quat_conj, quat_exp, quat_log, quat_mul
+    from inhand.planners.cimpc import Cimpc, PlannerState
 
     if args.ticks < 2:
         raise UserError("--ticks must be at least 2")
@@ -43,7 +44,7 @@ def run(args: argparse.Namespace) -> dict:
     mpc = Cimpc(scene)
     x = scene.x_init()
     axis = np.array([0.0, 1.0, 1.0]) / np.sqrt(2.0)
-    target = quat_mul(quat_exp(np.deg2rad(args.angle) * axis), x[:4])
+    target = so3.mul(so3.exp(np.deg2rad(args.angle) * axis), x[:4])
     goal = Goal(0, quaternion=target)
     mpc.plan(PlannerState(0, x), goal)          # compile / warm caches, not timed
     ticks, times, cpu, costs, warm = [], [], [], [], None
@@ -56,7 +57,7 @@ def run(args: argparse.Namespace) -> dict:
         times.append(plan.solve_time)
         costs.append(plan.cost)
         x, warm = plan.x[1].copy(), plan
-    err = np.rad2deg(np.linalg.norm(quat_log(quat_mul(quat_conj(target), x[:4]))))
+    err = np.rad2deg(np.linalg.norm(so3.log(so3.mul(so3.conj(target), x[:4]))))
     t = np.array(times) * 1e3
     out: dict[str, Any] = {
         "ticks": len(ticks), "p50_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)),

@@ -21,6 +21,7 @@ import numpy as np
 
 from inhand.core import messages
 from inhand.core.messages import MessageType
+from inhand.core.topics import GOAL, JOINT_COMMAND, JOINT_STATE, OBJECT_POSE, PLAN, TACTILE
 from inhand.runtime.recorder import McapRecorder
 
 NODES = ("sim", "planner", "tracker", "recorder", "goal")
@@ -31,12 +32,12 @@ def default_topics(n_joints: int = 16, n_contacts: int = 4, nx: int = 20,
                    horizon: int = 10) -> dict[str, tuple[MessageType, float]]:
     """topic -> (type, rate Hz) of the default run."""
     topics = {
-        "joint_state": (messages.joint_state(n_joints), 60.0),
-        "tactile": (messages.tactile(n_contacts), 30.0),
-        "object_pose": (messages.object_pose(), 30.0),
-        "joint_command": (messages.joint_command(n_joints), 30.0),
-        "plan": (messages.plan(nx, n_joints, n_contacts, horizon), 10.0),
-        "goal": (messages.goal(), 1.0),
+        JOINT_STATE: (messages.joint_state(n_joints), 60.0),
+        TACTILE: (messages.tactile(n_contacts), 30.0),
+        OBJECT_POSE: (messages.object_pose(), 30.0),
+        JOINT_COMMAND: (messages.joint_command(n_joints), 30.0),
+        PLAN: (messages.plan(nx, n_joints, n_contacts, horizon), 10.0),
+        GOAL: (messages.goal(), 1.0),
     }
     for node in NODES:
         topics[f"status/{node}"] = (messages.status(), HEARTBEAT_HZ)

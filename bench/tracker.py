@@ -22,9 +22,10 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from inhand.controllers.tracker import Tactile, Tracker
+from inhand.controllers.tracker import Tracker
 from inhand.core.errors import UserError
 from inhand.core.plan import read_plan
+from inhand.core.tactile import Tactile, read_tactile
 
 S = 1_000_000_000
 
@@ -79,13 +80,9 @@ Tick = tuple[int, tuple | None, np.ndarray, Tactile | None]
 
 
 def _synthetic_ticks(tracker: Tracker, scene, n: int) -> Iterator[Tick]:
-    x0 = scene.x_init()
+    x0, kin, normals = tracker.initial_grasp(scene)
     q = x0[scene.nq_u :]
-    kin = tracker.kin.update(q, x0[: scene.nq_u])
-    normals = kin.p_tip - kin.center
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-9)
-    N = int(scene.params.get("horizon", 10))
-    h = float(scene.params.get("h", 0.1))
+    N, h = scene.planning.horizon, scene.planning.h
     rng = np.random.default_rng(0)
     for k in range(n + WARMUP):
         now = k * S // 30
@@ -123,8 +120,5 @@ def _replayed_ticks(tracker: Tracker, path: str) -> Iterator[Tick]:
         if i_plan >= 0 and i_plan != plan_seen:
             p, plan_seen = read_plan(streams["plan"][i_plan]), i_plan
             plan = (p.t0, p.h, p.x, p.forces, p.normals)
-        tac = streams["tactile"][i_tac] if i_tac >= 0 else None
-        yield int(now), plan, np.array(streams["joint_state"][i_js]["q"], float), None \
-            if tac is None else Tactile(np.array(tac["force"]), np.array(tac["normal"]),
-                                        np.array(tac["point"]), np.array(tac["in_contact"], bool),
-                                        int(tac["header"]["stamp"]))  # fmt: skip
+        tactile = read_tactile(streams["tactile"][i_tac]) if i_tac >= 0 else None
+        yield int(now), plan, np.array(streams["joint_state"][i_js]["q"], float), tactile

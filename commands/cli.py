@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "play": ("inhand.commands.play", "republish an MCAP log on the bus, or re-simulate it"),
     "report": ("inhand.commands.report", "plots and metrics of an MCAP log"),
     "drivers": ("inhand.commands.drivers", "list the installed driver plugins"),
+    "graph": ("inhand.commands.graph", "the topic graph of a launch file, checked"),
     "leap": ("inhand.commands.leap", "check a LEAP Hand without the stack: connect, hold, print"),
 }
 

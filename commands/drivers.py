@@ -1,4 +1,5 @@
-"""``inhand drivers``: list the installed driver plugins with their sensors and actuators."""
+"""``inhand drivers``: list the installed driver plugins with their sensors (the topics a driver
+publishes, its ``outputs``) and actuators (the topics it subscribes, its ``inputs``)."""
 
 from __future__ import annotations
 

@@ -9,14 +9,11 @@ Exit code: 0 the run completed (or was stopped with Ctrl-C), 1 it failed, 2 bad 
 from __future__ import annotations
 
 import argparse
-import signal
-import time
 from importlib import resources
 from pathlib import Path
 
 from inhand.core.errors import UserError
 from inhand.runtime import launchfile
-from inhand.runtime.session import free_port, make_run_id
 
 DEFAULTS = ("sim_rotate_sphere.yaml", "demo.yaml")
 
@@ -53,9 +50,7 @@ def resolve(file: str | None) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from inhand.runtime import shm
-    from inhand.runtime.bus import Bus
-    from inhand.runtime.supervisor import ProcessSpawner, Supervisor
+    from inhand.runtime.session import run_session
 
     overrides = list(args.set)
     if args.duration is not None:
@@ -65,29 +60,4 @@ def run(args: argparse.Namespace) -> int:
     if args.clock:
         overrides.append(f"clock={args.clock}")
     spec = launchfile.load(resolve(args.file), overrides)
-    run_id = make_run_id(spec.name)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    bus = Bus(run_id, listen=endpoint, shm=not args.no_shm)
-    try:
-        supervisor = Supervisor(spec, bus, run_id,
-                                ProcessSpawner(run_id, endpoint, spec.clock, shm=not args.no_shm,
-                                               launch_text=spec.text))
-        first: list[float] = []
-
-        def on_signal(signum: int, _frame: object) -> None:
-            # a second Ctrl-C kills the nodes at once; one within a second of the first is the
-            # same Ctrl-C delivered twice (the terminal's and a wrapper's, e.g. timeout, uv run)
-            if first and time.monotonic() - first[0] > 1.0:
-                supervisor.kill_all()
-            first.append(time.monotonic())
-            supervisor.request_stop()
-
-        previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            return supervisor.run()
-        finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
-    finally:
-        bus.close()
-        shm.remove_segments(run_id)
+    return run_session(spec, shm=not args.no_shm, stop_on_signals=True)

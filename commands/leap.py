@@ -10,19 +10,12 @@ import threading
 import time
 
 from inhand.core.errors import UserError
-from inhand.drivers.leap import (
-    DxlCommError,
-    LeapConfig,
-    LeapHand,
-    LeapLoop,
-    SafetyConfig,
-    hand_model,
-)
+from inhand.drivers import leap
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--port", default=LeapConfig.port)
-    parser.add_argument("--baud", type=int, default=LeapConfig.baud)
+    parser.add_argument("--port", default=leap.LeapConfig.port)
+    parser.add_argument("--baud", type=int, default=leap.LeapConfig.baud)
     parser.add_argument("--model", default="leap_right")
     parser.add_argument("--rate", type=float, default=100.0, help="cycles per second")
     parser.add_argument("--duration", type=float, default=None, help="s (default: until stopped)")
@@ -33,11 +26,11 @@ def run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     try:
-        model = hand_model(args.model)
-        hand = LeapHand(LeapConfig(port=args.port, baud=args.baud), model.q_lower,
-                        model.q_upper, model.motor_ids)
-        loop = LeapLoop(hand, SafetyConfig(), hand.connect())
-    except DxlCommError as exc:
+        model = leap.hand_model(args.model)
+        hand = leap.LeapHand(leap.LeapConfig(port=args.port, baud=args.baud), model.q_lower,
+                             model.q_upper, model.motor_ids)
+        loop = leap.LeapLoop(hand, leap.SafetyConfig(), hand.connect())
+    except leap.DxlCommError as exc:
         raise UserError(f"LEAP hand on {args.port}: {exc}") from None
     print(f"connected: {len(model.joint_names)} servos on {args.port}; holding "
           "(Ctrl-C: torque off)", flush=True)

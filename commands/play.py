@@ -142,11 +142,8 @@ def resim_spec(reader: LogReader, launch_text: str, source: str, nodes: Sequence
 
 
 def resim(args: argparse.Namespace) -> int:
-    from inhand.runtime import shm
-    from inhand.runtime.bus import Bus
     from inhand.runtime.recorder import launch_text
-    from inhand.runtime.session import free_port, make_run_id
-    from inhand.runtime.supervisor import ProcessSpawner, Supervisor
+    from inhand.runtime.session import run_session
 
     reader = open_log(args.log)
     text, source = _launch_text(reader, args.launch)
@@ -156,15 +153,7 @@ def resim(args: argparse.Namespace) -> int:
         out.unlink()
     spec, feed, offset, clock = resim_spec(reader, text, source, _patterns(args.nodes),
                                            _patterns(args.inputs), out, args.set)
-    run_id = make_run_id(spec.name)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    bus = Bus(run_id, listen=endpoint)
-    spawner = ProcessSpawner(run_id, endpoint, "lockstep", launch_text=launch_text(spec))
-    try:
-        code = Supervisor(spec, bus, run_id, spawner).run()
-    finally:
-        bus.close()
-        shm.remove_segments(run_id)
+    code = run_session(spec, launch_text=launch_text(spec))
     if code != 0 or not out.exists():
         raise UserError(f"the re-simulation run failed (exit code {code}); see the log above")
     report = compare_logs(reader, LogReader(out), exclude=feed, offset_ns=offset,

@@ -25,7 +25,9 @@ Plots (matplotlib, Agg backend, time in seconds after the log's first record):
 
 ``metrics.json`` holds the figures (final/min/mean orientation error, the time the error
 first fell below 8 degrees (the paper's success threshold), per-joint RMS tracking error,
-mean absolute joint acceleration, per fingertip the reference-force tracking error while
+mean absolute joint acceleration of ``q`` resampled at 10 Hz (``joints.``
+``mean_abs_joint_acceleration_10hz_rad_s2``: Table II's figure, as ``inhand eval`` computes it,
+:mod:`inhand.tasks.metrics` for both), per fingertip the reference-force tracking error while
 force-tracked (median relative error, RMS, mean error), the agreement of force-tracked and
 real contact (and the raw planner's), the tracker's QP iterations and failed solves, timing
 per node), the plots written and, for every plot that could not be made, the missing topics
@@ -42,11 +44,13 @@ from pathlib import Path
 
 import numpy as np
 
+from inhand.core import so3
 from inhand.core.errors import UserError
 from inhand.runtime.logread import LogReader, open_log
 from inhand.runtime.progress import Progress
+from inhand.tasks import metrics as task_metrics
 
-SUCCESS_DEG = 8.0  # paper: success when the orientation error falls below 8 degrees
+JOINT_ACC_KEY = f"mean_abs_joint_acceleration_{task_metrics.ACC_RATE:g}hz_rad_s2"
 
 
 class MissingTopicsError(Exception):
@@ -100,14 +104,6 @@ def _latest(times: np.ndarray, at: np.ndarray) -> np.ndarray:
     return np.searchsorted(times, at, side="right") - 1
 
 
-def _quat_angle(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """Angle [rad] of the rotation between unit quaternions (..., 4), (x, y, z, w)."""
-    n1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
-    n2 = q2 / np.linalg.norm(q2, axis=-1, keepdims=True)
-    dot = np.abs(np.sum(n1 * n2, axis=-1))
-    return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
-
-
 def _figure(nrows: int = 1, ncols: int = 1, size: tuple[float, float] = (10, 4)):
     import matplotlib
 
@@ -143,26 +139,25 @@ def plot_orientation(data: _Data, out: Path, _args: argparse.Namespace) -> tuple
     fixed = g["mode"] == 0
     metrics: dict = {}
     if fixed.any():
-        err = np.degrees(_quat_angle(pose["quaternion"][fixed], g["quaternion"][fixed]))
         tf = t[fixed]
+        rad = task_metrics.orientation_error(pose["quaternion"][fixed], g["quaternion"][fixed])
+        err, success_deg = np.degrees(rad), task_metrics.SUCCESS_DEG
         ax.plot(tf, err, label="orientation error")
-        ax.axhline(SUCCESS_DEG, color="gray", ls="--", lw=0.8, label=f"{SUCCESS_DEG:g} deg")
+        ax.axhline(success_deg, color="gray", ls="--", lw=0.8, label=f"{success_deg:g} deg")
         ax.set_ylabel("orientation error [deg]")
-        below = np.flatnonzero(err < SUCCESS_DEG)
+        hit = task_metrics.first_below(tf, rad, np.radians(success_deg))
         metrics.update({
             "final_deg": float(err[-1]), "min_deg": float(np.nanmin(err)),
-            "mean_deg": float(np.nanmean(err)), "final_rad": float(np.radians(err[-1])),
-            "time_to_success_s": float(tf[below[0]]) if below.size else None,
-            "success": bool(below.size),
+            "mean_deg": float(np.nanmean(err)), "final_rad": float(rad[-1]),
+            "time_to_success_s": hit, "success": hit is not None,
         })
     if (~fixed).any():  # constant-velocity goals: angular velocity tracking
-        from scipy.spatial.transform import Rotation
-
         tv, q = t[~fixed], pose["quaternion"][~fixed]
         if len(tv) > 1:
-            rot = Rotation.from_quat(q)  # scipy: (x, y, z, w), as on the bus
+            q = q / np.linalg.norm(q, axis=1, keepdims=True)
             dt = np.diff(tv)
-            omega = (rot[1:] * rot[:-1].inv()).as_rotvec() / np.where(dt > 0, dt, np.nan)[:, None]
+            omega = so3.log(so3.mul(q[1:], so3.conj(q[:-1]))) / \
+                np.where(dt > 0, dt, np.nan)[:, None]  # hand frame: q_k+1 q_k^-1
             target = g["angular_velocity"][~fixed][1:]
             err = np.linalg.norm(omega - target, axis=1)
             ax2 = ax.twinx() if fixed.any() else ax
@@ -204,10 +199,8 @@ def plot_joints(data: _Data, out: Path, _args: argparse.Namespace) -> tuple[str,
     fig.supylabel("angle [rad]")
     metrics: dict = {"rms_error_rad": np.sqrt(np.nanmean(err**2, axis=0)).tolist()
                      if ok.any() else None}
-    if len(t) > 2:
-        dt = np.diff(t)
-        acc = np.diff(js["dq"], axis=0) / np.where(dt > 0, dt, np.nan)[:, None]
-        metrics["mean_abs_joint_acceleration_rad_s2"] = float(np.nanmean(np.abs(acc)))
+    if len(t) > 2:  # Table II's figure: q resampled at ACC_RATE (10 Hz), as in inhand eval
+        metrics[JOINT_ACC_KEY] = task_metrics.joint_acceleration(t, q)
     return _save(plt, fig, out, "joints.png", tight=False), metrics
 
 

@@ -2,7 +2,7 @@
 
 Both map Cartesian normal forces to joint motions through the contact Jacobians, as the paper
 describes, with the hand's joint stiffness K_P turning a joint torque into a joint-position
-offset (the hand is position controlled). Forces follow CONVENTIONS (on the fingertip, a
+offset (the hand is position controlled). Forces follow docs/conventions.md (on the fingertip, a
 pressing contact has a positive component along the object's outward normal n); a finger
 pushes harder by moving its contact point along -n, i.e. by the torque ``J^T (-n) df``.
 """

@@ -1,7 +1,7 @@
 """Contact force-motion model with the coupling effect (paper Sec. II-C.1, Appendix E).
 
-Forces follow CONVENTIONS.md: ``f`` is the force the object exerts ON the fingertip, in the hand
-frame, so a pressing contact has ``n . f > 0`` with ``n`` the object's outward normal. The
+Forces follow docs/conventions.md: ``f`` is the force the object exerts ON the fingertip, in
+the hand frame, so a pressing contact has ``n . f > 0`` with ``n`` the object's outward normal. The
 paper's ``Lambda_ext`` is the force the finger applies to the object, ``Lambda_ext = -f``; the
 stiffness matrices below are the paper's, ``dLambda_ext = K dP_d``, hence ``df = -K dP_d``.
 
@@ -161,7 +161,7 @@ def continuous_dynamics(
     """Linear force-motion model, eq. (5), in the state ``s = [q; q_d; lam]``.
 
     ``ds = A s + B u + c``. J (3nc, nq) stacked contact Jacobian (eq. 19); K_P, K_D (nq,)
-    diagonal joint gains; K_coup (3nc, 3nc). With ``f = -Lambda_ext`` (CONVENTIONS)::
+    diagonal joint gains; K_coup (3nc, 3nc). With ``f = -Lambda_ext`` (docs/conventions.md)::
 
         dq   = u + K_D^-1 (K_P (q_d - q) + J^T f)
         dq_d = u

@@ -31,7 +31,7 @@ from inhand.controllers import force_motion
 
 @dataclass(frozen=True)
 class MpcParams:
-    """Tracker settings (DESIGN.md: paper and authors' code); all SI units."""
+    """Tracker settings (docs/paper.md: paper and authors' code); all SI units."""
 
     horizon: float = 0.3  # T [s]
     dt: float = 0.03  # grid step [s]
@@ -41,7 +41,7 @@ class MpcParams:
     # tangential contact stiffness (sticking friction) in the coupling through the object
     # [N/m]; 0 gives Table III's K_e = k_e n n^T, with which a free object held by fewer
     # than 7 frictionless point contacts has K_coup = 0 (no internal force exists): no
-    # finger motion could change a force. k_t = k_e is the isotropic K_e = 200 I of DESIGN.md.
+    # finger motion could change a force. k_t = k_e is the isotropic K_e = 200 I of docs/paper.md.
     k_t: float = 200.0
     force_threshold: float = 0.5  # Table III threshold on |lambda_ref| [N]
     Q_q: float = 1.0  # joint error weight (JSC)
@@ -469,7 +469,7 @@ def linear_model(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Discrete force-motion model of one tick (eqs. 5, 15-21) in normal-force coordinates.
 
-    J_c (nc, 3, nq) contact point Jacobians; f (nc, 3) measured forces (CONVENTIONS);
+    J_c (nc, 3, nq) contact point Jacobians; f (nc, 3) measured forces (docs/conventions.md);
     G (6, 3nc) grasp matrix; motion_basis (6, m) object twists its joint allows (None: free).
     Returns A_d (ns, ns), B_d (ns, nq), c_d (ns,).
     """

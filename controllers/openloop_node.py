@@ -17,6 +17,7 @@ import numpy as np
 from inhand.core import messages
 from inhand.core.errors import UserError
 from inhand.core.plan import read_plan
+from inhand.core.topics import JOINT_COMMAND, PLAN
 from inhand.runtime.node import Node, NodeContext
 
 
@@ -26,6 +27,8 @@ class OpenLoopNode(Node):
 
     period = 0.1
     defaults: ClassVar[dict] = {"scene": "rotate_sphere", "command": "commanded"}
+    inputs: ClassVar[dict[str, str]] = {PLAN: "plan(nq, nq_a, n_fingertips, horizon)"}
+    outputs: ClassVar[dict[str, str]] = {JOINT_COMMAND: "joint_command(nq_a)"}
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
@@ -37,10 +40,10 @@ class OpenLoopNode(Node):
         if ctx.params["command"] not in ("state", "commanded"):
             raise UserError(f"openloop: command must be state or commanded, got "
                             f"{ctx.params['command']!r}")
-        horizon = int(scene.params.get("horizon", 10))
+        horizon = scene.planning.horizon
         self.plan_sub = ctx.bus.subscriber(
-            "plan", messages.plan(scene.nq, scene.nq_a, len(scene.fingertips), horizon))
-        self.pub = ctx.bus.publisher("joint_command", messages.joint_command(scene.nq_a))
+            PLAN, messages.plan(scene.nq, scene.nq_a, len(scene.fingertips), horizon))
+        self.pub = ctx.bus.publisher(JOINT_COMMAND, messages.joint_command(scene.nq_a))
         self._seq = 0
 
     def step(self, now: int) -> None:

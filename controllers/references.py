@@ -102,7 +102,7 @@ class PlanReference:
     """Joint and force references of one received plan.
 
     t0 int ns plan start; h s knot spacing; q (N+1, nq) planned hand joints; forces (N, nc, 3)
-    planned contact forces (CONVENTIONS: on the fingertip); normals (nc, 3) planned contact
+    planned contact forces (docs/conventions.md: on the fingertip); normals (nc, 3) planned contact
     normals (object outward). ``k``, ``L``: eq. (24).
     """
 

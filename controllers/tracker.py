@@ -24,6 +24,7 @@ from inhand.controllers.mpc import MpcParams, TrackerMPC, linear_model, state_we
 from inhand.controllers.references import FORCE_SOFT_K, FORCE_SOFT_L, PlanReference
 from inhand.core.errors import UserError
 from inhand.core.plan import BETA2
+from inhand.core.tactile import Tactile
 
 
 @dataclass
@@ -131,7 +132,7 @@ class TrackerConfig:
     def from_scene_params(cls, params: dict, **overrides) -> TrackerConfig:
         """From a scene's ``params`` (its ``tracker`` block and ``beta2``), then overrides.
 
-        ``K_e`` is the isotropic contact stiffness (``K_e I``, DESIGN.md): it sets the normal
+        ``K_e`` is the isotropic contact stiffness (``K_e I``, docs/paper.md): it sets the normal
         and, unless ``K_t`` is given, the tangential stiffness of MpcParams."""
         t = dict(params.get("tracker") or {})
         if "K_e" in t:
@@ -145,17 +146,6 @@ class TrackerConfig:
                   force_soft_cap=min(float(t.get("force_soft_L", FORCE_SOFT_L)),
                                      float(t.get("force_ref_cap", np.inf))))
         return replace(cfg, **overrides)
-
-
-@dataclass
-class Tactile:
-    """One tactile reading: force, normal, point (nc, 3), in_contact (nc,) bool, stamp int ns."""
-
-    force: np.ndarray
-    normal: np.ndarray
-    point: np.ndarray
-    in_contact: np.ndarray
-    stamp: int
 
 
 class Tracker:
@@ -191,19 +181,26 @@ class Tracker:
         cfg = TrackerConfig.from_scene_params(scene.params, **overrides)
         return cls(HandKinematics(scene), scene.q_lower, scene.q_upper, cfg)
 
+    def initial_grasp(self, scene) -> tuple[np.ndarray, Kinematics, np.ndarray]:
+        """The scene's initial grasp: x0 = ``scene.x_init()`` (nq,), the kinematics there and
+        the unit normals (nc, 3) from the object's centre to the fingertips (the synthetic
+        contacts of :meth:`compile_kernels` and of ``inhand bench tracker``)."""
+        x0 = scene.x_init()
+        kin = self.kin.update(x0[scene.nq_u :], x0[: scene.nq_u])
+        normals = kin.p_tip - kin.center
+        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-9)
+        return x0, kin, normals
+
     def compile_kernels(self, scene) -> None:
         """One throwaway tick at the scene's initial grasp, every contact force-tracked, so
         that numba compiles (or loads from its cache) the kernels of a tick. Leaves this
         tracker with a plan: use a tracker of its own."""
-        x0 = scene.x_init()
-        q = x0[scene.nq_u :]
-        kin = self.kin.update(q, x0[: scene.nq_u])
-        normals = kin.p_tip - kin.center
-        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-9)
-        N = int(scene.params.get("horizon", 10))
-        self.set_plan(0, float(scene.params.get("h", 0.1)), np.tile(x0, (N + 1, 1)),
+        x0, kin, normals = self.initial_grasp(scene)
+        N = scene.planning.horizon
+        self.set_plan(0, scene.planning.h, np.tile(x0, (N + 1, 1)),
                       np.tile(normals, (N, 1, 1)), normals, 0)  # fmt: skip
-        self.step(0, q, Tactile(normals, normals, kin.p_tip, np.ones(self.nc, bool), 0))
+        self.step(0, x0[scene.nq_u :], Tactile(normals, normals, kin.p_tip,
+                                               np.ones(self.nc, bool), 0))
 
     # ---- inputs
 

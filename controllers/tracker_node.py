@@ -17,9 +17,11 @@ from typing import ClassVar
 
 import numpy as np
 
-from inhand.controllers.tracker import Tactile, Tracker
+from inhand.controllers.tracker import Tracker
 from inhand.core import messages
 from inhand.core.plan import read_plan
+from inhand.core.tactile import Tactile, read_tactile
+from inhand.core.topics import JOINT_COMMAND, JOINT_STATE, PLAN, TACTILE, TRACKER_REFERENCE
 from inhand.runtime.node import Node, NodeContext
 
 NONFINITE = ("joint_state_nonfinite", "tactile_nonfinite")
@@ -37,6 +39,12 @@ class TrackerNode(Node):
     period = 1 / 30
     defaults: ClassVar[dict] = {"scene": "rotate_sphere", "mode": "hfmc", "plan_max_age": 1.0,
                                 "tactile_max_age": 0.2}
+    inputs: ClassVar[dict[str, str]] = {PLAN: "plan(nq, nq_a, n_fingertips, horizon)",
+                                        JOINT_STATE: "joint_state(nq_a)",
+                                        TACTILE: "tactile(n_fingertips)"}
+    outputs: ClassVar[dict[str, str]] = {JOINT_COMMAND: "joint_command(nq_a)",
+                                         TRACKER_REFERENCE: "tracker_reference(n_fingertips)"}
+    optional: ClassVar[frozenset[str]] = frozenset({TACTILE})   # without it: JSC
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
@@ -49,12 +57,12 @@ class TrackerNode(Node):
             tactile_max_age=float(p["tactile_max_age"]),
         )  # fmt: skip
         nq, nc = scene.nq_a, len(scene.fingertips)
-        horizon = int(scene.params.get("horizon", 10))
-        self.plan_sub = ctx.bus.subscriber("plan", messages.plan(scene.nq, nq, nc, horizon))
-        self.joint_state = ctx.bus.subscriber("joint_state", messages.joint_state(nq))
-        self.tactile_sub = ctx.bus.subscriber("tactile", messages.tactile(nc))
-        self.pub = ctx.bus.publisher("joint_command", messages.joint_command(nq))
-        self.ref_pub = ctx.bus.publisher("tracker/reference", messages.tracker_reference(nc))
+        horizon = scene.planning.horizon
+        self.plan_sub = ctx.bus.subscriber(PLAN, messages.plan(scene.nq, nq, nc, horizon))
+        self.joint_state = ctx.bus.subscriber(JOINT_STATE, messages.joint_state(nq))
+        self.tactile_sub = ctx.bus.subscriber(TACTILE, messages.tactile(nc))
+        self.pub = ctx.bus.publisher(JOINT_COMMAND, messages.joint_command(nq))
+        self.ref_pub = ctx.bus.publisher(TRACKER_REFERENCE, messages.tracker_reference(nc))
         Tracker.from_scene(scene).compile_kernels(scene)  # before ready, not on the first tick
         self._plan_seq = 0
         self._shown = ""
@@ -68,10 +76,7 @@ class TrackerNode(Node):
         if js is None:
             return
         tac = self.tactile_sub.latest()
-        tactile = None if tac is None else Tactile(
-            np.array(tac["force"]), np.array(tac["normal"]), np.array(tac["point"]),
-            np.array(tac["in_contact"], bool), int(tac["header"]["stamp"]),
-        )  # fmt: skip
+        tactile = None if tac is None else read_tactile(tac)
         command = self.tracker.step(now, np.array(js["q"], float), tactile)
         event = self.tracker.last_event
         if event:

@@ -6,7 +6,7 @@ layout: a JSON Schema (for MCAP and tools), a fingerprint (for type checks betwe
 subscriber) and a plain description that rebuilds the type in another process (recorder, player).
 
 Sizes (joints, contacts, horizon) are parameters of the factory functions, never constants.
-Arrays are float64 unless a field is an index, a flag or a count (CONVENTIONS.md).
+Arrays are float64 unless a field is an index, a flag or a count (docs/conventions.md).
 """
 
 from __future__ import annotations

@@ -25,7 +25,8 @@ FIELDS = ("t0", "h", "x", "u", "forces", "normals", "points", "phi", "cost", "it
 class Plan:
     """A motion-contact plan (App. D), knot i at t0 + i h.
 
-    x (N+1, nq), u (N, nu), forces (N, nc, 3) [N, on the fingertip, hand frame, CONVENTIONS],
+    x (N+1, nq), u (N, nu), forces (N, nc, 3) [N, on the fingertip, hand frame; see
+    docs/conventions.md],
     normals (nc, 3) averaged over the horizon, points (N, nc, 3), phi (N, nc), cost, iterations,
     solve_time (s), status (STATUS), stop (the solver's stop reason), terms {name: cost}.
     """

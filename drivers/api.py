@@ -10,13 +10,16 @@ third party adds a driver by installing a package that declares, in its own pypr
 
 What a driver implements:
 
-- ``sensors`` / ``actuators``: class attributes, topic -> message type (the name of a
-  constructor in :mod:`inhand.core.messages` with its size parameters, e.g.
-  ``"joint_state(n_joints)"``); ``inhand drivers`` lists them without building the driver.
+- ``outputs`` / ``inputs``: the topics it publishes (its sensors) and subscribes (its
+  actuators), class attributes of every :class:`inhand.runtime.node.Node`: topic (a constant of
+  :mod:`inhand.core.topics`) -> message type (the name of a constructor in
+  :mod:`inhand.core.messages` with its size parameters, e.g. ``"joint_state(n_joints)"``);
+  ``inhand drivers`` lists them without building the driver, and ``ctx.bus`` refuses any
+  other topic.
 - ``defaults``: the parameters the launch file may give (``params:``), with their defaults;
   the launch file is checked against it (unknown names and wrong types are errors).
-- ``__init__(ctx)``: open the device, create the publishers (sensors) and subscribers
-  (actuators) on ``ctx.bus``; ``step(now)``: read the device, publish, apply the newest
+- ``__init__(ctx)``: open the device, create the publishers (outputs) and subscribers
+  (inputs) on ``ctx.bus``; ``step(now)``: read the device, publish, apply the newest
   command; ``safe_stop()``: hold position (then torque off on hardware); ``close()``.
 - Bad commands (wrong length, NaN/Inf, outside the joint limits): log the reason, count them
   with ``self.count("rejected")`` (shown in the heartbeat), hold the last safe command and keep
@@ -35,21 +38,20 @@ from inhand.runtime.node import Node
 
 
 class Driver(Node):
-    """Base class of drivers: a Node that declares the topics it senses and actuates."""
+    """Base class of drivers: a Node that senses (``outputs``) and actuates (``inputs``)."""
 
     role: ClassVar[str] = "actuator"
-    sensors: ClassVar[dict[str, str]] = {}      # topic -> message type, e.g. "tactile(n_contacts)"
-    actuators: ClassVar[dict[str, str]] = {}    # topic -> message type
     summary: ClassVar[str] = ""                 # one line for `inhand drivers`
 
 
 def describe(cls: type) -> dict[str, Any]:
-    """What ``inhand drivers`` shows of a driver class (works for any Node subclass)."""
+    """What ``inhand drivers`` shows of a driver class (works for any Node subclass): its
+    sensors (the topics it publishes) and actuators (the topics it subscribes)."""
     doc = (cls.__doc__ or "").strip().splitlines()
     return {
         "class": f"{cls.__module__}:{cls.__qualname__}",
         "summary": getattr(cls, "summary", "") or (doc[0] if doc else ""),
-        "sensors": dict(getattr(cls, "sensors", {}) or {}),
-        "actuators": dict(getattr(cls, "actuators", {}) or {}),
+        "sensors": dict(getattr(cls, "outputs", {}) or {}),
+        "actuators": dict(getattr(cls, "inputs", {}) or {}),
         "params": sorted(getattr(cls, "defaults", None) or {}),
     }

@@ -9,6 +9,7 @@ from typing import ClassVar
 
 from inhand.core import messages
 from inhand.core.errors import UserError
+from inhand.core.topics import JOINT_COMMAND, JOINT_STATE, LEAP_HEALTH
 from inhand.drivers.api import Driver
 from inhand.drivers.leap import (
     TORQUE_CONSTANT,
@@ -42,9 +43,12 @@ class LeapDriver(Driver):
 
     period = 0.01
     summary = "LEAP Hand (16 Dynamixel XC330) over dynamixel-sdk"
-    sensors: ClassVar[dict] = {"joint_state": "joint_state(n_joints)",
-                               "leap_health": "inhand.drivers.leap_driver.health_type(n_joints)"}
-    actuators: ClassVar[dict] = {"joint_command": "joint_command(n_joints)"}
+    outputs: ClassVar[dict[str, str]] = {
+        JOINT_STATE: "joint_state(n_joints)",
+        LEAP_HEALTH: "inhand.drivers.leap_driver.health_type(n_joints)",
+        "events/*": "event()",                     # events/<node name>
+    }
+    inputs: ClassVar[dict[str, str]] = {JOINT_COMMAND: "joint_command(n_joints)"}
     defaults: ClassVar[dict] = {
         "port": "/dev/ttyUSB0", "baud": 4_000_000, "model": "leap_right", "scene": "",
         "motor_ids": [], "kp": 800, "ki": 0, "kd": 200, "side_ids": [0, 4, 8],
@@ -76,11 +80,11 @@ class LeapDriver(Driver):
         self.lock = threading.Lock()  # the hold timer and close() share the port
         self.timer: threading.Timer | None = None
         n = len(motor_ids)
-        self.state_pub = ctx.bus.publisher("joint_state", messages.joint_state(n))
-        self.health_pub = ctx.bus.publisher("leap_health", health_type(n))
+        self.state_pub = ctx.bus.publisher(JOINT_STATE, messages.joint_state(n))
+        self.health_pub = ctx.bus.publisher(LEAP_HEALTH, health_type(n))
         self.health_reads = 0
         self.event_pub = ctx.bus.publisher(f"events/{ctx.name}", messages.event())
-        self.command = ctx.bus.subscriber("joint_command", messages.joint_command(n))
+        self.command = ctx.bus.subscriber(JOINT_COMMAND, messages.joint_command(n))
         self.log.info("LEAP hand on %s: %d servos, %s sync read", port, n,
                       "fast" if hand.fast else "plain")
 

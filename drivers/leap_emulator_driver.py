@@ -62,6 +62,8 @@ class LeapEmulatorNode(Node):
                                 "corrupt_rate": 0.0, "silent": [], "seed": 0,
                                 "baud": 4_000_000, "shutdown_wait": 2.0,
                                 "schedule": []}
+    inputs: ClassVar[dict[str, str]] = {}    # no topics: the driver talks to it over the pty
+    outputs: ClassVar[dict[str, str]] = {}
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)

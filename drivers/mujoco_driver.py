@@ -14,6 +14,7 @@ import numpy as np
 
 from inhand.core import messages
 from inhand.core.errors import UserError
+from inhand.core.topics import JOINT_COMMAND, JOINT_STATE, OBJECT_POSE, TACTILE
 from inhand.drivers.api import Driver
 from inhand.drivers.mujoco_sim import (
     MAX_CATCH_UP,
@@ -32,10 +33,10 @@ class MujocoDriver(Driver):
 
     summary: ClassVar[str] = ("MuJoCo simulation: hand joint servos, tactile fingertips, "
                               "object pose, disturbances, sensor noise and latency")
-    sensors: ClassVar[dict[str, str]] = {"joint_state": "joint_state(nq_a)",
-                                         "tactile": "tactile(n_fingertips)",
-                                         "object_pose": "object_pose()"}
-    actuators: ClassVar[dict[str, str]] = {"joint_command": "joint_command(nq_a)"}
+    outputs: ClassVar[dict[str, str]] = {JOINT_STATE: "joint_state(nq_a)",
+                                         TACTILE: "tactile(n_fingertips)",
+                                         OBJECT_POSE: "object_pose()"}
+    inputs: ClassVar[dict[str, str]] = {JOINT_COMMAND: "joint_command(nq_a)"}
     period = 1.0 / 60.0
     defaults: ClassVar[dict] = {
         "scene": "rotate_sphere",     # scene name or YAML path
@@ -75,7 +76,7 @@ class MujocoDriver(Driver):
         self.sensors = SensorSuite(self.sim, configs, np.random.default_rng(p["seed"]))
         self.pubs = {name: ctx.bus.publisher(name, mtype)
                      for name, mtype in sensor_messages(scene).items()}
-        self.cmd_sub = ctx.bus.subscriber("joint_command", messages.joint_command(scene.nq_a))
+        self.cmd_sub = ctx.bus.subscriber(JOINT_COMMAND, messages.joint_command(scene.nq_a))
         self.report_every = float(p["report_every"])
         self.t0: int | None = None
         self.last_cmd_seq = 0

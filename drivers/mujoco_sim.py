@@ -8,7 +8,7 @@ object that may differ from the planning model (``variant``: radius, mass, frict
 :class:`SensorChannel` adds a sensor's rate, latency, Gaussian noise and bias.
 :class:`inhand.drivers.mujoco_driver.MujocoDriver` is the thin node around them.
 
-Conventions (CONVENTIONS.md): the MJCF world frame is the hand frame; quaternions leave this
+Conventions (docs/conventions.md): the MJCF world frame is the hand frame; quaternions leave this
 module as (x, y, z, w) (MuJoCo's (w, x, y, z) is converted here and in ``inhand.models`` only);
 tactile force = the force the object (or environment) exerts on the fingertip, summed over that
 fingertip's contacts; normal = unit vector outward from the object toward the fingertip.
@@ -23,7 +23,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from inhand.core import messages
+from inhand.core import messages, so3
 from inhand.core.errors import UserError
 from inhand.drivers.joint_limits import check_joint_command
 from inhand.models import Scene, mj_qpos_to_x, quat_wxyz_to_xyzw, x_to_mj_qpos
@@ -112,24 +112,6 @@ class SensorChannel:
             return np.zeros(shape)
         return self.rng.normal(0.0, self.config.noise, size=shape)
 
-    def rotation_noise(self) -> np.ndarray:
-        """A unit quaternion (x,y,z,w): random axis, angle ~ N(0, orientation_noise^2)."""
-        if self.config.orientation_noise == 0.0:
-            return np.array([0.0, 0.0, 0.0, 1.0])
-        axis = self.rng.normal(size=3)
-        axis /= np.linalg.norm(axis)
-        angle = self.rng.normal(0.0, self.config.orientation_noise)
-        return np.concatenate([axis * np.sin(angle / 2), [np.cos(angle / 2)]])
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of (x,y,z,w) quaternions a * b."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz])
 
 
 def corrupt(name: str, values: dict, channel: SensorChannel) -> dict:
@@ -142,8 +124,8 @@ def corrupt(name: str, values: dict, channel: SensorChannel) -> dict:
         out["force"] = out["force"] + channel.gaussian(out["force"].shape) + bias
     elif name == "object_pose":
         out["position"] = out["position"] + channel.gaussian((3,)) + bias
-        q = quat_mul(channel.rotation_noise(), out["quaternion"])
-        out["quaternion"] = q / np.linalg.norm(q)
+        out["quaternion"] = so3.perturb(out["quaternion"], channel.config.orientation_noise,
+                                        channel.rng)
     return out
 
 
@@ -394,7 +376,7 @@ class SensorSuite:
                  rng: np.random.Generator) -> None:
         self.sim = sim
         self.channels = {name: SensorChannel(configs[name], rng) for name in SENSORS}
-        self.phi_max = float(sim.scene.params.get("phi_active", 0.1))
+        self.phi_max = sim.scene.planning.phi_active
 
     def measure(self, name: str) -> dict:
         if name == "tactile":

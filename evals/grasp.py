@@ -49,7 +49,8 @@ TICK = 1 / 30  # s, the tracker's rate
 OPEN = 0.5  # rad the closing joints open from Q_GRASP for the pre-grasp
 CLOSE_RATE = 0.3  # rad/s of the closing joints in stage 2
 CONTACT_FORCE = 0.2  # N, stage 2 stops a finger once its normal force reaches this
-# MuJoCo's contacts (with the fingers' PD) are stiffer than the hardware's (DESIGN: K_e = 200 I);
+# MuJoCo's contacts (with the fingers' PD) are stiffer than the hardware's (K_e = 200 I,
+# docs/paper.md);
 # pushing each finger of a grasp here gives dLambda/dP_d that eq. (4) fits best with K_e of
 # 1500-2000 I (relative misfit ~0.1; 1000 I: ~0.2; tests/controllers/test_grasp_eval.py). A too
 # soft model over-pushes: 1000 I leaves a small tick-to-tick force ripple, 500 I oscillates

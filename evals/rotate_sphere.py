@@ -5,12 +5,15 @@ uniformly random rotation conditioned on its angle, ``--angle-dist haar``, or a 
 and a uniform angle, ``uniform``), one trial per target of ``--duration`` seconds of simulated
 time, ``--jobs`` trials at a time in separate processes. Methods:
 
-- ``ours``: mujoco driver + CIMPC planner (10 Hz) + HFMC tracker (30 Hz) + MCAP recorder,
-  a launch file run by the supervisor under the lockstep clock; the metrics are read from the
-  trial's MCAP log;
-- ``openloop``: the same without the tracker; :class:`inhand.controllers.openloop_node.OpenLoopNode`
-  sends each plan's commanded joint positions straight to the hand (``--set
-  openloop.command=state``: its planned joint positions);
+- ``ours``: the shipped launch file ``sim_rotate_sphere.yaml`` (task node, mujoco driver,
+  CIMPC planner (10 Hz), HFMC tracker (30 Hz), MCAP recorder) with the trial's ``--set``
+  overrides (:func:`trial_overrides`: target, seed, duration, clock, log path, robustness
+  settings, then the user's ``--set``), run by the supervisor under the lockstep clock; the
+  metrics are read from the trial's MCAP log;
+- ``openloop``: the same from ``sim_rotate_sphere_openloop.yaml``, without the tracker:
+  :class:`inhand.controllers.openloop_node.OpenLoopNode` sends each plan's commanded joint
+  positions straight to the hand (``--set openloop.command=state``: its planned joint
+  positions);
 - ``planning``: the CIMPC alone, in this process, the first planned state becoming the next
   state (no MuJoCo);
 - ``cem``: CEM predictive sampling on MuJoCo rollouts (:mod:`inhand.planners.cem`) against a
@@ -36,7 +39,6 @@ import argparse
 import concurrent.futures as cf
 import json
 import multiprocessing
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -45,6 +47,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from inhand.core import so3
 from inhand.core.errors import UserError
 from inhand.tasks import metrics
 from inhand.tasks.targets import random_targets
@@ -54,8 +57,8 @@ if TYPE_CHECKING:
 
 METHODS = ("ours", "planning", "openloop", "cem")
 CURVE_RATE = 10.0      # Hz of the error curves kept in the JSON / plot
-SIM_KD = 1.0          # N m s/rad, hand servo damping in the trials = the tracker model's K_D
-                      # (as in launch/sim_rotate_sphere.yaml, which says why)
+LAUNCH_FILES = {"ours": "sim_rotate_sphere.yaml", "openloop": "sim_rotate_sphere_openloop.yaml"}
+TASK_NODE = "task"    # the launch files' task node (goal, summary): not a node of the method
 
 
 @dataclass
@@ -97,14 +100,9 @@ class Trajectory:
 
 
 def noisy(quat: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
-    """quat (x,y,z,w) rotated by a random axis and an N(0, sigma^2) angle (Fig. 12)."""
-    if sigma <= 0:
-        return quat
-    from scipy.spatial.transform import Rotation
-
-    axis = rng.normal(size=3)
-    axis /= np.linalg.norm(axis)
-    return (Rotation.from_rotvec(axis * rng.normal(0, sigma)) * Rotation.from_quat(quat)).as_quat()
+    """quat (x,y,z,w) rotated by a random axis and an N(0, sigma^2) angle (Fig. 12): the
+    simulated pose sensor's noise (``so3.perturb``); sigma <= 0: quat itself, nothing drawn."""
+    return quat if sigma <= 0 else so3.perturb(quat, sigma, rng)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -158,8 +156,9 @@ def run_cem(spec: TrialSpec) -> Trajectory:
 
 def run_planning(spec: TrialSpec) -> Trajectory:
     """The CIMPC alone: the first planned state is the next state (App. G.2)."""
+    from inhand.core.goal import FIXED_TARGET, Goal
     from inhand.models import load_scene
-    from inhand.planners.cimpc import FIXED_TARGET, Cimpc, Goal, PlannerState
+    from inhand.planners.cimpc import Cimpc, PlannerState
 
     scene = load_scene("rotate_sphere")
     cimpc = Cimpc(scene)
@@ -185,97 +184,65 @@ def run_planning(spec: TrialSpec) -> Trajectory:
                       extra={"solve_time_mean_s": float(np.mean(solve)) if solve else None})
 
 
-def launch_text(spec: TrialSpec, log_path: Path) -> str:
-    """The launch file of one ``ours`` / ``openloop`` trial (YAML text)."""
+def trial_overrides(spec: TrialSpec, log_path: Path) -> list[str]:
+    """The ``--set`` overrides that make the method's launch file (:data:`LAUNCH_FILES`) one
+    ``ours`` / ``openloop`` trial, then the user's (``spec.overrides``)."""
+    sets = {"name": f"rotate_sphere_{spec.method}_{spec.index:03d}", "clock": spec.clock,
+            "duration": spec.duration, "task.target": [float(v) for v in spec.target],
+            "task.report": "", "sim.seed": spec.seed, "recorder.path": str(log_path)}
+    if spec.sim_radius is not None:
+        sets["sim.variant"] = {"object_radius": spec.sim_radius}
+    if spec.noise_sigma > 0:
+        sets["sim.object_pose"] = {"orientation_noise": spec.noise_sigma}
+    if spec.disturbances:
+        sets["sim.wrenches"] = spec.disturbances
+    return [f"{key}={_flow_yaml(value)}" for key, value in sets.items()] + spec.overrides
+
+
+def _flow_yaml(value: object) -> str:
+    """``value`` as one line of YAML that loads back to the same value (floats exactly)."""
     import yaml
 
-    sim_params: dict = {"scene": "rotate_sphere", "seed": spec.seed, "kd": SIM_KD}
-    if spec.sim_radius is not None:
-        sim_params["variant"] = {"object_radius": spec.sim_radius}
-    if spec.noise_sigma > 0:
-        sim_params["object_pose"] = {"orientation_noise": spec.noise_sigma}
-    if spec.disturbances:
-        sim_params["wrenches"] = spec.disturbances
-    nodes: dict = {
-        "sim": {"driver": "mujoco", "rate": 60, "role": "actuator", "params": sim_params},
-        "planner": {"class": "inhand.planners.planner_node:PlannerNode", "rate": 10,
-                    "params": {"scene": "rotate_sphere",
-                               "goal": {"mode": 0,
-                                        "quaternion": [float(v) for v in spec.target]}}},
-    }
-    if spec.method == "ours":
-        nodes["tracker"] = {"class": "inhand.controllers.tracker_node:TrackerNode", "rate": 30,
-                            "params": {"scene": "rotate_sphere"}}
-    else:
-        nodes["openloop"] = {"class": "inhand.controllers.openloop_node:OpenLoopNode", "rate": 10,
-                             "params": {"scene": "rotate_sphere"}}
-    nodes["recorder"] = {"class": "inhand.runtime.recorder:RecorderNode", "rate": 2,
-                         "params": {"path": str(log_path)}}
-    doc = {"name": f"rotate_sphere_{spec.method}_{spec.index:03d}", "clock": spec.clock,
-           "duration": spec.duration, "nodes": nodes}
-    return yaml.safe_dump(doc, sort_keys=False)
+    text = yaml.safe_dump(value, default_flow_style=True, sort_keys=False, width=1 << 30)
+    return text.removesuffix("\n...\n").strip()
+
+
+def trial_launch(spec: TrialSpec, log_path: Path) -> LaunchSpec:
+    """The LaunchSpec of one ``ours`` / ``openloop`` trial: the method's launch file of
+    ``inhand.launch`` with :func:`trial_overrides`."""
+    from importlib import resources
+
+    from inhand.runtime import launchfile
+
+    path = resources.files("inhand.launch").joinpath(LAUNCH_FILES[spec.method])
+    return launchfile.load(str(path), trial_overrides(spec, log_path))
 
 
 def run_launch(spec: TrialSpec) -> Trajectory:
     """``ours`` / ``openloop``: the trial's launch file under the supervisor (lockstep); the
     node processes' output goes to the trial's ``run.txt``."""
-    from inhand.runtime import launchfile
+    from inhand.runtime.session import run_session
 
     trial_dir = Path(spec.out) / f"trial_{spec.index:03d}"
     trial_dir.mkdir(parents=True, exist_ok=True)
     log_path = trial_dir / "run.mcap"
     if log_path.exists():
         log_path.unlink()
-    launch = launchfile.load_text(launch_text(spec, log_path), str(trial_dir / "launch.yaml"),
-                                  spec.overrides)
+    launch = trial_launch(spec, log_path)
     (trial_dir / "launch.yaml").write_text(launch.text)
-    code = _supervise(launch, trial_dir / "run.txt")
+    code = run_session(launch, output=trial_dir / "run.txt")
     if code != 0:
         raise RuntimeError(f"the run failed (exit code {code}); see {trial_dir / 'run.txt'}")
-    traj = read_log(log_path)
+    traj = read_log(log_path, ignore=(TASK_NODE,))
     if spec.method != "ours":      # joint commands without a low-level controller
         traj.low_stamps = None
     return traj
 
 
-def _supervise(launch: LaunchSpec, out_path: Path) -> int:
-    """Run a LaunchSpec to its end with this process's stdout/stderr (and the nodes') sent to
-    ``out_path``; returns the supervisor's exit code."""
-    from inhand.runtime import shm
-    from inhand.runtime.bus import Bus
-    from inhand.runtime.session import free_port, make_run_id
-    from inhand.runtime.status import StatusPrinter
-    from inhand.runtime.supervisor import ProcessSpawner, Supervisor
-
-    run_id = make_run_id(launch.name)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = os.dup(1), os.dup(2)
-    with open(out_path, "w") as out:
-        os.dup2(out.fileno(), 1)
-        os.dup2(out.fileno(), 2)
-        bus = Bus(run_id, listen=endpoint)
-        try:
-            supervisor = Supervisor(launch, bus, run_id,
-                                    ProcessSpawner(run_id, endpoint, launch.clock,
-                                                   launch_text=launch.text),
-                                    printer=StatusPrinter(stream=out, tty=False))
-            return supervisor.run()
-        finally:
-            bus.close()
-            shm.remove_segments(run_id)
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os.dup2(saved[0], 1)
-            os.dup2(saved[1], 2)
-            os.close(saved[0])
-            os.close(saved[1])
-
-
-def read_log(path: Path) -> Trajectory:
+def read_log(path: Path, ignore: tuple[str, ...] = ()) -> Trajectory:
     """The trajectory of a trial from its MCAP log, times from the first sensor record (the
-    stamps are sim time under lockstep, Unix time under the wall clock)."""
+    stamps are sim time under lockstep, Unix time under the wall clock); the heartbeats of the
+    nodes in ``ignore`` are left out of ``extra["nodes"]``."""
     from inhand.runtime.logread import open_log
 
     reader = open_log(path)
@@ -289,7 +256,7 @@ def read_log(path: Path) -> Trajectory:
     low = reader.decode("joint_command")[0] if "joint_command" in topics else None
     status = {}
     for topic in topics:
-        if topic.startswith("status/"):
+        if topic.startswith("status/") and topic[7:] not in ignore:
             _, recs, _ = reader.decode(topic)
             if len(recs):
                 last = recs[-1]
@@ -502,8 +469,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--method planning has no simulation: --sim-radius and --disturbance "
                         "do not apply")
     scene = load_scene("rotate_sphere")
-    task = scene.params.get("task", {})
-    threshold = float(task.get("success_error_deg", metrics.SUCCESS_DEG))
+    threshold = scene.task.success_error_deg
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(args.out or f"runs/eval-rotate-sphere-{args.method}-{stamp}")
     groups = _groups(args, out)
@@ -518,9 +484,7 @@ def run(args: argparse.Namespace) -> int:
             threshold_deg=threshold, clock=args.clock, acc_rate=args.acc_rate,
             overrides=args.set)) for i in range(args.trials)]
     if args.set:                # a bad --set fails here, once, not in every trial
-        from inhand.runtime import launchfile
-
-        launchfile.load_text(launch_text(jobs[0][1], out / "check.mcap"), "--set", args.set)
+        trial_launch(jobs[0][1], out / "check.mcap")
     for g in groups:
         g.out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()

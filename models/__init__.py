@@ -2,6 +2,7 @@
 
 from inhand.models.loader import (
     Scene,
+    StateSpace,
     build_pinocchio,
     load_scene,
     mj_qpos_to_x,
@@ -12,6 +13,7 @@ from inhand.models.loader import (
 
 __all__ = [
     "Scene",
+    "StateSpace",
     "build_pinocchio",
     "load_scene",
     "mj_qpos_to_x",

@@ -14,10 +14,10 @@ construction (Pinocchio 4.1's MJCF parser drops root bodies and their offsets).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,7 @@ import numpy as np
 import yaml
 
 from inhand.core.errors import UserError
+from inhand.core.scene_params import PlanningParams, TaskParams
 
 SCENE_DIR = Path(__file__).resolve().parent / "scenes"
 OBJECT_JOINTS = ("ball", "free", "hinge", "slide", "planar", "fixed")
@@ -42,20 +43,12 @@ _SPHERE, _CAPSULE, _CYLINDER, _BOX, _ELLIPSOID, _PLANE = (
                      _G.mjGEOM_ELLIPSOID, _G.mjGEOM_PLANE))
 
 
-@dataclass(frozen=True, eq=False)
-class Scene:
-    """A loaded scene. ``x = [x_u; x_a]`` with ``nq_u`` object and ``nq_a`` hand coordinates."""
+@dataclasses.dataclass(frozen=True, eq=False)
+class StateSpace:
+    """The configuration x = [x_u (nq_u); x_a (nq_a)] and its tangent dx = [dx_u (nv_u);
+    dx_a (nq_a)]: object joint "ball" (quaternion), "free" (position + quaternion), "fixed"
+    (nothing), or a Euclidean joint ("hinge", "slide", "planar": x_u in R^nq_u)."""
 
-    name: str
-    mjcf_path: Path
-    params: dict
-    hand_joint_names: tuple[str, ...]
-    q_lower: np.ndarray
-    q_upper: np.ndarray
-    fingertips: tuple[str, ...]
-    fingertip_geoms: tuple[str, ...]
-    object_geoms: tuple[str, ...]
-    env_geoms: tuple[str, ...]
     object_joint: str
     nq_u: int
     nv_u: int
@@ -68,6 +61,28 @@ class Scene:
     @property
     def nv(self) -> int:
         return self.nv_u + self.nq_a
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Scene(StateSpace):
+    """A loaded scene. ``x = [x_u; x_a]`` with ``nq_u`` object and ``nq_a`` hand coordinates.
+
+    ``params``: the scene file's ``params`` block; ``planning`` and ``task``: its planning and
+    task settings, parsed (``inhand.core.scene_params``).
+    """
+
+    name: str
+    mjcf_path: Path
+    params: dict
+    planning: PlanningParams
+    task: TaskParams
+    hand_joint_names: tuple[str, ...]
+    q_lower: np.ndarray
+    q_upper: np.ndarray
+    fingertips: tuple[str, ...]
+    fingertip_geoms: tuple[str, ...]
+    object_geoms: tuple[str, ...]
+    env_geoms: tuple[str, ...]
 
     def mj_model(self) -> mujoco.MjModel:
         """A freshly compiled MuJoCo model of the scene (callers may modify it)."""
@@ -82,6 +97,17 @@ class Scene:
         """
         return build_pinocchio(self.mj_model(), self.fingertip_geoms,
                                self.object_geoms + self.env_geoms)
+
+    def with_params(self, **overrides: Any) -> Scene:
+        """This scene with entries of ``params`` replaced (``planning`` and ``task`` parsed
+        again from the result); the scene itself without overrides."""
+        if not overrides:
+            return self
+        params = {**self.params, **overrides}
+        where = f"scene {self.name} with {', '.join(sorted(overrides))} replaced"
+        return dataclasses.replace(self, params=params,
+                                   planning=PlanningParams.from_params(params, where),
+                                   task=TaskParams.from_params(params, where))
 
     def x_init(self) -> np.ndarray:
         """Initial configuration ``[x_u_init; q_init]`` (nq,), Pinocchio conventions."""
@@ -187,7 +213,9 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
     model = _compile_file(mjcf)
     info = _inspect(model, where, tip_geoms, object_geoms, env_geoms, declared)
     _check_params(params, info, where)
-    return Scene(name=name, mjcf_path=mjcf, params=params, fingertips=fingertips,
+    return Scene(name=name, mjcf_path=mjcf, params=params,
+                 planning=PlanningParams.from_params(params, where),
+                 task=TaskParams.from_params(params, where), fingertips=fingertips,
                  fingertip_geoms=tip_geoms, object_geoms=object_geoms, env_geoms=env_geoms,
                  object_joint=declared, **info)
 

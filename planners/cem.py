@@ -26,8 +26,9 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from inhand.core import so3
 from inhand.core.errors import UserError
-from inhand.models import Scene, x_to_mj_qpos
+from inhand.models import Scene, quat_wxyz_to_xyzw, x_to_mj_qpos
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -92,15 +93,6 @@ def clamp_deltas(u: np.ndarray, u_prev: np.ndarray, max_delta: float) -> np.ndar
     return out
 
 
-def rotation_angle(quat_wxyz: np.ndarray, goal_xyzw: np.ndarray) -> np.ndarray:
-    """Angle [rad] between orientations (..., 4) MuJoCo (w,x,y,z) and a goal (4,) (x,y,z,w)."""
-    g = np.r_[goal_xyzw[3], goal_xyzw[:3]]
-    g = g / np.linalg.norm(g)
-    q = quat_wxyz / np.linalg.norm(quat_wxyz, axis=-1, keepdims=True)
-    c = np.clip(np.abs(q @ g), 0.0, 1.0)
-    return 2.0 * np.arccos(c)
-
-
 class CemPlanner:
     """CEM predictive sampling over the hand's servo targets (see the module docstring).
 
@@ -125,7 +117,7 @@ class CemPlanner:
         self.actuators = self._actuators()
         self.lower = np.asarray(scene.q_lower, float)
         self.upper = np.asarray(scene.q_upper, float)
-        self.q_ref = np.asarray(scene.params.get("x_ref_a", scene.params["q_init"]), float)
+        self.q_ref = np.asarray(scene.planning.x_ref_a, float)
         self.mean: np.ndarray | None = None     # (knots, nu) knot values
         self.sigma = np.zeros((self.cfg.knots, scene.nq_a))
         self.t_mean = 0.0                       # s, time of the mean's first knot
@@ -180,7 +172,8 @@ class CemPlanner:
               goal: np.ndarray) -> np.ndarray:
         """Cost (B,) of rollouts: states (B, steps, nstate), controls (B, steps, nu)."""
         cfg = self.cfg
-        angle = rotation_angle(states[..., self.quat_col:self.quat_col + 4], goal)
+        quats = quat_wxyz_to_xyzw(states[..., self.quat_col:self.quat_col + 4])  # MuJoCo order
+        angle = so3.angle(goal, quats)
         q = states[..., self.hand_cols]
         du = np.diff(np.concatenate([np.broadcast_to(u_prev, u[:, :1].shape), u], axis=1),
                      axis=1)

@@ -10,8 +10,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from inhand.core import messages
+from inhand.core import messages, so3
 from inhand.core.errors import UserError
+from inhand.core.goal import read_goal
+from inhand.core.topics import GOAL, JOINT_COMMAND, JOINT_STATE, OBJECT_POSE, PLANNER_INPUTS
 from inhand.planners.cem import CemConfig, CemPlanner
 from inhand.runtime.node import Node, NodeContext
 
@@ -26,6 +28,9 @@ class CemNode(Node):
     period = 0.01
     defaults: ClassVar[dict] = {"scene": "rotate_sphere", "seed": 0, "goal": [], "cem": {},
                                 "replan_every": 1}
+    inputs: ClassVar[dict[str, str]] = PLANNER_INPUTS
+    outputs: ClassVar[dict[str, str]] = {JOINT_COMMAND: "joint_command(nq_a)"}
+    optional: ClassVar[frozenset[str]] = frozenset({GOAL})   # the goal parameter, else hold
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
@@ -39,10 +44,10 @@ class CemNode(Node):
             raise UserError(f"cem: goal must be a unit quaternion (x,y,z,w), got {p['goal']!r}")
         self.goal = goal / np.linalg.norm(goal) if goal.size else None
         self.scene = scene
-        self.joint_state = ctx.bus.subscriber("joint_state", messages.joint_state(scene.nq_a))
-        self.object_pose = ctx.bus.subscriber("object_pose", messages.object_pose())
-        self.goal_sub = ctx.bus.subscriber("goal", messages.goal())
-        self.pub = ctx.bus.publisher("joint_command", messages.joint_command(scene.nq_a))
+        self.joint_state = ctx.bus.subscriber(JOINT_STATE, messages.joint_state(scene.nq_a))
+        self.object_pose = ctx.bus.subscriber(OBJECT_POSE, messages.object_pose())
+        self.goal_sub = ctx.bus.subscriber(GOAL, messages.goal())
+        self.pub = ctx.bus.publisher(JOINT_COMMAND, messages.joint_command(scene.nq_a))
         self.prev_pose: tuple[int, np.ndarray] | None = None
         self.replan_every = max(1, int(p["replan_every"]))
         self.ticks = 0
@@ -51,13 +56,8 @@ class CemNode(Node):
         """Ball angular velocity in the body frame (MuJoCo qvel) from the last two poses."""
         omega = np.zeros(3)
         if self.prev_pose is not None and stamp > self.prev_pose[0]:
-            prev = self.prev_pose[1]
-            w0, v0, w1, v1 = prev[3], -prev[:3], quat[3], quat[:3]   # prev^-1 * quat
-            vec = w0 * v1 + w1 * v0 + np.cross(v0, v1)
-            w = w0 * w1 - v0 @ v1
-            angle = 2 * np.arctan2(np.linalg.norm(vec), abs(w))
-            axis = np.sign(w or 1.0) * vec / max(np.linalg.norm(vec), 1e-12)
-            omega = axis * angle / ((stamp - self.prev_pose[0]) * 1e-9)
+            rel = so3.mul(so3.conj(self.prev_pose[1]), quat)   # body frame: prev^-1 quat
+            omega = so3.log(rel) / ((stamp - self.prev_pose[0]) * 1e-9)
         if self.prev_pose is None or stamp != self.prev_pose[0]:
             self.prev_pose = (stamp, quat)
         return omega
@@ -74,10 +74,12 @@ class CemNode(Node):
             return
         quat /= np.linalg.norm(quat)
         g = self.goal_sub.latest()
-        if g is not None:
-            goal = np.array(g["quaternion"], float)
-            goal /= max(np.linalg.norm(goal), 1e-12)
+        target = None if g is None else read_goal(g)
+        if target is not None:
+            goal = target.quaternion
         else:
+            if g is not None:
+                self.count("rejected")                  # a bad goal record: keep the fallback
             if self.goal is None:
                 self.goal = quat.copy()
             goal = self.goal

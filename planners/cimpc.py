@@ -15,27 +15,14 @@ from typing import Any
 
 import numpy as np
 
+from inhand.core.goal import CONSTANT_VELOCITY, Goal
 from inhand.core.plan import Plan
-from inhand.planners.costs import (
-    ControlRegulation,
-    CostSum,
-    CostWeights,
-    FingerRegulation,
-    JointLimits,
-    LinkKinematics,
-    ObjectRegulation,
-    SelfCollision,
-    StateLayout,
-    colliding_pairs,
-    object_reference,
-)
+from inhand.planners import costs
 from inhand.planners.ddp import BoxDDP, IterationInfo, ShootingProblem
-from inhand.planners.warmstart import BETA1, warm_start
+from inhand.planners.warmstart import warm_start
 
 # Plan.status (the plan message's status field)
 STATUS = {"max_iter": 0, "converged": 1, "deadline": 2, "reg_max": 3}
-
-FIXED_TARGET, CONSTANT_VELOCITY = 0, 1   # Goal.mode, as in the goal message
 
 
 @dataclass
@@ -46,29 +33,13 @@ class PlannerState:
     x: np.ndarray
 
 
-@dataclass
-class Goal:
-    """The desired object motion (the goal message).
-
-    mode 0: fixed target pose (position (3,), quaternion (4,) x,y,z,w); mode 1: constant
-    angular velocity (3,) rad/s in the hand frame (and ``velocity`` (3,) m/s for positions).
-    Euclidean object joints (hinge, slide) take their target from position[:nq_u].
-    """
-
-    mode: int = FIXED_TARGET
-    position: np.ndarray | None = None
-    quaternion: np.ndarray | None = None
-    angular_velocity: np.ndarray | None = None
-    velocity: np.ndarray | None = None
-
-
 class Cimpc:
     """CIMPC over a CQDC model of a scene.
 
     scene: ``inhand.models.Scene``; model: a ``CqdcModel`` (built from the scene if None);
-    overrides: entries of ``scene.params`` to replace (horizon, h, ddp_iterations, u_bound,
-    beta1, weights, x_ref_a, self_collision_pairs, task.step: the largest move of the object
-    reference per knot toward a fixed target, ...).
+    overrides: entries of ``scene.params`` to replace (``Scene.with_params``: horizon, h,
+    ddp_iterations, u_bound, beta1, weights, x_ref_a, self_collision_pairs, task.step: the
+    largest move of the object reference per knot toward a fixed target, ...).
 
     Self-collision monitoring (App. C.3): ``params["self_collision_pairs"]`` lists the monitored
     fingertip pairs; "auto" (the default when the weight is non-zero) starts with none and adds
@@ -76,31 +47,32 @@ class Cimpc:
     """
 
     def __init__(self, scene: Any, model: Any = None, **overrides: Any) -> None:
-        params = {**scene.params, **overrides}
         if model is None:
             from inhand.planners.cqdc import CqdcModel
 
             model = CqdcModel(scene)
-        self.scene, self.model, self.params = scene, model, params
+        self.scene, self.model = scene, model
         self.data = model.make_data()
-        self.layout = StateLayout.from_scene(scene)
-        self.N = int(params.get("horizon", 10))
-        self.h = float(params.get("h", 0.1))
-        self.iterations = int(params.get("ddp_iterations", 2))
-        self.beta1 = float(params.get("beta1", BETA1))
-        self.u_bound = float(params.get("u_bound", 0.05))
-        step = (params.get("task") or {}).get("step")
-        self.ref_step = None if step is None else float(step)   # max reference move per knot
-        self.weights = CostWeights.from_params(params)
-        self.x_ref_a = np.asarray(params.get("x_ref_a", params.get("q_init")), float)
+        self.layout = costs.StateLayout.from_scene(scene)
+        tuned = scene.with_params(**overrides)
+        planning = tuned.planning
+        self.N = planning.horizon
+        self.h = planning.h
+        self.iterations = planning.ddp_iterations
+        self.beta1 = planning.beta1
+        self.u_bound = planning.u_bound
+        self.ref_step = tuned.task.step   # max reference move per knot
+        self.weights = costs.CostWeights.from_params(tuned.params)
+        self.x_ref_a = np.asarray(planning.x_ref_a, float)
         self.q_lower, self.q_upper = np.asarray(scene.q_lower), np.asarray(scene.q_upper)
-        self.kinematics: LinkKinematics | None = None
-        pairs = params.get("self_collision_pairs", "auto")
+        self.kinematics: costs.LinkKinematics | None = None
+        pairs = planning.self_collision_pairs
         self.auto_pairs = pairs == "auto"
-        self.monitored: list[tuple[str, str]] = [] if self.auto_pairs else [tuple(p) for p in pairs]
+        self.monitored: list[tuple[str, str]] = [] if self.auto_pairs else list(pairs)
         if self.weights.self_collision > 0:
             pm, gm = scene.pin_model()
-            self.kinematics = LinkKinematics.from_geometries(pm, gm, list(scene.fingertip_geoms))
+            self.kinematics = costs.LinkKinematics.from_geometries(pm, gm,
+                                                                   list(scene.fingertip_geoms))
         self.solver_reg = 1e-6
 
     # -- problem -------------------------------------------------------------------------------
@@ -110,34 +82,38 @@ class Cimpc:
         lay = self.layout
         xu = x0[: lay.nq_u]
         if goal.mode == CONSTANT_VELOCITY:
-            return object_reference(lay, xu, self.N, self.h, angular_velocity=goal.angular_velocity,
-                                    velocity=goal.velocity)
+            return costs.object_reference(lay, xu, self.N, self.h,
+                                          angular_velocity=goal.angular_velocity,
+                                          velocity=goal.velocity)
         if lay.object_joint == "ball":
             target = goal.quaternion
         elif lay.object_joint == "free":
             target = np.r_[goal.position, goal.quaternion]
         else:
             target = np.asarray(goal.position, float)[: lay.nq_u]
-        return object_reference(lay, xu, self.N, self.h, target=target, max_step=self.ref_step)
+        return costs.object_reference(lay, xu, self.N, self.h, target=target,
+                                      max_step=self.ref_step)
 
     def problem(self, x0: np.ndarray, goal: Goal) -> ShootingProblem:
         """The OCP (1)-(2) from x0 (nq,) toward the goal."""
         lay, N, w = self.layout, self.N, self.weights
         running = np.r_[np.ones(N), 0.0]   # eq. (2): the terminal cost is regulation only
         terms = [
-            ObjectRegulation(lay, self.references(x0, goal), w.object_profile(lay, N)),
-            FingerRegulation(lay, self.x_ref_a, w.finger_profile(N), N),
-            ControlRegulation(w.control, N, self.model.nu),
+            costs.ObjectRegulation(lay, self.references(x0, goal), w.object_profile(lay, N)),
+            costs.FingerRegulation(lay, self.x_ref_a, w.finger_profile(N), N),
+            costs.ControlRegulation(w.control, N, self.model.nu),
         ]
         if w.joint_limits > 0:
-            terms.append(JointLimits(lay, self.q_lower, self.q_upper, w.joint_limits * running, N))
+            terms.append(costs.JointLimits(lay, self.q_lower, self.q_upper,
+                                           w.joint_limits * running, N))
         if w.self_collision > 0 and self.monitored:
-            terms.append(SelfCollision(lay, self.kinematics, self.monitored,
-                                       w.self_collision_gamma, w.self_collision * running, N))
-        costs = CostSum(self.model.nv, self.model.nu, N, terms)
+            terms.append(costs.SelfCollision(lay, self.kinematics, self.monitored,
+                                             w.self_collision_gamma, w.self_collision * running,
+                                             N))
+        cost_sum = costs.CostSum(self.model.nv, self.model.nu, N, terms)
         diff = lay.difference if lay.batch_difference else None
-        return ShootingProblem(x0, self.model, costs, N, -self.u_bound, self.u_bound, self.data,
-                               difference=diff)
+        return ShootingProblem(x0, self.model, cost_sum, N, -self.u_bound, self.u_bound,
+                               self.data, difference=diff)
 
     # -- one tick ------------------------------------------------------------------------------
 
@@ -168,7 +144,7 @@ class Cimpc:
                     stop=res.stop, terms=pb.costs.calc_terms(ro.X, ro.U))
         if self.auto_pairs and self.kinematics is not None:
             gamma = self.weights.self_collision_gamma
-            for pair in colliding_pairs(self.kinematics, ro.X, gamma):
+            for pair in costs.colliding_pairs(self.kinematics, ro.X, gamma):
                 if pair not in self.monitored:
                     self.monitored.append(pair)
         return plan

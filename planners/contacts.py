@@ -3,7 +3,7 @@
 Pairs, in this order: every fingertip sphere against every object geometry and every fixed
 environment geometry, then every object geometry against every environment geometry. For a
 pair (A, B) the normal ``n`` points from B to A (outward from the object, toward the
-fingertip: CONVENTIONS), ``phi`` is the signed distance (negative in penetration), and the
+fingertip: docs/conventions.md), ``phi`` is the signed distance (negative in penetration), and the
 relative Jacobian ``J = J_pA - J_pB`` (3, nv) maps generalised velocities to the velocity of
 A's witness point relative to B's, in the world (= hand) frame, so ``n^T J`` is d(phi)/dt.
 
@@ -25,7 +25,7 @@ import pinocchio as pin
 from numba import njit
 
 from inhand.core.errors import UserError
-from inhand.planners.cqdc_kinematics import TreeKinematics
+from inhand.planners.cqdc_kinematics import TreeKinematics, compose
 
 
 @dataclass(frozen=True)
@@ -181,16 +181,8 @@ def _placements(R, p, joint, R_local, p_local, R_out, p_out):
     """World placements (B, K, 3, 3), (B, K, 3) of K geometries on the given joints."""
     for b in range(R.shape[0]):
         for k in range(joint.shape[0]):
-            j = joint[k]
-            for r in range(3):
-                t = p[b, j, r]
-                for c in range(3):
-                    t += R[b, j, r, c] * p_local[k, c]
-                    s = 0.0
-                    for m in range(3):
-                        s += R[b, j, r, m] * R_local[k, m, c]
-                    R_out[b, k, r, c] = s
-                p_out[b, k, r] = t
+            compose(R[b, joint[k]], p[b, joint[k]], R_local[k], p_local[k], R_out[b, k],
+                    p_out[b, k])
 
 
 @njit(cache=True, error_model="numpy")

@@ -10,7 +10,7 @@ Hessians are Gauss-Newton (J' W J).
 Scaling: every quadratic term is 1/2 r' W r (Crocoddyl's weighted-quadratic activation, which the
 authors' weights assume); the paper's ||r||^2_W (eq. 11) is the same up to a factor 2 in W.
 
-Quaternions are (x, y, z, w) (CONVENTIONS.md).
+Quaternions are (x, y, z, w) (docs/conventions.md).
 """
 
 from __future__ import annotations
@@ -20,142 +20,23 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numba import njit
 
+from inhand.core import so3
+from inhand.models import StateSpace
 from inhand.planners.ddp import CostDerivatives
-
-# ---------------------------------------------------------------------------------------------
-# Quaternions (x, y, z, w), vectorised over leading axes
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a b; a, b (..., 4)."""
-    ax, ay, az, aw = np.moveaxis(np.asarray(a), -1, 0)
-    bx, by, bz, bw = np.moveaxis(np.asarray(b), -1, 0)
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
-
-
-def quat_conj(q: np.ndarray) -> np.ndarray:
-    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
-
-
-def quat_exp(w: np.ndarray) -> np.ndarray:
-    """Unit quaternion of the rotation vector w (..., 3) (exp3)."""
-    th = np.linalg.norm(w, axis=-1, keepdims=True)
-    half = 0.5 * th
-    # sin(th/2)/th, with its series near 0
-    s = np.where(th > 1e-8, np.sin(half) / np.where(th > 1e-8, th, 1.0), 0.5 - th**2 / 48.0)
-    return np.concatenate([s * w, np.cos(half)], axis=-1)
-
-
-def quat_log(q: np.ndarray) -> np.ndarray:
-    """Rotation vector (..., 3) of the unit quaternion q (..., 4) (log3), angle in [0, pi]."""
-    q = np.where(q[..., 3:] < 0, -q, q)
-    v, w = q[..., :3], q[..., 3:]
-    sn = np.linalg.norm(v, axis=-1, keepdims=True)
-    th = 2.0 * np.arctan2(sn, w)
-    k = np.where(sn > 1e-10, th / np.where(sn > 1e-10, sn, 1.0), 2.0 / np.maximum(w, 1e-300))
-    return k * v
-
-
-def relative_log(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
-    """log3(qa* qb) (..., 3) for unit quaternions qa, qb (..., 4) (broadcast): the rotation
-    vector of qb relative to qa in qa's frame, angle in [0, pi]. Compiled: the hot path of the
-    object cost and of the line search's feedback."""
-    qa, qb = np.asarray(qa, float), np.asarray(qb, float)
-    shape = np.broadcast_shapes(qa.shape, qb.shape)
-    a = np.array(np.broadcast_to(qa, shape)).reshape(-1, 4)
-    b = np.array(np.broadcast_to(qb, shape)).reshape(-1, 4)
-    out = np.empty((*shape[:-1], 3))
-    _relative_log(a, b, out.reshape(-1, 3))
-    return out
-
-
-@njit(cache=True)
-def _relative_log(a, b, out):
-    for m in range(a.shape[0]):
-        ax, ay, az, aw = -a[m, 0], -a[m, 1], -a[m, 2], a[m, 3]
-        bx, by, bz, bw = b[m, 0], b[m, 1], b[m, 2], b[m, 3]
-        x = aw * bx + ax * bw + ay * bz - az * by
-        y = aw * by - ax * bz + ay * bw + az * bx
-        z = aw * bz + ax * by - ay * bx + az * bw
-        w = aw * bw - ax * bx - ay * by - az * bz
-        if w < 0.0:
-            x, y, z, w = -x, -y, -z, -w
-        sn = np.sqrt(x * x + y * y + z * z)
-        k = 2.0 * np.arctan2(sn, w) / sn if sn > 1e-10 else 2.0 / max(w, 1e-300)
-        out[m, 0], out[m, 1], out[m, 2] = k * x, k * y, k * z
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4)."""
-    x, y, z, w = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
-def quat_slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Spherical interpolation q0 exp(s log(q0* q1)); q0, q1 (4,), s (K,) -> (K, 4)."""
-    r = quat_log(quat_mul(quat_conj(q0), q1))
-    return quat_mul(np.broadcast_to(q0, (len(s), 4)), quat_exp(np.asarray(s)[:, None] * r))
-
-
-def skew(w: np.ndarray) -> np.ndarray:
-    """[w]x (..., 3, 3) of w (..., 3)."""
-    x, y, z = np.moveaxis(w, -1, 0)
-    o = np.zeros_like(x)
-    return np.stack([np.stack([o, -z, y], -1), np.stack([z, o, -x], -1),
-                     np.stack([-y, x, o], -1)], -2)
-
-
-def jlog3(r: np.ndarray) -> np.ndarray:
-    """d log3(R exp(dw)) / d dw at dw = 0, for r = log3(R) (..., 3): the inverse right Jacobian.
-
-    Jr^-1(r) = I + [r]x / 2 + (1/th^2 - (1 + cos th) / (2 th sin th)) [r]x^2 (..., 3, 3).
-    """
-    th = np.linalg.norm(r, axis=-1)[..., None, None]
-    big = th > 1e-5
-    ths = np.where(big, th, 1.0)
-    c = np.where(big, 1.0 / ths**2 - (1.0 + np.cos(ths)) / (2.0 * ths * np.sin(ths)),
-                 1.0 / 12.0 + th**2 / 720.0)
-    S = skew(r)
-    return np.eye(3) + 0.5 * S + c * (S @ S)
-
 
 # ---------------------------------------------------------------------------------------------
 # Configuration layout
 
 
 @dataclass(frozen=True)
-class StateLayout:
-    """x = [x_u (nq_u); x_a (nq_a)], dx = [dx_u (nv_u); dx_a (nq_a)].
-
-    object_joint: "ball" (quaternion), "free" (position + quaternion), "fixed" (nothing), or a
-    Euclidean joint ("hinge", "slide", "planar": x_u in R^nq_u).
-    """
-
-    object_joint: str
-    nq_u: int
-    nv_u: int
-    nq_a: int
+class StateLayout(StateSpace):
+    """The state space of a scene (``inhand.models.StateSpace``: x = [x_u (nq_u); x_a (nq_a)],
+    dx = [dx_u (nv_u); dx_a (nq_a)]) with the object's manifold operations of the costs."""
 
     @classmethod
-    def from_scene(cls, scene: Any) -> StateLayout:
+    def from_scene(cls, scene: StateSpace) -> StateLayout:
         return cls(scene.object_joint, scene.nq_u, scene.nv_u, scene.nq_a)
-
-    @property
-    def nq(self) -> int:
-        return self.nq_u + self.nq_a
-
-    @property
-    def nv(self) -> int:
-        return self.nv_u + self.nq_a
 
     @property
     def batch_difference(self) -> bool:
@@ -169,7 +50,7 @@ class StateLayout:
             raise ValueError("batched difference: free joints go through the model")
         out = np.empty((len(X1), self.nv))
         if self.object_joint == "ball":
-            out[:, :3] = relative_log(x0[:4], X1[:, :4])
+            out[:, :3] = so3.relative_log(x0[:4], X1[:, :4])
         else:
             out[:, : self.nv_u] = X1[:, : self.nq_u] - x0[: self.nq_u]
         out[:, self.nv_u:] = X1[:, self.nq_u:] - x0[self.nq_u:]
@@ -183,15 +64,15 @@ class StateLayout:
         """
         if self.object_joint in ("ball", "free"):
             qo = xu[..., -4:]
-            r_rot = relative_log(ref[..., -4:], qo)
+            r_rot = so3.relative_log(ref[..., -4:], qo)
             if self.object_joint == "ball":
-                return r_rot, jlog3(r_rot) if jacobian else None
+                return r_rot, so3.jlog(r_rot) if jacobian else None
             r = np.concatenate([xu[..., :3] - ref[..., :3], r_rot], axis=-1)
             if not jacobian:
                 return r, None
             J = np.zeros((*xu.shape[:-1], 6, 6))
-            J[..., :3, :3] = quat_to_matrix(qo)
-            J[..., 3:, 3:] = jlog3(r_rot)
+            J[..., :3, :3] = so3.to_matrix(qo)
+            J[..., 3:, 3:] = so3.jlog(r_rot)
             return r, J
         r = xu - ref
         return r, np.broadcast_to(np.eye(self.nv_u), (*r.shape, self.nv_u)) if jacobian else None
@@ -385,7 +266,7 @@ class SelfCollision(CostTerm):
 class LinkKinematics:
     """World positions and translational Jacobians of named points on the hand's links.
 
-    model: pinocchio.Model of the configuration x (object joint first, CONVENTIONS);
+    model: pinocchio.Model of the configuration x (object joint first, docs/conventions.md);
     points: {name: (parent_joint_id, placement pinocchio.SE3)}.
     """
 
@@ -498,7 +379,7 @@ class CostSum:
 
 @dataclass(frozen=True)
 class CostWeights:
-    """Weights of the CIMPC cost; defaults = the authors' rotate-sphere settings (DESIGN.md).
+    """Weights of the CIMPC cost; defaults = the authors' rotate-sphere settings (docs/paper.md).
 
     Read from ``Scene.params["weights"]`` (same keys). ``finger_reg_last_quarter`` applies on the
     last quarter of the running knots; ``*_terminal`` on knot N. Euclidean object joints (hinge,
@@ -581,11 +462,11 @@ def object_reference(layout: StateLayout, xu_init: np.ndarray, horizon: int, h: 
         target = np.asarray(target, float)
         ref[:, :npos] = xu_init[:npos] + s[:, None] * (target[:npos] - xu_init[:npos])
         if rot:
-            ref[:, npos:] = quat_slerp(xu_init[npos:], target[npos:], s)
+            ref[:, npos:] = so3.slerp(xu_init[npos:], target[npos:], s)
         return ref
     vel = np.zeros(npos) if velocity is None else np.asarray(velocity, float)[:npos]
     ref[:, :npos] = xu_init[:npos] + t[:, None] * vel
     if rot:
         w = np.zeros(3) if angular_velocity is None else np.asarray(angular_velocity, float)
-        ref[:, npos:] = quat_mul(quat_exp(t[:, None] * w), xu_init[npos:])  # world-frame rate
+        ref[:, npos:] = so3.mul(so3.exp(t[:, None] * w), xu_init[npos:])  # world-frame rate
     return ref

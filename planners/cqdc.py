@@ -18,7 +18,7 @@ keeps its meaning (log-barrier weight, 100 in the paper).
 
 Forces are the cone duals divided by h: the force the object (or the environment) exerts on
 the fingertip, in the hand frame, positive along the outward normal when pressing
-(CONVENTIONS). Gradients (eq. 9) by the implicit function theorem on the stationarity
+(docs/conventions.md). Gradients (eq. 9) by the implicit function theorem on the stationarity
 condition ``F(v, x, u) = Q v + c - sum_i J_i^T lambda_i = 0``: ``dv = -H^-1 dF``, with
 ``dF/dx`` by numerical differences of the contact terms (eq. 10) that perturb several dofs at
 once when they move disjoint sets of contacts (the hand's tree structure: one joint of every
@@ -37,25 +37,19 @@ from inhand.core.errors import UserError
 from inhand.planners import cqdc_solver
 from inhand.planners.contacts import Contacts, ContactSet, slot_summary
 
-DEFAULTS: dict[str, Any] = {
-    "h": 0.1,  # s, time step
-    "kappa": 100.0,  # log-barrier weight of eq. (8)
-    "K_a": 200.0,  # N m / rad, planning-model joint stiffness (scalar or per joint)
-    "mass_scale": 5.0,  # "unactuated mass scale" of the reference code
-    "mu": 1.0,  # friction coefficient (scalar or per fingertip)
-    "mu_env": 1.0,  # friction coefficient of object-environment contacts
-    "phi_active": 0.1,  # m, contacts with phi <= phi_active enter the problem
-    "newton_tol": 1e-6,  # Newton decrement^2 / 2 stopping threshold
-    "fd_eps": 1e-8,  # perturbation of the (forward) numerical differences of eq. (10)
-}
+# the scene parameters of the model (``Scene.planning``; ``CqdcModel(scene, **overrides)``)
+PARAMETERS = ("h", "kappa", "K_a", "mass_scale", "mu", "mu_env", "phi_active", "newton_tol",
+              "fd_eps")
 
 
 @dataclass(frozen=True)
 class StepResult:
-    """One step. x_next (nq,); forces (nc, 3) [N, on the fingertip, hand frame]; normals (nc, 3)
-    (outward from the object); points (nc, 3) (witness point on the fingertip); phi (nc,) [m]
-    (per fingertip slot: the nearest pair's geometry, the sum of its pairs' forces);
-    v (nv,) the solved velocity; status (0 = converged, see cqdc_solver); iterations."""
+    """One step, or B steps (``step_batch``: every field with a leading B axis).
+
+    x_next (nq,); forces (nc, 3) [N, on the fingertip, hand frame]; normals (nc, 3) (outward
+    from the object); points (nc, 3) (witness point on the fingertip); phi (nc,) [m] (per
+    fingertip slot: the nearest pair's geometry, the sum of its pairs' forces); v (nv,) the
+    solved velocity; status (0 = converged, see cqdc_solver); iterations."""
 
     x_next: np.ndarray
     forces: np.ndarray
@@ -63,22 +57,8 @@ class StepResult:
     points: np.ndarray
     phi: np.ndarray
     v: np.ndarray
-    status: int
-    iterations: int
-
-
-@dataclass(frozen=True)
-class BatchResult:
-    """B steps: the fields of StepResult with a leading B axis."""
-
-    x_next: np.ndarray
-    forces: np.ndarray
-    normals: np.ndarray
-    points: np.ndarray
-    phi: np.ndarray
-    v: np.ndarray
-    status: np.ndarray
-    iterations: np.ndarray
+    status: int | np.ndarray
+    iterations: int | np.ndarray
 
 
 @dataclass(frozen=True)
@@ -106,31 +86,30 @@ class CqdcModel:
     """
 
     def __init__(self, scene: Any, **overrides: Any) -> None:
-        unknown = set(overrides) - set(DEFAULTS)
+        unknown = set(overrides) - set(PARAMETERS)
         if unknown:
             raise UserError(f"unknown CQDC parameter(s): {', '.join(sorted(unknown))}")
-        params = {k: scene.params.get(k, v) for k, v in DEFAULTS.items()} | overrides
-        self.params = params
+        p = scene.with_params(**overrides).planning
         self.model, gmodel = scene.pin_model()
         self.nq, self.nv = self.model.nq, self.model.nv
         self.nq_u, self.nv_u, self.nu = scene.nq_u, scene.nv_u, scene.nq_a
         if self.nv - self.nv_u != self.nu or self.nq - self.nq_u != self.nu:
             raise UserError("CQDC needs 1-dof hand joints after the object's joints")
-        if "gravity" in scene.params:
-            self.model.gravity = pin.Motion(np.r_[scene.params["gravity"], 0.0, 0.0, 0.0])
-        self.h = float(params["h"])
-        self.kappa = float(params["kappa"])
-        self.phi_active = float(params["phi_active"])
-        self.newton_tol = float(params["newton_tol"])
-        self.fd_eps = float(params["fd_eps"])
-        self.K_a = np.broadcast_to(np.asarray(params["K_a"], dtype=float), (self.nu,)).copy()
+        if p.gravity is not None:
+            self.model.gravity = pin.Motion(np.r_[p.gravity, 0.0, 0.0, 0.0])
+        self.h = p.h
+        self.kappa = p.kappa
+        self.phi_active = p.phi_active
+        self.newton_tol = p.newton_tol
+        self.fd_eps = p.fd_eps
+        self.K_a = np.broadcast_to(np.asarray(p.K_a, dtype=float), (self.nu,)).copy()
         self.contacts = ContactSet(self.model, gmodel, tuple(scene.fingertip_geoms),
                                    tuple(scene.object_geoms), tuple(scene.env_geoms))
         self.nc = self.contacts.n_slots
-        mu_tip = np.broadcast_to(np.asarray(params["mu"], dtype=float), (self.nc,))
+        mu_tip = np.broadcast_to(np.asarray(p.mu, dtype=float), (self.nc,))
         slot = self.contacts.slot
-        self.mu = np.where(slot >= 0, mu_tip[np.maximum(slot, 0)], float(params["mu_env"]))
-        self._mass_scale = float(params["mass_scale"])
+        self.mu = np.where(slot >= 0, mu_tip[np.maximum(slot, 0)], p.mu_env)
+        self._mass_scale = p.mass_scale
         object_joints = [j for j in range(1, self.model.njoints)
                          if self.model.joints[j].idx_v < self.nv_u]
         self._mass_varies = len(object_joints) > 1
@@ -231,8 +210,8 @@ class CqdcModel:
         return V, LAM, H, status, iters
 
     # ---------------------------------------------------------------- forward
-    def step_batch(self, data: CqdcData, X: np.ndarray, U: np.ndarray) -> BatchResult:
-        """B forward steps: X (B, nq), U (B, nu) -> BatchResult."""
+    def step_batch(self, data: CqdcData, X: np.ndarray, U: np.ndarray) -> StepResult:
+        """B forward steps: X (B, nq), U (B, nu) -> StepResult of B steps."""
         prob = self.problem(data, X, U)
         V, LAM, _, status, iters = self._solve(prob)
         return self._result(np.asarray(X, float), prob, V, LAM, status, iters)
@@ -243,7 +222,7 @@ class CqdcModel:
         return StepResult(r.x_next[0], r.forces[0], r.normals[0], r.points[0], r.phi[0],
                           r.v[0], int(r.status[0]), int(r.iterations[0]))
 
-    def _result(self, X, prob, V, LAM, status, iters) -> BatchResult:
+    def _result(self, X, prob, V, LAM, status, iters) -> StepResult:
         B = X.shape[0]
         con = prob.contacts
         Xn = self.contacts.tree.integrate(X, self.h * V)
@@ -253,7 +232,7 @@ class CqdcModel:
         phis = np.empty((B, self.nc))
         slot_summary(LAM, con.phi, con.normal, con.point_a, self.contacts.slot, self.h, forces,
                      phis, normals, points)
-        return BatchResult(Xn, forces, normals, points, phis, V, status, iters)
+        return StepResult(Xn, forces, normals, points, phis, V, status, iters)
 
     # ---------------------------------------------------------------- gradients (eqs. 9-10)
     def _colour_groups(self) -> list[np.ndarray]:

@@ -89,6 +89,31 @@ def _quat_matrix(x, y, z, w, out):
 
 
 @njit(cache=True, error_model="numpy")
+def compose(Ra, pa, Rb, pb, R_out, p_out):
+    """The placement (Ra, pa) * (Rb, pb): R_out = Ra Rb (3, 3), p_out = pa + Ra pb (3,)."""
+    for k in range(3):
+        s = pa[k]
+        for m in range(3):
+            s += Ra[k, m] * pb[m]
+            t = 0.0
+            for n in range(3):
+                t += Ra[k, n] * Rb[n, m]
+            R_out[k, m] = t
+        p_out[k] = s
+
+
+@njit(cache=True, error_model="numpy")
+def _motion_column(J, b, c, px, py, pz, wx, wy, wz):
+    """J[b, :, c] = the world-frame twist of a unit rotation about w through p: (p x w, w)."""
+    J[b, 0, c] = py * wz - pz * wy
+    J[b, 1, c] = pz * wx - px * wz
+    J[b, 2, c] = px * wy - py * wx
+    J[b, 3, c] = wx
+    J[b, 4, c] = wy
+    J[b, 5, c] = wz
+
+
+@njit(cache=True, error_model="numpy")
 def _forward(kind, axis, parent, idx_q, idx_v, R0, p0, X, R, p, J):
     B = X.shape[0]
     nj = kind.shape[0]
@@ -102,15 +127,7 @@ def _forward(kind, axis, parent, idx_q, idx_v, R0, p0, X, R, p, J):
         for j in range(1, nj):
             P = parent[j]
             # placement of the joint frame before its motion: oMi[parent] * jointPlacement
-            for k in range(3):
-                s = p[b, P, k]
-                for m in range(3):
-                    s += R[b, P, k, m] * p0[j, m]
-                    t = 0.0
-                    for n in range(3):
-                        t += R[b, P, k, n] * R0[j, n, m]
-                    Rm[k, m] = t
-                p[b, j, k] = s
+            compose(R[b, P], p[b, P], R0[j], p0[j], Rm, p[b, j])
             iq, iv = idx_q[j], idx_v[j]
             if kind[j] == REVOLUTE:
                 th = X[b, iq]
@@ -151,12 +168,7 @@ def _forward(kind, axis, parent, idx_q, idx_v, R0, p0, X, R, p, J):
                     wy += R[b, j, 1, m] * axis[j, m]
                     wz += R[b, j, 2, m] * axis[j, m]
                 if kind[j] == REVOLUTE:  # v_O = p x w
-                    J[b, 0, iv] = py * wz - pz * wy
-                    J[b, 1, iv] = pz * wx - px * wz
-                    J[b, 2, iv] = px * wy - py * wx
-                    J[b, 3, iv] = wx
-                    J[b, 4, iv] = wy
-                    J[b, 5, iv] = wz
+                    _motion_column(J, b, iv, px, py, pz, wx, wy, wz)
                 else:
                     J[b, 0, iv] = wx
                     J[b, 1, iv] = wy
@@ -169,14 +181,8 @@ def _forward(kind, axis, parent, idx_q, idx_v, R0, p0, X, R, p, J):
                             J[b, k, iv + m] = R[b, j, k, m]
                     off = 3
                 for m in range(3):  # local angular velocity columns
-                    wx, wy, wz = R[b, j, 0, m], R[b, j, 1, m], R[b, j, 2, m]
-                    c_ = iv + off + m
-                    J[b, 0, c_] = py * wz - pz * wy
-                    J[b, 1, c_] = pz * wx - px * wz
-                    J[b, 2, c_] = px * wy - py * wx
-                    J[b, 3, c_] = wx
-                    J[b, 4, c_] = wy
-                    J[b, 5, c_] = wz
+                    _motion_column(J, b, iv + off + m, px, py, pz, R[b, j, 0, m], R[b, j, 1, m],
+                                   R[b, j, 2, m])
 
 
 @njit(cache=True, error_model="numpy")

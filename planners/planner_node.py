@@ -17,10 +17,12 @@ from typing import ClassVar
 
 import numpy as np
 
-from inhand.core import messages
+from inhand.core import messages, so3
 from inhand.core.errors import UserError
+from inhand.core.goal import FIXED_TARGET, Goal, read_goal, write_goal
 from inhand.core.plan import Plan, write_plan
-from inhand.planners.cimpc import FIXED_TARGET, Cimpc, Goal, PlannerState, log_iterations
+from inhand.core.topics import GOAL, JOINT_STATE, OBJECT_POSE, PLAN, PLANNER_INPUTS
+from inhand.planners.cimpc import Cimpc, PlannerState, log_iterations
 from inhand.runtime.node import Node, NodeContext
 
 
@@ -32,6 +34,9 @@ class PlannerNode(Node):
     period = 0.1
     defaults: ClassVar[dict] = {"scene": "rotate_sphere", "iterations": 0, "margin": 0.004,
                                 "goal": {}}
+    inputs: ClassVar[dict[str, str]] = PLANNER_INPUTS
+    outputs: ClassVar[dict[str, str]] = {PLAN: "plan(nq, nq_a, n_fingertips, horizon)"}
+    optional: ClassVar[frozenset[str]] = frozenset({GOAL})   # the goal parameter, else hold
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
@@ -47,18 +52,18 @@ class PlannerNode(Node):
         self.cimpc = Cimpc(scene, **overrides)
         self.scene, self.margin = scene, float(p["margin"])
         model = self.cimpc.model
-        self.joint_state = ctx.bus.subscriber("joint_state", messages.joint_state(scene.nq_a))
-        self.object_pose = ctx.bus.subscriber("object_pose", messages.object_pose())
-        self.goal_sub = ctx.bus.subscriber("goal", messages.goal())
-        self.pub = ctx.bus.publisher("plan", messages.plan(model.nq, model.nu, model.nc,
-                                                           self.cimpc.N))
+        self.joint_state = ctx.bus.subscriber(JOINT_STATE, messages.joint_state(scene.nq_a))
+        self.object_pose = ctx.bus.subscriber(OBJECT_POSE, messages.object_pose())
+        self.goal_sub = ctx.bus.subscriber(GOAL, messages.goal())
+        self.pub = ctx.bus.publisher(PLAN, messages.plan(model.nq, model.nu, model.nc,
+                                                         self.cimpc.N))
         self.last: Plan | None = None
         self.callbacks = [log_iterations(ctx.log)]
         # one throwaway plan from the scene's initial state: numba compiles (or loads from its
         # cache) the kernels now, before the node reports ready, not on the first tick
-        rest = messages.goal().zeros()
-        rest["quaternion"] = [0.0, 0.0, 0.0, 1.0]
-        self.cimpc.plan(PlannerState(0, scene.x_init()), _goal_of(rest))
+        rest = Goal(FIXED_TARGET, position=np.zeros(3), quaternion=np.array(so3.IDENTITY),
+                    angular_velocity=np.zeros(3))
+        self.cimpc.plan(PlannerState(0, scene.x_init()), rest)
 
     def _state(self, now: int) -> tuple[PlannerState | None, bool]:
         """(the current state or None, whether the input was bad)."""
@@ -86,20 +91,20 @@ class PlannerNode(Node):
         if not isinstance(values, dict) or set(values) - known:
             raise UserError(f"planner goal: a mapping of {sorted(known)}, got {values!r}")
         rec = messages.goal().zeros()
-        rec["quaternion"] = [0.0, 0.0, 0.0, 1.0]
+        write_goal(rec, Goal())
         try:
             for key, value in values.items():
                 rec[key] = value
         except (TypeError, ValueError) as exc:
             raise UserError(f"planner goal: {exc}") from None
-        goal = _goal_of(rec)
+        goal = read_goal(rec)
         if goal is None:
             raise UserError(f"planner goal: mode 0 or 1 and finite values, got {values!r}")
         return goal
 
     def _goal(self, x: np.ndarray) -> Goal:
         g = self.goal_sub.latest()
-        goal = None if g is None else _goal_of(g)
+        goal = None if g is None else read_goal(g)
         if goal is not None:
             return goal
         if g is not None:
@@ -135,14 +140,3 @@ class PlannerNode(Node):
         write_plan(self.pub.loan(), plan)
         self.pub.publish(stamp=now)
 
-
-def _goal_of(rec: np.ndarray) -> Goal | None:
-    """A Goal from a goal record (quaternion normalised); None if the record is unusable."""
-    quat = np.array(rec["quaternion"], float)
-    pos, omega = np.array(rec["position"], float), np.array(rec["angular_velocity"], float)
-    qn = np.linalg.norm(quat)
-    mode = int(rec["mode"])
-    if mode not in (0, 1) or not (np.isfinite(qn) and qn > 0.5 and np.all(np.isfinite(pos))
-                                  and np.all(np.isfinite(omega))):
-        return None
-    return Goal(mode, position=pos, quaternion=quat / qn, angular_velocity=omega)

@@ -7,9 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from inhand.core.scene_params import BETA1
 from inhand.planners.ddp import Rollout, ShootingProblem
-
-BETA1 = 0.5    # warm-start shift factor (App. D.1)
 
 
 def shift_controls(U_prev: np.ndarray, tau: float, h: float, beta1: float = BETA1) -> np.ndarray:

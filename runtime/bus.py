@@ -107,6 +107,12 @@ def _check_topic(topic: str) -> str:
     return topic
 
 
+def _check_queue(queue: Any) -> int:
+    if isinstance(queue, bool) or not isinstance(queue, int) or queue < 0:
+        raise UserError(f"queue must be an integer >= 0, got {queue!r}")
+    return queue
+
+
 def _pack(kind: int, fp: bytes, seq: int, stamp: int, slot: int, seg: str, topic: str) -> bytes:
     names = f"{seg}\0{topic}".encode()
     return _ENV.pack(_MAGIC, kind, 0, len(names), fp, seq, stamp, slot) + names
@@ -207,9 +213,7 @@ class Bus:
         """A subscriber of ``topic``; ``queue`` 0 keeps the latest value only, N > 0 keeps up to
         N records for :meth:`Subscriber.take`."""
         self._check_open()
-        if isinstance(queue, bool) or not isinstance(queue, int) or queue < 0:
-            raise UserError(f"queue must be an integer >= 0, got {queue!r}")
-        sub = Subscriber(self, _check_topic(topic), mtype, queue)
+        sub = Subscriber(self, _check_topic(topic), mtype, _check_queue(queue))
         self._endpoints.append(sub)
         return sub
 

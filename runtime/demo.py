@@ -16,6 +16,7 @@ from typing import ClassVar
 import numpy as np
 
 from inhand.core import messages
+from inhand.core.topics import JOINT_COMMAND, JOINT_STATE
 from inhand.runtime.node import Node, NodeContext
 
 
@@ -24,13 +25,14 @@ class Sensor(Node):
 
     period = 1 / 60
     defaults: ClassVar[dict] = {"n_joints": 16, "amplitude": 0.5, "frequency": 0.5}
+    outputs: ClassVar[dict[str, str]] = {JOINT_STATE: "joint_state(n_joints)"}
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
         p = ctx.params
         self.n = int(p["n_joints"])
         self.amplitude, self.frequency = p["amplitude"], p["frequency"]
-        self.pub = ctx.bus.publisher("joint_state", messages.joint_state(self.n))
+        self.pub = ctx.bus.publisher(JOINT_STATE, messages.joint_state(self.n))
 
     def step(self, now: int) -> None:
         phase = 2 * np.pi * self.frequency * now * 1e-9 + np.arange(self.n)
@@ -46,13 +48,15 @@ class Controller(Node):
 
     period = 1 / 30
     defaults: ClassVar[dict] = {"n_joints": 16, "gain": 0.2, "stall": 0.0}
+    inputs: ClassVar[dict[str, str]] = {JOINT_STATE: "joint_state(n_joints)"}
+    outputs: ClassVar[dict[str, str]] = {JOINT_COMMAND: "joint_command(n_joints)"}
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
         n = int(ctx.params["n_joints"])
         self.gain, self.stall = ctx.params["gain"], ctx.params["stall"]
-        self.state = ctx.bus.subscriber("joint_state", messages.joint_state(n))
-        self.pub = ctx.bus.publisher("joint_command", messages.joint_command(n))
+        self.state = ctx.bus.subscriber(JOINT_STATE, messages.joint_state(n))
+        self.pub = ctx.bus.publisher(JOINT_COMMAND, messages.joint_command(n))
 
     def step(self, now: int) -> None:
         if self.stall > 0:
@@ -75,13 +79,14 @@ class Sink(Node):
     period = 1 / 30
     role = "actuator"
     defaults: ClassVar[dict] = {"n_joints": 16, "record": ""}
+    inputs: ClassVar[dict[str, str]] = {JOINT_STATE: "joint_state(n_joints)",
+                                        JOINT_COMMAND: "joint_command(n_joints)"}
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
         n = int(ctx.params["n_joints"])
-        self.subs = {"joint_state": ctx.bus.subscriber("joint_state", messages.joint_state(n)),
-                     "joint_command": ctx.bus.subscriber("joint_command",
-                                                         messages.joint_command(n))}
+        self.subs = {JOINT_STATE: ctx.bus.subscriber(JOINT_STATE, messages.joint_state(n)),
+                     JOINT_COMMAND: ctx.bus.subscriber(JOINT_COMMAND, messages.joint_command(n))}
         self.last_seq = dict.fromkeys(self.subs, 0)
         path = ctx.params["record"]
         self.out = open(path, "a", buffering=1) if path else None

@@ -24,6 +24,8 @@ One file is the whole graph::
         warmup: 10             # first ticks not counted as overruns, int >= 0 (default 10)
         realtime: false        # true (= 10) or 1..98: run the node's loop thread SCHED_FIFO at
                                # that priority when the OS permits (else a warning), default false
+        remap: {plan: plan_b}  # declared topic of the node class -> the bus topic it uses
+                               # instead (default: none; ``inhand graph FILE`` shows the wiring)
 
 Errors are one line that names the file, the line and the field, e.g.
 ``launch/x.yaml:7: nodes.planner.rate: must be a positive number, got -10``.
@@ -48,7 +50,7 @@ CRASH_ACTIONS = ("restart", "stop")
 ROLES = ("node", "actuator", "recorder")
 RUN_KEYS = ("name", "description", "clock", "duration", "order", "startup_timeout", "nodes")
 NODE_KEYS = ("class", "driver", "rate", "period", "budget", "params", "on_overrun", "on_crash",
-             "role", "warmup", "realtime")
+             "role", "warmup", "realtime", "remap")
 CRASH_KEYS = ("action", "max_restarts", "backoff")
 DEFAULT_RT_PRIORITY = 10
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -78,6 +80,7 @@ class NodeSpec:
     role: str = "node"
     warmup: int = 10
     realtime: int = 0           # SCHED_FIFO priority of the loop thread, 0 = normal scheduling
+    remap: dict = field(default_factory=dict)   # declared topic -> bus topic
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -281,6 +284,27 @@ def _crash_policy(doc: _Doc, path: Path_, value: Any) -> CrashPolicy:
     return CrashPolicy(action=action, max_restarts=restarts, backoff=backoff)
 
 
+def _remap(doc: _Doc, path: Path_, value: Any, cls: type) -> dict[str, str]:
+    """A node's ``remap``: declared topics (not patterns) of ``cls`` -> valid bus topics."""
+    from inhand.runtime.bus import TOPIC_CHUNK
+    from inhand.runtime.node import is_pattern
+
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise doc.fail(path, f"must be a mapping declared topic -> bus topic, got {value!r}")
+    declared = [t for t in {**cls.inputs, **cls.outputs} if not is_pattern(t)]
+    for key, topic in value.items():
+        if key not in declared:
+            raise doc.fail((*path, key), f"not a declared topic of {cls.__name__}; declared: "
+                                         f"{', '.join(declared) or 'none'}")
+        if not isinstance(topic, str) or not re.fullmatch(rf"{TOPIC_CHUNK}(/{TOPIC_CHUNK})*",
+                                                          topic):
+            raise doc.fail((*path, key), f"must be a topic (snake_case words separated by '/'), "
+                                         f"got {topic!r}")
+    return dict(value)
+
+
 def _node_spec(doc: _Doc, name: str, raw: Any) -> NodeSpec:
     path = ("nodes", name)
     if not NAME_RE.match(name):
@@ -330,6 +354,7 @@ def _node_spec(doc: _Doc, name: str, raw: Any) -> NodeSpec:
         on_crash=_crash_policy(doc, (*path, "on_crash"), raw.get("on_crash")),
         role=_choice(doc, (*path, "role"), raw.get("role", getattr(cls, "role", "node")), ROLES),
         warmup=warmup, realtime=realtime,
+        remap=_remap(doc, (*path, "remap"), raw.get("remap"), cls),
     )
 
 

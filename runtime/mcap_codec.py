@@ -51,7 +51,7 @@ from inhand.core.messages import MessageType
 SCHEMA_ENCODING = "ros2msg"
 MESSAGE_ENCODING = "cdr"
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, no options
-FRAME = "hand"  # CONVENTIONS.md: the planning world is the hand frame
+FRAME = "hand"  # docs/conventions.md: the planning world is the hand frame
 SEPARATOR = "=" * 80
 
 # channel metadata keys

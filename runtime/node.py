@@ -15,6 +15,10 @@ implements ``step(now)``. The node host (:mod:`inhand.runtime.host`) builds it w
 - ``lockstep`` clock: the loop waits for the supervisor's ticks (see :mod:`inhand.runtime.clock`);
   no overruns are counted (time is simulated), exec times still are.
 
+A node class declares the topics it reads and publishes (``inputs`` / ``outputs``, see
+:class:`Node`); its :class:`NodeBus` refuses any other topic and applies the launch file's
+``remap``. ``inhand graph`` checks a launch file's wiring from these declarations.
+
 Every node publishes a heartbeat on ``status/<node>`` (``messages.status()``) about 4 times a
 second of its clock, with its timing figures, counts from ``self.count()`` and the NaN/Inf
 counts of its publishers, and stops cleanly on SIGTERM/SIGINT (the host sets ``stop``).
@@ -29,13 +33,15 @@ import os
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from fnmatch import fnmatchcase
 from typing import Any, ClassVar
 
 import numpy as np
 
 from inhand.core import messages
+from inhand.core.errors import UserError
 from inhand.runtime.clock import CONTROL, DONE, SAFE_STOP, START, TICK, Clock, get_seqs, put_seqs
 
 # heartbeat states
@@ -44,6 +50,26 @@ STATE_NAMES = {STARTING: "starting", RUNNING: "running", HOLDING: "holding", STO
 
 HEARTBEAT_PERIOD = 0.25        # s of the node's clock
 SEQ_TIMEOUT = 10.0             # s a lockstep tick waits for the records it requires
+
+
+def is_pattern(topic: str) -> bool:
+    """Whether a declared topic is an fnmatch pattern (``status/*``, ``*``)."""
+    return any(c in topic for c in "*?[")
+
+
+def declares(declared: Mapping[str, str], topic: str) -> bool:
+    """Whether ``topic`` is one of the ``declared`` topics or matches one of their patterns."""
+    return any(fnmatchcase(topic, key) for key in declared)
+
+
+@dataclass(frozen=True)
+class Declared:
+    """The topics a node reads (``inputs``) and publishes (``outputs``): topic or fnmatch
+    pattern -> message type spec; ``optional``: the inputs it runs without (degraded)."""
+
+    inputs: dict[str, str] = field(default_factory=dict)
+    outputs: dict[str, str] = field(default_factory=dict)
+    optional: frozenset[str] = frozenset()
 
 
 @dataclass
@@ -68,13 +94,31 @@ class Node:
       ``role`` ("node"; "actuator": gets ``safe_stop()`` when the run stops; "recorder":
       stopped last, after the stop event),
       ``defaults`` (a dict of parameter defaults: when set, the launch file may only give these
-      parameters, with the same types, and ``ctx.params`` holds all of them).
+      parameters, with the same types, and ``ctx.params`` holds all of them),
+      ``inputs`` / ``outputs``: the topics it subscribes / publishes (constants of
+      :mod:`inhand.core.topics`, or fnmatch patterns such as ``"status/*"`` for topics named
+      at run time) -> message type spec: the name of a constructor of
+      :mod:`inhand.core.messages` with its size parameters (``"plan(nq, nq_a, n_fingertips,
+      horizon)"``), or the dotted path of one defined elsewhere; ``ctx.bus`` refuses any other
+      topic. ``optional``: the inputs the node runs without (degraded); ``inhand graph``
+      does not require a producer for them.
+
+    A class whose topics depend on its parameters declares all of them and narrows them to
+    those it uses in :meth:`topics_for`.
     """
 
     period: float = 0.1
     budget: float | None = None
     role: ClassVar[str] = "node"
     defaults: ClassVar[dict | None] = None
+    inputs: ClassVar[dict[str, str]] = {}
+    outputs: ClassVar[dict[str, str]] = {}
+    optional: ClassVar[frozenset[str]] = frozenset()
+
+    @classmethod
+    def topics_for(cls, params: Mapping[str, Any]) -> Declared:
+        """The declared topics a node built with ``params`` uses (default: all of them)."""
+        return Declared(dict(cls.inputs), dict(cls.outputs), frozenset(cls.optional))
 
     def __init__(self, ctx: NodeContext) -> None:
         self.ctx = ctx
@@ -122,23 +166,50 @@ class StampedPublisher:
 
 
 class NodeBus:
-    """The Bus as a node sees it: records the topics the node publishes and reads."""
+    """The Bus as node ``name`` sees it: only its ``declared`` topics, renamed by ``remap``
+    (declared topic -> bus topic), publishers stamped by the run clock. Records the topics the
+    node publishes and reads, by bus topic (the lockstep seq bookkeeping uses those)."""
 
-    def __init__(self, bus: Any, clock: Clock) -> None:
+    def __init__(self, bus: Any, clock: Clock, name: str, declared: Declared,
+                 remap: Mapping[str, str] | None = None) -> None:
         self.raw = bus
         self._clock = clock
+        self.name, self.declared, self.remap = name, declared, dict(remap or {})
         self.publishers: dict[str, StampedPublisher] = {}
         self.subscribers: dict[str, list[Any]] = {}
 
+    def bus_topic(self, topic: str, kind: str) -> str:
+        """The bus topic of the node's ``kind`` ("input" | "output") ``topic``; UserError when
+        the node does not declare it."""
+        if not declares(self._declared(kind), topic):
+            raise self._undeclared(kind, topic)
+        return self.remap.get(topic, topic)
+
+    def _declared(self, kind: str) -> dict[str, str]:
+        return self.declared.inputs if kind == "input" else self.declared.outputs
+
+    def _undeclared(self, kind: str, topic: str) -> UserError:
+        return UserError(f"node {self.name!r} does not declare {kind} {topic!r} "
+                         f"(declared: {', '.join(self._declared(kind)) or 'none'})")
+
     def publisher(self, topic: str, mtype: messages.MessageType) -> StampedPublisher:
+        topic = self.bus_topic(topic, "output")
         pub = StampedPublisher(self.raw.publisher(topic, mtype), self._clock)
         self.publishers[topic] = pub
         return pub
 
     def subscriber(self, topic: str, mtype: messages.MessageType, queue: int = 0) -> Any:
+        topic = self.bus_topic(topic, "input")
         sub = self.raw.subscriber(topic, mtype, queue=queue)
         self.subscribers.setdefault(topic, []).append(sub)
         return sub
+
+    def subscribe_all(self, callback: Callable[[str, messages.MessageType, np.ndarray], None]
+                      ) -> Any:
+        """The raw bus's ``subscribe_all`` for a node that declares the input ``"*"``."""
+        if "*" not in self.declared.inputs:
+            raise self._undeclared("input", "*")
+        return self.raw.subscribe_all(callback)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.raw, name)

@@ -181,6 +181,7 @@ class PlayerNode(Node):
 
     period = 1 / 60
     defaults: ClassVar[dict] = {"log": "", "topics": [], "offset": 0}
+    outputs: ClassVar[dict[str, str]] = {"*": "*"}  # the log's topics, with their types
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)

@@ -269,6 +269,7 @@ class RecorderNode(Node):
 
     period = 0.5
     role: ClassVar[str] = "recorder"   # the supervisor stops it last
+    inputs: ClassVar[dict[str, str]] = {"*": "*"}   # every topic of the run, any type
     defaults: ClassVar[dict] = {
         "path": "",  # output file; "" = <dir>/<launch_name>-<UTC time>.mcap
         "dir": "runs",

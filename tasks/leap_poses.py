@@ -11,14 +11,16 @@ side, PIP, DIP for index, middle, ring; thumb CMC, axial, MCP, IP), in radians.
 
 from __future__ import annotations
 
-from typing import ClassVar
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 
 from inhand.core import messages
 from inhand.core.errors import UserError
 from inhand.core.plan import Plan, write_plan
-from inhand.runtime.node import Node, NodeContext
+from inhand.core.topics import JOINT_COMMAND, JOINT_STATE, PLAN
+from inhand.runtime.node import Declared, Node, NodeContext
 
 OPEN = [0.0] * 16
 CURL = [1.0, 0.0, 1.0, 0.8] * 3 + [1.0, 1.0, 0.5, 0.5]
@@ -59,6 +61,15 @@ class LeapPoseSequence(Node):
     period = 0.1
     defaults: ClassVar[dict] = {"poses": [CURL, SPREAD, PINCH, OPEN], "move": 1.5, "hold": 1.0,
                                 "output": "plan", "scene": "leap_open_door"}
+    inputs: ClassVar[dict[str, str]] = {JOINT_STATE: "joint_state(nq_a)"}
+    outputs: ClassVar[dict[str, str]] = {PLAN: "plan(nq, nq_a, n_fingertips, horizon)",
+                                         JOINT_COMMAND: "joint_command(nq_a)"}
+
+    @classmethod
+    def topics_for(cls, params: Mapping[str, Any]) -> Declared:
+        """One output: the topic ``params["output"]`` names."""
+        output = params.get("output", cls.defaults["output"])
+        return Declared(dict(cls.inputs), {t: m for t, m in cls.outputs.items() if t == output})
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
@@ -75,15 +86,14 @@ class LeapPoseSequence(Node):
         if p["move"] <= 0 or p["hold"] < 0:
             raise UserError("poses: move must be > 0 s and hold >= 0 s")
         self.poses, self.move, self.hold = poses, p["move"], p["hold"]
-        self.h = float(scene.params.get("h", 0.1))
-        self.horizon = int(scene.params.get("horizon", 10))
+        self.h, self.horizon = scene.planning.h, scene.planning.horizon
         self.x_u = np.asarray(scene.params.get("x_u_init", np.zeros(scene.nq - n)), float)
-        self.state = ctx.bus.subscriber("joint_state", messages.joint_state(n))
-        if p["output"] == "plan":
+        self.state = ctx.bus.subscriber(JOINT_STATE, messages.joint_state(n))
+        if p["output"] == PLAN:
             nc = len(scene.fingertips)
-            self.pub = ctx.bus.publisher("plan", messages.plan(scene.nq, n, nc, self.horizon))
+            self.pub = ctx.bus.publisher(PLAN, messages.plan(scene.nq, n, nc, self.horizon))
         else:
-            self.pub = ctx.bus.publisher("joint_command", messages.joint_command(n))
+            self.pub = ctx.bus.publisher(JOINT_COMMAND, messages.joint_command(n))
         self.output = p["output"]
         self.sequence: PoseSequence | None = None  # starts at the first measured pose
 

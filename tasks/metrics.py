@@ -12,8 +12,9 @@ Definitions (paper App. G.7, "Evaluation Metrics in Simulation"):
 - task time: "the time consumed before the trial succeeds" = the first time the error is below
   the threshold, averaged over the successful trials;
 - average joint acceleration: the mean of |d^2 q / dt^2| over all joints and samples, with the
-  joint positions resampled at one uniform rate for every method (linear interpolation, then
-  second differences); averaged over all trials;
+  joint positions resampled at one uniform rate for every method (``ACC_RATE`` = 10 Hz unless
+  ``--acc-rate`` says otherwise; linear interpolation, then second differences); averaged over
+  all trials;
 - high/low-level frequency: events (published plans, commands, node ticks) per second.
 
 Plain functions over numpy arrays; no knowledge of processes or logs.
@@ -25,7 +26,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-SUCCESS_DEG = 8.0          # paper: success when the minimum error is below 8 degrees
+from inhand.core import so3
+from inhand.core.scene_params import SUCCESS_DEG  # the paper's 8 degrees (a scene may differ)
+
 # Hz, the uniform rate joint positions are resampled at: the paper does not give it; 10 Hz is
 # the lowest rate any method has joint data at (the planner-only method's states), so every
 # method is sampled alike. The figure depends on it (30 Hz command steps add acceleration at
@@ -34,18 +37,12 @@ ACC_RATE = 10.0
 
 
 def orientation_error(quats: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Angle [rad] of the rotation from ``target`` (4,) to each of ``quats`` (T, 4), in [0, pi].
+    """Angle [rad] of the rotation from ``target`` (4,) (or one target per sample, (T, 4)) to
+    each of ``quats`` (T, 4) (or (4,): a result of shape (1,)), in [0, pi]: ``so3.angle``.
 
     Quaternions (x, y, z, w), not necessarily normalised; q and -q are the same rotation.
     """
-    q = np.asarray(quats, dtype=float).reshape(-1, 4)
-    t = np.asarray(target, dtype=float)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    t = t / np.linalg.norm(t)
-    # r = t^-1 q: scalar part <t, q>, vector part t_w q_v - q_w t_v - t_v x q_v
-    w = q @ t
-    v = t[3] * q[:, :3] - q[:, 3:4] * t[:3] - np.cross(t[:3], q[:, :3])
-    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(w))
+    return so3.angle(target, np.asarray(quats, dtype=float).reshape(-1, 4))
 
 
 def first_below(t: np.ndarray, error: np.ndarray, threshold: float) -> float | None:
@@ -57,7 +54,10 @@ def first_below(t: np.ndarray, error: np.ndarray, threshold: float) -> float | N
 def joint_acceleration(t: np.ndarray, q: np.ndarray, rate: float = ACC_RATE) -> float:
     """Mean |q''| [rad/s^2] over joints and samples of q (T, n) at times t (T,) [s], after
     resampling q at ``rate`` Hz over [t0, t_end] (linear interpolation, central second
-    differences). NaN when fewer than 3 resampled points fit."""
+    differences). NaN when fewer than 3 resampled points fit.
+
+    The figure depends on the rate; the default, ``ACC_RATE`` = 10 Hz, is the one of Table II
+    (``inhand eval``) and of ``inhand report`` (``mean_abs_joint_acceleration_10hz_rad_s2``)."""
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float).reshape(len(t), -1)
     dt = 1.0 / rate

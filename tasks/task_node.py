@@ -9,14 +9,17 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Mapping
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from inhand.core import messages
 from inhand.core.errors import UserError
-from inhand.runtime.node import Node, NodeContext
+from inhand.core.goal import FIXED_TARGET, Goal, write_goal
+from inhand.core.topics import GOAL, OBJECT_POSE
+from inhand.runtime.node import Declared, Node, NodeContext
 from inhand.tasks import metrics
 
 HEARTBEAT_FIELDS = ("rate", "ticks", "overruns", "skipped", "exec_p99")
@@ -32,6 +35,17 @@ class TaskNode(Node):
     defaults: ClassVar[dict] = {"target": [], "seed": 0, "max_angle_deg": 90.0,
                                 "threshold_deg": metrics.SUCCESS_DEG, "nodes": [],
                                 "report": "", "scene": "rotate_sphere"}
+    inputs: ClassVar[dict[str, str]] = {OBJECT_POSE: "object_pose()",
+                                        "status/*": "status()"}   # status/<n> of params.nodes
+    outputs: ClassVar[dict[str, str]] = {GOAL: "goal()"}
+
+    @classmethod
+    def topics_for(cls, params: Mapping[str, Any]) -> Declared:
+        """The heartbeats read: ``status/<n>`` of each node ``n`` of ``params["nodes"]``."""
+        nodes = params.get("nodes", cls.defaults["nodes"])
+        return Declared({OBJECT_POSE: cls.inputs[OBJECT_POSE],
+                         **{f"status/{n}": cls.inputs["status/*"] for n in nodes}},
+                        dict(cls.outputs))
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
@@ -45,11 +59,14 @@ class TaskNode(Node):
             target = random_targets(1, int(p["seed"]), start, float(p["max_angle_deg"]))[0]
         if target.shape != (4,) or not np.linalg.norm(target) > 0.5:
             raise UserError(f"task: target must be a quaternion (x,y,z,w), got {p['target']!r}")
+        # the goal carries the target as given: the planner normalises it (once, so a target
+        # given as a parameter and one sent as a goal reach the planner bit for bit alike)
+        self.goal_quaternion = target
         self.target = target / np.linalg.norm(target)
         self.threshold = float(p["threshold_deg"])
         self.report = str(p["report"])
-        self.goal_pub = ctx.bus.publisher("goal", messages.goal())
-        self.pose_sub = ctx.bus.subscriber("object_pose", messages.object_pose(), queue=1000)
+        self.goal_pub = ctx.bus.publisher(GOAL, messages.goal())
+        self.pose_sub = ctx.bus.subscriber(OBJECT_POSE, messages.object_pose(), queue=1000)
         status = messages.status()
         self.status_subs = {n: ctx.bus.subscriber(f"status/{n}", status) for n in p["nodes"]}
         self.t: list[float] = []
@@ -60,11 +77,7 @@ class TaskNode(Node):
     def step(self, now: int) -> None:
         if self.t0 is None:
             self.t0 = now
-        rec = self.goal_pub.loan()
-        rec["mode"] = 0
-        rec["position"] = 0.0
-        rec["quaternion"] = self.target
-        rec["angular_velocity"] = 0.0
+        write_goal(self.goal_pub.loan(), Goal(FIXED_TARGET, quaternion=self.goal_quaternion))
         self.goal_pub.publish(stamp=now)
         for pose in self.pose_sub.take():
             self.t.append((int(pose["header"]["stamp"]) - self.t0) * 1e-9)

@@ -17,7 +17,7 @@ env_geoms: []
 # params (dict of overrides of the entries below).
 
 params:
-  # CQDC / CIMPC (paper Sec. III, DESIGN.md)
+  # CQDC / CIMPC (paper Sec. III, docs/paper.md)
   h: 0.1                 # s, planning time step
   kappa: 100.0           # log-barrier smoothing (eq. 8)
   horizon: 10            # N knots

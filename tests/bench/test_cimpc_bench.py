@@ -33,14 +33,15 @@ def test_crocoddyl_solves_the_same_tick():
     except ImportError:
         pytest.skip("crocoddyl is not installed (the 'bench' extra)")
     from inhand.bench.planner import crocoddyl_tick
+    from inhand.core import so3
+    from inhand.core.goal import Goal
     from inhand.models import load_scene
-    from inhand.planners.cimpc import Cimpc, Goal, PlannerState
-    from inhand.planners.costs import quat_exp, quat_mul
+    from inhand.planners.cimpc import Cimpc, PlannerState
 
     scene = load_scene("rotate_sphere")
     mpc = Cimpc(scene)
     x0 = scene.x_init()
-    goal = Goal(0, quaternion=quat_mul(quat_exp(np.array([0.0, 0.0, 0.5])), x0[:4]))
+    goal = Goal(0, quaternion=so3.mul(so3.exp(np.array([0.0, 0.0, 0.5])), x0[:4]))
     state = PlannerState(0, x0)
     res = crocoddyl_tick(mpc, state, goal, None)
     pb = mpc.problem(x0, goal)

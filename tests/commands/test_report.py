@@ -15,9 +15,11 @@ import pytest
 from inhand.bench.recorder import default_topics, synthetic_run, write_synthetic
 from inhand.commands.report import make_report, planned_forces
 from inhand.core import messages
+from inhand.evals.rotate_sphere import read_log
 from inhand.runtime.logread import LogReader
 from inhand.runtime.progress import Progress
 from inhand.runtime.recorder import McapRecorder
+from inhand.tasks import metrics as task_metrics
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -56,7 +58,7 @@ def test_report_writes_every_plot_and_metrics(log: Path, tmp_path: Path,
     assert o["min_deg"] < 1.0
     j = metrics["joints"]
     assert len(j["rms_error_rad"]) == 16 and 0 < max(j["rms_error_rad"]) < 0.05
-    assert j["mean_abs_joint_acceleration_rad_s2"] > 0
+    assert j["mean_abs_joint_acceleration_10hz_rad_s2"] > 0
     tips = metrics["planner_forces"]["fingertips"]
     assert len(tips) == 4 and all(0 <= tip["raw_contact_agreement"] <= 1 for tip in tips)
     assert all(tip["real_contact_fraction"] > 0 for tip in tips)
@@ -83,6 +85,26 @@ def test_missing_topics_are_named_and_the_rest_is_plotted(tmp_path: Path,
                                   "planner_forces": ["tactile", "plan"], "timing": ["status/*"]}
     assert "orientation: not plotted, the log has no goal" in result.stdout
     assert (out / "joints.png").read_bytes().startswith(PNG)
+
+
+def test_report_figures_are_the_evaluation_metrics(log: Path, tmp_path: Path) -> None:
+    """The report's joint acceleration and orientation error are tasks.metrics' (Table II's
+    figures, q resampled at 10 Hz), so `inhand report` and `inhand eval` agree on a log."""
+    reader = LogReader(log)
+    figures = make_report(reader, tmp_path / "rep", argparse.Namespace(force_threshold=0.5),
+                          names=("orientation", "joints"))
+    t0 = reader.time_range()[0]
+    times, js, _ = reader.decode("joint_state")
+    acc = task_metrics.joint_acceleration((times - t0) * 1e-9, js["q"])
+    assert figures["joints"]["mean_abs_joint_acceleration_10hz_rad_s2"] == acc
+    # what inhand eval computes from the same log (its own time origin)
+    traj = read_log(log)
+    assert acc == pytest.approx(task_metrics.joint_acceleration(traj.t_joint, traj.q),
+                                rel=1e-9)
+    _, goals, _ = reader.decode("goal")
+    err = task_metrics.orientation_error(traj.quats, goals["quaternion"][-1])
+    assert figures["orientation"]["final_rad"] == err[-1]
+    assert figures["orientation"]["min_deg"] == np.degrees(err.min())
 
 
 def test_report_of_a_truncated_log(log: Path, tmp_path: Path) -> None:

@@ -10,10 +10,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from inhand.controllers.tracker import Tactile, Tracker
+from inhand.controllers.tracker import Tracker
+from inhand.core.goal import FIXED_TARGET, Goal
+from inhand.core.tactile import Tactile
 from inhand.drivers.mujoco_sim import MujocoSim
 from inhand.models import load_scene
-from inhand.planners.cimpc import FIXED_TARGET, Cimpc, Goal, PlannerState
+from inhand.planners.cimpc import Cimpc, PlannerState
 from inhand.tasks.metrics import orientation_error
 
 

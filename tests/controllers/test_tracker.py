@@ -12,8 +12,9 @@ from inhand.controllers.references import (
     pchip_tangents,
     soft_threshold,
 )
-from inhand.controllers.tracker import Tactile, Tracker
+from inhand.controllers.tracker import Tracker
 from inhand.core.errors import UserError
+from inhand.core.tactile import Tactile
 from inhand.models import load_scene
 
 S = 1_000_000_000  # ns per s

@@ -1,27 +1,23 @@
-"""The tracker node on a real Bus (one process, lockstep clock): plan + state -> joint_command
-and tracker/reference, degradations counted for the heartbeat."""
+"""The tracker node on a LoopbackBus, tick by tick (lockstep clock): plan + state ->
+joint_command and tracker/reference, degradations counted for the heartbeat."""
 
 from __future__ import annotations
 
-import logging
-
 import numpy as np
-from waiting import until
+from nodectx import node_context
 
 from inhand.core import messages
-from inhand.runtime import clock as clock_mod
-from inhand.runtime import node as node_mod
+from inhand.runtime.loopback import LoopbackBus
 
 S = 1_000_000_000
 
 
-def test_tracker_node_commands_and_counts_degradations(bus):
+def test_tracker_node_commands_and_counts_degradations():
     from inhand.controllers.tracker_node import TrackerNode
 
-    clock = clock_mod.make_clock("lockstep")
-    ctx = node_mod.NodeContext(name="tracker", run_id=bus.run_id,
-                               params=dict(TrackerNode.defaults), bus=node_mod.NodeBus(bus, clock),
-                               clock=clock, log=logging.getLogger("test.tracker"), period=1 / 30)
+    bus = LoopbackBus()
+    ctx = node_context(bus, TrackerNode, "tracker", period=1 / 30)
+    clock = ctx.clock
     node = TrackerNode(ctx)
     nq, nc = node.tracker.nq, node.tracker.nc
     cmd_sub = bus.subscriber("joint_command", messages.joint_command(nq))
@@ -41,9 +37,7 @@ def test_tracker_node_commands_and_counts_degradations(bus):
     rec = js.loan()
     rec["q"], rec["dq"], rec["effort"] = q, 0.0, 0.0
     js.publish(stamp=clock.now())
-    until(lambda: node.joint_state.latest() is not None)
     node.step(clock.now())  # no plan yet: holds the current pose
-    until(lambda: cmd_sub.latest() is not None)
     np.testing.assert_allclose(cmd_sub.latest()["q_d"], q)
     assert node.counters["no_plan"] == 1
     assert ref_sub.take() == []  # a hold is no solve: no reference
@@ -58,18 +52,15 @@ def test_tracker_node_commands_and_counts_degradations(bus):
     rec = tac.loan()
     rec["force"], rec["normal"], rec["point"], rec["in_contact"] = normals, normals, kin.p_tip, 1
     tac.publish(stamp=clock.now())
-    until(lambda: node.plan_sub.latest() is not None and node.tactile_sub.latest() is not None)
     seq = cmd_sub.latest()["header"]["seq"]
     clock.advance(clock.now() + S // 30)
     node.step(clock.now())  # normal operation: HFMC
-    until(lambda: cmd_sub.latest()["header"]["seq"] > seq)
+    assert cmd_sub.latest()["header"]["seq"] > seq
     assert node.tracker.last_event == "" and node.tracker.last_weights.active.all()
     assert not np.allclose(cmd_sub.latest()["q_d"], q)
     # the solve's reference: eq. (24) of the planned 60 N, along the plan normals, measured
     # normal force 1 N (unit tactile forces along the normals), Table III: all force-tracked
-    refs: list[np.ndarray] = []
-    until(lambda: bool(refs.extend(ref_sub.take()) or refs))
-    (ref,) = refs
+    (ref,) = ref_sub.take()
     cfg = node.tracker.cfg
     expected = cfg.force_soft_cap * (2 / (1 + np.exp(-cfg.force_soft_k * 60.0)) - 1)
     assert int(ref["header"]["stamp"]) == clock.now()
@@ -82,12 +73,11 @@ def test_tracker_node_commands_and_counts_degradations(bus):
     rec = js.loan()
     rec["q"], rec["dq"], rec["effort"] = np.nan, 0.0, 0.0
     js.publish(stamp=clock.now())
-    until(lambda: np.isnan(node.joint_state.latest()["q"][0]))
     last = np.array(cmd_sub.latest()["q_d"])
     seq = cmd_sub.latest()["header"]["seq"]
     clock.advance(clock.now() + S // 30)
     node.step(clock.now())  # NaN joints: the last command again, counted as nonfinite
-    until(lambda: cmd_sub.latest()["header"]["seq"] > seq)
+    assert cmd_sub.latest()["header"]["seq"] > seq
     np.testing.assert_array_equal(cmd_sub.latest()["q_d"], last)
     assert node.counters["nonfinite"] == 1
     assert ref_sub.take() == []
@@ -95,7 +85,6 @@ def test_tracker_node_commands_and_counts_degradations(bus):
     rec = plan.loan()
     rec["t0"], rec["h"], rec["x"] = clock.now(), 0.1, np.nan
     plan.publish(stamp=clock.now())
-    until(lambda: np.isnan(node.plan_sub.latest()["x"][0, 0]))
     clock.advance(clock.now() + S // 30)
     node.step(clock.now())  # a plan with NaN is rejected, the old one stays
     assert node.counters["rejected_plan"] == 1
@@ -103,12 +92,9 @@ def test_tracker_node_commands_and_counts_degradations(bus):
     rec = js.loan()
     rec["q"], rec["dq"], rec["effort"] = q, 0.0, 0.0
     js.publish(stamp=clock.now())
-    until(lambda: not np.isnan(node.joint_state.latest()["q"][0]))
     clock.advance(clock.now() + S // 2)
     node.step(clock.now())  # tactile 0.5 s old: JSC, forces ignored, nothing force-tracked
-    refs.clear()
-    until(lambda: bool(refs.extend(ref_sub.take()) or refs))
-    (ref,) = refs
+    (ref,) = ref_sub.take()
     assert node.tracker.last_event == "tactile_stale" and ref["mode"] == 1
     assert ref["active"].tolist() == [0] * nc and ref["force_measured"].tolist() == [0.0] * nc
     np.testing.assert_allclose(ref["force_ref"], expected, rtol=1e-9)

@@ -289,9 +289,10 @@ def node_bus():
 
 def _driver(emu, bus: Bus, **params) -> LeapDriver:
     clock = make_clock("wall")
-    ctx = NodeContext(name="leap", run_id=bus.run_id, params={"port": emu.port, **params},
-                      bus=NodeBus(bus, clock), clock=clock, log=logging.getLogger("test.leap"),
-                      period=0.01)
+    params = {"port": emu.port, **params}
+    ctx = NodeContext(name="leap", run_id=bus.run_id, params=params,
+                      bus=NodeBus(bus, clock, "leap", LeapDriver.topics_for(params)), clock=clock,
+                      log=logging.getLogger("test.leap"), period=0.01)
     return LeapDriver(ctx)
 
 

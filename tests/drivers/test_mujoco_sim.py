@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from inhand.core import so3
 from inhand.core.errors import UserError
 from inhand.drivers.mujoco_sim import (
     MujocoSim,
@@ -16,7 +17,6 @@ from inhand.drivers.mujoco_sim import (
     SensorConfig,
     WrenchPulse,
     corrupt,
-    quat_mul,
 )
 from inhand.models import load_scene
 
@@ -133,7 +133,7 @@ def test_orientation_noise_has_the_requested_angle_spread() -> None:
     angles, axes, pos = [], [], []
     for _ in range(4000):
         out = corrupt("object_pose", {"position": np.zeros(3), "quaternion": q0}, ch)
-        dq = quat_mul(out["quaternion"], q0 * [-1, -1, -1, 1])  # noise = q q0^-1
+        dq = so3.mul(out["quaternion"], so3.conj(q0))  # noise = q q0^-1
         angles.append(2 * np.arctan2(np.linalg.norm(dq[:3]), abs(dq[3])))
         axes.append(dq[:3] / max(np.linalg.norm(dq[:3]), 1e-12))
         pos.append(out["position"])

@@ -31,8 +31,8 @@ MODULE = textwrap.dedent('''
         """A two-joint toy sensor; writes its tick count to params.out on close."""
 
         summary = "toy two-joint sensor"
-        sensors: ClassVar[dict] = {"toy_state": "joint_state(2)"}
-        actuators: ClassVar[dict] = {"toy_command": "joint_command(2)"}
+        outputs: ClassVar[dict] = {"toy_state": "joint_state(2)"}
+        inputs: ClassVar[dict] = {"toy_command": "joint_command(2)"}
         defaults: ClassVar[dict] = {"out": ""}
         period = 0.05
 
@@ -57,6 +57,10 @@ MODULE = textwrap.dedent('''
 
         period = 1 / 30
         defaults: ClassVar[dict] = {"out": "", "n_joints": 16, "q": [], "bad_until": 0.2}
+        inputs: ClassVar[dict] = {"joint_state": "joint_state(n_joints)",
+                                  "tactile": "tactile(4)", "object_pose": "object_pose()",
+                                  "status/*": "status()"}
+        outputs: ClassVar[dict] = {"joint_command": "joint_command(n_joints)"}
 
         def __init__(self, ctx):
             super().__init__(ctx)
@@ -88,6 +92,16 @@ MODULE = textwrap.dedent('''
         def close(self):
             with open(self.ctx.params["out"], "w") as f:
                 json.dump(self.seen, f)
+
+
+    class Undeclared(Node):
+        """Publishes a topic it does not declare."""
+
+        outputs: ClassVar[dict] = {"toy_state": "joint_state(2)"}
+
+        def __init__(self, ctx):
+            super().__init__(ctx)
+            self.pub = ctx.bus.publisher("toy_other", messages.joint_state(2))
 ''')
 
 
@@ -156,6 +170,21 @@ def test_a_launch_file_runs_the_third_party_driver_by_name(tmp_path: Path) -> No
         """, env)
     assert run.returncode == 0, run.stderr[-2000:]
     assert json.loads(out.read_text())["ticks"] >= 15        # 20 Hz for 1 s of sim time
+
+
+@pytest.mark.slow
+def test_a_node_using_an_undeclared_topic_is_bad_input(tmp_path: Path) -> None:
+    run = launch(tmp_path, """
+        name: undeclared
+        clock: lockstep
+        duration: 1.0
+        nodes:
+          odd:
+            class: inhand_toy_driver:Undeclared
+        """, install(tmp_path))
+    assert run.returncode == 2, run.stderr[-2000:]
+    assert ("node 'odd' does not declare output 'toy_other' (declared: toy_state)"
+            in run.stderr)
 
 
 @pytest.mark.slow

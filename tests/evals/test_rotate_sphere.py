@@ -81,21 +81,40 @@ def test_sweep_groups(tmp_path) -> None:
     assert single.label == "ours" and single.out == tmp_path
 
 
-def test_trial_launch_files_validate(tmp_path) -> None:
-    spec = rs.TrialSpec(3, "ours", list(START), 5.0, 7, str(tmp_path), noise_sigma=0.02,
-                        sim_radius=0.055, disturbances=[rs._disturbance("1,0.2,0,0,0.05")])
-    launch = launchfile.load_text(rs.launch_text(spec, tmp_path / "x.mcap"))
+def test_trials_are_the_shipped_launch_files_with_overrides(tmp_path) -> None:
+    target = Rotation.from_rotvec([0.1, -0.2, 0.3]).as_quat()
+    spec = rs.TrialSpec(3, "ours", target.tolist(), 5.0, 7, str(tmp_path), noise_sigma=0.02,
+                        sim_radius=0.055, disturbances=[rs._disturbance("1,0.2,0,0,0.05")],
+                        overrides=["tracker.mode=jsc"])
+    launch = rs.trial_launch(spec, tmp_path / "x.mcap")
+    assert launch.source.endswith("sim_rotate_sphere.yaml") and launch.name == \
+        "rotate_sphere_ours_003"
     assert launch.clock == "lockstep" and launch.duration == 5.0
-    names = [n.name for n in launch.nodes]
-    assert names == ["sim", "planner", "tracker", "recorder"]
+    assert launch.startup_timeout == 300          # the shipped file's, for a first compile
+    assert [n.name for n in launch.nodes] == ["task", "sim", "planner", "tracker", "recorder"]
+    task = launch.node("task").params
+    assert task["target"] == target.tolist() and task["report"] == ""   # floats exactly
     sim = launch.node("sim").params
+    assert sim["seed"] == 7 and sim["kd"] == 1.0
     assert sim["variant"] == {"object_radius": 0.055}
     assert sim["object_pose"]["orientation_noise"] == 0.02
-    assert sim["wrenches"][0]["torque"] == [0.0, 0.0, 0.05]
-    assert launch.node("planner").params["goal"]["quaternion"] == list(START)
-    spec.method = "openloop"
-    names = [n.name for n in launchfile.load_text(rs.launch_text(spec, tmp_path / "x")).nodes]
-    assert names == ["sim", "planner", "openloop", "recorder"]
+    assert sim["wrenches"] == [{"t": 1.0, "duration": 0.2, "torque": [0.0, 0.0, 0.05]}]
+    assert launch.node("recorder").params["path"] == str(tmp_path / "x.mcap")
+    assert launch.node("tracker").params["mode"] == "jsc"     # the user's --set comes last
+    again = launchfile.load_text(launch.text)                 # the trial's launch.yaml
+    assert again.nodes == launch.nodes
+    plain = rs.TrialSpec(0, "ours", target.tolist(), 5.0, 7, str(tmp_path))
+    keys = [o.split("=")[0] for o in rs.trial_overrides(plain, tmp_path / "x.mcap")]
+    assert keys == ["name", "clock", "duration", "task.target", "task.report", "sim.seed",
+                    "recorder.path"]            # no robustness settings: the file's defaults
+    spec.method, spec.overrides = "openloop", ["openloop.command=state"]
+    launch = rs.trial_launch(spec, tmp_path / "x.mcap")
+    assert launch.source.endswith("sim_rotate_sphere_openloop.yaml")
+    assert [n.name for n in launch.nodes] == ["task", "sim", "planner", "openloop", "recorder"]
+    openloop = launch.node("openloop")
+    assert openloop.target == "inhand.controllers.openloop_node:OpenLoopNode"
+    assert openloop.period == pytest.approx(0.1) and openloop.params["command"] == "state"
+    assert launch.node("task").params["nodes"] == ["sim", "planner", "openloop"]
 
 
 @pytest.mark.slow

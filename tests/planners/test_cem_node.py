@@ -25,7 +25,7 @@ def test_cem_node_turns_the_sphere(tmp_path, inhand_cmd, clock: str) -> None:
                                 "report": str(report)}},
             "sim": {"driver": "mujoco", "rate": 100, "role": "actuator",
                     "params": {"joint_state": {"rate": 100}, "object_pose": {"rate": 100}}},
-            "cem": {"class": "inhand.planners.cem:CemNode", "rate": 100,
+            "cem": {"class": "inhand.planners.cem_node:CemNode", "rate": 100,
                     "params": {"replan_every": 10, "cem": {"rollouts": 16, "elites": 4,
                                                            "horizon": 0.3}}},
         },

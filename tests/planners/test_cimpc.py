@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from inhand import models
+from inhand.core import so3
+from inhand.core.goal import Goal
 from inhand.planners import cqdc
-from inhand.planners.cimpc import STATUS, Cimpc, Goal, PlannerState
-from inhand.planners.costs import quat_conj, quat_exp, quat_log, quat_mul
+from inhand.planners.cimpc import STATUS, Cimpc, PlannerState
 
 
 @pytest.fixture(scope="module")
@@ -25,11 +26,11 @@ def model(scene):
 
 
 def _target(x, deg, axis=(0.0, 0.0, 1.0)):
-    return quat_mul(quat_exp(np.deg2rad(deg) * np.asarray(axis)), x[:4])
+    return so3.mul(so3.exp(np.deg2rad(deg) * np.asarray(axis)), x[:4])
 
 
 def _err_deg(q, target):
-    return np.rad2deg(np.linalg.norm(quat_log(quat_mul(quat_conj(target), q))))
+    return np.rad2deg(np.linalg.norm(so3.log(so3.mul(so3.conj(target), q))))
 
 
 def test_one_tick_plan(scene, model):

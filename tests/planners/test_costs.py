@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from inhand.core import so3
 from inhand.planners.costs import (
     ControlRegulation,
     CostSum,
@@ -17,22 +18,15 @@ from inhand.planners.costs import (
     SelfCollision,
     StateLayout,
     colliding_pairs,
-    jlog3,
     object_reference,
-    quat_conj,
-    quat_exp,
-    quat_log,
-    quat_mul,
-    quat_slerp,
-    quat_to_matrix,
-    relative_log,
 )
 
 N = 4
 
 
 def _hand_model(object_joint: str):
-    """Object joint first, then a two-finger planar 'hand' of 4 revolute joints (CONVENTIONS)."""
+    """Object joint first, then a two-finger planar 'hand' of 4 revolute joints
+    (docs/conventions.md)."""
     m = pin.Model()
     if object_joint == "free":
         m.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "object")
@@ -157,44 +151,21 @@ def test_self_collision_barrier_eqs13_14():
     assert colliding_pairs(kin, np.concatenate([Xfar, X[:1]]), gamma) == [("a", "b")]
 
 
-def test_quaternion_helpers():
-    rng = np.random.default_rng(4)
-    for _ in range(20):
-        w = rng.standard_normal(3)
-        w *= rng.uniform(0, 3.0) / np.linalg.norm(w)
-        q = quat_exp(w)
-        np.testing.assert_allclose(quat_log(q), w, atol=1e-10)
-        R = pin.exp3(w)
-        np.testing.assert_allclose(quat_to_matrix(q), R, atol=1e-12)
-        np.testing.assert_allclose(jlog3(w), pin.Jlog3(R), atol=1e-9)
-        q2 = quat_exp(rng.standard_normal(3))
-        R12 = quat_to_matrix(quat_mul(q, q2))
-        np.testing.assert_allclose(R12, R @ quat_to_matrix(q2), atol=1e-12)
-    np.testing.assert_allclose(jlog3(np.zeros(3)), np.eye(3))
-    q0, q1 = quat_exp(np.array([0.1, 0.2, 0.0])), quat_exp(np.array([0.0, 1.0, 0.3]))
-    s = quat_slerp(q0, q1, np.array([0.0, 0.5, 1.0]))
-    np.testing.assert_allclose(s[0], q0, atol=1e-12)
-    np.testing.assert_allclose(s[2] * np.sign(s[2, 3]), q1 * np.sign(q1[3]), atol=1e-12)
-    half = quat_log(quat_mul(np.r_[-q0[:3], q0[3]], s[1]))
-    full = quat_log(quat_mul(np.r_[-q0[:3], q0[3]], q1))
-    np.testing.assert_allclose(half, 0.5 * full, atol=1e-12)
-
-
 def test_references_fixed_target_and_constant_velocity():
     lay = StateLayout("ball", 4, 3, 16)
-    q_init = quat_exp(np.array([0.0, 0.3, 0.0]))
-    target = quat_mul(q_init, quat_exp(np.array([np.pi / 3, 0.0, 0.0])))
+    q_init = so3.exp(np.array([0.0, 0.3, 0.0]))
+    target = so3.mul(q_init, so3.exp(np.array([np.pi / 3, 0.0, 0.0])))
     ref = object_reference(lay, q_init, 10, 0.1, target=target)
     assert ref.shape == (11, 4)
     np.testing.assert_allclose(ref[0], q_init)
     np.testing.assert_allclose(np.abs(ref[-1] @ target), 1.0, atol=1e-12)
-    angles = [np.linalg.norm(quat_log(quat_mul(np.r_[-q_init[:3], q_init[3]], r))) for r in ref]
+    angles = [np.linalg.norm(so3.log(so3.mul(np.r_[-q_init[:3], q_init[3]], r))) for r in ref]
     np.testing.assert_allclose(np.diff(angles), np.pi / 30, atol=1e-12)  # uniform along the horizon
     omega = np.array([0.0, 0.0, 0.5])
     ref = object_reference(lay, q_init, 10, 0.1, angular_velocity=omega)
     for k, r in enumerate(ref):  # world-frame rate: R(t) = exp(omega t) R0
-        np.testing.assert_allclose(quat_to_matrix(r), pin.exp3(omega * 0.1 * k)
-                                   @ quat_to_matrix(q_init), atol=1e-12)
+        np.testing.assert_allclose(so3.to_matrix(r), pin.exp3(omega * 0.1 * k)
+                                   @ so3.to_matrix(q_init), atol=1e-12)
     free = StateLayout("free", 7, 6, 16)
     x0 = np.r_[0.0, 0.0, 0.1, q_init]
     ref = object_reference(free, x0, 10, 0.1, target=np.r_[0.1, 0.0, 0.1, target])
@@ -269,16 +240,6 @@ def test_reference_step_cap_for_far_targets():
     np.testing.assert_allclose(near[-1], [0.5])                  # within reach: interpolation
     ball = StateLayout("ball", 4, 3, 16)
     q0 = np.r_[0.0, 0.0, 0.0, 1.0]
-    far = quat_exp(np.array([0.0, 2.0, 0.0]))
+    far = so3.exp(np.array([0.0, 2.0, 0.0]))
     ref = object_reference(ball, q0, 10, 0.1, target=far, max_step=0.05)
-    np.testing.assert_allclose(quat_log(ref[-1]), [0.0, 0.5, 0.0], atol=1e-12)
-
-
-def test_relative_log_equals_the_quaternion_formula():
-    rng = np.random.default_rng(8)
-    qa = quat_exp(rng.uniform(-3, 3, (6, 3)))
-    qb = quat_exp(rng.uniform(-3, 3, (5, 6, 3)))
-    qb[0, 0] *= -1                                  # the other sign of the same rotation
-    np.testing.assert_allclose(relative_log(qa, qb), quat_log(quat_mul(quat_conj(qa), qb)),
-                               atol=1e-12)
-    np.testing.assert_allclose(relative_log(qa[0], qa[0]), np.zeros(3), atol=1e-15)
+    np.testing.assert_allclose(so3.log(ref[-1]), [0.0, 0.5, 0.0], atol=1e-12)

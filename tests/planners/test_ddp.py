@@ -10,15 +10,13 @@ import osqp
 import pytest
 from scipy import sparse
 
+from inhand.core import so3
 from inhand.planners.costs import (
     ControlRegulation,
     CostSum,
     FingerRegulation,
     ObjectRegulation,
     StateLayout,
-    quat_exp,
-    quat_log,
-    quat_mul,
 )
 from inhand.planners.ddp import BoxDDP, LinearDynamics, ShootingProblem, box_qp
 
@@ -231,28 +229,25 @@ class Rotor:
         return None
 
     def step_batch(self, data, X, U):
-        return LinearStepLike(quat_mul(X, quat_exp(self.h * U)))
+        return LinearStepLike(so3.mul(X, so3.exp(self.h * U)))
 
     def derivatives(self, data, x, u):
-        from inhand.planners.costs import quat_to_matrix
-
-        Rt = quat_to_matrix(quat_exp(self.h * u)).T  # Ad of exp(-h u) on body rates
-        from inhand.planners.costs import jlog3
+        Rt = so3.to_matrix(so3.exp(self.h * u)).T  # Ad of exp(-h u) on body rates
         # d/du of log(exp(h u) exp(d)) ~ right Jacobian of h u times h
-        Jr = np.linalg.inv(jlog3(self.h * u))
+        Jr = np.linalg.inv(so3.jlog(self.h * u))
         return Rt, self.h * Jr
 
     def integrate(self, x, dx):
-        return quat_mul(x, quat_exp(dx))
+        return so3.mul(x, so3.exp(dx))
 
     def difference(self, x0, x1):
-        return quat_log(quat_mul(np.concatenate([-x0[:3], x0[3:]]), x1))
+        return so3.log(so3.mul(np.concatenate([-x0[:3], x0[3:]]), x1))
 
 
 def test_manifold_orientation_reaches_target():
     dyn = Rotor()
     layout = StateLayout("ball", 4, 3, 0)
-    target = quat_exp(np.array([0.0, 0.0, 1.0]))  # 57 degrees about z
+    target = so3.exp(np.array([0.0, 0.0, 1.0]))  # 57 degrees about z
     ref = np.tile(target, (N + 1, 1))
     w = np.ones((N + 1, 3))
     w[N] = 100

@@ -1,33 +1,25 @@
-"""The planner node on a real Bus (one process): inputs -> plan, bad input, budget overrun."""
+"""The planner node on a LoopbackBus, tick by tick: inputs -> plan, bad input, budget overrun."""
 
 from __future__ import annotations
 
-import logging
 import time
 
 import numpy as np
 import pytest
-from waiting import until
+from nodectx import node_context
 
-from inhand.core import messages
-from inhand.planners.costs import quat_conj, quat_exp, quat_log, quat_mul
-from inhand.runtime import clock as clock_mod
-from inhand.runtime import node as node_mod
+from inhand.core import messages, so3
+from inhand.runtime.loopback import LoopbackBus
 
 
 def _node(bus, clock_kind: str, budget: float | None = None, **params):
     from inhand.planners.planner_node import PlannerNode
 
-    clock = clock_mod.make_clock(clock_kind)
-    ctx = node_mod.NodeContext(name="planner", run_id=bus.run_id,
-                               params={**PlannerNode.defaults, **params},
-                               bus=node_mod.NodeBus(bus, clock), clock=clock,
-                               log=logging.getLogger("test.planner"), period=0.1, budget=budget)
-    return PlannerNode(ctx), clock
+    ctx = node_context(bus, PlannerNode, "planner", budget=budget, clock=clock_kind, **params)
+    return PlannerNode(ctx), ctx.clock
 
 
-def _publish_state(bus, node, q: np.ndarray, quat: np.ndarray, target: np.ndarray, js=None):
-    pubs = {}
+def _publish_state(bus, q: np.ndarray, quat: np.ndarray, target: np.ndarray, js=None):
     js = js or bus.publisher("joint_state", messages.joint_state(len(q)))
     pose = bus.publisher("object_pose", messages.object_pose())
     goal = bus.publisher("goal", messages.goal())
@@ -40,13 +32,11 @@ def _publish_state(bus, node, q: np.ndarray, quat: np.ndarray, target: np.ndarra
     rec = goal.loan()
     rec["position"], rec["quaternion"], rec["mode"], rec["angular_velocity"] = 0.0, target, 0, 0.0
     goal.publish()
-    until(lambda: node.joint_state.latest() is not None and node.object_pose.latest() is not None
-           and node.goal_sub.latest() is not None)
-    pubs.update(joint_state=js, object_pose=pose, goal=goal)
-    return pubs
+    return {"joint_state": js, "object_pose": pose, "goal": goal}
 
 
-def test_plans_from_the_bus_and_rejects_bad_input(bus):
+def test_plans_from_the_bus_and_rejects_bad_input():
+    bus = LoopbackBus()
     node, clock = _node(bus, "lockstep")
     plan_sub = bus.subscriber("plan", node.pub.mtype)
     clock.advance(1_000_000_000)
@@ -56,14 +46,12 @@ def test_plans_from_the_bus_and_rejects_bad_input(bus):
     rec = js.loan()
     rec["q"], rec["dq"], rec["effort"] = node.scene.x_init()[4:], 0.0, 0.0
     js.publish()
-    until(lambda: node.joint_state.latest() is not None)
     node.step(clock.now())                      # joints but no object pose yet: still waiting
     assert plan_sub.latest() is None and not node.counters
     x0 = node.scene.x_init()
-    target = quat_mul(quat_exp(np.array([0.0, 0.0, 0.5])), x0[:4])
-    pubs = _publish_state(bus, node, x0[4:], x0[:4], target, js)
+    target = so3.mul(so3.exp(np.array([0.0, 0.0, 0.5])), x0[:4])
+    pubs = _publish_state(bus, x0[4:], x0[:4], target, js)
     node.step(clock.now())
-    until(lambda: plan_sub.latest() is not None)
     plan = plan_sub.latest()
     assert int(plan["t0"]) == 1_000_000_000
     np.testing.assert_allclose(plan["x"][0], x0)
@@ -72,14 +60,13 @@ def test_plans_from_the_bus_and_rejects_bad_input(bus):
     assert np.abs(plan["forces"]).sum() > 0
     # the plan turns the sphere toward the goal read from the bus
     def err(q):
-        return np.linalg.norm(quat_log(quat_mul(quat_conj(target), q)))
+        return np.linalg.norm(so3.log(so3.mul(so3.conj(target), q)))
 
     assert err(plan["x"][-1][:4]) < err(x0[:4])
     # a NaN joint state is rejected, counted, and publishes nothing
     rec = pubs["joint_state"].loan()
     rec["q"], rec["dq"], rec["effort"] = np.nan, 0.0, 0.0
-    seq = pubs["joint_state"].publish()
-    until(lambda: int(node.joint_state.latest()["header"]["seq"]) == seq)
+    pubs["joint_state"].publish()
     clock.advance(1_100_000_000)
     node.step(clock.now())
     assert node.counters["rejected"] == 1
@@ -87,34 +74,34 @@ def test_plans_from_the_bus_and_rejects_bad_input(bus):
     # a goal with a zero quaternion is rejected: the planner falls back to holding the pose
     rec = pubs["goal"].loan()
     rec["position"], rec["quaternion"], rec["mode"], rec["angular_velocity"] = 0.0, 0.0, 0, 0.0
-    seq = pubs["goal"].publish()
-    until(lambda: int(node.goal_sub.latest()["header"]["seq"]) == seq)
+    pubs["goal"].publish()
     g = node._goal(x0)
     assert node.counters["rejected"] == 2 and np.allclose(g.quaternion, x0[:4])
 
 
-def test_a_tick_past_its_budget_is_skipped_and_counted(bus):
+def test_a_tick_past_its_budget_is_skipped_and_counted():
+    bus = LoopbackBus()
     node, _ = _node(bus, "wall", budget=1e-6)   # no plan can finish in a microsecond
     plan_sub = bus.subscriber("plan", node.pub.mtype)
     x0 = node.scene.x_init()
-    _publish_state(bus, node, x0[4:], x0[:4], x0[:4])
+    _publish_state(bus, x0[4:], x0[:4], x0[:4])
     node.step(time.time_ns())
     assert node.counters["skipped_plan"] == 1
     assert node.last is not None and node.last.status == 2   # the deadline cut it short
-    time.sleep(0.05)
     assert plan_sub.latest() is None
 
 
-def test_goal_parameter_until_a_goal_record_arrives(bus):
+def test_goal_parameter_until_a_goal_record_arrives():
     from inhand.core.errors import UserError
 
+    bus = LoopbackBus()
     node, _ = _node(bus, "lockstep", goal={"mode": 1, "angular_velocity": [0.0, 0.0, 0.5]})
     x0 = node.scene.x_init()
     g = node._goal(x0)
     assert g.mode == 1 and np.allclose(g.angular_velocity, [0, 0, 0.5])
-    target = quat_mul(quat_exp(np.array([0.3, 0.0, 0.0])), x0[:4])
-    _publish_state(bus, node, x0[4:], x0[:4], target)
+    target = so3.mul(so3.exp(np.array([0.3, 0.0, 0.0])), x0[:4])
+    _publish_state(bus, x0[4:], x0[:4], target)
     g = node._goal(x0)
     assert g.mode == 0 and np.allclose(g.quaternion, target)
     with pytest.raises(UserError, match="planner goal"):
-        _node(bus, "lockstep", goal={"quaternion": [1.0, 2.0]})
+        _node(LoopbackBus(), "lockstep", goal={"quaternion": [1.0, 2.0]})

@@ -90,6 +90,38 @@ def test_bad_fields_are_one_line_errors(change: tuple[str, str], expected: str) 
     assert expected in _error(GOOD.replace(*change, 1))
 
 
+def test_remap_renames_declared_topics_and_round_trips() -> None:
+    spec = launchfile.load_text(GOOD.replace("params: {n_joints: 4}", "params: {n_joints: 4}\n"
+                                             "    remap: {joint_state: hand/joint_state}"))
+    sensor = spec.node("sensor")
+    assert sensor.remap == {"joint_state": "hand/joint_state"}
+    assert spec.node("sink").remap == {}
+    assert launchfile.NodeSpec.from_json(sensor.to_json()) == sensor
+
+
+@pytest.mark.parametrize(("remap", "expected"), [
+    ("{plan: plan_b}", "x.yaml:9: nodes.sensor.remap.plan: not a declared topic of Sensor; "
+                       "declared: joint_state"),
+    ("{joint_state: 'no way'}", "x.yaml:9: nodes.sensor.remap.joint_state: must be a topic "
+                                "(snake_case words separated by '/'), got 'no way'"),
+    ("{joint_state: 3}", "x.yaml:9: nodes.sensor.remap.joint_state: must be a topic "
+                         "(snake_case words separated by '/'), got 3"),
+    ("[joint_state]", "x.yaml:9: nodes.sensor.remap: must be a mapping declared topic -> bus "
+                      "topic, got ['joint_state']"),
+])
+def test_bad_remaps_are_one_line_errors(remap: str, expected: str) -> None:
+    text = GOOD.replace("params: {n_joints: 4}", f"params: {{n_joints: 4}}\n    remap: {remap}")
+    assert _error(text) == expected
+
+
+def test_remap_keys_are_declared_topics_not_patterns() -> None:
+    text = GOOD.replace("class: inhand.runtime.demo:Sensor", "class: inhand.tasks.task_node:"
+                        "TaskNode").replace("rate: 60\n    params: {n_joints: 4}",
+                                            "remap: {'status/*': status/x}")
+    assert "nodes.sensor.remap.status/*: not a declared topic of TaskNode; declared: " \
+           "object_pose, goal" in _error(text)
+
+
 def test_malformed_yaml_and_empty_and_not_a_mapping() -> None:
     assert _error("nodes:\n  a: [1, 2\n").startswith("x.yaml:3: malformed YAML")
     assert _error("") == "x.yaml: empty launch file"

@@ -1,19 +1,23 @@
-"""The node loop in one process with a real Bus: heartbeats, counts, overruns, lockstep ticks."""
+"""The node loop in one process with a real Bus: heartbeats, counts, overruns, lockstep ticks;
+the node's bus: declared topics only, remapped."""
 
 import logging
 import threading
 import time
+from typing import ClassVar
 
 import numpy as np
 import pytest
 from waiting import WAIT, until
 
 from inhand.core import messages
+from inhand.core.errors import UserError
 from inhand.runtime.bus import Bus
 from inhand.runtime.clock import CONTROL, DONE, SAFE_STOP, START, TICK, Clock, make_clock, put_seqs
 from inhand.runtime.node import (
     HOLDING,
     STOPPED,
+    Declared,
     LoopConfig,
     Node,
     NodeBus,
@@ -27,6 +31,9 @@ JS = messages.joint_state(2)
 
 class Probe(Node):
     """Publishes a joint_state per step (NaN when asked), counts rejects, may sleep."""
+
+    inputs: ClassVar[dict[str, str]] = {"joint_command": "joint_command(2)"}
+    outputs: ClassVar[dict[str, str]] = {"joint_state": "joint_state(2)"}
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
@@ -54,9 +61,10 @@ class Probe(Node):
         self.held += 1
 
 
-def _runner(bus: Bus, clock: Clock, period: float, **params) -> tuple[Probe, NodeRunner,
-                                                                       threading.Event]:
-    ctx = NodeContext(name="probe", run_id=bus.run_id, params=params, bus=NodeBus(bus, clock),
+def _runner(bus: Bus, clock: Clock, period: float, remap: dict | None = None,
+            **params) -> tuple[Probe, NodeRunner, threading.Event]:
+    node_bus = NodeBus(bus, clock, "probe", Probe.topics_for(params), remap)
+    ctx = NodeContext(name="probe", run_id=bus.run_id, params=params, bus=node_bus,
                       clock=clock, log=logging.getLogger("test.probe"), period=period)
     node = Probe(ctx)
     stop = threading.Event()
@@ -127,11 +135,16 @@ def test_overruns_counted_and_late_periods_skipped(bus: Bus, skip: bool) -> None
     assert runner.counts.skipped >= int(np.sum(steps - 1)) > 0
 
 
-def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus) -> None:
-    node, runner, stop = _runner(bus, make_clock("lockstep"), 0.1)
+@pytest.mark.parametrize("remap", [{}, {"joint_state": "probe/state",
+                                       "joint_command": "probe/command"}])
+def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus,
+                                                                    remap: dict) -> None:
+    # the seqs of the ticks and replies name the bus topics (remapped or not)
+    state, command = (remap.get(t, t) for t in ("joint_state", "joint_command"))
+    node, runner, stop = _runner(bus, make_clock("lockstep"), 0.1, remap)
     control = bus.publisher("control/probe", CONTROL)
     done = bus.subscriber("done/probe", DONE)
-    cmd_pub = bus.publisher("joint_command", messages.joint_command(2))
+    cmd_pub = bus.publisher(command, messages.joint_command(2))
     status = bus.subscriber("status/probe", messages.status())
     thread = threading.Thread(target=runner.run)
     thread.start()
@@ -148,8 +161,8 @@ def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus) ->
         until(lambda: _status(status) is not None)      # ready
         for k in range(3):
             cmd_seq = cmd_pub.publish(cmd_pub.loan(), stamp=k)
-            reply = request(TICK, k * 100_000_000, {"joint_command": cmd_seq, "other": 99})
-            assert int(reply["n"]) == 1 and reply["topics"][0] == b"joint_state"
+            reply = request(TICK, k * 100_000_000, {command: cmd_seq, "other": 99})
+            assert int(reply["n"]) == 1 and reply["topics"][0] == state.encode()
             assert int(reply["seqs"][0]) == k + 1
         reply = request(SAFE_STOP, 300_000_000, {})
         assert int(reply["kind"]) == SAFE_STOP and node.held == 1
@@ -160,7 +173,7 @@ def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus) ->
         thread.join(WAIT)
     assert node.nows == [0, 100_000_000, 200_000_000]
     assert node.seen == [1, 2, 3]         # each step saw exactly the command the tick required
-    sub = bus.subscriber("joint_state", JS)
+    sub = bus.subscriber(state, JS)
     until(lambda: sub.latest() is not None)
     assert sub.latest()["header"]["stamp"] == 200_000_000  # stamps are simulated time
     assert runner.counts.overruns == 0
@@ -195,6 +208,47 @@ def test_hosted_wall_loop_waits_for_start_then_safe_stop_holds(bus: Bus) -> None
     finally:
         stop.set()
         thread.join(WAIT)
+
+
+def test_node_bus_refuses_undeclared_topics(bus: Bus) -> None:
+    clock = make_clock("lockstep")
+    node_bus = NodeBus(bus, clock, "tracker", Declared(
+        {"plan": "plan()", "status/*": "status()"},
+        {"joint_command": "joint_command(2)", "tracker/reference": "tracker_reference(2)"}))
+    with pytest.raises(UserError) as exc:
+        node_bus.publisher("foo", JS)
+    assert str(exc.value) == ("node 'tracker' does not declare output 'foo' "
+                              "(declared: joint_command, tracker/reference)")
+    with pytest.raises(UserError, match=r"does not declare input 'joint_command' \(declared: "
+                                        r"plan, status/\*\)"):
+        node_bus.subscriber("joint_command", messages.joint_command(2))   # an output only
+    with pytest.raises(UserError, match="input 'statusx'"):
+        node_bus.subscriber("statusx", messages.status())
+    with pytest.raises(UserError, match=r"input '\*'"):
+        node_bus.subscribe_all(lambda *_: None)
+    node_bus.subscriber("status/sim", messages.status())               # the pattern's
+    node_bus.publisher("joint_command", messages.joint_command(2))
+    assert set(node_bus.subscribers) == {"status/sim"} and set(node_bus.publishers) == {
+        "joint_command"}
+    # the runner's own status/control/done topics are on the raw bus: exempt
+    ctx = NodeContext(name="bare", run_id=bus.run_id, params={}, clock=clock,
+                      bus=NodeBus(bus, clock, "bare", Declared()), log=logging.getLogger("t"))
+    runner = NodeRunner(Node(ctx), ctx, LoopConfig(period=0.1, budget=0.1), threading.Event())
+    assert runner.status_pub.topic == "status/bare"
+
+
+def test_node_bus_remaps_declared_topics_to_bus_topics(bus: Bus) -> None:
+    clock = make_clock("lockstep")
+    node_bus = NodeBus(bus, clock, "probe", Probe.topics_for({}),
+                       {"joint_state": "probe/state"})
+    pub = node_bus.publisher("joint_state", JS)
+    sub = bus.subscriber("probe/state", JS)
+    assert set(node_bus.publishers) == {"probe/state"}
+    pub.publish(pub.loan(), stamp=7)
+    until(lambda: sub.latest() is not None)
+    assert int(sub.latest()["header"]["stamp"]) == 7
+    with pytest.raises(UserError, match="output 'probe/state'"):   # the bus name is no alias
+        node_bus.publisher("probe/state", JS)
 
 
 @pytest.mark.slow

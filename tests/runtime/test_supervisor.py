@@ -17,13 +17,12 @@ import pytest
 
 from inhand.runtime import launchfile
 from inhand.runtime.bus import Bus
-from inhand.runtime.session import free_port, make_run_id
+from inhand.runtime.session import make_run_id, open_session
 from inhand.runtime.status import StatusPrinter
 from inhand.runtime.supervisor import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
     EXIT_OK,
-    ProcessSpawner,
     Supervisor,
 )
 
@@ -85,26 +84,21 @@ def _processes_of(run_id: str) -> list[int]:
 def _supervisor(path: Path, **overrides) -> Iterator[tuple[Supervisor, threading.Thread, dict]]:
     """A Supervisor (in this process) running ``path`` in a thread; result['code'] at the end."""
     spec = launchfile.load(path, [f"{k}={v}" for k, v in overrides.items()])
-    run_id = make_run_id(spec.name)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    bus = Bus(run_id, listen=endpoint)
     out = io.StringIO()
-    sup = Supervisor(spec, bus, run_id, ProcessSpawner(run_id, endpoint, spec.clock),
-                     printer=StatusPrinter(out, tty=False))
-    result: dict = {"out": out}
-    thread = threading.Thread(target=lambda: result.setdefault("code", sup.run()))
-    thread.start()
-    try:
-        yield sup, thread, result
-    finally:
-        sup.request_stop()
-        thread.join(WAIT)
-        if thread.is_alive():
-            sup.kill_all()
+    with open_session(spec, printer=StatusPrinter(out, tty=False)) as sup:
+        result: dict = {"out": out}
+        thread = threading.Thread(target=lambda: result.setdefault("code", sup.run()))
+        thread.start()
+        try:
+            yield sup, thread, result
+        finally:
+            sup.request_stop()
             thread.join(WAIT)
-        bus.close()
-        assert _processes_of(run_id) == []
-        assert _segments(run_id) == []
+            if thread.is_alive():
+                sup.kill_all()
+                thread.join(WAIT)
+    assert _processes_of(sup.run_id) == []
+    assert _segments(sup.run_id) == []
 
 
 def _new_publisher_seen(record: Path, topic: str) -> bool:

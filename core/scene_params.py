@@ -1,0 +1,155 @@
+"""Typed scene parameters: the planning and task settings of a scene file's ``params`` block,
+parsed once (``inhand.models.load_scene`` exposes them as ``Scene.planning`` and
+``Scene.task``), with their defaults here only.
+
+Bad values are one-line UserErrors naming the key. Keys that are not planning or task settings
+(``weights``, ``tracker``, ``q_init``, ...) are left to their readers.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from inhand.core.errors import UserError
+
+BETA1 = 0.5        # warm-start shift factor (App. D.1)
+SUCCESS_DEG = 8.0  # paper: success when the minimum orientation error is below 8 degrees
+
+
+@dataclass(frozen=True)
+class PlanningParams:
+    """The CIMPC's and its CQDC model's settings (paper Sec. III, App. B-D)."""
+
+    h: float = 0.1                 # s, planning time step
+    horizon: int = 10              # N knots
+    ddp_iterations: int = 2        # Box-DDP iterations per tick
+    u_bound: float = 0.05          # rad, |u| per planning step (control bounds)
+    beta1: float = BETA1           # warm-start shift (x tau)
+    kappa: float = 100.0           # log-barrier weight of eq. (8)
+    K_a: float | tuple[float, ...] = 200.0   # N m/rad, joint stiffness (scalar or per joint)
+    mass_scale: float = 5.0        # "unactuated mass scale" of M_u (<= 0: unscaled)
+    mu: float | tuple[float, ...] = 1.0      # friction coefficient (scalar or per fingertip)
+    mu_env: float = 1.0            # friction coefficient of object-environment contacts
+    phi_active: float = 0.1        # m, contacts with phi <= phi_active enter the problem
+    newton_tol: float = 1e-6       # Newton decrement^2 / 2 stopping threshold
+    fd_eps: float = 1e-8           # perturbation of the numerical differences of eq. (10)
+    gravity: tuple[float, float, float] | None = None   # m/s^2 (None: the MJCF's)
+    x_ref_a: tuple[float, ...] | None = None   # finger regulation reference (default q_init)
+    # monitored self-collision pairs (App. C.3): "auto" or pairs of fingertip geom names
+    self_collision_pairs: str | tuple[tuple[str, str], ...] = "auto"
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], where: str = "scene") -> PlanningParams:
+        """From a scene's ``params`` mapping; missing keys take the defaults above."""
+        p, d = _Reader(params, where), cls()
+        return cls(
+            h=p.number("h", d.h, "> 0"), horizon=p.integer("horizon", d.horizon),
+            ddp_iterations=p.integer("ddp_iterations", d.ddp_iterations),
+            u_bound=p.number("u_bound", d.u_bound, "> 0"), beta1=p.number("beta1", d.beta1),
+            kappa=p.number("kappa", d.kappa, "> 0"), K_a=p.numbers("K_a", d.K_a, "> 0"),
+            mass_scale=p.number("mass_scale", d.mass_scale, "any"), mu=p.numbers("mu", d.mu),
+            mu_env=p.number("mu_env", d.mu_env),
+            phi_active=p.number("phi_active", d.phi_active, "> 0"),
+            newton_tol=p.number("newton_tol", d.newton_tol, "> 0"),
+            fd_eps=p.number("fd_eps", d.fd_eps, "> 0"), gravity=p.vector("gravity", 3),
+            x_ref_a=p.vector("x_ref_a" if "x_ref_a" in params else "q_init"),
+            self_collision_pairs=p.pairs("self_collision_pairs"))
+
+
+@dataclass(frozen=True)
+class TaskParams:
+    """The task protocol of a scene (its ``params.task`` block)."""
+
+    success_error_deg: float = SUCCESS_DEG   # success: minimum orientation error below this
+    step: float | None = None    # largest move of the object reference per knot [rad or m]
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], where: str = "scene") -> TaskParams:
+        """From a scene's ``params`` mapping (its ``task`` block; missing: the defaults)."""
+        task = params.get("task") or {}
+        if not isinstance(task, Mapping):
+            raise UserError(f"{where}: params.task must be a mapping, got {task!r}")
+        p = _Reader(task, where, "params.task")
+        return cls(success_error_deg=p.number("success_error_deg", SUCCESS_DEG, "> 0"),
+                   step=p.number("step", None, "> 0"))
+
+
+class _Reader:
+    """Typed reads of one mapping with one-line errors naming ``<where>: <prefix>.<key>``."""
+
+    def __init__(self, values: Mapping[str, Any], where: str, prefix: str = "params") -> None:
+        self.values, self.where, self.prefix = values, where, prefix
+
+    def _bad(self, key: str, what: str) -> UserError:
+        return UserError(f"{self.where}: {self.prefix}.{key} must be {what}, got "
+                         f"{self.values[key]!r}")
+
+    def number(self, key: str, default: float | None, sign: str = ">= 0") -> float | None:
+        """A finite float: ``sign`` "> 0", ">= 0" or "any"; ``default`` when missing (or
+        null)."""
+        v = self.values.get(key)
+        if v is None:
+            return default
+        if not _is_number(v) or not math.isfinite(v) or not _signed(v, sign):
+            raise self._bad(key, "a number" + ("" if sign == "any" else f" {sign}"))
+        return float(v)
+
+    def integer(self, key: str, default: int) -> int:
+        """An integer >= 1 (an integral float counts)."""
+        v = self.values.get(key)
+        if v is None:
+            return default
+        if not _is_number(v) or not math.isfinite(v) or not float(v).is_integer() or v < 1:
+            raise self._bad(key, "an integer >= 1")
+        return int(v)
+
+    def numbers(self, key: str, default: float, sign: str = ">= 0"
+                ) -> float | tuple[float, ...]:
+        """A number or a non-empty list of numbers (each ``sign``)."""
+        v = self.values.get(key)
+        if v is None:
+            return default
+        items = list(v) if _is_sequence(v) else [v]
+        if not items or not all(_is_number(x) and math.isfinite(x) and _signed(x, sign)
+                                for x in items):
+            raise self._bad(key, f"a number or a list of numbers {sign}")
+        return tuple(float(x) for x in items) if _is_sequence(v) else float(v)
+
+    def vector(self, key: str, size: int | None = None) -> tuple[float, ...] | None:
+        """A list of finite numbers (of ``size`` if given); None when missing."""
+        v = self.values.get(key)
+        if v is None:
+            return None
+        if not _is_sequence(v) or (size is not None and len(v) != size) or \
+                not all(_is_number(x) and math.isfinite(x) for x in v):
+            raise self._bad(key, f"a list of {size or 'finite'} numbers")
+        return tuple(float(x) for x in v)
+
+    def pairs(self, key: str) -> str | tuple[tuple[str, str], ...]:
+        """"auto" (also when missing) or a list of pairs of names."""
+        v = self.values.get(key)
+        if v is None or (isinstance(v, str) and v == "auto"):
+            return "auto"
+        if not _is_sequence(v) or not all(
+                _is_sequence(pair) and len(pair) == 2 and
+                all(isinstance(n, str) for n in pair) for pair in v):
+            raise self._bad(key, '"auto" or a list of pairs of geom names')
+        return tuple((a, b) for a, b in v)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
+
+
+def _is_sequence(v: Any) -> bool:
+    return isinstance(v, list | tuple | np.ndarray)
+
+
+def _signed(v: float, sign: str) -> bool:
+    return sign == "any" or (v > 0 if sign == "> 0" else v >= 0)
