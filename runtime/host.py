@@ -59,7 +59,8 @@ def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
     bus = Bus(run_id, connect=connect, shm=shm)
     node = None
     try:
-        node_bus = NodeBus(bus, clock, spec.name, cls.topics_for(spec.params), spec.remap)
+        node_bus = NodeBus(bus, clock, spec.name, cls.topics_for(spec.params), spec.remap,
+                           spec.delayed)
         ctx = NodeContext(name=spec.name, run_id=run_id, params=dict(spec.params),
                           bus=node_bus, clock=clock, log=_logger(spec.name),
                           period=spec.period, budget=spec.budget)

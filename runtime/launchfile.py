@@ -26,6 +26,11 @@ One file is the whole graph::
                                # that priority when the OS permits (else a warning), default false
         remap: {plan: plan_b}  # declared topic of the node class -> the bus topic it uses
                                # instead (default: none; ``inhand graph FILE`` shows the wiring)
+        latency: budget        # s >= 0, or budget (= the node's budget): under the lockstep
+                               # clock, what the node publishes at tick t is seen by the other
+                               # nodes from their first tick at or after t + latency (the
+                               # recorder logs it at once); the wall clock ignores it: there
+                               # the computation's real duration is the latency (default 0)
 
 Errors are one line that names the file, the line and the field, e.g.
 ``launch/x.yaml:7: nodes.planner.rate: must be a positive number, got -10``.
@@ -33,6 +38,7 @@ Errors are one line that names the file, the line and the field, e.g.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from dataclasses import asdict, dataclass, field
@@ -50,7 +56,8 @@ CRASH_ACTIONS = ("restart", "stop")
 ROLES = ("node", "actuator", "recorder")
 RUN_KEYS = ("name", "description", "clock", "duration", "order", "startup_timeout", "nodes")
 NODE_KEYS = ("class", "driver", "rate", "period", "budget", "params", "on_overrun", "on_crash",
-             "role", "warmup", "realtime", "remap")
+             "role", "warmup", "realtime", "remap", "latency")
+LATENCY_WORDS = ("budget",)
 CRASH_KEYS = ("action", "max_restarts", "backoff")
 DEFAULT_RT_PRIORITY = 10
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -81,6 +88,8 @@ class NodeSpec:
     warmup: int = 10
     realtime: int = 0           # SCHED_FIFO priority of the loop thread, 0 = normal scheduling
     remap: dict = field(default_factory=dict)   # declared topic -> bus topic
+    latency: float = 0.0        # s: lockstep delay of what this node publishes
+    delayed: tuple[str, ...] = ()   # lockstep: the run's bus topics whose producer has latency
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -89,6 +98,7 @@ class NodeSpec:
     def from_json(text: str) -> NodeSpec:
         d = json.loads(text)
         d["on_crash"] = CrashPolicy(**d["on_crash"])
+        d["delayed"] = tuple(d["delayed"])
         return NodeSpec(**d)
 
     def node_class(self) -> type:
@@ -284,6 +294,29 @@ def _crash_policy(doc: _Doc, path: Path_, value: Any) -> CrashPolicy:
     return CrashPolicy(action=action, max_restarts=restarts, backoff=backoff)
 
 
+def _latency(doc: _Doc, path: Path_, value: Any, budget: float) -> float:
+    """A node's ``latency``: seconds >= 0, or ``budget`` (the node's budget)."""
+    if isinstance(value, str):
+        if value not in LATENCY_WORDS:
+            raise doc.fail(path, f"must be a number of seconds >= 0 or one of "
+                                 f"{', '.join(LATENCY_WORDS)}, got {value!r}")
+        return budget
+    return _positive(doc, path, value, allow_zero=True)
+
+
+def delayed_topics(nodes: tuple[NodeSpec, ...] | list[NodeSpec]) -> tuple[str, ...]:
+    """The bus topics (sorted) published by a node with a latency: their subscribers see
+    records only once the supervisor makes them visible (lockstep)."""
+    from inhand.runtime.node import is_pattern
+
+    out: set[str] = set()
+    for spec in nodes:
+        if spec.latency > 0:
+            outputs = spec.node_class().topics_for(spec.params).outputs
+            out.update(spec.remap.get(t, t) for t in outputs if not is_pattern(t))
+    return tuple(sorted(out))
+
+
 def _remap(doc: _Doc, path: Path_, value: Any, cls: type) -> dict[str, str]:
     """A node's ``remap``: declared topics (not patterns) of ``cls`` -> valid bus topics."""
     from inhand.runtime.bus import TOPIC_CHUNK
@@ -355,6 +388,7 @@ def _node_spec(doc: _Doc, name: str, raw: Any) -> NodeSpec:
         role=_choice(doc, (*path, "role"), raw.get("role", getattr(cls, "role", "node")), ROLES),
         warmup=warmup, realtime=realtime,
         remap=_remap(doc, (*path, "remap"), raw.get("remap"), cls),
+        latency=_latency(doc, (*path, "latency"), raw.get("latency", 0.0), budget),
     )
 
 
@@ -382,6 +416,8 @@ def validate(data: Any, doc: _Doc, default_name: str, text: str = "") -> LaunchS
             problem = "listed twice" if item in specs else "is not a node of this file"
             raise doc.fail(("order", str(i)), f"{item!r} {problem}")
     ordered = [specs[n] for n in order] + [s for n, s in specs.items() if n not in order]
+    delayed = delayed_topics(ordered)
+    ordered = [dataclasses.replace(s, delayed=delayed) for s in ordered]
     return LaunchSpec(name=name, clock=clock, duration=duration, startup_timeout=startup,
                       nodes=tuple(ordered), source=doc.source, text=text)
 

@@ -13,7 +13,9 @@ implements ``step(now)``. The node host (:mod:`inhand.runtime.host`) builds it w
   ``skip`` policy it never runs a late period and resumes at the next future one. The first
   ``warmup`` ticks are timed but not counted as overruns.
 - ``lockstep`` clock: the loop waits for the supervisor's ticks (see :mod:`inhand.runtime.clock`);
-  no overruns are counted (time is simulated), exec times still are.
+  no overruns are counted (time is simulated), exec times still are. A subscriber of a topic
+  whose producer has a ``latency`` (:class:`DelayedSubscriber`) shows only the records the
+  tick made visible.
 
 A node class declares the topics it reads and publishes (``inputs`` / ``outputs``, see
 :class:`Node`); its :class:`NodeBus` refuses any other topic and applies the launch file's
@@ -28,12 +30,13 @@ holds) and keeps heartbeating until it is stopped.
 
 from __future__ import annotations
 
+import collections
 import logging
 import os
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from fnmatch import fnmatchcase
 from typing import Any, ClassVar
@@ -48,6 +51,7 @@ from inhand.runtime.clock import CONTROL, DONE, SAFE_STOP, START, TICK, Clock, g
 STARTING, RUNNING, HOLDING, STOPPED = 0, 1, 2, 3
 STATE_NAMES = {STARTING: "starting", RUNNING: "running", HOLDING: "holding", STOPPED: "stopped"}
 
+IN_FLIGHT = 4096               # records of a delayed topic a subscriber holds back at most
 HEARTBEAT_PERIOD = 0.25        # s of the node's clock
 SEQ_TIMEOUT = 10.0             # s a lockstep tick waits for the records it requires
 
@@ -171,10 +175,12 @@ class NodeBus:
     node publishes and reads, by bus topic (the lockstep seq bookkeeping uses those)."""
 
     def __init__(self, bus: Any, clock: Clock, name: str, declared: Declared,
-                 remap: Mapping[str, str] | None = None) -> None:
+                 remap: Mapping[str, str] | None = None, delayed: Iterable[str] = ()) -> None:
         self.raw = bus
         self._clock = clock
         self.name, self.declared, self.remap = name, declared, dict(remap or {})
+        # lockstep: bus topics whose producer has a latency (see DelayedSubscriber)
+        self.delayed = frozenset(delayed) if clock.kind == "lockstep" else frozenset()
         self.publishers: dict[str, StampedPublisher] = {}
         self.subscribers: dict[str, list[Any]] = {}
 
@@ -200,7 +206,10 @@ class NodeBus:
 
     def subscriber(self, topic: str, mtype: messages.MessageType, queue: int = 0) -> Any:
         topic = self.bus_topic(topic, "input")
-        sub = self.raw.subscriber(topic, mtype, queue=queue)
+        if topic in self.delayed:
+            sub = DelayedSubscriber(self.raw.subscriber(topic, mtype, queue=IN_FLIGHT), queue)
+        else:
+            sub = self.raw.subscriber(topic, mtype, queue=queue)
         self.subscribers.setdefault(topic, []).append(sub)
         return sub
 
@@ -213,6 +222,45 @@ class NodeBus:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.raw, name)
+
+
+class DelayedSubscriber:
+    """Lockstep: a subscriber of a topic whose producer has a latency. It shows the node only
+    the records the supervisor's tick made visible (:meth:`show_until` their seq); the newer
+    ones, already delivered by the bus, wait in ``in_flight`` until a later tick. Same
+    ``latest`` / ``take`` / ``wait_for_seq`` API as a bus subscriber (copies, not views)."""
+
+    def __init__(self, sub: Any, queue: int = 0) -> None:
+        self.sub, self.queue = sub, queue
+        self.in_flight: collections.deque[np.ndarray] = collections.deque()
+        self._latest: np.ndarray | None = None
+        self._shown: collections.deque[np.ndarray] = collections.deque(maxlen=max(queue, 1))
+        self._taken: np.ndarray | None = None
+
+    def show_until(self, seq: int) -> None:
+        """Make the records up to ``seq`` visible (the tick's seq of this topic)."""
+        self.in_flight.extend(self.sub.take())
+        while self.in_flight and int(self.in_flight[0]["header"]["seq"]) <= seq:
+            self._latest = self.in_flight.popleft()
+            self._shown.append(self._latest)
+
+    def latest(self) -> np.ndarray | None:
+        return self._latest
+
+    def take(self) -> list[np.ndarray]:
+        """Queued: the visible records since the last take(), oldest first; else [the newest
+        visible record] if it is new."""
+        if self.queue:
+            out = list(self._shown)
+            self._shown.clear()
+            return out
+        if self._latest is None or self._latest is self._taken:
+            return []
+        self._taken = self._latest
+        return [self._latest]
+
+    def __getattr__(self, name: str) -> Any:    # wait_for_seq, wait, close, topic, mtype ...
+        return getattr(self.sub, name)
 
 
 class TickStats:
@@ -409,6 +457,8 @@ class NodeRunner:
                     if not sub.wait_for_seq(seq, self.config.seq_timeout):
                         raise RuntimeError(f"lockstep: record {seq} of {topic!r} did not arrive "
                                            f"within {self.config.seq_timeout} s")
+                    if isinstance(sub, DelayedSubscriber):
+                        sub.show_until(seq)
             now = int(rec["now"])
             clock.advance(now)
             if self.state != HOLDING:

@@ -30,6 +30,7 @@ takes its spawner, bus and monotonic clock as arguments; the CLI (:mod:`launch_c
 
 from __future__ import annotations
 
+import collections
 import os
 import signal
 import subprocess
@@ -136,7 +137,10 @@ class Supervisor:
         self.stop_requested = False
         self.stopping = False
         self.sim_now = 0                       # lockstep time [ns]
-        self.seqs: dict[str, int] = {}         # lockstep: newest seq of every topic
+        self.seqs: dict[str, int] = {}         # lockstep: newest visible seq of every topic
+        # lockstep, topics of nodes with a latency: (visible from [ns], seq), oldest first
+        self.in_flight: dict[str, collections.deque[tuple[int, int]]] = {}
+        self.published: dict[str, int] = {}    # lockstep: newest published seq of every topic
         self.t_start = 0.0
         self.t_ticks = float("inf")             # lockstep: when the first tick went out
         self.t_run = float("inf")               # wall: when the START went out
@@ -178,6 +182,8 @@ class Supervisor:
         child.overruns_seen, child.status = 0, None
         for topic in child.topics:             # a new process numbers its records from 1 again
             self.seqs.pop(topic, None)
+            self.published.pop(topic, None)
+            self.in_flight.pop(topic, None)
         child.topics.clear()
         self.event("spawn", child.name, f"pid {child.proc.pid}", show=False)
 
@@ -362,6 +368,7 @@ class Supervisor:
         """Tick one node at sim time t and wait for its reply (re-tick after a restart)."""
         child = self.children[name]
         while self._wait_ready([name]):
+            self._release(t)
             rec = CONTROL.zeros()
             rec["kind"], rec["now"] = TICK, t
             put_seqs(rec, self.seqs)
@@ -369,10 +376,28 @@ class Supervisor:
             request = self.control_pubs[name].publish(rec, stamp=t)
             reply = self._wait_reply(child, request)
             if reply is not None:
-                self.seqs.update(reply)
-                child.topics.update(reply)
+                self._published(child, t, reply)
                 return True
         return False
+
+    def _published(self, child: Child, t: int, reply: dict[str, int]) -> None:
+        """Book the seqs a node replied with after its tick at t: visible at once, or after
+        the node's latency (the records of topic stay in flight until then)."""
+        delay = round(child.spec.latency * 1e9)
+        for topic, seq in reply.items():
+            if seq != self.published.get(topic):
+                self.published[topic] = seq
+                if delay > 0:
+                    self.in_flight.setdefault(topic, collections.deque()).append((t + delay, seq))
+                else:
+                    self.seqs[topic] = seq
+        child.topics.update(reply)
+
+    def _release(self, t: int) -> None:
+        """Make visible every record in flight whose latency has passed at time t."""
+        for topic, flight in self.in_flight.items():
+            while flight and flight[0][0] <= t:
+                self.seqs[topic] = flight.popleft()[1]
 
     def _wait_reply(self, child: Child, request: int, timeout: float | None = None
                     ) -> dict[str, int] | None:

@@ -98,3 +98,39 @@ def test_tracker_node_commands_and_counts_degradations():
     assert node.tracker.last_event == "tactile_stale" and ref["mode"] == 1
     assert ref["active"].tolist() == [0] * nc and ref["force_measured"].tolist() == [0.0] * nc
     np.testing.assert_allclose(ref["force_ref"], expected, rtol=1e-9)
+
+
+def test_a_late_plan_is_shifted_at_its_age():
+    """Under a planner latency the plan arrives one latency after its t0: the receiver shift
+    (App. D.2) blends it at the tick it arrives, where it is already that old."""
+    from inhand.controllers.tracker_node import TrackerNode
+    from inhand.core.plan import BETA2, shift_plan
+    from inhand.models import load_scene
+
+    bus = LoopbackBus()
+    ctx = node_context(bus, TrackerNode, "tracker", period=1 / 30)
+    node = TrackerNode(ctx)
+    plan = bus.publisher("plan", node.plan_sub.mtype)
+    x0 = load_scene("rotate_sphere").x_init()
+    nq, h = node.tracker.nq, 0.1
+    ramp = np.linspace(0.0, 0.2, 11)[:, None] * np.ones(nq)
+    plans = {}
+    for name, t0, offset in (("old", S, 0.0), ("new", S + S // 10, 0.05)):
+        x = np.tile(x0, (11, 1))
+        x[:, -nq:] += ramp + offset
+        rec = plan.loan()
+        rec["t0"], rec["h"], rec["x"] = t0, h, x
+        rec["forces"], rec["normals"] = 0.0, 0.0
+        plan.publish(stamp=t0)
+        plans[name] = (t0, x[:, -nq:].copy())
+        now = t0 + S // 10            # received one planner budget (0.1 s) after its t0
+        ctx.clock.advance(now)
+        node.step(now)
+    (t_old, q_old), (t_new, q_new) = plans["old"], plans["new"]
+    expected = shift_plan(q_new, t_new, q_old, t_old, h, t_new + S // 10, BETA2)
+    np.testing.assert_allclose(node.tracker.plan.q, expected)
+    # at the receive time the shifted plan is 1 - beta2 of the way from the old to the new
+    # one, each sampled at its own age: the new plan at 0.1 s (knot 1), not at its knot 0
+    at_recv = node.tracker.plan.joints(t_new + S // 10 - S // 30, 1, 1 / 30)[0]
+    old_at, new_at = q_old[2], q_new[1]
+    np.testing.assert_allclose(at_recv, old_at + (1 - BETA2) * (new_at - old_at), atol=1e-9)
