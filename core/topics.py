@@ -14,6 +14,7 @@ JOINT_STATE = "joint_state"
 JOINT_COMMAND = "joint_command"
 TACTILE = "tactile"
 OBJECT_POSE = "object_pose"
+OBJECT_POSE_TRUE = "object_pose_true"
 GOAL = "goal"
 PLAN = "plan"
 TRACKER_REFERENCE = "tracker/reference"
@@ -29,6 +30,9 @@ MEANING: dict[str, str] = {
     JOINT_COMMAND: "hand joint position targets q_d [rad] for the servos",
     TACTILE: "per fingertip: contact force and normal, contact point [m], in_contact",
     OBJECT_POSE: "measured object position [m] and orientation quaternion (x, y, z, w)",
+    OBJECT_POSE_TRUE: "simulation only: the true object pose (no noise, no latency), at the "
+                      "object_pose rate; evaluations score on it, planner and tracker never "
+                      "read it",
     GOAL: "the task's target pose of the object (and angular velocity)",
     PLAN: "the planner's trajectory: states, inputs, contact forces (inhand.core.plan)",
     TRACKER_REFERENCE: "the force reference the tracker tracked, per MPC solve",

@@ -14,7 +14,7 @@ import numpy as np
 
 from inhand.core import messages
 from inhand.core.errors import UserError
-from inhand.core.topics import JOINT_COMMAND, JOINT_STATE, OBJECT_POSE, TACTILE
+from inhand.core.topics import JOINT_COMMAND, JOINT_STATE, OBJECT_POSE, OBJECT_POSE_TRUE, TACTILE
 from inhand.drivers.api import Driver
 from inhand.drivers.mujoco_sim import (
     MAX_CATCH_UP,
@@ -35,7 +35,8 @@ class MujocoDriver(Driver):
                               "object pose, disturbances, sensor noise and latency")
     outputs: ClassVar[dict[str, str]] = {JOINT_STATE: "joint_state(nq_a)",
                                          TACTILE: "tactile(n_fingertips)",
-                                         OBJECT_POSE: "object_pose()"}
+                                         OBJECT_POSE: "object_pose()",
+                                         OBJECT_POSE_TRUE: "object_pose()"}
     inputs: ClassVar[dict[str, str]] = {JOINT_COMMAND: "joint_command(nq_a)"}
     period = 1.0 / 60.0
     defaults: ClassVar[dict] = {

@@ -25,10 +25,11 @@ import numpy as np
 
 from inhand.core import messages, so3
 from inhand.core.errors import UserError
+from inhand.core.topics import JOINT_STATE, OBJECT_POSE, OBJECT_POSE_TRUE, TACTILE
 from inhand.drivers.joint_limits import check_joint_command
 from inhand.models import Scene, mj_qpos_to_x, quat_wxyz_to_xyzw, x_to_mj_qpos
 
-SENSORS = ("joint_state", "tactile", "object_pose")
+SENSORS = (JOINT_STATE, TACTILE, OBJECT_POSE)
 MAX_CATCH_UP = 0.25   # s of sim time one tick may simulate to catch up with the wall clock
 
 
@@ -369,7 +370,9 @@ class SensorSuite:
     """The simulated sensors of a MujocoSim: one SensorChannel per stream (plain object).
 
     ``configs``: sensor name (``SENSORS``) -> SensorConfig. ``sample(t)`` measures what is due
-    at sim time t [s] and returns name -> reading (dicts of arrays, message field names).
+    at sim time t [s] and returns name -> reading (dicts of arrays, message field names), with
+    the true object pose (``object_pose_true``: no noise, no latency) whenever ``object_pose``
+    is due.
     """
 
     def __init__(self, sim: MujocoSim, configs: dict[str, SensorConfig],
@@ -392,6 +395,8 @@ class SensorSuite:
             values = channel.ready(t) if due else None
             if values is not None:
                 out[name] = values
+            if due and name == OBJECT_POSE:     # the truth beside it, for scoring only
+                out[OBJECT_POSE_TRUE] = self.sim.object_pose()
         return out
 
 
@@ -403,9 +408,9 @@ def sensor_configs(params: dict, rates: dict[str, float]) -> dict[str, SensorCon
 
 def sensor_messages(scene: Scene) -> dict[str, messages.MessageType]:
     """The message type of each sensor stream of a scene."""
-    return {"joint_state": messages.joint_state(scene.nq_a),
-            "tactile": messages.tactile(len(scene.fingertips)),
-            "object_pose": messages.object_pose()}
+    return {JOINT_STATE: messages.joint_state(scene.nq_a),
+            TACTILE: messages.tactile(len(scene.fingertips)),
+            OBJECT_POSE: messages.object_pose(), OBJECT_POSE_TRUE: messages.object_pose()}
 
 
 def fill(record: np.ndarray, values: dict) -> None:

@@ -20,9 +20,19 @@ time, ``--jobs`` trials at a time in separate processes. Methods:
   MuJoCo simulation, in this process: the policy's servo targets every 0.01 s, re-planning at
   ``--cem-rate`` Hz (the paper's MJPC ran at 100 Hz; each plan costs ~0.2-0.5 s of CPU here).
 
+Latency (``--latency``, default ``budget``): under the lockstep clock what the planner and the
+tracker publish at t is seen from t + their budget on (0.1 s and 1/30 s), as in a real-time
+run; ``zero`` gives the old instantaneous computation, or a number of seconds. CEM's plans are
+executed one re-planning period (``budget``) or the given seconds after the state they were
+made from. Every method runs on the plant of the shipped launch file (servo gains, time step).
+
+Scoring: on the simulation's true object pose (``object_pose_true``), never on what a noisy
+sensor said; contact breaks from the simulation's contact flags.
+
 Robustness: ``--noise-sigma`` rad of orientation noise on the observed object pose (random
 axis, N(0, sigma^2) angle; Fig. 12), ``--sim-radius`` m of the simulated sphere against the
-0.06 m planning model (Fig. 13) (each a number or a comma-separated list: a sweep, one Table II
+0.06 m planning model, ``--sim-mass-scale`` (x the MJCF's mass) and ``--sim-friction`` (mu) of
+the simulated object (Fig. 13) (each a number or a comma-separated list: a sweep, one Table II
 row per combination, the same targets in each), ``--disturbance t,duration,tx,ty,tz`` torque
 pulses [s, s, N m] on the sphere (repeatable), with the recovery time (from the pulse end
 until the error is below the success threshold again) in the JSON.
@@ -37,6 +47,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import itertools
 import json
 import multiprocessing
 import sys
@@ -49,6 +60,7 @@ import numpy as np
 
 from inhand.core import so3
 from inhand.core.errors import UserError
+from inhand.core.topics import JOINT_COMMAND, JOINT_STATE, OBJECT_POSE_TRUE, PLAN, TACTILE
 from inhand.tasks import metrics
 from inhand.tasks.targets import random_targets
 
@@ -72,7 +84,8 @@ class TrialSpec:
     seed: int
     out: str
     noise_sigma: float = 0.0
-    sim_radius: float | None = None
+    sim_variant: dict = field(default_factory=dict)   # the simulated object (model error)
+    latency: float | str = "budget"   # of the planner and the tracker (cem: of its plans)
     disturbances: list[dict] = field(default_factory=list)
     cem_rate: float = 10.0
     cem_rollouts: int = 120
@@ -92,6 +105,8 @@ class Trajectory:
     q: np.ndarray                # (K, nq_a)
     high_stamps: np.ndarray      # (P,) times of published plans (high level)
     low_stamps: np.ndarray | None = None   # (C,) times of tracker commands (low level)
+    t_contact: np.ndarray | None = None    # (S,) times of the contact flags
+    in_contact: np.ndarray | None = None   # (S, nc) fingertip contact flags (ground truth)
     extra: dict = field(default_factory=dict)
 
 
@@ -112,46 +127,69 @@ def noisy(quat: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarra
 def _sim_scene(spec: TrialSpec):
     from inhand.models import load_scene
 
-    variant = {"object_radius": spec.sim_radius} if spec.sim_radius is not None else None
-    return load_scene("rotate_sphere", variant=variant)
+    return load_scene("rotate_sphere", variant=spec.sim_variant or None)
+
+
+def shipped_sim_params() -> dict:
+    """The ``sim`` node's parameters in the shipped launch file: the plant every method runs
+    on (servo gains, time step), so that the in-process baselines share it."""
+    from inhand.runtime import launchfile
+
+    return launchfile.load(_launch_path("ours")).node("sim").params
 
 
 def run_cem(spec: TrialSpec) -> Trajectory:
-    """CEM against MuJoCo in this process (see the module docstring)."""
+    """CEM against MuJoCo in this process (see the module docstring): the plant of the shipped
+    launch file (:func:`shipped_sim_params`); a plan made from the state at t is executed from
+    t + latency (``budget``: the re-planning period), the previous one until then."""
+    from inhand.drivers.mujoco_driver import MujocoDriver
     from inhand.drivers.mujoco_sim import MujocoSim, WrenchPulse
     from inhand.models import load_scene
     from inhand.planners.cem import CemConfig, CemPlanner
 
     scene = load_scene("rotate_sphere")
-    sim = MujocoSim(_sim_scene(spec), wrenches=tuple(
-        WrenchPulse.from_params(i, d) for i, d in enumerate(spec.disturbances)))
+    plant = shipped_sim_params()
+    sim = MujocoSim(_sim_scene(spec), kp=plant["kp"], kd=plant["kd"],
+                    timestep=plant["timestep"], wrenches=tuple(
+                        WrenchPulse.from_params(i, d) for i, d in enumerate(spec.disturbances)))
     planner = CemPlanner(scene, CemConfig(rollouts=spec.cem_rollouts,
                                           elites=max(1, spec.cem_rollouts // 10)), spec.seed)
     rng = np.random.default_rng(spec.seed + 1)
     dt = planner.cfg.dt
     steps, every = round(spec.duration / dt), max(1, round(1.0 / (spec.cem_rate * dt)))
+    delay = every * dt if spec.latency == "budget" else float(spec.latency)
+    contact_every = max(1, round(1.0 / (MujocoDriver.DEFAULT_RATES[TACTILE] * dt)))
     goal = np.asarray(spec.target, float)
-    t, quats, qs, plans = [], [], [], []
+    t, quats, qs, plans, t_contact, contact = [], [], [], [], [], []
+    pending: list[tuple[float, np.ndarray, float]] = []   # (executed from, policy, its t)
     try:
         for k in range(steps + 1):
             x = sim.x()
             t.append(sim.time)
             quats.append(x[:4])
             qs.append(x[4:])
+            if k % contact_every == 0:
+                t_contact.append(sim.time)
+                contact.append(sim.tactile()["in_contact"].astype(bool))
             if k == steps:
                 break
             if k % every == 0:
                 seen = np.r_[noisy(x[:4], spec.noise_sigma, rng), x[4:]]
-                u = planner.plan(sim.time, seen, goal, sim.data.qvel.copy())
+                executed = (planner.policy, planner.t_policy)
+                planner.plan(sim.time, seen, goal, sim.data.qvel.copy())
                 plans.append(sim.time)
-            else:
-                u = planner.action(sim.time)
-            sim.command(u)
+                if delay > 0 and executed[0] is not None:   # in flight until t + delay
+                    pending.append((sim.time + delay, planner.policy, planner.t_policy))
+                    planner.policy, planner.t_policy = executed
+            while pending and pending[0][0] <= sim.time + 1e-9:
+                planner.policy, planner.t_policy = pending.pop(0)[1:]
+            sim.command(planner.action(sim.time))
             sim.advance_to((k + 1) * dt)
     finally:
         planner.close()
     ta = np.array(t)
-    return Trajectory(ta, np.array(quats), ta, np.array(qs), np.array(plans))
+    return Trajectory(ta, np.array(quats), ta, np.array(qs), np.array(plans),
+                      t_contact=np.array(t_contact), in_contact=np.array(contact))
 
 
 def run_planning(spec: TrialSpec) -> Trajectory:
@@ -190,8 +228,10 @@ def trial_overrides(spec: TrialSpec, log_path: Path) -> list[str]:
     sets = {"name": f"rotate_sphere_{spec.method}_{spec.index:03d}", "clock": spec.clock,
             "duration": spec.duration, "task.target": [float(v) for v in spec.target],
             "task.report": "", "sim.seed": spec.seed, "recorder.path": str(log_path)}
-    if spec.sim_radius is not None:
-        sets["sim.variant"] = {"object_radius": spec.sim_radius}
+    low = "tracker" if spec.method == "ours" else "openloop"
+    sets["nodes.planner.latency"] = sets[f"nodes.{low}.latency"] = spec.latency
+    if spec.sim_variant:
+        sets["sim.variant"] = spec.sim_variant
     if spec.noise_sigma > 0:
         sets["sim.object_pose"] = {"orientation_noise": spec.noise_sigma}
     if spec.disturbances:
@@ -210,12 +250,16 @@ def _flow_yaml(value: object) -> str:
 def trial_launch(spec: TrialSpec, log_path: Path) -> LaunchSpec:
     """The LaunchSpec of one ``ours`` / ``openloop`` trial: the method's launch file of
     ``inhand.launch`` with :func:`trial_overrides`."""
-    from importlib import resources
-
     from inhand.runtime import launchfile
 
-    path = resources.files("inhand.launch").joinpath(LAUNCH_FILES[spec.method])
-    return launchfile.load(str(path), trial_overrides(spec, log_path))
+    return launchfile.load(_launch_path(spec.method), trial_overrides(spec, log_path))
+
+
+def _launch_path(method: str) -> str:
+    """The shipped launch file of a launch-file method (:data:`LAUNCH_FILES`)."""
+    from importlib import resources
+
+    return str(resources.files("inhand.launch").joinpath(LAUNCH_FILES[method]))
 
 
 def run_launch(spec: TrialSpec) -> Trajectory:
@@ -247,13 +291,14 @@ def read_log(path: Path, ignore: tuple[str, ...] = ()) -> Trajectory:
 
     reader = open_log(path)
     topics = reader.topics()
-    missing = [t for t in ("object_pose", "joint_state", "plan") if t not in topics]
+    missing = [t for t in (OBJECT_POSE_TRUE, JOINT_STATE, PLAN) if t not in topics]
     if missing:
         raise RuntimeError(f"{path}: no {', '.join(missing)} in the log")
-    t_obj, poses, _ = reader.decode("object_pose")
-    t_js, js, _ = reader.decode("joint_state")
-    t_plan, _, _ = reader.decode("plan")
-    low = reader.decode("joint_command")[0] if "joint_command" in topics else None
+    t_obj, poses, _ = reader.decode(OBJECT_POSE_TRUE)      # scored on the truth
+    t_tac, tactile, _ = reader.decode(TACTILE) if TACTILE in topics else (None, None, None)
+    t_js, js, _ = reader.decode(JOINT_STATE)
+    t_plan, _, _ = reader.decode(PLAN)
+    low = reader.decode(JOINT_COMMAND)[0] if JOINT_COMMAND in topics else None
     status = {}
     for topic in topics:
         if topic.startswith("status/") and topic[7:] not in ignore:
@@ -267,7 +312,10 @@ def read_log(path: Path, ignore: tuple[str, ...] = ()) -> Trajectory:
     s = 1e-9
     return Trajectory((t_obj - t0) * s, np.array(poses["quaternion"]), (t_js - t0) * s,
                       np.array(js["q"]), (t_plan - t0) * s,
-                      None if low is None else (low - t0) * s, extra={"nodes": status})
+                      None if low is None else (low - t0) * s,
+                      t_contact=None if t_tac is None else (t_tac - t0) * s,
+                      in_contact=None if tactile is None else np.array(tactile["in_contact"], bool),
+                      extra={"nodes": status})
 
 
 RUNNERS = {"cem": run_cem, "planning": run_planning, "ours": run_launch, "openloop": run_launch}
@@ -298,7 +346,8 @@ def run_trial(spec: TrialSpec) -> dict:
         traj.t_obj, traj.quats, target, traj.t_joint, traj.q, duration=spec.duration,
         threshold_deg=spec.threshold_deg, acc_rate=spec.acc_rate,
         high_rate=metrics.event_rate(traj.high_stamps),
-        low_rate=None if traj.low_stamps is None else metrics.event_rate(traj.low_stamps))
+        low_rate=None if traj.low_stamps is None else metrics.event_rate(traj.low_stamps),
+        t_contact=traj.t_contact, in_contact=traj.in_contact)
     err = metrics.orientation_error(traj.quats, target)
     grid = np.arange(0, spec.duration + 1e-9, 1.0 / CURVE_RATE)
     curve = np.interp(grid, traj.t_obj, err)
@@ -335,6 +384,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim-radius", default=None, metavar="M[,M...]",
                         help="simulated sphere radius vs the 0.06 m planning model (Fig. 13); "
                         "a list sweeps")
+    parser.add_argument("--sim-mass-scale", default=None, metavar="X[,X...]",
+                        help="simulated object mass as a multiple of the MJCF's (the planning "
+                        "model keeps its own); a list sweeps")
+    parser.add_argument("--sim-friction", default=None, metavar="MU[,MU...]",
+                        help="sliding friction of the simulated object's contacts (the "
+                        "planning model's mu stays 1); a list sweeps")
+    parser.add_argument("--latency", default="budget", metavar="zero|budget|S",
+                        help="computation latency of the planner and the tracker (cem: of its "
+                        "plans) under lockstep: budget (default; each node's deadline), zero, "
+                        "or seconds")
     parser.add_argument("--disturbance", action="append", default=[], metavar="T,DUR,TX,TY,TZ",
                         help="torque pulse on the sphere [s, s, N m]; repeatable")
     parser.add_argument("--acc-rate", type=float, default=metrics.ACC_RATE, metavar="HZ",
@@ -358,6 +417,28 @@ def _disturbance(text: str) -> dict:
     if len(values) != 5 or values[1] < 0 or not np.all(np.isfinite(values)):
         raise UserError(f"--disturbance wants t,duration,tx,ty,tz (s, s, N m), got {text!r}")
     return {"t": values[0], "duration": values[1], "torque": values[2:]}
+
+
+def parse_latency(text: str) -> float | str:
+    """``--latency``: ``zero`` (0), ``budget`` (each node's budget; cem: its re-planning
+    period) or seconds >= 0."""
+    if text in ("zero", "budget"):
+        return 0.0 if text == "zero" else "budget"
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value >= 0):
+        raise UserError(f"--latency must be zero, budget or a number of seconds >= 0, got "
+                        f"{text!r}")
+    return value
+
+
+def nominal_mass(scene) -> float:
+    """The simulated object's mass [kg] in the scene's MJCF (the bodies of its geoms)."""
+    m = scene.mj_model()
+    return float(sum(m.body_mass[b] for b in {m.geom_bodyid[m.geom(g).id]
+                                             for g in scene.object_geoms}))
 
 
 def _check(args: argparse.Namespace) -> None:
@@ -401,26 +482,48 @@ class Group:
     label: str
     out: Path
     noise_sigma: float
-    sim_radius: float | None
+    sim_variant: dict            # the simulated object: object_radius / _mass / _friction
     results: list[dict] = field(default_factory=list)
 
 
-def _groups(args: argparse.Namespace, out: Path) -> list[Group]:
-    """Every (noise sigma, sim radius) combination of the sweep options, one output folder each
-    (the folder itself when there is one group)."""
+# sweep option -> (variant key, unit, lowest, highest); the mass is a scale of the nominal mass
+SWEEPS = {"sim_radius": ("object_radius", "m", 0.03, 0.07),
+          "sim_mass_scale": ("object_mass", "x", 0.05, 20.0),
+          "sim_friction": ("object_friction", "mu", 0.05, 5.0)}
+
+
+def _sweep(args: argparse.Namespace, option: str) -> list[float | None]:
+    """The values of one sweep option ([None] when it is not given), checked."""
+    text = getattr(args, option)
+    if text is None:
+        return [None]
+    flag = "--" + option.replace("_", "-")
+    _, unit, low, high = SWEEPS[option]
+    values = _floats(text, flag)
+    for v in values:
+        if not low <= v <= high:
+            raise UserError(f"{flag} must be within [{low:g}, {high:g}] {unit}, got {v:g}")
+    return values
+
+
+def _groups(args: argparse.Namespace, out: Path, nominal_mass: float) -> list[Group]:
+    """Every combination of the sweep options (noise sigma, sim radius, mass scale, friction),
+    one output folder each (the folder itself when there is one group)."""
     sigmas = _floats(args.noise_sigma, "--noise-sigma")
-    radii: list[float | None] = [None] if args.sim_radius is None else \
-        _floats(args.sim_radius, "--sim-radius")
+    if any(s < 0 for s in sigmas):
+        raise UserError(f"--noise-sigma must be >= 0 rad, got {args.noise_sigma}")
+    sweeps = {option: _sweep(args, option) for option in SWEEPS}
     groups = []
     for sigma in sigmas:
-        if sigma < 0:
-            raise UserError(f"--noise-sigma must be >= 0 rad, got {sigma:g}")
-        for radius in radii:
-            if radius is not None and not 0.03 <= radius <= 0.07:
-                raise UserError(f"--sim-radius must be within [0.03, 0.07] m, got {radius:g}")
-            label = args.method + (f" sigma={sigma:g}" if len(sigmas) > 1 or sigma else "") + \
-                (f" r={radius:g}" if radius is not None else "")
-            groups.append(Group(label, out, sigma, radius))
+        for combo in itertools.product(*sweeps.values()):
+            variant, label = {}, args.method + (f" sigma={sigma:g}" if len(sigmas) > 1 or sigma
+                                                else "")
+            for option, value in zip(sweeps, combo, strict=True):
+                if value is not None:
+                    key = SWEEPS[option][0]
+                    variant[key] = value * nominal_mass if key == "object_mass" else value
+                    label += f" {option.removeprefix('sim_')}={value:g}"
+            groups.append(Group(label, out, sigma, variant))
     if len(groups) > 1:
         for g in groups:
             g.out = out / g.label.replace(" ", "_").replace("=", "")
@@ -445,7 +548,7 @@ def _group_summary(group: Group, disturbances: list[dict]) -> dict:
     row = metrics.summarize(good)
     row["trials"] = len(results)            # a failed trial counts as an unsuccessful one
     out = {"label": group.label, "noise_sigma": group.noise_sigma,
-           "sim_radius": group.sim_radius, "row": row,
+           "sim_variant": group.sim_variant, "row": row,
            "failed_trials": len(results) - len(good), "trials": results}
     if disturbances:
         recov = [r.get("recovery_time") for r in results]
@@ -459,27 +562,30 @@ def run(args: argparse.Namespace) -> int:
     from inhand.runtime.progress import Progress
 
     _check(args)
+    latency = parse_latency(args.latency)
     disturbances = [_disturbance(d) for d in args.disturbance]
     if args.method in ("ours", "openloop"):
         _require_nodes(args.method)
     elif args.set or args.clock != "lockstep":
         raise UserError("--set and --clock apply to the launch-file methods (ours, openloop) "
                         "only")
-    if args.method == "planning" and (args.sim_radius is not None or disturbances):
-        raise UserError("--method planning has no simulation: --sim-radius and --disturbance "
-                        "do not apply")
+    sweeping = any(getattr(args, option) is not None for option in SWEEPS)
+    if args.method == "planning" and (sweeping or disturbances):
+        raise UserError("--method planning has no simulation: --sim-radius, --sim-mass-scale, "
+                        "--sim-friction and --disturbance do not apply")
     scene = load_scene("rotate_sphere")
     threshold = scene.task.success_error_deg
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(args.out or f"runs/eval-rotate-sphere-{args.method}-{stamp}")
-    groups = _groups(args, out)
+    groups = _groups(args, out, nominal_mass(scene))
     targets = random_targets(args.trials, args.seed, scene.x_init()[:4], args.max_angle,
                              args.angle_dist)
     jobs: list[tuple[Group, TrialSpec]] = []
     for g in groups:           # the same targets and seeds in every group (paired comparison)
         jobs += [(g, TrialSpec(
             i, args.method, targets[i].tolist(), args.duration, args.seed * 1000 + i,
-            str(g.out.absolute()), noise_sigma=g.noise_sigma, sim_radius=g.sim_radius,
+            str(g.out.absolute()), noise_sigma=g.noise_sigma, sim_variant=g.sim_variant,
+            latency=latency,
             disturbances=disturbances, cem_rate=args.cem_rate, cem_rollouts=args.cem_rollouts,
             threshold_deg=threshold, clock=args.clock, acc_rate=args.acc_rate,
             overrides=args.set)) for i in range(args.trials)]

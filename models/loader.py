@@ -30,6 +30,7 @@ from inhand.core.scene_params import PlanningParams, TaskParams
 
 SCENE_DIR = Path(__file__).resolve().parent / "scenes"
 OBJECT_JOINTS = ("ball", "free", "hinge", "slide", "planar", "fixed")
+OBJECT_PRIORITY = 1    # geom priority of a friction variant's object: its friction wins
 VARIANT_KEYS = ("object_radius", "object_mass", "object_friction", "params")
 DECOR_GROUP = 2  # geoms in group >= 2 are decoration: not in the Coal geometry model
 
@@ -239,7 +240,10 @@ def _write_variant(mjcf: Path, name: str, object_geoms: tuple[str, ...], variant
                 raise UserError(f"object_radius: geom {gname!r} has no radius")
             geom.size[0] = float(variant["object_radius"])
         if "object_friction" in variant:
+            # MuJoCo mixes two geoms' friction by taking the larger one unless a geom has a
+            # higher priority: without it, a lower object friction would change nothing
             geom.friction[0] = float(variant["object_friction"])
+            geom.priority = OBJECT_PRIORITY
         bodies[geom.parent.name] = geom.parent
     if "object_mass" in variant:
         for body in bodies.values():

@@ -122,7 +122,8 @@ class CemPlanner:
         self.sigma = np.zeros((self.cfg.knots, scene.nq_a))
         self.t_mean = 0.0                       # s, time of the mean's first knot
         self.last_u: np.ndarray | None = None   # (nu,) the last returned action
-        self.policy: np.ndarray | None = None   # (steps, nu) the mean's targets from t_mean
+        self.policy: np.ndarray | None = None   # (steps, nu) executed targets from t_policy
+        self.t_policy = 0.0                     # s, time of the executed policy's first step
         self.last_cost = float("nan")
 
     def _ball_qposadr(self) -> int:
@@ -218,7 +219,7 @@ class CemPlanner:
             self.mean = knots[elite].mean(axis=0)
             self.sigma = np.maximum(knots[elite].std(axis=0), cfg.sigma_min)
             self.last_cost = float(cost[elite[0]])
-        self.policy = self.controls(self.mean[None], u_prev)[0]
+        self.policy, self.t_policy = self.controls(self.mean[None], u_prev)[0], t
         return self.action(t)
 
     def action(self, t: float) -> np.ndarray:
@@ -226,7 +227,7 @@ class CemPlanner:
         within ``max_delta`` of the last returned action."""
         if self.policy is None:
             raise RuntimeError("cem: action() before the first plan()")
-        k = int(np.clip(np.floor((t - self.t_mean) / self.cfg.dt + 1e-6), 0, self.steps - 1))
+        k = int(np.clip(np.floor((t - self.t_policy) / self.cfg.dt + 1e-6), 0, self.steps - 1))
         u = self.policy[k]
         if self.last_u is not None:
             u = np.clip(u, self.last_u - self.cfg.max_delta, self.last_u + self.cfg.max_delta)

@@ -17,6 +17,11 @@ Definitions (paper App. G.7, "Evaluation Metrics in Simulation"):
   all trials;
 - high/low-level frequency: events (published plans, commands, node ticks) per second.
 
+Beside the paper's columns, three that a best instant cannot flatter: the final error (the
+error at the trial's end), the mean error after success (from the task time on) and the contact
+breaks per second after success (a fingertip's contact flag going from 1 to 0: regrasps and
+slips while the object should just be held).
+
 Plain functions over numpy arrays; no knowledge of processes or logs.
 """
 
@@ -89,20 +94,36 @@ class TrialMetrics:
     joint_acc: float              # rad/s^2
     high_rate: float | None = None   # Hz
     low_rate: float | None = None    # Hz
+    mean_error_after: float | None = None       # mean error from task_time on (successful)
+    contact_breaks_per_s: float | None = None   # after success, all fingertips together
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
+def contact_breaks(t: np.ndarray, in_contact: np.ndarray, start: float,
+                   end: float) -> float | None:
+    """Contact breaks per second in [start, end] s: transitions 1 -> 0 of any fingertip's
+    contact flag, in_contact (C, nc) at times t (C,) [s]; None when the span is empty."""
+    t = np.asarray(t, float)
+    flags = np.asarray(in_contact, bool).reshape(len(t), -1)[(t >= start) & (t <= end + 1e-9)]
+    if end <= start or len(flags) < 2:
+        return None
+    return float(np.sum(flags[:-1] & ~flags[1:]) / (end - start))
+
+
 def trial_metrics(t_obj: np.ndarray, quats: np.ndarray, target: np.ndarray,
                   t_joint: np.ndarray, q: np.ndarray, duration: float | None = None,
                   threshold_deg: float = SUCCESS_DEG, acc_rate: float = ACC_RATE,
-                  high_rate: float | None = None, low_rate: float | None = None
+                  high_rate: float | None = None, low_rate: float | None = None,
+                  t_contact: np.ndarray | None = None, in_contact: np.ndarray | None = None
                   ) -> TrialMetrics:
     """Table II figures of one trial.
 
-    t_obj (T,) [s from the trial start], quats (T, 4) object orientation (x,y,z,w), target (4,);
-    t_joint (K,) [s], q (K, n) joint positions; only samples with t <= duration count.
+    t_obj (T,) [s from the trial start], quats (T, 4) true object orientation (x,y,z,w),
+    target (4,); t_joint (K,) [s], q (K, n) joint positions; t_contact (C,) [s], in_contact
+    (C, nc) fingertip contact flags (optional: the contact breaks); only samples with
+    t <= duration count.
     """
     t_obj, t_joint = np.asarray(t_obj, float), np.asarray(t_joint, float)
     keep = np.ones(len(t_obj), bool) if duration is None else t_obj <= duration + 1e-9
@@ -110,12 +131,18 @@ def trial_metrics(t_obj: np.ndarray, quats: np.ndarray, target: np.ndarray,
     keep_j = np.ones(len(t_joint), bool) if duration is None else t_joint <= duration + 1e-9
     threshold = np.deg2rad(threshold_deg)
     t_hit = first_below(t_obj, err, threshold)
-    sd = float(np.std(err[t_obj >= t_hit])) if t_hit is not None else None
+    after = err[t_obj >= t_hit] if t_hit is not None else None
+    breaks = None
+    if t_hit is not None and t_contact is not None and in_contact is not None:
+        breaks = contact_breaks(t_contact, in_contact, t_hit, float(t_obj[-1]))
     return TrialMetrics(success=t_hit is not None, min_error=float(err.min()),
-                        final_error=float(err[-1]), task_time=t_hit, error_sd_after=sd,
+                        final_error=float(err[-1]), task_time=t_hit,
+                        error_sd_after=None if after is None else float(np.std(after)),
                         joint_acc=joint_acceleration(t_joint[keep_j], np.asarray(q)[keep_j],
                                                      acc_rate),
-                        high_rate=high_rate, low_rate=low_rate)
+                        high_rate=high_rate, low_rate=low_rate,
+                        mean_error_after=None if after is None else float(np.mean(after)),
+                        contact_breaks_per_s=breaks)
 
 
 def mean_defined(values: list[float | None]) -> float | None:
@@ -138,12 +165,16 @@ def summarize(trials: list[TrialMetrics]) -> dict:
         "high_rate": mean_defined([m.high_rate for m in trials]),
         "low_rate": mean_defined([m.low_rate for m in trials]),
         "final_error": mean_defined([m.final_error for m in trials]),
+        "mean_error_after_success": mean_defined([m.mean_error_after for m in ok]),
+        "contact_breaks_per_s_success": mean_defined([m.contact_breaks_per_s for m in ok]),
     }
 
 
 COLUMNS = ("Method", "Success rate", "Avg task error (rad)", "Avg task error, successful (rad)",
            "Task error S.D., successful (x1e-1 rad)", "Avg task time, successful (s)",
-           "Avg joint acceleration (rad/s^2)", "Avg frequency high/low (Hz)")
+           "Avg joint acceleration (rad/s^2)", "Avg frequency high/low (Hz)",
+           "Avg final error (rad)", "Avg error after success (rad)",
+           "Contact breaks after success (1/s)")
 
 
 def _fmt(value: float | None, digits: int = 3) -> str:
@@ -156,7 +187,9 @@ def table_cells(method: str, row: dict) -> list[str]:
             _fmt(row["task_error_success"]),
             _fmt(None if row["error_sd_success"] is None else 10 * row["error_sd_success"]),
             _fmt(row["task_time_success"]), _fmt(row["joint_acc"]),
-            f"{_fmt(row['high_rate'])} / {_fmt(row['low_rate'])}"]
+            f"{_fmt(row['high_rate'])} / {_fmt(row['low_rate'])}",
+            _fmt(row["final_error"], 4), _fmt(row["mean_error_after_success"], 4),
+            _fmt(row["contact_breaks_per_s_success"])]
 
 
 def markdown_table(rows: dict[str, dict]) -> str:

@@ -205,3 +205,26 @@ def test_channel_rate_under_integer_nanosecond_ticks(node_hz: int, sensor_hz: in
     ticks = 3 * node_hz
     published = sum(ch.due(k * period_ns * 1e-9) for k in range(ticks))
     assert abs(published - 3 * sensor_hz) <= 1
+
+
+def test_the_true_pose_goes_out_beside_the_noisy_delayed_one() -> None:
+    from inhand.drivers.mujoco_sim import SensorSuite, sensor_configs
+
+    sim = MujocoSim(load_scene("rotate_sphere"), wrenches=(
+        WrenchPulse.from_params(0, {"t": 0.0, "duration": 1.0, "torque": [0.0, 0.0, 0.05]}),))
+    params = {"object_pose": {"orientation_noise": 0.1, "latency": 0.1}}
+    suite = SensorSuite(sim, sensor_configs(params, {"joint_state": 60.0, "tactile": 30.0,
+                                                     "object_pose": 30.0}),
+                        np.random.default_rng(0))
+    seen = 0
+    for k in range(30):
+        t = k / 30
+        sim.advance_to(t)
+        out = suite.sample(t)
+        assert "object_pose_true" in out                    # due at every 30 Hz tick
+        truth = sim.object_pose()
+        np.testing.assert_array_equal(out["object_pose_true"]["quaternion"], truth["quaternion"])
+        if "object_pose" in out:      # in flight for the first 0.1 s, noisy and late after it
+            seen += 1
+            assert so3.angle(out["object_pose"]["quaternion"], truth["quaternion"]) > 1e-4
+    assert 20 <= seen < 30

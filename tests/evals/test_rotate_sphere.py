@@ -60,6 +60,11 @@ def test_recovery_time() -> None:
     ["--sim-radius", "0.5"], ["--noise-sigma", "-0.1"], ["--cem-rollouts", "1"],
     ["--noise-sigma", "0,x"], ["--set", "planner.x=1"], ["--clock", "wall"],
     ["--method", "ours", "--set", "nosuch.x=1"], ["--method", "planning", "--sim-radius", "0.05"],
+    ["--sim-radius", "0"], ["--sim-radius", "-0.05"], ["--sim-mass-scale", "0"],
+    ["--sim-mass-scale", "-1"], ["--sim-friction", "0"], ["--sim-friction", "-0.5"],
+    ["--sim-radius", ""], ["--sim-friction", "0.5,"], ["--noise-sigma", ""],
+    ["--latency", "-0.1"], ["--latency", "soon"], ["--latency", "nan"],
+    ["--method", "planning", "--sim-friction", "0.5"],
 ])
 def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_path) -> None:
     out = tmp_path / "out"
@@ -69,22 +74,44 @@ def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_
     assert err.startswith("inhand: error: ") and len(err.strip().splitlines()) == 1
 
 
+def _sweep_args(method: str, noise_sigma: str = "0", **sweeps: str) -> argparse.Namespace:
+    return argparse.Namespace(method=method, noise_sigma=noise_sigma,
+                              **{option: sweeps.get(option) for option in rs.SWEEPS})
+
+
 def test_sweep_groups(tmp_path) -> None:
-    args = argparse.Namespace(method="cem", noise_sigma="0,0.05", sim_radius="0.05,0.06")
-    groups = rs._groups(args, tmp_path)
-    assert [(g.noise_sigma, g.sim_radius) for g in groups] == \
-        [(0.0, 0.05), (0.0, 0.06), (0.05, 0.05), (0.05, 0.06)]
+    groups = rs._groups(_sweep_args("cem", "0,0.05", sim_radius="0.05,0.06"), tmp_path, 1.0)
+    assert [(g.noise_sigma, g.sim_variant) for g in groups] == [
+        (0.0, {"object_radius": 0.05}), (0.0, {"object_radius": 0.06}),
+        (0.05, {"object_radius": 0.05}), (0.05, {"object_radius": 0.06})]
     assert len({g.out for g in groups}) == 4 and all(g.out.parent == tmp_path for g in groups)
-    assert groups[3].label == "cem sigma=0.05 r=0.06"
-    (single,) = rs._groups(argparse.Namespace(method="ours", noise_sigma="0", sim_radius=None),
-                           tmp_path)
-    assert single.label == "ours" and single.out == tmp_path
+    assert groups[3].label == "cem sigma=0.05 radius=0.06"
+    (single,) = rs._groups(_sweep_args("ours"), tmp_path, 1.0)
+    assert single.label == "ours" and single.out == tmp_path and single.sim_variant == {}
+    # the mass scale multiplies the MJCF's mass; friction is the contacts' mu
+    mass = rs._groups(_sweep_args("ours", sim_mass_scale="0.5,2", sim_friction="1.5"),
+                      tmp_path, 0.8)
+    assert [g.sim_variant for g in mass] == [{"object_mass": 0.4, "object_friction": 1.5},
+                                             {"object_mass": 1.6, "object_friction": 1.5}]
+    assert mass[0].label == "ours mass_scale=0.5 friction=1.5"
+
+
+def test_nominal_mass_is_the_mjcf_objects() -> None:
+    from inhand.models import load_scene
+
+    assert rs.nominal_mass(load_scene("rotate_sphere")) == pytest.approx(1.0)
+
+
+def test_latency_settings() -> None:
+    assert rs.parse_latency("zero") == 0.0 and rs.parse_latency("budget") == "budget"
+    assert rs.parse_latency("0.05") == 0.05
 
 
 def test_trials_are_the_shipped_launch_files_with_overrides(tmp_path) -> None:
     target = Rotation.from_rotvec([0.1, -0.2, 0.3]).as_quat()
     spec = rs.TrialSpec(3, "ours", target.tolist(), 5.0, 7, str(tmp_path), noise_sigma=0.02,
-                        sim_radius=0.055, disturbances=[rs._disturbance("1,0.2,0,0,0.05")],
+                        sim_variant={"object_radius": 0.055},
+                        disturbances=[rs._disturbance("1,0.2,0,0,0.05")],
                         overrides=["tracker.mode=jsc"])
     launch = rs.trial_launch(spec, tmp_path / "x.mcap")
     assert launch.source.endswith("sim_rotate_sphere.yaml") and launch.name == \
@@ -101,17 +128,24 @@ def test_trials_are_the_shipped_launch_files_with_overrides(tmp_path) -> None:
     assert sim["wrenches"] == [{"t": 1.0, "duration": 0.2, "torque": [0.0, 0.0, 0.05]}]
     assert launch.node("recorder").params["path"] == str(tmp_path / "x.mcap")
     assert launch.node("tracker").params["mode"] == "jsc"     # the user's --set comes last
+    budget = {n: launch.node(n).budget for n in ("planner", "tracker")}
+    assert {n: launch.node(n).latency for n in budget} == budget   # the default: budget
+    assert launch.node("sim").latency == 0.0 and launch.node("planner").delayed == (
+        "joint_command", "plan", "tracker/reference")
     again = launchfile.load_text(launch.text)                 # the trial's launch.yaml
     assert again.nodes == launch.nodes
     plain = rs.TrialSpec(0, "ours", target.tolist(), 5.0, 7, str(tmp_path))
     keys = [o.split("=")[0] for o in rs.trial_overrides(plain, tmp_path / "x.mcap")]
     assert keys == ["name", "clock", "duration", "task.target", "task.report", "sim.seed",
-                    "recorder.path"]            # no robustness settings: the file's defaults
+                    "recorder.path", "nodes.planner.latency", "nodes.tracker.latency"]
+    plain.latency = 0.0                         # --latency zero: nothing in flight
+    assert not any(n.delayed for n in rs.trial_launch(plain, tmp_path / "x.mcap").nodes)
     spec.method, spec.overrides = "openloop", ["openloop.command=state"]
     launch = rs.trial_launch(spec, tmp_path / "x.mcap")
     assert launch.source.endswith("sim_rotate_sphere_openloop.yaml")
     assert [n.name for n in launch.nodes] == ["task", "sim", "planner", "openloop", "recorder"]
     openloop = launch.node("openloop")
+    assert openloop.latency == openloop.budget
     assert openloop.target == "inhand.controllers.openloop_node:OpenLoopNode"
     assert openloop.period == pytest.approx(0.1) and openloop.params["command"] == "state"
     assert launch.node("task").params["nodes"] == ["sim", "planner", "openloop"]

@@ -219,6 +219,25 @@ def test_variant_changes_the_simulated_object_only() -> None:
     assert again.params["mu"] == 0.5 and again.mjcf_path == base.mjcf_path
 
 
+@pytest.mark.parametrize("mu", [0.3, 1.5])
+def test_a_friction_variant_is_the_friction_of_the_fingertip_contacts(mu: float) -> None:
+    """MuJoCo takes the larger of two geoms' frictions unless one has priority: the variant's
+    object friction must win also when it is below the fingertips' (1.0)."""
+    from inhand.drivers.mujoco_sim import MujocoSim
+
+    scene = load_scene("rotate_sphere", variant={"object_friction": mu})
+    sim = MujocoSim(scene)
+    closed = np.clip(sim.x()[4:] + 0.3, scene.q_lower, scene.q_upper)   # press on the sphere
+    assert sim.command(closed) is None
+    sim.advance_to(0.5)
+    m, d = sim.model, sim.data
+    sphere = m.geom("sphere").id
+    frictions = [d.contact[i].friction[0] for i in range(d.ncon)
+                 if sphere in (d.contact[i].geom1, d.contact[i].geom2)]
+    assert frictions, "no fingertip touches the sphere"
+    np.testing.assert_allclose(frictions, mu)
+
+
 BAD_SCENES = {
     "yaml": "name: x\nmjcf: [unclosed\n",
     "missing": "name: x\nmjcf: ../mjcf/rotate_sphere.xml\n",

@@ -95,3 +95,28 @@ def test_event_rate_and_summary_table() -> None:
     assert len(lines) == 3 and lines[2].startswith("| ours | 2 / 3 |")
     assert "0.030" in lines[2] and "15.000" in lines[2] and "10.000 / 30.000" in lines[2]
     assert "ours" in metrics.text_table({"ours": row})
+
+
+def test_contact_breaks_count_one_to_zero_transitions_after_success() -> None:
+    t = np.arange(0, 4.01, 0.5)                          # 9 samples, 0 .. 4 s
+    flags = np.ones((9, 2), bool)
+    flags[3, 0] = False                                  # a break at 1.5 s (before 2 s)
+    flags[6, 1] = flags[7, 1] = False                    # one break at 3.0 s, back at 4.0 s
+    assert metrics.contact_breaks(t, flags, 2.0, 4.0) == 0.5
+    assert metrics.contact_breaks(t, flags, 0.0, 4.0) == 0.5  # two breaks in 4 s
+    assert metrics.contact_breaks(t, flags, 4.0, 4.0) is None
+
+
+def test_final_and_mean_error_after_success_are_not_the_best_instant() -> None:
+    t = np.linspace(0, 10, 101)
+    angle = np.where(t < 5, 1.0 - 0.19 * t, 0.05 + 0.01 * (t - 5))  # 0.05 rad at 5 s, then up
+    quats = np.column_stack([np.zeros((101, 2)), np.sin(angle / 2), np.cos(angle / 2)])
+    m = metrics.trial_metrics(t, quats, np.array([0, 0, 0, 1.0]), t, np.zeros((101, 1)))
+    assert m.success and abs(m.min_error - 0.05) < 1e-9
+    assert abs(m.final_error - 0.1) < 1e-9
+    after = angle[t >= m.task_time]
+    assert abs(m.mean_error_after - after.mean()) < 1e-12 and m.mean_error_after > m.min_error
+    row = metrics.summarize([m])
+    assert row["final_error"] == m.final_error
+    assert row["mean_error_after_success"] == m.mean_error_after
+    assert row["contact_breaks_per_s_success"] is None     # no contact data given
