@@ -195,7 +195,8 @@ def test_bench_sim_reports_its_figures(inhand_cmd) -> None:
     assert {"physics_rtf", "lockstep_sensors_rtf", "physics_step_us"} <= set(figures)
     assert all(figures[k] > 0 for k in ("physics_rtf", "lockstep_sensors_rtf"))
     assert figures["contacts"] >= 3
-    assert figures["published_per_s"] == pytest.approx(120, rel=0.1)   # 60 + 30 + 30 Hz
+    # 60 + 30 + 30 Hz, and the 30 Hz true pose beside the object pose
+    assert figures["published_per_s"] == pytest.approx(150, rel=0.1)
 
 
 @pytest.mark.parametrize(("node_hz", "sensor_hz"), [(30, 30), (60, 30), (60, 60), (100, 30)])
