@@ -68,6 +68,9 @@ if TYPE_CHECKING:
     from inhand.runtime.launchfile import LaunchSpec
 
 METHODS = ("ours", "planning", "openloop", "cem")
+# seeds below this are for tuning (every weight and gain of this project was tuned on them);
+# tables are reported on seeds from it on (docs/evaluation.md)
+EVALUATION_SEEDS_FROM = 1000
 CURVE_RATE = 10.0      # Hz of the error curves kept in the JSON / plot
 LAUNCH_FILES = {"ours": "sim_rotate_sphere.yaml", "openloop": "sim_rotate_sphere_openloop.yaml"}
 TASK_NODE = "task"    # the launch files' task node (goal, summary): not a node of the method
@@ -84,6 +87,8 @@ class TrialSpec:
     seed: int
     out: str
     noise_sigma: float = 0.0
+    joint_noise: float = 0.0     # rad, std of the joint encoders' noise
+    sensor_latency: float = 0.0  # s, of every sensor stream (joints, tactile, object pose)
     sim_variant: dict = field(default_factory=dict)   # the simulated object (model error)
     latency: float | str = "budget"   # of the planner and the tracker (cem: of its plans)
     disturbances: list[dict] = field(default_factory=list)
@@ -162,9 +167,11 @@ def run_cem(spec: TrialSpec) -> Trajectory:
     goal = np.asarray(spec.target, float)
     t, quats, qs, plans, t_contact, contact = [], [], [], [], [], []
     pending: list[tuple[float, np.ndarray, float]] = []   # (executed from, policy, its t)
+    measured: list[tuple[float, np.ndarray, np.ndarray]] = []   # (t, x, qvel) the sensors saw
     try:
         for k in range(steps + 1):
             x = sim.x()
+            measured.append((sim.time, x, sim.data.qvel.copy()))
             t.append(sim.time)
             quats.append(x[:4])
             qs.append(x[4:])
@@ -174,9 +181,15 @@ def run_cem(spec: TrialSpec) -> Trajectory:
             if k == steps:
                 break
             if k % every == 0:
-                seen = np.r_[noisy(x[:4], spec.noise_sigma, rng), x[4:]]
+                while len(measured) > 1 and measured[1][0] <= sim.time - spec.sensor_latency \
+                        + 1e-9:          # the newest reading older than the sensor latency
+                    measured.pop(0)
+                _, x_seen, v_seen = measured[0]
+                seen = np.r_[noisy(x_seen[:4], spec.noise_sigma, rng), x_seen[4:]]
+                if spec.joint_noise > 0:
+                    seen[4:] += rng.normal(0.0, spec.joint_noise, len(seen) - 4)
                 executed = (planner.policy, planner.t_policy)
-                planner.plan(sim.time, seen, goal, sim.data.qvel.copy())
+                planner.plan(sim.time, seen, goal, v_seen)
                 plans.append(sim.time)
                 if delay > 0 and executed[0] is not None:   # in flight until t + delay
                     pending.append((sim.time + delay, planner.policy, planner.t_policy))
@@ -213,6 +226,8 @@ def run_planning(spec: TrialSpec) -> Trajectory:
             break
         seen = x.copy()
         seen[:nq_u] = noisy(x[:nq_u], spec.noise_sigma, rng)
+        if spec.joint_noise > 0:
+            seen[nq_u:] += rng.normal(0.0, spec.joint_noise, len(seen) - nq_u)
         plan = cimpc.plan(PlannerState(round(k * h * 1e9), seen), goal, plan)
         solve.append(plan.solve_time)
         x = np.asarray(plan.x[1], float)
@@ -232,8 +247,12 @@ def trial_overrides(spec: TrialSpec, log_path: Path) -> list[str]:
     sets["nodes.planner.latency"] = sets[f"nodes.{low}.latency"] = spec.latency
     if spec.sim_variant:
         sets["sim.variant"] = spec.sim_variant
-    if spec.noise_sigma > 0:
-        sets["sim.object_pose"] = {"orientation_noise": spec.noise_sigma}
+    sensors = {"object_pose": {"orientation_noise": spec.noise_sigma},
+               "joint_state": {"noise": spec.joint_noise}, "tactile": {}}
+    for name, settings in sensors.items():
+        settings = {k: v for k, v in {**settings, "latency": spec.sensor_latency}.items() if v}
+        if settings:
+            sets[f"sim.{name}"] = settings
     if spec.disturbances:
         sets["sim.wrenches"] = spec.disturbances
     return [f"{key}={_flow_yaml(value)}" for key, value in sets.items()] + spec.overrides
@@ -321,16 +340,26 @@ def read_log(path: Path, ignore: tuple[str, ...] = ()) -> Trajectory:
 RUNNERS = {"cem": run_cem, "planning": run_planning, "ours": run_launch, "openloop": run_launch}
 
 
-def recovery_time(t: np.ndarray, err: np.ndarray, disturbances: list[dict],
-                  threshold: float) -> float | None:
-    """Seconds from the end of the last pulse until the error is below threshold again (0 if
-    it never left it; None if it does not come back or there is no pulse)."""
-    if not disturbances:
-        return None
-    end = max(float(d["t"]) + float(d["duration"]) for d in disturbances)
-    after = t >= end
-    hit = metrics.first_below(t[after], err[after], threshold)
-    return None if hit is None else hit - end
+PUSH_BIG_DEG = 20.0    # a pulse that turns the object at least this far away is a real push
+PUSH_BACK_S = 5.0      # ... and should be back below the success threshold within this
+
+
+def pulse_recoveries(t: np.ndarray, err: np.ndarray, disturbances: list[dict],
+                     threshold: float) -> list[dict]:
+    """Per torque pulse (in time order): its end [s], the peak error [rad] from its start until
+    the next pulse (or the trial's end), and the recovery time [s] from its end until the error
+    is below ``threshold`` again (0 if it never left it, None if it does not come back before
+    the next pulse)."""
+    pulses = sorted((float(d["t"]), float(d["t"]) + float(d["duration"])) for d in disturbances)
+    out = []
+    for i, (start, end) in enumerate(pulses):
+        until = pulses[i + 1][0] if i + 1 < len(pulses) else np.inf
+        during, after = (t >= start) & (t < until), (t >= end) & (t < until)
+        hit = metrics.first_below(t[after], err[after], threshold)
+        out.append({"t_end": end,
+                    "peak_error": float(err[during].max()) if during.any() else None,
+                    "recovery_time": None if hit is None else hit - end})
+    return out
 
 
 def run_trial(spec: TrialSpec) -> dict:
@@ -355,8 +384,8 @@ def run_trial(spec: TrialSpec) -> dict:
            "curve_t": grid.round(4).tolist(), "curve_error": curve.round(6).tolist(),
            "wall_s": time.perf_counter() - start, **traj.extra}
     if spec.disturbances:
-        out["recovery_time"] = recovery_time(traj.t_obj, err, spec.disturbances,
-                                             np.deg2rad(spec.threshold_deg))
+        out["pulses"] = pulse_recoveries(traj.t_obj, err, spec.disturbances,
+                                         np.deg2rad(spec.threshold_deg))
     return {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
             for k, v in out.items()}
 
@@ -381,6 +410,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise-sigma", default="0", metavar="RAD[,RAD...]",
                         help="orientation noise on the observed object pose (Fig. 12); a list "
                         "sweeps (one Table II row each)")
+    parser.add_argument("--joint-noise", type=float, default=0.0, metavar="RAD",
+                        help="std of the joint encoders' noise (every method)")
+    parser.add_argument("--sensor-latency", type=float, default=0.0, metavar="S",
+                        help="latency of every sensor stream (joints, tactile, object pose)")
     parser.add_argument("--sim-radius", default=None, metavar="M[,M...]",
                         help="simulated sphere radius vs the 0.06 m planning model (Fig. 13); "
                         "a list sweeps")
@@ -434,6 +467,11 @@ def parse_latency(text: str) -> float | str:
     return value
 
 
+def seed_role(seed: int) -> str:
+    """"evaluation" for a seed whose targets no tuning saw, else "tuning" (not for tables)."""
+    return "evaluation" if seed >= EVALUATION_SEEDS_FROM else "tuning"
+
+
 def nominal_mass(scene) -> float:
     """The simulated object's mass [kg] in the scene's MJCF (the bodies of its geoms)."""
     m = scene.mj_model()
@@ -450,12 +488,18 @@ def _check(args: argparse.Namespace) -> None:
         raise UserError(f"--max-angle must be in (0, 180] degrees, got {args.max_angle}")
     if not args.acc_rate > 0:
         raise UserError(f"--acc-rate must be > 0 Hz, got {args.acc_rate}")
+    if not (np.isfinite(args.joint_noise) and args.joint_noise >= 0):
+        raise UserError(f"--joint-noise must be >= 0 rad, got {args.joint_noise}")
+    if not (np.isfinite(args.sensor_latency) and args.sensor_latency >= 0):
+        raise UserError(f"--sensor-latency must be >= 0 s, got {args.sensor_latency}")
     if not args.cem_rate > 0 or args.cem_rollouts < 2:
         raise UserError("--cem-rate must be > 0 and --cem-rollouts >= 2")
 
 
-def plot_curves(results: list[dict], threshold_deg: float, title: str, path: Path) -> None:
-    """Orientation error vs time of every trial (PNG)."""
+def plot_curves(results: list[dict], threshold_deg: float, title: str, path: Path,
+                disturbances: list[dict] = ()) -> None:
+    """Orientation error vs time of every trial (PNG), the torque pulses shaded and each
+    trial's recovery after them marked."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -466,6 +510,14 @@ def plot_curves(results: list[dict], threshold_deg: float, title: str, path: Pat
         if "curve_t" in r:
             ax.plot(r["curve_t"], r["curve_error"], lw=0.8, alpha=0.6,
                     color="tab:green" if r["success"] else "tab:red")
+    for i, d in enumerate(disturbances):
+        ax.axvspan(d["t"], d["t"] + d["duration"], color="tab:orange", alpha=0.25,
+                   label="torque pulse" if i == 0 else None)
+    back = [p["t_end"] + p["recovery_time"] for r in results for p in r.get("pulses", [])
+            if p["recovery_time"] is not None]
+    if back:
+        ax.plot(back, np.full(len(back), np.deg2rad(threshold_deg)), "k|", ms=10,
+                label="back below the threshold")
     ax.axhline(np.deg2rad(threshold_deg), color="k", ls="--", lw=0.8,
                label=f"{threshold_deg:g} deg")
     ax.set(xlabel="time [s]", ylabel="orientation error [rad]", title=title)
@@ -551,9 +603,15 @@ def _group_summary(group: Group, disturbances: list[dict]) -> dict:
            "sim_variant": group.sim_variant, "row": row,
            "failed_trials": len(results) - len(good), "trials": results}
     if disturbances:
-        recov = [r.get("recovery_time") for r in results]
-        out["recovered"] = sum(v is not None for v in recov)
-        out["recovery_time_mean_s"] = metrics.mean_defined(recov)
+        pulses = [p for r in results for p in r.get("pulses", [])]
+        big = [p for p in pulses if p["peak_error"] is not None
+               and p["peak_error"] >= np.deg2rad(PUSH_BIG_DEG)]
+        out["pulses"] = len(pulses)
+        out["recovered"] = sum(p["recovery_time"] is not None for p in pulses)
+        out["recovery_time_mean_s"] = metrics.mean_defined([p["recovery_time"] for p in pulses])
+        out[f"pushes_over_{PUSH_BIG_DEG:g}deg"] = len(big)
+        out[f"pushes_over_{PUSH_BIG_DEG:g}deg_back_within_{PUSH_BACK_S:g}s"] = sum(
+            p["recovery_time"] is not None and p["recovery_time"] <= PUSH_BACK_S for p in big)
     return out
 
 
@@ -570,9 +628,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--set and --clock apply to the launch-file methods (ours, openloop) "
                         "only")
     sweeping = any(getattr(args, option) is not None for option in SWEEPS)
-    if args.method == "planning" and (sweeping or disturbances):
+    if args.method == "planning" and (sweeping or disturbances or args.sensor_latency):
         raise UserError("--method planning has no simulation: --sim-radius, --sim-mass-scale, "
-                        "--sim-friction and --disturbance do not apply")
+                        "--sim-friction, --sensor-latency and --disturbance do not apply")
     scene = load_scene("rotate_sphere")
     threshold = scene.task.success_error_deg
     stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -585,7 +643,7 @@ def run(args: argparse.Namespace) -> int:
         jobs += [(g, TrialSpec(
             i, args.method, targets[i].tolist(), args.duration, args.seed * 1000 + i,
             str(g.out.absolute()), noise_sigma=g.noise_sigma, sim_variant=g.sim_variant,
-            latency=latency,
+            latency=latency, joint_noise=args.joint_noise, sensor_latency=args.sensor_latency,
             disturbances=disturbances, cem_rate=args.cem_rate, cem_rollouts=args.cem_rollouts,
             threshold_deg=threshold, clock=args.clock, acc_rate=args.acc_rate,
             overrides=args.set)) for i in range(args.trials)]
@@ -611,7 +669,8 @@ def run(args: argparse.Namespace) -> int:
     progress.close()
     wall = time.perf_counter() - start
     settings = {k: v for k, v in vars(args).items() if k != "disturbance"}
-    settings.update(disturbances=disturbances, threshold_deg=threshold)
+    settings.update(disturbances=disturbances, threshold_deg=threshold,
+                    seed_role=seed_role(args.seed))
     summaries = [_group_summary(g, disturbances) for g in groups]
     rows = {s["label"]: s["row"] for s in summaries}
     (out / "results.json").write_text(json.dumps(
@@ -621,9 +680,10 @@ def run(args: argparse.Namespace) -> int:
         if s["failed_trials"] < len(s["trials"]):
             plot_curves(s["trials"], threshold, f"rotate sphere, {g.label}: "
                         f"{s['row']['successes']}/{s['row']['trials']} within {threshold:g} deg",
-                        g.out / "error_vs_time.png")
+                        g.out / "error_vs_time.png", disturbances)
     print(metrics.text_table(rows), end="")
-    print(f"{len(jobs)} trials in {wall:.1f} s wall ({args.jobs} jobs); results in {out}")
+    print(f"{len(jobs)} trials in {wall:.1f} s wall ({args.jobs} jobs), {seed_role(args.seed)} "
+          f"seed {args.seed}, latency {args.latency}; results in {out}")
     failed = [(s["label"], r) for s in summaries for r in s["trials"] if "error" in r]
     for label, r in failed[:3]:
         print(f"{label} trial {r['index']} failed: {r['error']}", file=sys.stderr)

@@ -46,13 +46,17 @@ def test_noisy_orientation_has_sigma() -> None:
     np.testing.assert_array_equal(rs.noisy(q, 0.0, rng), q)
 
 
-def test_recovery_time() -> None:
-    t = np.linspace(0, 10, 1001)
-    err = np.where((t > 4) & (t < 6.5), 0.5, 0.01)
-    pulse = [{"t": 4.0, "duration": 0.5, "torque": [0.1, 0, 0]}]
-    assert rs.recovery_time(t, err, pulse, 0.1) == pytest.approx(6.5 - 4.5, abs=0.011)
-    assert rs.recovery_time(t, np.full_like(t, 0.5), pulse, 0.1) is None
-    assert rs.recovery_time(t, err, [], 0.1) is None
+def test_recovery_after_each_pulse() -> None:
+    t = np.linspace(0, 20, 2001)
+    err = np.where((t > 4) & (t < 6.5), 0.5, 0.01) + np.where(t > 11.5, 0.4, 0.0)
+    pulses = [{"t": 11.0, "duration": 1.0, "torque": [0, 0.1, 0]},     # never comes back
+              {"t": 4.0, "duration": 0.5, "torque": [0.1, 0, 0]}]      # out of order
+    first, second = rs.pulse_recoveries(t, err, pulses, 0.1)
+    assert first["t_end"] == 4.5 and first["peak_error"] == pytest.approx(0.5)
+    assert first["recovery_time"] == pytest.approx(6.5 - 4.5, abs=0.011)
+    assert second["t_end"] == 12.0 and second["recovery_time"] is None
+    assert second["peak_error"] == pytest.approx(0.41)
+    assert rs.pulse_recoveries(t, err, [], 0.1) == []
 
 
 @pytest.mark.parametrize("argv", [
@@ -64,7 +68,8 @@ def test_recovery_time() -> None:
     ["--sim-mass-scale", "-1"], ["--sim-friction", "0"], ["--sim-friction", "-0.5"],
     ["--sim-radius", ""], ["--sim-friction", "0.5,"], ["--noise-sigma", ""],
     ["--latency", "-0.1"], ["--latency", "soon"], ["--latency", "nan"],
-    ["--method", "planning", "--sim-friction", "0.5"],
+    ["--method", "planning", "--sim-friction", "0.5"], ["--joint-noise", "-0.01"],
+    ["--sensor-latency", "-0.1"], ["--method", "planning", "--sensor-latency", "0.05"],
 ])
 def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_path) -> None:
     out = tmp_path / "out"
@@ -134,6 +139,11 @@ def test_trials_are_the_shipped_launch_files_with_overrides(tmp_path) -> None:
         "joint_command", "plan", "tracker/reference")
     again = launchfile.load_text(launch.text)                 # the trial's launch.yaml
     assert again.nodes == launch.nodes
+    sensors = rs.TrialSpec(0, "ours", target.tolist(), 5.0, 7, str(tmp_path), joint_noise=0.01,
+                           sensor_latency=0.05)
+    sim = rs.trial_launch(sensors, tmp_path / "x.mcap").node("sim").params
+    assert sim["joint_state"] == {"noise": 0.01, "latency": 0.05}
+    assert sim["object_pose"] == {"latency": 0.05} and sim["tactile"] == {"latency": 0.05}
     plain = rs.TrialSpec(0, "ours", target.tolist(), 5.0, 7, str(tmp_path))
     keys = [o.split("=")[0] for o in rs.trial_overrides(plain, tmp_path / "x.mcap")]
     assert keys == ["name", "clock", "duration", "task.target", "task.report", "sim.seed",
@@ -195,3 +205,8 @@ def test_eval_ours_lockstep_and_wall_agree(tmp_path, inhand_cmd) -> None:
     wall = trials["wall"]
     assert lock["success"], lock
     assert wall["min_error"] < 0.5 * wall["curve_error"][0], wall
+
+
+def test_seed_roles() -> None:
+    assert rs.seed_role(0) == "tuning" and rs.seed_role(rs.EVALUATION_SEEDS_FROM - 1) == "tuning"
+    assert rs.seed_role(rs.EVALUATION_SEEDS_FROM) == "evaluation"
