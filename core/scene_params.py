@@ -43,6 +43,9 @@ class PlanningParams:
     x_ref_a: tuple[float, ...] | None = None   # finger regulation reference (default q_init)
     # monitored self-collision pairs (App. C.3): "auto" or pairs of fingertip geom names
     self_collision_pairs: str | tuple[tuple[str, str], ...] = "auto"
+    # goal hold [deg]: (enter, leave) errors of the mode that regulates the fingers to where
+    # they are once a fixed target is reached (None: always toward x_ref_a)
+    hold_deg: tuple[float, ...] | None = None
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], where: str = "scene") -> PlanningParams:
@@ -59,7 +62,15 @@ class PlanningParams:
             newton_tol=p.number("newton_tol", d.newton_tol, "> 0"),
             fd_eps=p.number("fd_eps", d.fd_eps, "> 0"), gravity=p.vector("gravity", 3),
             x_ref_a=p.vector("x_ref_a" if "x_ref_a" in params else "q_init"),
-            self_collision_pairs=p.pairs("self_collision_pairs"))
+            self_collision_pairs=p.pairs("self_collision_pairs"),
+            hold_deg=_hold(p.vector("hold_deg", 2), where))
+
+
+def _hold(values: tuple[float, ...] | None, where: str) -> tuple[float, ...] | None:
+    if values is not None and not 0 < values[0] <= values[1]:
+        raise UserError(f"{where}: params.hold_deg must be [enter, leave] with "
+                        f"0 < enter <= leave, got {list(values)}")
+    return values
 
 
 @dataclass(frozen=True)

@@ -527,6 +527,32 @@ def plot_curves(results: list[dict], threshold_deg: float, title: str, path: Pat
     plt.close(fig)
 
 
+def plot_boxes(summaries: list[dict], path: Path) -> None:
+    """Fig. 13 style: a box of the trials' task errors (and one of their final errors) per
+    group of a sweep (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = [s["label"] for s in summaries]
+    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(labels)), 4))
+    for k, (key, color) in enumerate((("min_error", "tab:blue"), ("final_error", "tab:gray"))):
+        data = [[r[key] for r in s["trials"] if r.get(key) is not None] for s in summaries]
+        pos = np.arange(len(labels)) * 3 + k
+        box = ax.boxplot(data, positions=pos, widths=0.8, patch_artist=True, showfliers=True)
+        for patch in box["boxes"]:
+            patch.set_facecolor(color)
+        ax.plot([], [], color=color, lw=6, label={"min_error": "task error (minimum)",
+                                                   "final_error": "final error"}[key])
+    ax.set_xticks(np.arange(len(labels)) * 3 + 0.5, labels, rotation=20, ha="right")
+    ax.set(ylabel="orientation error [rad]", title="rotate sphere: error per group")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 @dataclass
 class Group:
     """One setting of a sweep: a Table II row."""
@@ -681,6 +707,8 @@ def run(args: argparse.Namespace) -> int:
             plot_curves(s["trials"], threshold, f"rotate sphere, {g.label}: "
                         f"{s['row']['successes']}/{s['row']['trials']} within {threshold:g} deg",
                         g.out / "error_vs_time.png", disturbances)
+    if len(summaries) > 1:
+        plot_boxes(summaries, out / "errors_by_group.png")
     print(metrics.text_table(rows), end="")
     print(f"{len(jobs)} trials in {wall:.1f} s wall ({args.jobs} jobs), {seed_role(args.seed)} "
           f"seed {args.seed}, latency {args.latency}; results in {out}")

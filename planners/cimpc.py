@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from inhand.core.goal import CONSTANT_VELOCITY, Goal
+from inhand.core import so3
+from inhand.core.goal import CONSTANT_VELOCITY, FIXED_TARGET, Goal
 from inhand.core.plan import Plan
 from inhand.planners import costs
 from inhand.planners.ddp import BoxDDP, IterationInfo, ShootingProblem
@@ -64,6 +65,8 @@ class Cimpc:
         self.ref_step = tuned.task.step   # max reference move per knot
         self.weights = costs.CostWeights.from_params(tuned.params)
         self.x_ref_a = np.asarray(planning.x_ref_a, float)
+        self.hold_deg = planning.hold_deg
+        self.hold_ref: np.ndarray | None = None   # the fingers' reference while holding
         self.q_lower, self.q_upper = np.asarray(scene.q_lower), np.asarray(scene.q_upper)
         self.kinematics: costs.LinkKinematics | None = None
         pairs = planning.self_collision_pairs
@@ -94,13 +97,32 @@ class Cimpc:
         return costs.object_reference(lay, xu, self.N, self.h, target=target,
                                       max_step=self.ref_step)
 
-    def problem(self, x0: np.ndarray, goal: Goal) -> ShootingProblem:
-        """The OCP (1)-(2) from x0 (nq,) toward the goal."""
+    def finger_reference(self, x0: np.ndarray, goal: Goal) -> np.ndarray:
+        """x_ref_a (nq_a,) of the finger regulation (eq. 11). Goal hold (``hold_deg`` =
+        (enter, leave)): once the object is within ``enter`` degrees of a fixed target the
+        fingers regulate to where they are then (nothing needs to move: no regrasp), until the
+        error exceeds ``leave``."""
+        lay = self.layout
+        if self.hold_deg is None or goal.mode != FIXED_TARGET or lay.object_joint not in (
+                "ball", "free"):
+            return self.x_ref_a
+        error = np.rad2deg(float(np.squeeze(so3.angle(goal.quaternion,
+                                                       x0[lay.nq_u - 4: lay.nq_u]))))
+        if self.hold_ref is None and error < self.hold_deg[0]:
+            self.hold_ref = np.array(x0[lay.nq_u:], float)
+        elif self.hold_ref is not None and error > self.hold_deg[1]:
+            self.hold_ref = None
+        return self.x_ref_a if self.hold_ref is None else self.hold_ref
+
+    def problem(self, x0: np.ndarray, goal: Goal, x_ref_a: np.ndarray | None = None
+                ) -> ShootingProblem:
+        """The OCP (1)-(2) from x0 (nq,) toward the goal (x_ref_a: default the scene's)."""
         lay, N, w = self.layout, self.N, self.weights
         running = np.r_[np.ones(N), 0.0]   # eq. (2): the terminal cost is regulation only
         terms = [
             costs.ObjectRegulation(lay, self.references(x0, goal), w.object_profile(lay, N)),
-            costs.FingerRegulation(lay, self.x_ref_a, w.finger_profile(N), N),
+            costs.FingerRegulation(lay, self.x_ref_a if x_ref_a is None else x_ref_a,
+                                   w.finger_profile(N), N),
             costs.ControlRegulation(w.control, N, self.model.nu),
         ]
         if w.joint_limits > 0:
@@ -125,7 +147,7 @@ class Cimpc:
         """
         start = time.perf_counter()
         x0 = np.asarray(state.x, float)
-        pb = self.problem(x0, goal)
+        pb = self.problem(x0, goal, self.finger_reference(x0, goal))
         tau = 0.0 if warm is None else max(0.0, (state.t - warm.t0) * 1e-9)
         init = warm_start(pb, None if warm is None else warm.u, tau, self.h, self.beta1)
         solver = BoxDDP(pb, reg_init=self.solver_reg)

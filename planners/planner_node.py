@@ -29,11 +29,12 @@ from inhand.runtime.node import Node, NodeContext
 class PlannerNode(Node):
     """CIMPC planner. Params: scene (name or path), iterations (0: the scene's ddp_iterations),
     margin [s] (kept free before the budget ends, for publishing), goal (a default goal, see
-    the module docstring)."""
+    the module docstring), scene_params (entries of the scene's ``params`` to replace, e.g.
+    ``{hold_deg: [2, 5]}``)."""
 
     period = 0.1
     defaults: ClassVar[dict] = {"scene": "rotate_sphere", "iterations": 0, "margin": 0.004,
-                                "goal": {}}
+                                "goal": {}, "scene_params": {}}
     inputs: ClassVar[dict[str, str]] = PLANNER_INPUTS
     outputs: ClassVar[dict[str, str]] = {PLAN: "plan(nq, nq_a, n_fingertips, horizon)"}
     optional: ClassVar[frozenset[str]] = frozenset({GOAL})   # the goal parameter, else hold
@@ -48,7 +49,9 @@ class PlannerNode(Node):
             raise UserError(f"planner node: object joint {scene.object_joint!r} has no pose "
                             "on the object_pose topic (ball, free or fixed objects only)")
         self.default_goal = self._goal_param(p["goal"])
-        overrides = {"ddp_iterations": int(p["iterations"])} if int(p["iterations"]) > 0 else {}
+        overrides = dict(p["scene_params"])
+        if int(p["iterations"]) > 0:
+            overrides["ddp_iterations"] = int(p["iterations"])
         self.cimpc = Cimpc(scene, **overrides)
         self.scene, self.margin = scene, float(p["margin"])
         model = self.cimpc.model

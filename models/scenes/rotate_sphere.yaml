@@ -50,6 +50,9 @@ params:
     self_collision: 0.0
   beta1: 0.5             # warm-start shift (x tau)
   beta2: 0.75            # receiver-side plan shift
+  hold_deg: [2.0, 5.0]   # goal hold: within 2 deg of the target the fingers regulate to where
+                         # they are (no regrasp), until the error exceeds 5 deg (tuning seed 0,
+                         # 4 trials: final error 0.005 rad against 0.027 without it)
   warmstart_resample: 0.5  # spline knots every 0.5 h
   force_ref_scale: 0.01  # tracker force reference = 0.01 x CQDC dual force
   tracker:               # HFMC MPC (eqs. 3-6, 15-24, Table III)

@@ -53,6 +53,9 @@ def test_a_scene_files_values() -> None:
     ({"gravity": [0, 0]}, "params.gravity must be a list of 3 numbers"),
     ({"x_ref_a": "zero"}, "params.x_ref_a must be a list of finite numbers"),
     ({"self_collision_pairs": [["a"]]}, "params.self_collision_pairs must be \"auto\" or a list"),
+    ({"hold_deg": [5, 2]}, "params.hold_deg must be [enter, leave] with 0 < enter <= leave"),
+    ({"hold_deg": [0, 2]}, "params.hold_deg must be [enter, leave]"),
+    ({"hold_deg": 2}, "params.hold_deg must be a list of 2 numbers"),
 ])
 def test_bad_planning_values_are_user_errors(params: dict, message: str) -> None:
     with pytest.raises(UserError, match=r"^here: ") as err:

@@ -210,3 +210,11 @@ def test_eval_ours_lockstep_and_wall_agree(tmp_path, inhand_cmd) -> None:
 def test_seed_roles() -> None:
     assert rs.seed_role(0) == "tuning" and rs.seed_role(rs.EVALUATION_SEEDS_FROM - 1) == "tuning"
     assert rs.seed_role(rs.EVALUATION_SEEDS_FROM) == "evaluation"
+
+
+def test_box_plot_per_group(tmp_path) -> None:
+    summaries = [{"label": f"ours radius={r}", "trials": [
+        {"min_error": 0.01 * k, "final_error": 0.02 * k} for k in range(1, 6)] + [{"error": "x"}]}
+        for r in (0.05, 0.06)]
+    rs.plot_boxes(summaries, tmp_path / "boxes.png")
+    assert (tmp_path / "boxes.png").stat().st_size > 1000

@@ -140,3 +140,27 @@ def test_planning_only_closed_loop_opens_the_door():
         assert np.all(np.abs(plan.u) <= mpc.u_bound)
         x, warm = plan.x[1].copy(), plan
     assert x[0] > np.pi / 4, f"handle angle {x[0]:.2f} rad after 3 s"
+
+
+def test_goal_hold_regulates_the_fingers_where_they_are_with_hysteresis() -> None:
+    from inhand.core.goal import FIXED_TARGET, Goal
+    from inhand.core.so3 import exp, mul
+    from inhand.models import load_scene
+
+    scene = load_scene("rotate_sphere").with_params(hold_deg=[2.0, 5.0])
+    mpc = Cimpc(scene)
+    x0 = scene.x_init()
+    target = x0[:4]
+    goal = Goal(FIXED_TARGET, position=np.zeros(3), quaternion=target)
+    far = x0.copy()
+    far[:4] = mul(exp(np.array([0.0, 0.0, np.deg2rad(10.0)])), target)
+    np.testing.assert_array_equal(mpc.finger_reference(far, goal), mpc.x_ref_a)   # not there
+    near = x0.copy()
+    near[4:] += 0.01
+    np.testing.assert_array_equal(mpc.finger_reference(near, goal), near[4:])     # reached
+    mid = far.copy()
+    mid[:4] = mul(exp(np.array([0.0, 0.0, np.deg2rad(3.0)])), target)
+    np.testing.assert_array_equal(mpc.finger_reference(mid, goal), near[4:])      # hysteresis
+    np.testing.assert_array_equal(mpc.finger_reference(far, goal), mpc.x_ref_a)   # pushed away
+    off = Cimpc(load_scene("rotate_sphere"))                                     # not configured
+    np.testing.assert_array_equal(off.finger_reference(near, goal), off.x_ref_a)
