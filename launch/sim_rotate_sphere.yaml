@@ -39,12 +39,14 @@ nodes:
   planner:
     class: inhand.planners.planner_node:PlannerNode
     rate: 10
+    latency: budget   # lockstep: its output is seen one budget after its tick, as in real time
     params: {scene: rotate_sphere}   # the goal: the task node's goal topic
     on_overrun: warn
     on_crash: {action: restart, max_restarts: 3, backoff: 0.5}
   tracker:
     class: inhand.controllers.tracker_node:TrackerNode
     rate: 30
+    latency: budget   # lockstep: its output is seen one budget after its tick, as in real time
     params: {scene: rotate_sphere, mode: hfmc}
     on_overrun: warn
     on_crash: {action: restart, max_restarts: 3, backoff: 0.5}

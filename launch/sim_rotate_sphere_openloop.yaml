@@ -32,12 +32,14 @@ nodes:
   planner:
     class: inhand.planners.planner_node:PlannerNode
     rate: 10
+    latency: budget   # lockstep: its output is seen one budget after its tick, as in real time
     params: {scene: rotate_sphere}   # the goal: the task node's goal topic
     on_overrun: warn
     on_crash: {action: restart, max_restarts: 3, backoff: 0.5}
   openloop:
     class: inhand.controllers.openloop_node:OpenLoopNode
     rate: 10
+    latency: budget   # lockstep: its output is seen one budget after its tick, as in real time
     params: {scene: rotate_sphere, command: commanded}
     on_overrun: warn
     on_crash: {action: restart, max_restarts: 3, backoff: 0.5}
