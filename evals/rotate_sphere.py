@@ -498,30 +498,34 @@ def _check(args: argparse.Namespace) -> None:
 
 def plot_curves(results: list[dict], threshold_deg: float, title: str, path: Path,
                 disturbances: list[dict] = ()) -> None:
-    """Orientation error vs time of every trial (PNG), the torque pulses shaded and each
-    trial's recovery after them marked."""
+    """Orientation error vs time of every trial (PNG): linear (the approach) and logarithmic
+    (how well the object is held once there), the torque pulses shaded and each trial's
+    recovery after them marked."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for r in results:
-        if "curve_t" in r:
-            ax.plot(r["curve_t"], r["curve_error"], lw=0.8, alpha=0.6,
-                    color="tab:green" if r["success"] else "tab:red")
-    for i, d in enumerate(disturbances):
-        ax.axvspan(d["t"], d["t"] + d["duration"], color="tab:orange", alpha=0.25,
-                   label="torque pulse" if i == 0 else None)
+    fig, axes = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True)
     back = [p["t_end"] + p["recovery_time"] for r in results for p in r.get("pulses", [])
             if p["recovery_time"] is not None]
-    if back:
-        ax.plot(back, np.full(len(back), np.deg2rad(threshold_deg)), "k|", ms=10,
-                label="back below the threshold")
-    ax.axhline(np.deg2rad(threshold_deg), color="k", ls="--", lw=0.8,
-               label=f"{threshold_deg:g} deg")
-    ax.set(xlabel="time [s]", ylabel="orientation error [rad]", title=title)
-    ax.legend()
+    threshold = np.deg2rad(threshold_deg)
+    for ax, scale in zip(axes, ("linear", "log"), strict=True):
+        for r in results:
+            if "curve_t" in r:
+                ax.plot(r["curve_t"], np.maximum(r["curve_error"], 1e-4), lw=0.8, alpha=0.6,
+                        color="tab:green" if r["success"] else "tab:red")
+        for i, d in enumerate(disturbances):
+            ax.axvspan(d["t"], d["t"] + d["duration"], color="tab:orange", alpha=0.25,
+                       label="torque pulse" if i == 0 else None)
+        if back:
+            ax.plot(back, np.full(len(back), threshold), "k|", ms=10,
+                    label="back below the threshold")
+        ax.axhline(threshold, color="k", ls="--", lw=0.8, label=f"{threshold_deg:g} deg")
+        ax.set(yscale=scale, ylabel="orientation error [rad]")
+    axes[0].set_title(title)
+    axes[0].legend()
+    axes[1].set_xlabel("time [s]")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
