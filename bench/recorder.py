@@ -1,8 +1,9 @@
 """``inhand bench recorder``: how many messages/s and MB/s the recorder sustains.
 
 A synthetic run with the default run's topics and rates (joint_state 60 Hz, tactile 30 Hz,
-object_pose 30 Hz, joint_command 30 Hz, plan 10 Hz, goal 1 Hz, heartbeats of five nodes at
-4 Hz; LEAP/Allegro sizes: 16 joints, 4 fingertips, plan N = 10 over x = 20) is fed to a
+object_pose and object_pose_true 30 Hz, joint_command 30 Hz, plan 10 Hz, goal 1 Hz, heartbeats
+of five nodes at 4 Hz; LEAP/Allegro sizes: 16 joints, 4 fingertips, plan N = 10 over x = 20)
+is fed to a
 :class:`McapRecorder` as fast as it takes it; the figure is records written per second of
 wall time until the file is closed (encode + Foxglove views + zstd + write), against the
 default run's rate. It also writes a 10-minute default-rate log and times ``inhand info`` on
@@ -21,7 +22,15 @@ import numpy as np
 
 from inhand.core import messages
 from inhand.core.messages import MessageType
-from inhand.core.topics import GOAL, JOINT_COMMAND, JOINT_STATE, OBJECT_POSE, PLAN, TACTILE
+from inhand.core.topics import (
+    GOAL,
+    JOINT_COMMAND,
+    JOINT_STATE,
+    OBJECT_POSE,
+    OBJECT_POSE_TRUE,
+    PLAN,
+    TACTILE,
+)
 from inhand.runtime.recorder import McapRecorder
 
 NODES = ("sim", "planner", "tracker", "recorder", "goal")
@@ -35,6 +44,7 @@ def default_topics(n_joints: int = 16, n_contacts: int = 4, nx: int = 20,
         JOINT_STATE: (messages.joint_state(n_joints), 60.0),
         TACTILE: (messages.tactile(n_contacts), 30.0),
         OBJECT_POSE: (messages.object_pose(), 30.0),
+        OBJECT_POSE_TRUE: (messages.object_pose(), 30.0),
         JOINT_COMMAND: (messages.joint_command(n_joints), 30.0),
         PLAN: (messages.plan(nx, n_joints, n_contacts, horizon), 10.0),
         GOAL: (messages.goal(), 1.0),

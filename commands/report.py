@@ -3,8 +3,9 @@
 Plots (matplotlib, Agg backend, time in seconds after the log's first record):
 
 - ``orientation_error.png``: object orientation error against the goal, the angle of
-  ``q_goal^-1 q_object`` (``goal`` and ``object_pose``; the goal in force is the newest one
-  at each pose). For a constant-velocity goal (mode 1) it plots the object's angular velocity
+  ``q_goal^-1 q_object`` (``goal`` and the true pose ``object_pose_true`` of a simulation,
+  else ``object_pose``; the goal in force is the newest one at each pose). For a
+  constant-velocity goal (mode 1) it plots the object's angular velocity
   (from successive poses, hand frame) against the commanded one instead.
 - ``joints.png``: measured joints ``q`` against the commanded ``q_d`` (``joint_state``,
   ``joint_command``), one panel per joint.
@@ -126,8 +127,10 @@ def _save(plt, fig, out: Path, name: str, tight: bool = True) -> str:
 
 
 def plot_orientation(data: _Data, out: Path, _args: argparse.Namespace) -> tuple[str, dict]:
-    data.need("object_pose", "goal")
-    t, pose = data.get("object_pose")
+    # scored on the simulation's true pose when the log has it (a real hand's log: the sensor's)
+    scored = "object_pose_true" if data.has("object_pose_true") else "object_pose"
+    data.need(scored, "goal")
+    t, pose = data.get(scored)
     tg, goal = data.get("goal")
     idx = _latest(tg, t)
     valid = idx >= 0
@@ -137,7 +140,7 @@ def plot_orientation(data: _Data, out: Path, _args: argparse.Namespace) -> tuple
     plt, fig, axes = _figure()
     ax = axes[0, 0]
     fixed = g["mode"] == 0
-    metrics: dict = {}
+    metrics: dict = {"pose_topic": scored}
     if fixed.any():
         tf = t[fixed]
         rad = task_metrics.orientation_error(pose["quaternion"][fixed], g["quaternion"][fixed])

@@ -8,7 +8,8 @@
 #   inhand launch --set task.seed=3                 # another random target within 90 deg
 #   inhand launch --set task.target=[0,0,0.5,0.866] # a fixed target (x, y, z, w)
 #   inhand launch --set tracker.mode=jsc            # joint-space tracking instead of HFMC
-# Measured (lockstep, seed 0): below 8 deg at 2.9 s, min error 0.15 deg, final 4.5 deg at 60 s.
+# Measured (lockstep, seed 0, latency budget, goal hold): below 8 deg at 2.43 s, min error
+# 0.03 deg, final 0.41 deg at 60 s.
 name: sim_rotate_sphere
 clock: wall
 duration: 60

@@ -98,8 +98,8 @@ def launch_text(spec: Any) -> str:
 
     nodes = {}
     for n in spec.nodes:  # every other NodeSpec field is a launch-file key of the same name
-        fields = {k: v for k, v in dataclasses.asdict(n).items()
-                  if k not in ("name", "target", "kind")}
+        fields = {k: v for k, v in dataclasses.asdict(n).items()  # delayed: derived on load
+                  if k not in ("name", "target", "kind", "delayed")}
         nodes[n.name] = {"class" if n.kind == "class" else "driver": n.target, **fields}
     doc = {"name": spec.name, "clock": spec.clock, "duration": spec.duration,
            "startup_timeout": spec.startup_timeout, "order": [n.name for n in spec.nodes],
