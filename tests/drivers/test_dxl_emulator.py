@@ -8,6 +8,7 @@ import dynamixel_sdk as dxl
 import numpy as np
 import pytest
 import serial
+from waiting import until
 
 from inhand.drivers import dxl_protocol as dp
 from inhand.drivers.dxl_emulator import (
@@ -219,6 +220,7 @@ def test_reply_latency_beyond_the_sdk_timeout_is_a_timeout() -> None:
         assert port.openPort() and port.setBaudRate(4_000_000)
         try:
             assert dxl.PacketHandler(2.0).ping(port, 0)[1] == dxl.COMM_RX_TIMEOUT
-            assert emu.stats.delay_s >= 0.1 and emu.stats.replies == 1  # sent, too late
+            until(lambda: emu.stats.replies == 1)   # the emulator answers, too late
+            assert emu.stats.delay_s >= 0.1
         finally:
             port.closePort()

@@ -162,5 +162,5 @@ def test_goal_hold_regulates_the_fingers_where_they_are_with_hysteresis() -> Non
     mid[:4] = mul(exp(np.array([0.0, 0.0, np.deg2rad(3.0)])), target)
     np.testing.assert_array_equal(mpc.finger_reference(mid, goal), near[4:])      # hysteresis
     np.testing.assert_array_equal(mpc.finger_reference(far, goal), mpc.x_ref_a)   # pushed away
-    off = Cimpc(load_scene("rotate_sphere"))                                     # not configured
+    off = Cimpc(load_scene("rotate_sphere").with_params(hold_deg=None))         # switched off
     np.testing.assert_array_equal(off.finger_reference(near, goal), off.x_ref_a)

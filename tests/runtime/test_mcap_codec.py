@@ -289,7 +289,7 @@ def test_every_recorded_message_validates_against_its_schema(recorded, decoder) 
         else:
             pytest.fail(f"unexpected schema {schema.name}")
     expected = {t: len(v) for t, v in fed.items()}
-    for t in ("object_pose", "goal"):
+    for t in ("object_pose", "object_pose_true", "goal"):
         expected[f"{t}/pose"] = expected[f"{t}/tf"] = expected[t]
     expected["tactile/points"] = expected["tactile"]
     assert counts == expected
