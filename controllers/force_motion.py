@@ -38,7 +38,7 @@ force (``G N`` has full column rank): then ``K_coup = 0`` exactly, no finger mot
 a force, and the MPC does nothing. Real (and MuJoCo) fingertips stick by friction, which the
 tangential stiffness ``k_t`` of ``mpc.MpcParams`` adds to ``K_e``; with it eq. (4) matches the
 forces MuJoCo measures when each finger of an Allegro grasp is pushed (the signs of every
-cross-coupling term included), see ``tests/controllers/test_grasp_eval.py``.
+cross-coupling term included), see ``tests/evals/test_grasp_eval.py``.
 """
 
 from __future__ import annotations

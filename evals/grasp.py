@@ -52,7 +52,7 @@ CONTACT_FORCE = 0.2  # N, stage 2 stops a finger once its normal force reaches t
 # MuJoCo's contacts (with the fingers' PD) are stiffer than the hardware's (K_e = 200 I,
 # docs/paper.md);
 # pushing each finger of a grasp here gives dLambda/dP_d that eq. (4) fits best with K_e of
-# 1500-2000 I (relative misfit ~0.1; 1000 I: ~0.2; tests/controllers/test_grasp_eval.py). A too
+# 1500-2000 I (relative misfit ~0.1; 1000 I: ~0.2; tests/evals/test_grasp_eval.py). A too
 # soft model over-pushes: 1000 I leaves a small tick-to-tick force ripple, 500 I oscillates
 SIM_K_E = 2000.0
 # FB's integral gains [1/s] of the default run (Fig. 14's "param1, param2"): a conservative one
