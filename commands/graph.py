@@ -17,10 +17,7 @@ import importlib
 import json
 import pkgutil
 import sys
-from importlib import resources
-from pathlib import Path
 
-from inhand.commands.launch import resolve
 from inhand.core.errors import UserError
 from inhand.runtime import launchfile
 from inhand.runtime.graph import Graph, build, topics_markdown
@@ -56,10 +53,8 @@ def builtin_node_classes() -> list[type]:
 
 def shipped_graphs() -> list[Graph]:
     """The graphs of the launch files in ``inhand.launch``, named ``launch/<file>``."""
-    installed = resources.files("inhand.launch")
-    names = sorted(p.name for p in installed.iterdir() if p.name.endswith(".yaml"))
-    return [dataclasses.replace(build(launchfile.load(Path(str(installed.joinpath(name))))),
-                                source=f"launch/{name}") for name in names]
+    return [dataclasses.replace(build(launchfile.load(path)), source=f"launch/{name}")
+            for name, path in launchfile.installed().items()]
 
 
 def topics_md() -> str:
@@ -75,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.file is None:
         raise UserError("inhand graph needs a launch file (a path or an installed name)")
-    graph = build(launchfile.load(resolve(args.file), list(args.set)))
+    graph = build(launchfile.load(launchfile.resolve(args.file), list(args.set)))
     problems = graph.problems()
     if args.json:
         print(json.dumps(graph.to_dict()))

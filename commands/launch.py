@@ -9,13 +9,9 @@ Exit code: 0 the run completed (or was stopped with Ctrl-C), 1 it failed, 2 bad 
 from __future__ import annotations
 
 import argparse
-from importlib import resources
-from pathlib import Path
 
 from inhand.core.errors import UserError
 from inhand.runtime import launchfile
-
-DEFAULTS = ("sim_rotate_sphere.yaml", "demo.yaml")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,25 +26,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="send every record over zenoh's network transport")
 
 
-def resolve(file: str | None) -> Path:
-    """The launch file to run: a path, an installed name, or the default."""
-    installed = resources.files("inhand.launch")
-    if file is None:
-        for name in DEFAULTS:
-            if installed.joinpath(name).is_file():
-                return Path(str(installed.joinpath(name)))
-        raise UserError("no default launch file is installed (looked for "
-                        f"{', '.join(DEFAULTS)})")
-    path = Path(file)
-    if path.is_file():
-        return path
-    for name in (file, f"{file}.yaml"):
-        if "/" not in file and installed.joinpath(name).is_file():
-            return Path(str(installed.joinpath(name)))
-    names = sorted(p.name for p in installed.iterdir() if p.name.endswith(".yaml"))
-    raise UserError(f"no launch file {file!r} (installed: {', '.join(names) or 'none'})")
-
-
 def run(args: argparse.Namespace) -> int:
     from inhand.runtime.session import run_session
 
@@ -59,5 +36,5 @@ def run(args: argparse.Namespace) -> int:
         overrides.append(f"duration={args.duration!r}")
     if args.clock:
         overrides.append(f"clock={args.clock}")
-    spec = launchfile.load(resolve(args.file), overrides)
+    spec = launchfile.load(launchfile.resolve(args.file), overrides)
     return run_session(spec, shm=not args.no_shm, stop_on_signals=True)

@@ -276,9 +276,9 @@ def trial_launch(spec: TrialSpec, log_path: Path) -> LaunchSpec:
 
 def _launch_path(method: str) -> str:
     """The shipped launch file of a launch-file method (:data:`LAUNCH_FILES`)."""
-    from importlib import resources
+    from inhand.runtime import launchfile
 
-    return str(resources.files("inhand.launch").joinpath(LAUNCH_FILES[method]))
+    return str(launchfile.installed()[LAUNCH_FILES[method]])
 
 
 def run_launch(spec: TrialSpec) -> Trajectory:

@@ -60,6 +60,7 @@ NODE_KEYS = ("class", "driver", "rate", "period", "budget", "params", "on_overru
 LATENCY_WORDS = ("budget",)
 CRASH_KEYS = ("action", "max_restarts", "backoff")
 DEFAULT_RT_PRIORITY = 10
+DEFAULTS = ("sim_rotate_sphere.yaml", "demo.yaml")   # what `inhand launch` runs without FILE
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
 Path_ = tuple[str, ...]
@@ -430,6 +431,33 @@ def load_text(text: str, source: str = "<string>", overrides: list[str] | None =
         apply_overrides(data, doc, overrides)
         text = "".join(f"# --set {o}\n" for o in overrides) + yaml.safe_dump(data, sort_keys=False)
     return validate(data, doc, default_name, text)
+
+
+def installed() -> dict[str, Path]:
+    """The launch files shipped in ``inhand.launch``: file name -> path, sorted by name."""
+    from importlib import resources
+
+    folder = resources.files("inhand.launch")
+    return {p.name: Path(str(p)) for p in sorted(folder.iterdir(), key=lambda p: p.name)
+            if p.name.endswith(".yaml")}
+
+
+def resolve(file: str | None) -> Path:
+    """The launch file to run: a path, an installed name, or the default."""
+    shipped = installed()
+    if file is None:
+        for name in DEFAULTS:
+            if name in shipped:
+                return shipped[name]
+        raise UserError("no default launch file is installed (looked for "
+                        f"{', '.join(DEFAULTS)})")
+    path = Path(file)
+    if path.is_file():
+        return path
+    for name in (file, f"{file}.yaml"):
+        if "/" not in file and name in shipped:
+            return shipped[name]
+    raise UserError(f"no launch file {file!r} (installed: {', '.join(shipped) or 'none'})")
 
 
 def load(path: str | Path, overrides: list[str] | None = None) -> LaunchSpec:

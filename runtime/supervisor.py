@@ -25,7 +25,8 @@ see :mod:`inhand.runtime.clock`), and the per-node policies:
   event) to the recorders; SIGKILL after 3 s.
 
 Every decision is published on ``events`` (``messages.event()``) and printed. The object
-takes its spawner, bus and monotonic clock as arguments; the CLI (:mod:`launch_cmd`) is thin.
+takes its spawner, bus and monotonic clock as arguments; the CLI (:mod:`inhand.commands.launch`)
+is thin.
 """
 
 from __future__ import annotations

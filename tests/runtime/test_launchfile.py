@@ -6,7 +6,6 @@ from pathlib import Path
 
 import pytest
 
-from inhand.commands.launch import resolve
 from inhand.core.errors import UserError
 from inhand.runtime import launchfile
 from inhand.runtime.plugins import driver_names, load_class, load_driver
@@ -164,13 +163,13 @@ def test_plugins_load_classes_and_list_drivers() -> None:
 
 
 def test_shipped_demo_file_is_valid_and_resolvable() -> None:
-    path = resolve("demo")
+    path = launchfile.resolve("demo")
     spec = launchfile.load(path)
     assert {n.name for n in spec.nodes} == {"sensor", "controller", "sink"}
     assert spec.node("sink").role == "actuator"
-    assert resolve(None).name in ("sim_rotate_sphere.yaml", "demo.yaml")
+    assert launchfile.resolve(None).name in ("sim_rotate_sphere.yaml", "demo.yaml")
     with pytest.raises(UserError, match="no launch file 'nope'"):
-        resolve("nope")
+        launchfile.resolve("nope")
 
 
 def test_cli_rejects_bad_file_with_exit_2_and_starts_nothing(inhand_cmd: list[str],

@@ -8,12 +8,11 @@ import subprocess
 
 import pytest
 
-from inhand.commands.launch import resolve
 from inhand.runtime import launchfile
 
 
 def test_default_launch_is_the_rotate_sphere_run() -> None:
-    spec = launchfile.load(resolve(None))
+    spec = launchfile.load(launchfile.resolve(None))
     assert spec.name == "sim_rotate_sphere"
     assert [n.name for n in spec.nodes] == ["task", "sim", "planner", "tracker", "recorder"]
     assert spec.node("sim").role == "actuator"
