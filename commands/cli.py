@@ -42,6 +42,7 @@ BENCHES: dict[str, str] = {
 # experiment -> module (``add_arguments(parser)`` and ``run(args) -> int``, like a verb)
 EVALS: dict[str, str] = {
     "grasp": "inhand.evals.grasp",
+    "in-grasp": "inhand.evals.in_grasp",
     "rotate-sphere": "inhand.evals.rotate_sphere",
 }
 

@@ -116,6 +116,9 @@ def _point_jacobians(J_tip: np.ndarray, r: np.ndarray) -> np.ndarray:
     return J
 
 
+FORCE_REFERENCE_KEYS = ("force_soft_k", "force_soft_L", "force_ref_cap")   # eq. (24)
+
+
 @dataclass
 class TrackerConfig:
     """Tracker settings besides the MPC's (times in s)."""
@@ -140,6 +143,10 @@ class TrackerConfig:
         names = {"K_P": "K_P", "K_D": "K_D", "K_e": "k_e", "K_t": "k_t", "T": "horizon",
                  "dt": "dt", "force_threshold": "force_threshold", "Qf": "Q_f", "Qp": "Q_p",
                  "Qp_orientation": "Q_p_ori"}  # fmt: skip
+        unknown = sorted(set(t) - set(names) - set(FORCE_REFERENCE_KEYS))
+        if unknown:
+            valid = ", ".join([*names, *FORCE_REFERENCE_KEYS])
+            raise UserError(f"tracker settings: unknown {', '.join(unknown)}; valid: {valid}")
         mpc = replace(MpcParams(), **{names[k]: float(v) for k, v in t.items() if k in names})
         cfg = cls(mpc=mpc, beta2=float(params.get("beta2", BETA2)),
                   force_soft_k=float(t.get("force_soft_k", FORCE_SOFT_K)),

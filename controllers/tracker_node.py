@@ -34,11 +34,13 @@ OSQP_CODE = {"solved": 1, "solved inaccurate": 2, "maximum iterations reached": 
 
 class TrackerNode(Node):
     """HFMC/JSC tracker. Params: scene (name or path), mode (hfmc | jsc), plan_max_age [s],
-    tactile_max_age [s]."""
+    tactile_max_age [s], scene_params (entries of the scene's ``params`` to replace; its
+    ``tracker`` entry is merged into the scene's tracker block, e.g. ``{tracker: {K_e: 2000}}``
+    for the contact stiffness of a simulated plant)."""
 
     period = 1 / 30
     defaults: ClassVar[dict] = {"scene": "rotate_sphere", "mode": "hfmc", "plan_max_age": 1.0,
-                                "tactile_max_age": 0.2}
+                                "tactile_max_age": 0.2, "scene_params": {}}
     inputs: ClassVar[dict[str, str]] = {PLAN: "plan(nq, nq_a, n_fingertips, horizon)",
                                         JOINT_STATE: "joint_state(nq_a)",
                                         TACTILE: "tactile(n_fingertips)"}
@@ -52,6 +54,10 @@ class TrackerNode(Node):
 
         p = ctx.params
         scene = load_scene(str(p["scene"]))
+        overrides = dict(p["scene_params"])
+        if isinstance(overrides.get("tracker"), dict):
+            overrides["tracker"] = {**scene.params.get("tracker", {}), **overrides["tracker"]}
+        scene = scene.with_params(**overrides)
         self.tracker = Tracker.from_scene(
             scene, mode=str(p["mode"]), plan_max_age=float(p["plan_max_age"]),
             tactile_max_age=float(p["tactile_max_age"]),

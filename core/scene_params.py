@@ -46,6 +46,9 @@ class PlanningParams:
     # goal hold [deg]: (enter, leave) errors of the mode that regulates the fingers to where
     # they are once a fixed target is reached (None: always toward x_ref_a)
     hold_deg: tuple[float, ...] | None = None
+    # m: in the hold, a fingertip farther than this from the object (planning model) goes back
+    # to its x_ref_a posture, so the held grasp has every finger on the object (None: stays)
+    hold_gap: float | None = None
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], where: str = "scene") -> PlanningParams:
@@ -63,7 +66,8 @@ class PlanningParams:
             fd_eps=p.number("fd_eps", d.fd_eps, "> 0"), gravity=p.vector("gravity", 3),
             x_ref_a=p.vector("x_ref_a" if "x_ref_a" in params else "q_init"),
             self_collision_pairs=p.pairs("self_collision_pairs"),
-            hold_deg=_hold(p.vector("hold_deg", 2), where))
+            hold_deg=_hold(p.vector("hold_deg", 2), where),
+            hold_gap=p.number("hold_gap", d.hold_gap, "> 0"))
 
 
 def _hold(values: tuple[float, ...] | None, where: str) -> tuple[float, ...] | None:

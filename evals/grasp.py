@@ -33,7 +33,8 @@ import numpy as np
 
 from inhand.controllers import force_motion
 from inhand.controllers.baselines import ForceFeedback, ForceFeedforward
-from inhand.controllers.mpc import MpcParams, force_basis
+from inhand.controllers.force_filter import ForceFilter, ForceFilterParams
+from inhand.controllers.mpc import MpcParams, Weights, force_basis, linear_model, table3_weights
 from inhand.controllers.tracker import Tracker, contact_jacobians
 from inhand.core.errors import UserError
 
@@ -59,6 +60,12 @@ SIM_K_E = 2000.0
 # and its best on the 20 default grasps (median error over gains 10-160: 20 -> 2.6 %, 40 -> 1.4 %,
 # 50 -> 1.3 %, 60 -> 1.6 % with ringing transients, >= 70 oscillates and loses the grasp)
 FB_GAINS = (20.0, 50.0)
+# N, the desired forces of eq. (23) are clipped to this: every contact above the 0.5 N
+# threshold of Table III, none above the soft cap L = 2 N of eq. (24)
+F_DES_RANGE = (0.6, 2.0)
+# the force estimate ours acts on (controllers/force_filter.py): model-predicted, corrected with
+# the time constant tau (TUNED below, seed 0)
+FORCE_FILTER = ForceFilterParams(tau=0.1)
 
 
 @dataclass(frozen=True)
@@ -103,14 +110,24 @@ def make_objects(n: int, seed: int) -> list[GraspObject]:
     return out
 
 
-def scene_mjcf(obj: GraspObject, damping: float) -> str:
-    """The MJCF of one grasp scene: the object (first, free joint, damped), then the hand."""
+def scene_mjcf(
+    obj: GraspObject,
+    damping: float,
+    hand_mjcf: Path = HAND_MJCF,
+    gravity: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    noslip_iterations: int = 0,
+) -> str:
+    """The MJCF of one grasp scene: the object (first, free joint, damped), then the hand
+    (``hand_mjcf``, default the Allegro hand); gravity (3,) [m/s^2] in the hand frame;
+    noslip_iterations of MuJoCo's no-slip solver (0: none; it removes the slow creep of
+    MuJoCo's soft friction under a steady tangential load such as an object's weight)."""
     size = " ".join(f"{s:.6f}" for s in obj.size)
     pos = " ".join(f"{p:.6f}" for p in obj.position)
     quat = " ".join(f"{q:.6f}" for q in obj.quat_wxyz)
+    g = " ".join(f"{v:g}" for v in gravity)
     return f"""<mujoco model="grasp_{obj.kind}">
-  <option timestep="{TICK / 16:.8f}" gravity="0 0 0" integrator="implicitfast" cone="elliptic"
-          impratio="10"/>
+  <option timestep="{TICK / 16:.8f}" gravity="{g}" integrator="implicitfast" cone="elliptic"
+          impratio="10" noslip_iterations="{noslip_iterations}"/>
   <worldbody>
     <body name="object" pos="{pos}" quat="{quat}">
       <joint name="object_free" type="free" damping="{damping}"/>
@@ -118,18 +135,26 @@ def scene_mjcf(obj: GraspObject, damping: float) -> str:
             conaffinity="1" condim="3" friction="1 0.005 0.0001"/>
     </body>
   </worldbody>
-  <include file="{HAND_MJCF}"/>
+  <include file="{hand_mjcf}"/>
 </mujoco>
 """
 
 
-def scene_yaml(mjcf: Path, obj: GraspObject) -> str:
-    """The scene file of one grasp: the object's pose and the pre-grasp as x_init."""
+def scene_yaml(
+    mjcf: Path,
+    obj: GraspObject,
+    q_init: np.ndarray | None = None,
+    fingers: tuple[str, ...] = FINGERS,
+    tip_geoms: tuple[str, ...] = TIP_GEOMS,
+) -> str:
+    """The scene file of one grasp: the object's pose and q_init (nq,) (default: the
+    Allegro pre-grasp) as x_init, the fingertips ``fingers`` with contact geoms ``tip_geoms``."""
     w, x, y, z = obj.quat_wxyz
     x_u = [*obj.position, x, y, z, w]
-    q = [round(float(v), 6) for v in Q_GRASP - OPEN * CLOSE]
-    return (f"name: grasp\nmjcf: {mjcf}\nhand:\n  fingertips: [{', '.join(FINGERS)}]\n"
-            f"  fingertip_geoms: [{', '.join(TIP_GEOMS)}]\nobject:\n  joint: free\n"
+    q_init = Q_GRASP - OPEN * CLOSE if q_init is None else q_init
+    q = [round(float(v), 6) for v in q_init]
+    return (f"name: grasp\nmjcf: {mjcf}\nhand:\n  fingertips: [{', '.join(fingers)}]\n"
+            f"  fingertip_geoms: [{', '.join(tip_geoms)}]\nobject:\n  joint: free\n"
             f"  geoms: [object]\nparams:\n  x_u_init: {x_u}\n  q_init: {q}\n")  # fmt: skip
 
 
@@ -228,21 +253,33 @@ def prepare(
     f_des = desired_forces(G, normals, m, lam)
     if f_des.min() < 0.1 * m:
         return "unbalanced"
-    f_des = np.clip(f_des, 0.6, 2.0)  # every contact above the 0.5 N threshold of Table III
+    f_des = np.clip(f_des, *F_DES_RANGE)
     tracker = Tracker.from_scene(scene, mpc=params)
     return Grasp(obj, sim, tracker, sim.sim.get_state(), sim.q, q_d.copy(), normals, f_des)
 
 
-def methods(fb_gains: list[float]) -> list[str]:
-    """Method names: "ours", one "FB(gain)" per FB gain [1/s], "FF"."""
-    return ["ours", *(f"FB({g:g})" for g in fb_gains), "FF"]
+def methods(fb_gains: list[float], fb_filter: bool = False) -> list[str]:
+    """Method names: "ours", one "FB(gain)" per FB gain [1/s] (and, with fb_filter, one
+    "FB(gain)+filter" each: FB on the force estimate of ours' filter), "FF"."""
+    fb = [f"FB({g:g})" for g in fb_gains]
+    return ["ours", *fb, *(f"{m}+filter" for m in fb if fb_filter), "FF"]
 
 
-def track(g: Grasp, method: str, duration: float, noise: float = 0.0, seed: int = 0) -> np.ndarray:
-    """Stage 3 with one method ("ours", "FB(gain)", "FF") from the state at contact.
+def track(
+    g: Grasp,
+    method: str,
+    duration: float,
+    noise: float = 0.0,
+    seed: int = 0,
+    force_filter: ForceFilterParams | None = FORCE_FILTER,
+) -> np.ndarray:
+    """Stage 3 with one method ("ours", "FB(gain)", "FB(gain)+filter", "FF") from the state at
+    contact.
 
     noise: std [N] of white noise on each measured force component (the controllers see it,
-    the figure does not). Returns the true normal forces (ticks, nc) [N].
+    the figure does not). force_filter: the force estimate "ours" and "FB(gain)+filter" act on
+    (:mod:`inhand.controllers.force_filter`, predicted with the tracker's force-motion model;
+    None: ours on the raw readings). Returns the true normal forces (ticks, nc) [N].
     """
     sim, tr = g.sim, g.tracker
     sim.sim.set_state(g.state)
@@ -255,20 +292,28 @@ def track(g: Grasp, method: str, duration: float, noise: float = 0.0, seed: int 
     q_ref = np.tile(g.q_c, (N, 1))
     f_ref = np.tile(g.f_des, (N, 1))
     fb = None
+    filtered = method == "ours" or method.endswith("+filter")
     if method.startswith("FB("):
-        fb = ForceFeedback(K_P, float(method[3:-1]), tr.q_lower, tr.q_upper)
+        fb = ForceFeedback(K_P, float(method[3 : method.index(")")]), tr.q_lower, tr.q_upper)
+        if filtered and force_filter is None:
+            raise ValueError(f"{method} needs a force filter")
     elif method == "FF":
         q_d = ForceFeedforward(K_P, tr.q_lower, tr.q_upper).command(
             g.q_c, _contact_jacobians(tr, g.q_c, sim, g.normals), g.normals, g.f_des
         )
     elif method != "ours":
         raise ValueError(f"unknown method {method!r}")
+    est = ForceFilter(force_filter, TICK) if filtered and force_filter is not None else None
+    weights = table3_weights(g.normals, g.f_des, tr.nq, tr.cfg.mpc)
     out = []
     for _ in range(round(duration / TICK)):
         f, n, _ = sim.contacts()
         out.append(np.einsum("ia,ia->i", f, n))
         f_seen = f + noise * rng.standard_normal(f.shape) if noise > 0 else f
+        if est is not None:
+            f_seen = est.update(f_seen)
         q = sim.q
+        q_prev = q_d
         if method == "ours":
             tr.x_u = sim.x_u()
             q_d = tr.control(q, f_seen, q_ref, f_ref, g.normals, "hfmc")
@@ -276,8 +321,26 @@ def track(g: Grasp, method: str, duration: float, noise: float = 0.0, seed: int 
             f_n = np.einsum("ia,ia->i", f_seen, n)
             q_d = fb.command(q_d, _contact_jacobians(tr, q, sim, g.normals), g.normals, f_n,
                              g.f_des, TICK)  # fmt: skip
+        if est is not None:
+            est.predict(predicted_force_change(tr, q, sim.x_u(), weights, q_d - q_prev))
         sim.tick(q_d)
     return np.array(out)
+
+
+def predicted_force_change(
+    tr: Tracker, q: np.ndarray, x_u: np.ndarray, weights: Weights, dq_d: np.ndarray
+) -> np.ndarray:
+    """The change of the contact forces (nc, 3) [N] that the tracker's force-motion model
+    (eq. 5, linearised at joints q (nq,) and object pose x_u (7,), Table III weights) predicts
+    for the command change dq_d (nq,): ``-F^T K_coup J dq_d`` along each contact normal."""
+    kin = tr.kin.update(q, x_u)
+    points = kin.p_tip - tr.kin.tip_radius[:, None] * weights.normals
+    J_c = contact_jacobians(kin, points)
+    G = force_motion.grasp_matrix(points, kin.center)
+    p = tr.cfg.mpc
+    _, B_d, _ = linear_model(J_c, np.zeros((tr.nc, 3)), weights, p, G, kin.motion_basis)
+    dlam = B_d[2 * tr.nq :] @ dq_d / p.dt  # B_d = dt B, u = dq_d / dt
+    return weights.normals * dlam[:, None]
 
 
 def _contact_jacobians(
@@ -326,6 +389,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=MpcParams.Q_u,
         help="tracker control weight (larger: smoother, less noise-sensitive)",
     )
+    parser.add_argument(
+        "--force-filter",
+        type=float,
+        default=FORCE_FILTER.tau,
+        help="time constant [s] of ours' force estimate (0: the raw readings)",
+    )
+    parser.add_argument(
+        "--filter-model-error",
+        type=float,
+        default=FORCE_FILTER.model_error,
+        help="relative error of the filter's predicted force change (0: fixed gain)",
+    )
+    parser.add_argument(
+        "--filter-sensor-std",
+        type=float,
+        default=FORCE_FILTER.sensor_std,
+        help="the filter's assumed force noise [N] (matters with --filter-model-error only)",
+    )
+    parser.add_argument(
+        "--fb-filter",
+        action="store_true",
+        help="also run FB on ours' force estimate (one 'FB(gain)+filter' row per gain)",
+    )
     parser.add_argument("--plot", default="grasp_eval.png", help="PNG file ('' for none)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
 
@@ -340,8 +426,10 @@ def evaluate(
     names: list[str],
     params: MpcParams,
     noise: float = 0.0,
+    force_filter: ForceFilterParams | None = FORCE_FILTER,
 ) -> dict:
-    """Run the experiment for the methods ``names`` (see :func:`methods`).
+    """Run the experiment for the methods ``names`` (see :func:`methods`); force_filter: see
+    :func:`track`.
 
     Returns {"objects": [labels], "errors": {method: [per grasp]}, "steady_errors": {...},
     "skipped": {reason: number of objects}} (reasons: see :func:`prepare`)."""
@@ -361,7 +449,7 @@ def evaluate(
                 continue
             labels.append(obj.label())
             for method in names:
-                f_n = track(g, method, duration, noise, seed + len(labels))
+                f_n = track(g, method, duration, noise, seed + len(labels), force_filter)
                 errors[method].append(relative_error(f_n, g.f_des))
                 steady[method].append(relative_error(f_n, g.f_des, steady=True))
     return {"objects": labels, "errors": errors, "steady_errors": steady, "skipped": skipped}
@@ -373,10 +461,10 @@ def plot(result: dict, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 3.5))
     names = list(result["errors"])
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.1 * len(names)), 3.5))
     ax.boxplot([100 * np.asarray(result["errors"][m]) for m in names])
-    ax.set_xticks(range(1, len(names) + 1), names)
+    ax.set_xticks(range(1, len(names) + 1), names, fontsize=8)
     ax.set_yscale("log")  # FF's errors are ~20 times the others'
     ax.set_ylabel("relative normal-force error [%]")
     ax.set_title(f"grasp experiment ({len(result['objects'])} grasps)")
@@ -387,13 +475,19 @@ def plot(result: dict, path: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     numbers = (args.duration, args.force, args.lam, args.damping, args.noise, args.k_e,
-               args.k_t, args.q_u)  # fmt: skip
+               args.k_t, args.q_u, args.force_filter, args.filter_model_error,
+               args.filter_sensor_std)  # fmt: skip
     if not all(np.isfinite(numbers)):
         raise UserError("every numeric option must be a finite number")
     if args.grasps < 1 or args.duration <= 0 or args.force <= 0 or args.lam <= 0:
         raise UserError("--grasps, --duration, --force and --lam must be positive")
     if args.k_e <= 0 or args.q_u <= 0 or min(args.k_t, args.damping, args.noise) < 0:
         raise UserError("--k-e and --q-u must be positive, --k-t, --damping, --noise not negative")
+    if min(args.force_filter, args.filter_model_error) < 0 or args.filter_sensor_std <= 0:
+        raise UserError("--force-filter and --filter-model-error must not be negative, "
+                        "--filter-sensor-std must be positive")  # fmt: skip
+    if args.fb_filter and args.force_filter == 0:
+        raise UserError("--fb-filter needs ours' force filter (--force-filter > 0)")
     try:
         gains = [float(v) for v in str(args.fb_gains).split(",") if v.strip()]
     except ValueError:
@@ -405,11 +499,19 @@ def run(args: argparse.Namespace) -> int:
     if not HAND_MJCF.is_file():
         raise UserError(f"the Allegro hand model {HAND_MJCF} is missing")
     params = replace(MpcParams(), k_e=args.k_e, k_t=args.k_t, Q_u=args.q_u)
-    names = methods(gains)
+    force_filter = None
+    if args.force_filter > 0:
+        force_filter = replace(FORCE_FILTER, tau=args.force_filter,
+                               model_error=args.filter_model_error,
+                               sensor_std=args.filter_sensor_std)  # fmt: skip
+    names = methods(gains, args.fb_filter)
     result = evaluate(args.grasps, args.seed, args.duration, args.force, args.lam,
-                      args.damping, names, params, args.noise)  # fmt: skip
+                      args.damping, names, params, args.noise, force_filter)  # fmt: skip
     summary: dict = {"ours_k_e_N_per_m": params.k_e, "ours_k_t_N_per_m": params.k_t,
-                     "ours_Q_u": params.Q_u}  # fmt: skip
+                     "ours_Q_u": params.Q_u,
+                     "force_filter_tau_s": force_filter.tau if force_filter else 0.0,
+                     "force_filter_model_error": force_filter.model_error if force_filter
+                     else 0.0, "noise_N": args.noise}  # fmt: skip
     for m in names:
         if result["errors"][m]:
             summary[f"{m}_median_rel_error"] = float(np.median(result["errors"][m]))

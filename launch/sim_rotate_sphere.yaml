@@ -48,7 +48,20 @@ nodes:
     class: inhand.controllers.tracker_node:TrackerNode
     rate: 30
     latency: budget   # lockstep: its output is seen one budget after its tick, as in real time
-    params: {scene: rotate_sphere, mode: hfmc}
+    params:
+      scene: rotate_sphere
+      mode: hfmc
+      scene_params:
+        tracker:
+          # MuJoCo's fingertip contacts are stiffer than the hardware's (the scene's K_e 200
+          # is the paper's LEAP value): pushing the fingers of a grasp here fits eq. (4) best
+          # with 1500-2000 N/m (evals/grasp.py, SIM_K_E). With 200 the tracker over-pushes:
+          # the normal force ripples (RMS 0.5 N against 0.3 N) and contacts chatter
+          K_e: 2000.0
+          # eq. (24) k: twice the authors' 0.04, a firmer grip at the same planned force (hold
+          # reference ~1.5 N instead of ~0.9 N; tuning seed 0: lift-offs after success 0.13/s
+          # instead of 0.42/s)
+          force_soft_k: 0.08
     on_overrun: warn
     on_crash: {action: restart, max_restarts: 3, backoff: 0.5}
   recorder:

@@ -66,7 +66,10 @@ class Cimpc:
         self.weights = costs.CostWeights.from_params(tuned.params)
         self.x_ref_a = np.asarray(planning.x_ref_a, float)
         self.hold_deg = planning.hold_deg
+        self.hold_gap = planning.hold_gap
         self.hold_ref: np.ndarray | None = None   # the fingers' reference while holding
+        # (nc, nq_a) bool: each fingertip's finger joints (the hold puts lifted fingers back)
+        self.finger_joints = model.contacts.slot_dofs()[:, self.layout.nv_u:]
         self.q_lower, self.q_upper = np.asarray(scene.q_lower), np.asarray(scene.q_upper)
         self.kinematics: costs.LinkKinematics | None = None
         pairs = planning.self_collision_pairs
@@ -101,7 +104,9 @@ class Cimpc:
         """x_ref_a (nq_a,) of the finger regulation (eq. 11). Goal hold (``hold_deg`` =
         (enter, leave)): once the object is within ``enter`` degrees of a fixed target the
         fingers regulate to where they are then (nothing needs to move: no regrasp), until the
-        error exceeds ``leave``."""
+        error exceeds ``leave``. With ``hold_gap``, a finger whose tip is farther than that from
+        the object (a finger lifted when the hold began, or since) regulates to its x_ref_a
+        posture instead, so that the grasp that holds has every finger on the object."""
         lay = self.layout
         if self.hold_deg is None or goal.mode != FIXED_TARGET or lay.object_joint not in (
                 "ball", "free"):
@@ -112,7 +117,13 @@ class Cimpc:
             self.hold_ref = np.array(x0[lay.nq_u:], float)
         elif self.hold_ref is not None and error > self.hold_deg[1]:
             self.hold_ref = None
-        return self.x_ref_a if self.hold_ref is None else self.hold_ref
+        if self.hold_ref is None:
+            return self.x_ref_a
+        if self.hold_gap is not None:
+            lifted = self.model.contacts.object_distances(x0) > self.hold_gap
+            joints = self.finger_joints[lifted].any(axis=0)
+            self.hold_ref[joints] = self.x_ref_a[joints]
+        return self.hold_ref
 
     def problem(self, x0: np.ndarray, goal: Goal, x_ref_a: np.ndarray | None = None
                 ) -> ShootingProblem:

@@ -85,6 +85,7 @@ class ContactSet:
         self.geom_a = np.array([p[0] for p in pairs], dtype=int)
         self.geom_b = np.array([p[1] for p in pairs], dtype=int)
         self.slot = np.array([p[2] for p in pairs], dtype=int)
+        self.tip_object = np.array([p[2] >= 0 and p[1] in objs for p in pairs])   # (P,) bool
         self.n_pairs = len(pairs)
         self.n_slots = len(tips)
         geoms = sorted({*self.geom_a.tolist(), *self.geom_b.tolist()})
@@ -128,6 +129,21 @@ class ContactSet:
         self._coal_pairs = np.flatnonzero(~self.closed_form)
         self._request = coal.DistanceRequest()  # read-only; results are per call (thread-safe)
         self._request.enable_signed_distance = True
+
+    def slot_dofs(self) -> np.ndarray:
+        """(n_slots, nv) bool: the dofs that move each fingertip slot (its finger's joints)."""
+        out = np.zeros((self.n_slots, self.nv), bool)
+        for i in np.flatnonzero(self.slot >= 0):
+            out[self.slot[i]] |= self.mask_a[i] > 0
+        return out
+
+    def object_distances(self, x: np.ndarray) -> np.ndarray:
+        """(n_slots,) [m] each fingertip's signed distance to the object (its nearest object
+        geometry) at the configuration x (nq,)."""
+        phi = self.evaluate(self.kinematics(np.asarray(x, float)[None])).phi[0]
+        out = np.full(self.n_slots, np.inf)
+        np.minimum.at(out, self.slot[self.tip_object], phi[self.tip_object])
+        return out
 
     def moved_by(self) -> np.ndarray:
         """(P, nv) bool: dof j can move pair i (j supports body A or body B)."""

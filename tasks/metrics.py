@@ -17,10 +17,19 @@ Definitions (paper App. G.7, "Evaluation Metrics in Simulation"):
   all trials;
 - high/low-level frequency: events (published plans, commands, node ticks) per second.
 
-Beside the paper's columns, three that a best instant cannot flatter: the final error (the
-error at the trial's end), the mean error after success (from the task time on) and the contact
-breaks per second after success (a fingertip's contact flag going from 1 to 0: regrasps and
-slips while the object should just be held).
+Beside the paper's columns, figures that a best instant cannot flatter:
+
+- the final error (the error at the trial's end) and the mean error after success (from the
+  task time on);
+- the error S.D. in the hold: the S.D. of the error over the trial's second half
+  (``HOLD_FROM`` = 0.5 of the duration to its end), for the successful trials that reached the
+  threshold before it. The paper's S.D. "after the trial succeeds" taken literally (from the
+  task time on, ``error_sd_after``) includes the last approach from 8 degrees to the target:
+  a loop that converges in 2-4 s after crossing 8 degrees has an S.D. of 0.015-0.03 rad over
+  a 60 s trial however still it then holds; the hold window measures the stillness alone;
+- the contact breaks per second after success (a fingertip's contact flag going from 1 to 0)
+  and, of those, the lift-offs: breaks after which the flag stays 0 for at least
+  ``LIFT_OFF_S`` (0.1 s: a regrasp or a slip, not a one-sample chatter of a held contact).
 
 Plain functions over numpy arrays; no knowledge of processes or logs.
 """
@@ -39,6 +48,8 @@ from inhand.core.scene_params import SUCCESS_DEG  # the paper's 8 degrees (a sce
 # method is sampled alike. The figure depends on it (30 Hz command steps add acceleration at
 # higher rates; measured for ours: 0.96 / 4.2 / 6.1 rad/s^2 at 10 / 30 / 60 Hz).
 ACC_RATE = 10.0
+HOLD_FROM = 0.5   # the hold window starts at this fraction of the trial's duration
+LIFT_OFF_S = 0.1  # s, a contact break that lasts at least this long is a lift-off
 
 
 def orientation_error(quats: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -96,20 +107,30 @@ class TrialMetrics:
     low_rate: float | None = None    # Hz
     mean_error_after: float | None = None       # mean error from task_time on (successful)
     contact_breaks_per_s: float | None = None   # after success, all fingertips together
+    error_sd_hold: float | None = None          # S.D. of the error in the hold window
+    lift_offs_per_s: float | None = None        # breaks of >= LIFT_OFF_S after success
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def contact_breaks(t: np.ndarray, in_contact: np.ndarray, start: float,
-                   end: float) -> float | None:
+def contact_breaks(t: np.ndarray, in_contact: np.ndarray, start: float, end: float,
+                   min_off: float = 0.0) -> float | None:
     """Contact breaks per second in [start, end] s: transitions 1 -> 0 of any fingertip's
-    contact flag, in_contact (C, nc) at times t (C,) [s]; None when the span is empty."""
+    contact flag, in_contact (C, nc) at times t (C,) [s], counting only those after which the
+    flag stays 0 for at least ``min_off`` s (a flag that stays 0 to the end counts); None when
+    the span is empty."""
     t = np.asarray(t, float)
-    flags = np.asarray(in_contact, bool).reshape(len(t), -1)[(t >= start) & (t <= end + 1e-9)]
+    span = (t >= start) & (t <= end + 1e-9)
+    t, flags = t[span], np.asarray(in_contact, bool).reshape(len(span), -1)[span]
     if end <= start or len(flags) < 2:
         return None
-    return float(np.sum(flags[:-1] & ~flags[1:]) / (end - start))
+    count = 0
+    for on in flags.T:
+        for k in np.flatnonzero(on[:-1] & ~on[1:]) + 1:   # the first sample off
+            back = np.flatnonzero(on[k:])
+            count += not back.size or t[k + back[0]] - t[k] >= min_off - 1e-9
+    return float(count / (end - start))
 
 
 def trial_metrics(t_obj: np.ndarray, quats: np.ndarray, target: np.ndarray,
@@ -132,9 +153,14 @@ def trial_metrics(t_obj: np.ndarray, quats: np.ndarray, target: np.ndarray,
     threshold = np.deg2rad(threshold_deg)
     t_hit = first_below(t_obj, err, threshold)
     after = err[t_obj >= t_hit] if t_hit is not None else None
-    breaks = None
+    breaks = lift_offs = sd_hold = None
     if t_hit is not None and t_contact is not None and in_contact is not None:
         breaks = contact_breaks(t_contact, in_contact, t_hit, float(t_obj[-1]))
+        lift_offs = contact_breaks(t_contact, in_contact, t_hit, float(t_obj[-1]), LIFT_OFF_S)
+    end = float(t_obj[-1]) if duration is None else duration
+    hold_from = t_obj[0] + HOLD_FROM * (end - t_obj[0])
+    if t_hit is not None and t_hit <= hold_from and np.sum(t_obj >= hold_from) >= 2:
+        sd_hold = float(np.std(err[t_obj >= hold_from]))
     return TrialMetrics(success=t_hit is not None, min_error=float(err.min()),
                         final_error=float(err[-1]), task_time=t_hit,
                         error_sd_after=None if after is None else float(np.std(after)),
@@ -142,7 +168,8 @@ def trial_metrics(t_obj: np.ndarray, quats: np.ndarray, target: np.ndarray,
                                                      acc_rate),
                         high_rate=high_rate, low_rate=low_rate,
                         mean_error_after=None if after is None else float(np.mean(after)),
-                        contact_breaks_per_s=breaks)
+                        contact_breaks_per_s=breaks, error_sd_hold=sd_hold,
+                        lift_offs_per_s=lift_offs)
 
 
 def mean_defined(values: list[float | None]) -> float | None:
@@ -167,6 +194,8 @@ def summarize(trials: list[TrialMetrics]) -> dict:
         "final_error": mean_defined([m.final_error for m in trials]),
         "mean_error_after_success": mean_defined([m.mean_error_after for m in ok]),
         "contact_breaks_per_s_success": mean_defined([m.contact_breaks_per_s for m in ok]),
+        "error_sd_hold_success": mean_defined([m.error_sd_hold for m in ok]),
+        "lift_offs_per_s_success": mean_defined([m.lift_offs_per_s for m in ok]),
     }
 
 
@@ -174,7 +203,8 @@ COLUMNS = ("Method", "Success rate", "Avg task error (rad)", "Avg task error, su
            "Task error S.D., successful (x1e-1 rad)", "Avg task time, successful (s)",
            "Avg joint acceleration (rad/s^2)", "Avg frequency high/low (Hz)",
            "Avg final error (rad)", "Avg error after success (rad)",
-           "Contact breaks after success (1/s)")
+           "Error S.D. in the hold (x1e-1 rad)", "Contact breaks after success (1/s)",
+           "Lift-offs after success (1/s)")
 
 
 def _fmt(value: float | None, digits: int = 3) -> str:
@@ -189,7 +219,9 @@ def table_cells(method: str, row: dict) -> list[str]:
             _fmt(row["task_time_success"]), _fmt(row["joint_acc"]),
             f"{_fmt(row['high_rate'])} / {_fmt(row['low_rate'])}",
             _fmt(row["final_error"], 4), _fmt(row["mean_error_after_success"], 4),
-            _fmt(row["contact_breaks_per_s_success"])]
+            _fmt(None if row["error_sd_hold_success"] is None
+                 else 10 * row["error_sd_hold_success"]),
+            _fmt(row["contact_breaks_per_s_success"]), _fmt(row["lift_offs_per_s_success"])]
 
 
 def markdown_table(rows: dict[str, dict]) -> str:

@@ -53,6 +53,8 @@ params:
   hold_deg: [2.0, 5.0]   # goal hold: within 2 deg of the target the fingers regulate to where
                          # they are (no regrasp), until the error exceeds 5 deg (tuning seed 0,
                          # 4 trials: final error 0.005 rad against 0.027 without it)
+  hold_gap: 0.006        # m: in the hold, a finger lifted off the planning sphere by more
+                         # than this goes back to its x_ref_a posture (all four fingers hold)
   warmstart_resample: 0.5  # spline knots every 0.5 h
   force_ref_scale: 0.01  # tracker force reference = 0.01 x CQDC dual force
   tracker:               # HFMC MPC (eqs. 3-6, 15-24, Table III)

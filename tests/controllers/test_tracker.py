@@ -179,3 +179,5 @@ def test_config_from_scene_params(scene):
     assert (cfg.mpc.k_e, cfg.mpc.k_t) == (500.0, 50.0)
     with pytest.raises(UserError):
         Tracker.from_scene(scene, mode="force")
+    with pytest.raises(UserError, match=r"unknown K_x; valid: K_P, .*force_ref_cap$"):
+        TrackerConfig.from_scene_params({"tracker": {"K_x": 1.0}})

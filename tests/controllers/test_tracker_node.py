@@ -134,3 +134,13 @@ def test_a_late_plan_is_shifted_at_its_age():
     at_recv = node.tracker.plan.joints(t_new + S // 10 - S // 30, 1, 1 / 30)[0]
     old_at, new_at = q_old[2], q_new[1]
     np.testing.assert_allclose(at_recv, old_at + (1 - BETA2) * (new_at - old_at), atol=1e-9)
+
+
+def test_scene_params_merge_into_the_scene_tracker_block():
+    from inhand.controllers.tracker_node import TrackerNode
+
+    ctx = node_context(LoopbackBus(), TrackerNode, "tracker", period=1 / 30,
+                       scene_params={"tracker": {"K_e": 2000.0}, "beta2": 0.5})
+    cfg = TrackerNode(ctx).tracker.cfg
+    assert cfg.mpc.k_e == 2000.0 and cfg.mpc.k_t == 2000.0   # K_t follows K_e
+    assert cfg.mpc.Q_f == 0.2 and cfg.beta2 == 0.5           # the rest of the block stays

@@ -56,6 +56,8 @@ def test_a_scene_files_values() -> None:
     ({"hold_deg": [5, 2]}, "params.hold_deg must be [enter, leave] with 0 < enter <= leave"),
     ({"hold_deg": [0, 2]}, "params.hold_deg must be [enter, leave]"),
     ({"hold_deg": 2}, "params.hold_deg must be a list of 2 numbers"),
+    ({"hold_gap": 0}, "params.hold_gap must be a number > 0, got 0"),
+    ({"hold_gap": -0.01}, "params.hold_gap must be a number > 0"),
 ])
 def test_bad_planning_values_are_user_errors(params: dict, message: str) -> None:
     with pytest.raises(UserError, match=r"^here: ") as err:

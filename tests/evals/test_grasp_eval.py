@@ -96,22 +96,55 @@ def test_tracker_beats_fb_and_ff():
     assert np.median(detuned["errors"]["ours"]) > max(med[m] for m in names[1:-1]), med
 
 
+def test_scoring_is_on_the_true_forces_and_the_noise_reaches_the_controllers(grasp):
+    """FF ignores the readings: with force noise its true forces are the same; ours reads them
+    (through its filter): its forces differ."""
+    np.testing.assert_array_equal(ge.track(grasp, "FF", 0.3, noise=0.05, seed=1),
+                                  ge.track(grasp, "FF", 0.3))  # fmt: skip
+    noisy, clean = ge.track(grasp, "ours", 0.3, 0.05, 1), ge.track(grasp, "ours", 0.3)
+    assert np.abs(noisy - clean).max() > 1e-3
+
+
+def test_the_force_filter_makes_ours_robust_to_force_noise(tmp_path):
+    """0.05 N force noise on three seed-0 grasps: ours on the filtered estimate (the default)
+    has a clearly lower error than ours on the raw readings, and without noise the filter
+    costs little."""
+    grasps = []
+    for obj in ge.make_objects(12, seed=0):
+        g = ge.prepare(obj, tmp_path, 0.2, 1.0, 0.1, PARAMS)
+        if not isinstance(g, str):
+            grasps.append(g)
+        if len(grasps) == 3:
+            break
+
+    def median(noise: float, force_filter) -> float:
+        return float(np.median([ge.relative_error(ge.track(g, "ours", 1.5, noise, i + 1,
+                                                           force_filter), g.f_des)
+                                for i, g in enumerate(grasps)]))  # fmt: skip
+
+    raw, filtered = median(0.05, None), median(0.05, ge.FORCE_FILTER)
+    assert filtered < 0.7 * raw, (filtered, raw)
+    assert median(0.0, ge.FORCE_FILTER) < median(0.0, None) + 0.01
+
+
 def test_cli_entry_rejects_bad_input_and_runs(tmp_path, capsys):
     parser = argparse.ArgumentParser()
     ge.add_arguments(parser)
     with pytest.raises(ge.UserError):
         ge.run(parser.parse_args(["--fb-gains", "x"]))
     for bad in (["--grasps", "0"], ["--q-u", "nan"], ["--fb-gains", "20,-5"],
-                ["--plot", str(tmp_path / "missing" / "fig.png")]):  # fmt: skip
+                ["--plot", str(tmp_path / "missing" / "fig.png")], ["--force-filter", "-1"],
+                ["--fb-filter", "--force-filter", "0"], ["--filter-sensor-std", "0"],
+                ["--filter-model-error", "inf"]):  # fmt: skip
         with pytest.raises(ge.UserError):
             ge.run(parser.parse_args(bad))
     png = tmp_path / "fig.png"
-    args = parser.parse_args(
-        ["--grasps", "1", "--duration", "0.3", "--plot", str(png), "--fb-gains", "20"]
-    )
+    args = parser.parse_args(["--grasps", "1", "--duration", "0.3", "--plot", str(png),
+                              "--fb-gains", "20", "--fb-filter", "--noise", "0.05"])  # fmt: skip
     assert ge.run(args) == 0
     out = capsys.readouterr().out
     assert "ours_median_rel_error" in out and "FB(20)_median_rel_error" in out
+    assert "FB(20)+filter_median_rel_error" in out and "force_filter_tau_s" in out
     assert png.stat().st_size > 1000
 
 

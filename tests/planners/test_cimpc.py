@@ -147,7 +147,7 @@ def test_goal_hold_regulates_the_fingers_where_they_are_with_hysteresis() -> Non
     from inhand.core.so3 import exp, mul
     from inhand.models import load_scene
 
-    scene = load_scene("rotate_sphere").with_params(hold_deg=[2.0, 5.0])
+    scene = load_scene("rotate_sphere").with_params(hold_deg=[2.0, 5.0], hold_gap=None)
     mpc = Cimpc(scene)
     x0 = scene.x_init()
     target = x0[:4]
@@ -164,3 +164,22 @@ def test_goal_hold_regulates_the_fingers_where_they_are_with_hysteresis() -> Non
     np.testing.assert_array_equal(mpc.finger_reference(far, goal), mpc.x_ref_a)   # pushed away
     off = Cimpc(load_scene("rotate_sphere").with_params(hold_deg=None))         # switched off
     np.testing.assert_array_equal(off.finger_reference(near, goal), off.x_ref_a)
+
+
+def test_goal_hold_puts_a_lifted_finger_back_on_the_object() -> None:
+    from inhand.core.goal import FIXED_TARGET, Goal
+    from inhand.models import load_scene
+
+    scene = load_scene("rotate_sphere").with_params(hold_deg=[2.0, 5.0], hold_gap=0.006)
+    mpc = Cimpc(scene)
+    x = scene.x_init()
+    goal = Goal(FIXED_TARGET, position=np.zeros(3), quaternion=x[:4])
+    x[4:8] = [0.2, 0.4, 0.4, 0.4]                       # the index finger opened off the sphere
+    gaps = mpc.model.contacts.object_distances(x)
+    assert gaps[0] > 0.006 and np.all(gaps[1:] < 0.006), gaps
+    ref = mpc.finger_reference(x, goal)
+    np.testing.assert_array_equal(ref[:4], mpc.x_ref_a[:4])      # back to its grasp posture
+    np.testing.assert_array_equal(ref[4:], x[8:])                # the others stay where they are
+    back = x.copy()
+    back[4:8] = mpc.x_ref_a[:4]                          # once it is back, it holds there
+    np.testing.assert_array_equal(mpc.finger_reference(back, goal), ref)

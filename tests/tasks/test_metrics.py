@@ -120,3 +120,32 @@ def test_final_and_mean_error_after_success_are_not_the_best_instant() -> None:
     assert row["final_error"] == m.final_error
     assert row["mean_error_after_success"] == m.mean_error_after
     assert row["contact_breaks_per_s_success"] is None     # no contact data given
+
+
+def test_lift_offs_are_the_breaks_that_last() -> None:
+    t = np.arange(0, 3.001, 1 / 30)                       # 30 Hz flags over 3 s
+    flags = np.ones((len(t), 3), bool)
+    flags[10, 0] = False                                  # a one-sample chatter
+    flags[40:46, 1] = False                               # off for 0.2 s: a lift-off
+    flags[80:, 2] = False                                 # off until the end: a lift-off
+    assert metrics.contact_breaks(t, flags, 0.0, 3.0) == pytest.approx(1.0)   # 3 in 3 s
+    assert metrics.contact_breaks(t, flags, 0.0, 3.0, min_off=0.1) == pytest.approx(2 / 3)
+    assert metrics.contact_breaks(t, flags, 0.0, 3.0, min_off=0.3) == pytest.approx(1 / 3)
+
+
+def test_hold_sd_is_the_second_half_only() -> None:
+    t = np.linspace(0, 60, 601)
+    # 8 degrees crossed at 10 s, a slow approach to 0.01 rad by 20 s, then a +-0.002 ripple
+    angle = np.where(t < 20, np.interp(t, [0, 10, 20], [1.0, 0.1, 0.01]),
+                     0.01 + 0.002 * np.sin(t))
+    quats = np.column_stack([np.zeros((601, 2)), np.sin(angle / 2), np.cos(angle / 2)])
+    m = metrics.trial_metrics(t, quats, np.array([0, 0, 0, 1.0]), t, np.zeros((601, 1)),
+                              duration=60.0)
+    assert m.error_sd_hold == pytest.approx(np.std(angle[t >= 30]), rel=1e-9)
+    assert m.error_sd_hold < 0.002 < 0.01 < m.error_sd_after   # the approach sets the literal S.D.
+    late = np.where(t < 40, 1.0, 0.05)                  # success only after the window started
+    quats = np.column_stack([np.zeros((601, 2)), np.sin(late / 2), np.cos(late / 2)])
+    m = metrics.trial_metrics(t, quats, np.array([0, 0, 0, 1.0]), t, np.zeros((601, 1)),
+                              duration=60.0)
+    assert m.success and m.error_sd_hold is None
+    assert metrics.summarize([m])["error_sd_hold_success"] is None
