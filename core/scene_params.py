@@ -49,6 +49,10 @@ class PlanningParams:
     # m: in the hold, a fingertip farther than this from the object (planning model) goes back
     # to its x_ref_a posture, so the held grasp has every finger on the object (None: stays)
     hold_gap: float | None = None
+    # treat a fingertip that the measured state puts inside the object (planning model) as
+    # touching it: each tick's penetration at x0 is subtracted from that pair's distance over
+    # the horizon (a simulated or real object smaller than its model)
+    compensate_penetration: bool = False
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], where: str = "scene") -> PlanningParams:
@@ -67,7 +71,9 @@ class PlanningParams:
             x_ref_a=p.vector("x_ref_a" if "x_ref_a" in params else "q_init"),
             self_collision_pairs=p.pairs("self_collision_pairs"),
             hold_deg=_hold(p.vector("hold_deg", 2), where),
-            hold_gap=p.number("hold_gap", d.hold_gap, "> 0"))
+            hold_gap=p.number("hold_gap", d.hold_gap, "> 0"),
+            compensate_penetration=p.flag("compensate_penetration",
+                                          d.compensate_penetration))
 
 
 def _hold(values: tuple[float, ...] | None, where: str) -> tuple[float, ...] | None:
@@ -145,6 +151,15 @@ class _Reader:
                 not all(_is_number(x) and math.isfinite(x) for x in v):
             raise self._bad(key, f"a list of {size or 'finite'} numbers")
         return tuple(float(x) for x in v)
+
+    def flag(self, key: str, default: bool) -> bool:
+        """true or false; ``default`` when missing."""
+        v = self.values.get(key)
+        if v is None:
+            return default
+        if not isinstance(v, bool):
+            raise self._bad(key, "true or false")
+        return v
 
     def pairs(self, key: str) -> str | tuple[tuple[str, str], ...]:
         """"auto" (also when missing) or a list of pairs of names."""

@@ -8,8 +8,8 @@
 #   inhand launch --set task.seed=3                 # another random target within 90 deg
 #   inhand launch --set task.target=[0,0,0.5,0.866] # a fixed target (x, y, z, w)
 #   inhand launch --set tracker.mode=jsc            # joint-space tracking instead of HFMC
-# Measured (lockstep, seed 0, latency budget, goal hold): below 8 deg at 2.43 s, min error
-# 0.03 deg, final 0.41 deg at 60 s.
+# Measured with these settings (`inhand eval rotate-sphere --trials 100 --seed 1000`: lockstep,
+# latency budget): 100/100 below 8 deg, after 4.5 s on average; final error 0.44 deg mean.
 name: sim_rotate_sphere
 clock: wall
 duration: 60

@@ -67,6 +67,7 @@ class Cimpc:
         self.x_ref_a = np.asarray(planning.x_ref_a, float)
         self.hold_deg = planning.hold_deg
         self.hold_gap = planning.hold_gap
+        self.compensate_penetration = planning.compensate_penetration
         self.hold_ref: np.ndarray | None = None   # the fingers' reference while holding
         # (nc, nq_a) bool: each fingertip's finger joints (the hold puts lifted fingers back)
         self.finger_joints = model.contacts.slot_dofs()[:, self.layout.nv_u:]
@@ -158,6 +159,10 @@ class Cimpc:
         """
         start = time.perf_counter()
         x0 = np.asarray(state.x, float)
+        if self.compensate_penetration:   # fingertips inside the model object touch it
+            tips = self.model.contacts.tip_object
+            self.data.phi_offset = np.where(
+                tips, np.minimum(self.model.contacts.pair_distances(x0), 0.0), 0.0)
         pb = self.problem(x0, goal, self.finger_reference(x0, goal))
         tau = 0.0 if warm is None else max(0.0, (state.t - warm.t0) * 1e-9)
         init = warm_start(pb, None if warm is None else warm.u, tau, self.h, self.beta1)

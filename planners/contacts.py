@@ -140,10 +140,14 @@ class ContactSet:
     def object_distances(self, x: np.ndarray) -> np.ndarray:
         """(n_slots,) [m] each fingertip's signed distance to the object (its nearest object
         geometry) at the configuration x (nq,)."""
-        phi = self.evaluate(self.kinematics(np.asarray(x, float)[None])).phi[0]
+        phi = self.pair_distances(x)
         out = np.full(self.n_slots, np.inf)
         np.minimum.at(out, self.slot[self.tip_object], phi[self.tip_object])
         return out
+
+    def pair_distances(self, x: np.ndarray) -> np.ndarray:
+        """(P,) [m] the signed distance of every pair at the configuration x (nq,)."""
+        return self.evaluate(self.kinematics(np.asarray(x, float)[None])).phi[0]
 
     def moved_by(self) -> np.ndarray:
         """(P, nv) bool: dof j can move pair i (j supports body A or body B)."""

@@ -77,6 +77,9 @@ class CqdcData:
 
     def __init__(self, model: pin.Model) -> None:
         self.pin = model.createData()
+        # (P,) [m] subtracted from each pair's signed distance, or None: the user's estimate of
+        # the model's geometric error (``Cimpc``'s ``compensate_penetration``)
+        self.phi_offset: np.ndarray | None = None
 
 
 class CqdcModel:
@@ -177,12 +180,19 @@ class CqdcModel:
         """Assemble the smoothed SOCPs of the states X (B, nq) and commands U (B, nu)."""
         X, U = self._check(X, U)
         Q, c = self._object_terms(data.pin, X, U)
-        contacts = self.contacts.evaluate(self.contacts.kinematics(X))
+        contacts = self._contacts(data, X)
         # active: near enough, and the dofs can change the pair's distance (a pair whose normal
         # the joints already constrain, e.g. a hinged handle over a plate, a planar board on a
         # table, would only add friction at a distance, or be infeasible in penetration)
         rate = np.abs(np.einsum("bpk,bpkn->bpn", contacts.normal, contacts.J)).max(axis=2)
         return Problem(Q, c, contacts, (contacts.phi <= self.phi_active) & (rate > 1e-9))
+
+    def _contacts(self, data: CqdcData, X: np.ndarray) -> Contacts:
+        """The contact geometry of the states X (B, nq), with ``data.phi_offset`` applied."""
+        contacts = self.contacts.evaluate(self.contacts.kinematics(X))
+        if data.phi_offset is not None:
+            contacts.phi[:] -= data.phi_offset
+        return contacts
 
     def _check(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X = np.ascontiguousarray(X, dtype=float)
@@ -263,7 +273,7 @@ class CqdcModel:
         G = len(self._groups)
         # perturbed states: every group of every state
         Xp = self.contacts.tree.integrate(np.repeat(X, G, axis=0), np.tile(self._perturb, (B, 1)))
-        conp = self.contacts.evaluate(self.contacts.kinematics(Xp))
+        conp = self._contacts(data, Xp)
         Qp, cp = self._object_terms(data.pin, Xp, None)
         activep = np.repeat(prob.active, G, axis=0)
         Vp = np.repeat(V, G, axis=0)

@@ -183,3 +183,25 @@ def test_goal_hold_puts_a_lifted_finger_back_on_the_object() -> None:
     back = x.copy()
     back[4:8] = mpc.x_ref_a[:4]                          # once it is back, it holds there
     np.testing.assert_array_equal(mpc.finger_reference(back, goal), ref)
+
+
+def test_penetration_compensation_treats_a_fingertip_inside_the_object_as_touching() -> None:
+    from inhand.core.goal import FIXED_TARGET, Goal
+    from inhand.models import load_scene
+
+    scene = load_scene("rotate_sphere")
+    x = scene.x_init()
+    x[5:8] += 0.15                                   # the index finger closed into the sphere
+    goal = Goal(FIXED_TARGET, position=np.zeros(3), quaternion=x[:4])
+    plain = Cimpc(scene.with_params(compensate_penetration=False))
+    assert plain.model.contacts.object_distances(x)[0] < -0.004     # a few mm inside
+    compensated = Cimpc(scene.with_params(compensate_penetration=True))
+    f_plain = np.linalg.norm(plain.plan(PlannerState(0, x), goal).forces[0, 0])
+    plan = compensated.plan(PlannerState(0, x), goal)
+    f_comp = np.linalg.norm(plan.forces[0, 0])
+    assert f_comp < 0.5 * f_plain, (f_comp, f_plain)  # no longer the penetration's force
+    contacts = compensated.model.contacts
+    index_pairs = contacts.tip_object & (contacts.slot == 0)
+    assert compensated.data.phi_offset[index_pairs].min() == pytest.approx(
+        plain.model.contacts.object_distances(x)[0])
+    assert np.all(compensated.data.phi_offset[~contacts.tip_object] == 0.0)
