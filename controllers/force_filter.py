@@ -1,104 +1,120 @@
-"""A model-predicted force estimate for the tracker's MPC (a per-component Kalman filter).
+"""A force estimate for the tracker's MPC: tactile readings fused with the servos' deflection.
 
-The MPC of eq. (6) starts every solve from the measured contact force (``lam_0``, eq. 5/6). A
-raw tactile reading puts the sensor's noise into that initial state, and each solve then
-commands a correction of noise. :class:`ForceFilter` replaces the reading by an estimate:
+The MPC of eq. (6) starts every solve from the measured normal forces (``lam_0`` of the state
+``s = [q; q_d; lam]``, eq. 5). A raw tactile reading puts the sensor's noise into that initial
+state, and every solve then commands a correction of noise. :class:`ForceFilter` gives the MPC
+an estimate instead, a complementary (fixed-gain Kalman) filter of two measurements:
 
-- **predict** with the force-motion model: ``f_hat <- f_hat + df``, where ``df`` (nc, 3) is the
-  change of the contact forces that the model predicts for the command just sent (eq. 5:
-  ``d lam = -F^T K_coup J dq_d``, along each contact normal). A commanded force change shows
-  in the estimate at once, so the filter adds no lag to the tracking of a reference;
-- **correct** with the measurement: ``f_hat <- f_hat + K (f_meas - f_hat)``, per component.
+- **predict** with proprioception: the fingers are position servos, and at (quasi-static)
+  equilibrium each finger's servo torque balances its contact force,
+  ``K_P (q_d - q) + J_i^T f_i = 0`` (:func:`servo_forces`). The change of these servo forces
+  since the last tick (from the joint readings and the command in effect) is added to the
+  estimate: a force change the fingers make shows in the estimate at once, without lag;
+- **correct** with the tactile reading: ``f_hat <- f_hat + K (f_meas - f_hat)``, with the fixed
+  gain ``K = 1 - exp(-dt / tau)``. What the servo forces miss (their absolute level, joint
+  friction, the PD's damping in a fast motion, a wrong K_P) is corrected with the time
+  constant ``tau``; white noise on the reading is cut to ``sqrt(K / (2 - K))`` of its std
+  (the steady-state Kalman gain of a random-walk force whose variance per tick is
+  ``K^2 / (1 - K)`` times the reading's).
 
-Without ``model_error`` the gain is fixed, ``K = 1 - exp(-dt / tau)``: the estimate follows
-whatever the model does not predict (model error, the object settling, a disturbance) with the
-time constant ``tau``. That is the steady-state Kalman gain of a random-walk force with process
-to measurement variance ratio ``K^2 / (1 - K)`` per tick. With ``model_error = eps > 0`` the
-filter is the time-varying Kalman filter of the same model whose prediction is also uncertain
-in proportion to its size: the variance ``(eps df)^2`` is added at each prediction, so after a
-large commanded change the estimate trusts the measurement more (``sensor_std`` [N], the
-reading's assumed noise, scales that term). ``gate`` [N] restarts a contact's estimate from the
-reading when the innovation ``|f_meas,i - f_hat,i|`` exceeds it (a contact made or broken
-rather than noise).
+Without servo forces :meth:`ForceFilter.update` is a first-order low-pass filter of the
+readings (time constant ``tau``), which lags.
+
+The servo forces carry the joint encoders' noise (``K_P`` times it, through the Jacobians'
+pseudo-inverse: a normal force std of ~0.025 N per 0.5 mrad on the Allegro grasps here), and
+the prediction passes it into the estimate nearly one to one. ``joint_tau`` low-passes the
+joints they are computed from (:meth:`ForceFilter.joints`): less encoder noise, but the
+joints' part of a commanded change then arrives late, which costs accuracy in a transient.
+
+The prediction from the MPC's own force-motion model (``d lam = -F^T K_coup J dq_d``, eq. 5)
+was tried first: in a held grasp the fingers and the object creep together, the model
+predicts force changes for that creeping command that never come, and the fixed-gain
+correction leaves an offset of ``(1 - K) / K`` times the per-tick misprediction (1-3 % of the
+force at tau = 0.1-0.3 s in the grasp experiment). The servo deflection does not move when
+fingers and object move together.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 
-@dataclass(frozen=True)
-class ForceFilterParams:
-    """Settings of :class:`ForceFilter` (SI units)."""
+def servo_forces(
+    J_c: np.ndarray, K_P: np.ndarray | float, q_d: np.ndarray, q: np.ndarray, J_mask: np.ndarray
+) -> np.ndarray:
+    """The contact forces (nc, 3) [N] (on the fingertips, docs/conventions.md) that balance the
+    position servos' torques ``K_P (q_d - q)`` through each finger's contact Jacobian,
+    ``J_i^T f_i = -K_P (q_d - q)`` on the joints J_mask[i] in least squares.
 
-    tau: float = 0.1  # s, the time constant of the correction without model_error (> 0)
-    model_error: float = 0.0  # relative error of a predicted force change (0: fixed gain)
-    sensor_std: float = 0.05  # N, the reading's assumed noise (only with model_error > 0)
-    gate: float = np.inf  # N, innovation above which a contact's estimate restarts
-
-    def gain(self, dt: float) -> float:
-        """The steady correction gain per tick of length dt [s]."""
-        return float(-np.expm1(-dt / self.tau))
+    J_c (nc, 3, nq) contact point Jacobians; K_P (nq,) or scalar [N m/rad]; q_d, q (nq,) the
+    command in effect and the measured joints; J_mask (nc, nq) bool, the joints of each finger.
+    """
+    torque = np.broadcast_to(np.asarray(K_P, float), q.shape) * (np.asarray(q_d) - q)
+    out = np.zeros((J_c.shape[0], 3))
+    for i in range(J_c.shape[0]):
+        joints = np.asarray(J_mask[i], bool)
+        out[i] = -np.linalg.lstsq(J_c[i][:, joints].T, torque[joints], rcond=1e-6)[0]
+    return out
 
 
 class ForceFilter:
-    """Force estimate (nc, 3) from tactile readings and the model's predicted changes.
+    """Force estimate (nc, 3) [N] from tactile readings and servo forces (module docstring).
 
-    Call :meth:`update` with each reading (it returns the estimate to give the MPC), then
-    :meth:`predict` with the force change the model expects from the command sent.
+    tau [s] the correction's time constant (> 0); dt [s] the period of :meth:`update`;
+    joint_tau [s] the time constant of the low-pass filter :meth:`joints` puts on the joint
+    readings the servo forces are computed from (0: none, the readings as they are).
     """
 
-    def __init__(self, params: ForceFilterParams, dt: float) -> None:
-        if not (params.tau > 0 and dt > 0 and params.model_error >= 0 and params.sensor_std > 0
-                and params.gate > 0):  # fmt: skip
-            raise ValueError(f"force filter: tau, dt, sensor_std, gate must be positive and "
-                             f"model_error not negative, got {params}, dt={dt}")  # fmt: skip
-        self.params, self.dt = params, float(dt)
-        self.K = params.gain(dt)
-        r = params.sensor_std**2
-        self._r = r
-        self._q = r * self.K**2 / (1.0 - self.K)  # random-walk variance per tick
-        self._P_ss = r * self.K  # steady variance after a correction (gain K)
+    def __init__(self, tau: float, dt: float, joint_tau: float = 0.0) -> None:
+        if not (np.isfinite(tau) and tau > 0 and np.isfinite(dt) and dt > 0
+                and np.isfinite(joint_tau) and joint_tau >= 0):  # fmt: skip
+            raise ValueError(f"force filter: tau and dt must be positive, joint_tau not "
+                             f"negative, got {tau}, {dt}, {joint_tau}")  # fmt: skip
+        self.tau, self.dt, self.joint_tau = float(tau), float(dt), float(joint_tau)
+        self.K = float(-np.expm1(-dt / tau))
+        self.K_q = float(-np.expm1(-dt / joint_tau)) if joint_tau > 0 else 1.0
         self.estimate: np.ndarray | None = None
-        self._P: np.ndarray | None = None  # variance per component since the last correction
+        self._servo: np.ndarray | None = None
+        self._q: np.ndarray | None = None
 
     def reset(self) -> None:
         """Forget the estimate: the next reading is taken as it is."""
-        self.estimate = self._P = None
+        self.estimate = self._servo = self._q = None
 
-    def update(self, measured: np.ndarray) -> np.ndarray:
-        """Correct the estimate with a reading (nc, 3) [N] and return a copy of it.
+    def joints(self, q: np.ndarray) -> np.ndarray:
+        """The joints (nq,) to compute this tick's servo forces from: the reading q (nq,)
+        low-passed with joint_tau (encoder noise would pass into the estimate one to one:
+        its change from tick to tick is the prediction; a creeping grasp moves q and q_d
+        alike, so a lag here leaves the change of q_d - q, and the estimate, unbiased)."""
+        q = np.asarray(q, float)
+        if self._q is None or self._q.shape != q.shape or not np.isfinite(q.sum()):
+            self._q = q.copy()
+        else:
+            self._q += self.K_q * (q - self._q)
+        return self._q.copy()
 
-        The first reading (and one of another shape) starts the estimate; a reading that is not
-        finite resets the filter and is returned as it is (the caller degrades as without one).
+    def update(self, measured: np.ndarray, servo: np.ndarray | None = None) -> np.ndarray:
+        """The estimate after a tactile reading ``measured`` (nc, 3), given the servo forces
+        ``servo`` (nc, 3) at the same instant (:func:`servo_forces`; None: no prediction).
+        Returns a copy.
+
+        The first reading (and one of another shape) starts the estimate; a reading or servo
+        forces that are not finite reset the filter and the reading is returned as it is (the
+        caller degrades as without one).
         """
         z = np.asarray(measured, float)
-        if not np.isfinite(z.sum()):
+        s = None if servo is None else np.asarray(servo, float)
+        if not np.isfinite(z.sum()) or (s is not None and not np.isfinite(s.sum())):
             self.reset()
             return z.copy()
+        if s is not None and s.shape != z.shape:
+            raise ValueError(f"force filter: servo forces of shape {z.shape} expected, "
+                             f"got {s.shape}")  # fmt: skip
         if self.estimate is None or self.estimate.shape != z.shape:
-            self.estimate, self._P = z.copy(), np.full(z.shape, self._P_ss)
-            return z.copy()
-        assert self._P is not None
-        innovation = z - self.estimate
-        jump = np.linalg.norm(innovation.reshape(len(z), -1), axis=1) > self.params.gate
-        P = self._P + self._q  # the random walk since the last reading
-        K = P / (P + self._r)
-        self.estimate += K * innovation
-        self._P = (1.0 - K) * P
-        self.estimate[jump] = z[jump]
-        self._P[jump] = self._P_ss
+            self.estimate = z.copy()
+        else:
+            if s is not None and self._servo is not None:
+                self.estimate += s - self._servo
+            self.estimate += self.K * (z - self.estimate)
+        self._servo = None if s is None else s.copy()
         return self.estimate.copy()
-
-    def predict(self, change: np.ndarray) -> None:
-        """Add the model's predicted force change (nc, 3) [N] for the command just sent."""
-        if self.estimate is None or self._P is None:
-            return
-        d = np.asarray(change, float)
-        if d.shape != self.estimate.shape or not np.isfinite(d.sum()):
-            raise ValueError(f"force filter: a predicted change of shape {self.estimate.shape} "
-                             f"with finite entries expected, got {d.shape}")  # fmt: skip
-        self.estimate += d
-        self._P += (self.params.model_error * d) ** 2

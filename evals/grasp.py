@@ -10,15 +10,25 @@ here as MJCF in a temporary directory). Each grasp runs three stages:
 3. grasp control: desired normal forces along N with magnitudes f from eq. (23),
    ``min_f |G N_aug f|^2 + lambda |f - m 1|^2`` (clipped to [0.6, 2] N), tracked for a few
    seconds by this tracker (HFMC MPC with the contact stiffness SIM_K_E identified in this
-   simulation), the FB baseline at one or more gains (default FB_GAINS, its best included) and
-   the FF baseline (:mod:`inhand.controllers.baselines`), each from the same state after
-   stage 2.
+   simulation and the control weight GRASP_Q_U), the FB baseline at one or more gains
+   (default FB_GAINS, its best included) and the FF baseline
+   (:mod:`inhand.controllers.baselines`), each from the same state after stage 2.
 
-Objects that give no four-finger contact, or for which eq. (23) would leave a finger nearly
-unloaded (f < 0.1 m: not a grasp in which all fingers press), are skipped and counted. The
-figure is the relative normal-force error ``|f_i - f_des,i| / f_des,i`` averaged over the
-fingers and the whole stage 3 (and, "steady", over its second half), one value per grasp and
-method; the summary gives medians over the grasps, and a box plot like Fig. 14.
+Ours acts on a force estimate, not on the raw tactile reading
+(:class:`inhand.controllers.force_filter.ForceFilter`, time constant FORCE_FILTER_TAU): each
+tick the change of the servo forces (the contact forces that balance ``K_P (q_d - q)``
+through the fingertip Jacobians) is added to the estimate, and the reading corrects it with
+the gain ``1 - exp(-dt / tau)``. The MPC's initial normal forces (eq. 5/6) are then no longer
+the reading's noise. The same settings hold with and without force noise; ``--force-filter 0``
+gives ours on the raw readings, ``--fb-filter`` adds FB on the same estimate.
+
+``--noise`` adds white noise to each measured force component and ``--joint-noise`` to each
+measured joint: the controllers see them, the figure does not. Objects that give no
+four-finger contact, or for which eq. (23) would leave a finger nearly unloaded (f < 0.1 m:
+not a grasp in which all fingers press), are skipped and counted. The figure is the relative
+normal-force error ``|f_i - f_des,i| / f_des,i`` of the simulation's true forces, averaged over
+the fingers and the whole stage 3 (and, "steady", over its second half), one value per grasp
+and method; the summary gives medians over the grasps, and a box plot like Fig. 14.
 """
 
 from __future__ import annotations
@@ -33,8 +43,8 @@ import numpy as np
 
 from inhand.controllers import force_motion
 from inhand.controllers.baselines import ForceFeedback, ForceFeedforward
-from inhand.controllers.force_filter import ForceFilter, ForceFilterParams
-from inhand.controllers.mpc import MpcParams, Weights, force_basis, linear_model, table3_weights
+from inhand.controllers.force_filter import ForceFilter, servo_forces
+from inhand.controllers.mpc import MpcParams, force_basis
 from inhand.controllers.tracker import Tracker, contact_jacobians
 from inhand.core.errors import UserError
 
@@ -63,9 +73,13 @@ FB_GAINS = (20.0, 50.0)
 # N, the desired forces of eq. (23) are clipped to this: every contact above the 0.5 N
 # threshold of Table III, none above the soft cap L = 2 N of eq. (24)
 F_DES_RANGE = (0.6, 2.0)
-# the force estimate ours acts on (controllers/force_filter.py): model-predicted, corrected with
-# the time constant tau (TUNED below, seed 0)
-FORCE_FILTER = ForceFilterParams(tau=0.1)
+# ours' settings besides SIM_K_E, picked on grasps of seeds 0 and 1 (30 each, 3 s, with and
+# without 0.05 N force noise; docs/evaluation.md): the time constant [s] of the force estimate
+# it acts on (controllers/force_filter.py; 0.2 / 0.3 / 0.5 s: about equal without noise, 0.3-0.5
+# best with it) and the MPC's control weight (0.1: a little better than MpcParams' 0.02 with and
+# without noise; 1 and more slows the transient)
+FORCE_FILTER_TAU = 0.3
+GRASP_Q_U = 0.1
 
 
 @dataclass(frozen=True)
@@ -271,19 +285,25 @@ def track(
     duration: float,
     noise: float = 0.0,
     seed: int = 0,
-    force_filter: ForceFilterParams | None = FORCE_FILTER,
+    force_filter: float | None = FORCE_FILTER_TAU,
+    joint_noise: float = 0.0,
+    filter_joint_tau: float = 0.0,
 ) -> np.ndarray:
     """Stage 3 with one method ("ours", "FB(gain)", "FB(gain)+filter", "FF") from the state at
     contact.
 
-    noise: std [N] of white noise on each measured force component (the controllers see it,
-    the figure does not). force_filter: the force estimate "ours" and "FB(gain)+filter" act on
-    (:mod:`inhand.controllers.force_filter`, predicted with the tracker's force-motion model;
-    None: ours on the raw readings). Returns the true normal forces (ticks, nc) [N].
+    noise: std [N] of white noise on each measured force component; joint_noise: std [rad] of
+    white noise on each measured joint (the controllers see both, the figure does not; FF
+    reads neither). force_filter: the time constant [s] of the force estimate that "ours" and
+    "FB(gain)+filter" act on (:class:`inhand.controllers.force_filter.ForceFilter`, tactile
+    readings fused with the servo forces; None or 0: ours on the raw readings);
+    filter_joint_tau: its low-pass time constant [s] on the joints of the servo forces (0:
+    none). Returns the true normal forces (ticks, nc) [N].
     """
     sim, tr = g.sim, g.tracker
     sim.sim.set_state(g.state)
     rng = np.random.default_rng(seed)
+    rng_q = np.random.default_rng([seed, 1])  # its own stream: the force noise stays the same
     K_P = tr.cfg.mpc.K_P
     q_d = g.q_d.copy()
     tr.last_command = q_d.copy()
@@ -295,7 +315,7 @@ def track(
     filtered = method == "ours" or method.endswith("+filter")
     if method.startswith("FB("):
         fb = ForceFeedback(K_P, float(method[3 : method.index(")")]), tr.q_lower, tr.q_upper)
-        if filtered and force_filter is None:
+        if filtered and not force_filter:
             raise ValueError(f"{method} needs a force filter")
     elif method == "FF":
         q_d = ForceFeedforward(K_P, tr.q_lower, tr.q_upper).command(
@@ -303,44 +323,25 @@ def track(
         )
     elif method != "ours":
         raise ValueError(f"unknown method {method!r}")
-    est = ForceFilter(force_filter, TICK) if filtered and force_filter is not None else None
-    weights = table3_weights(g.normals, g.f_des, tr.nq, tr.cfg.mpc)
+    est = ForceFilter(force_filter, TICK, filter_joint_tau) if filtered and force_filter else None
     out = []
     for _ in range(round(duration / TICK)):
         f, n, _ = sim.contacts()
         out.append(np.einsum("ia,ia->i", f, n))
         f_seen = f + noise * rng.standard_normal(f.shape) if noise > 0 else f
-        if est is not None:
-            f_seen = est.update(f_seen)
-        q = sim.q
-        q_prev = q_d
+        q = sim.q + joint_noise * rng_q.standard_normal(tr.nq) if joint_noise > 0 else sim.q
+        J_c = _contact_jacobians(tr, q, sim, g.normals) if method != "FF" else None
+        if est is not None and J_c is not None:  # the servo forces of the command in effect
+            servo = servo_forces(J_c, K_P, q_d, est.joints(q), tr.kin.J_mask)
+            f_seen = est.update(f_seen, servo)
         if method == "ours":
             tr.x_u = sim.x_u()
             q_d = tr.control(q, f_seen, q_ref, f_ref, g.normals, "hfmc")
-        elif fb is not None:
+        elif fb is not None and J_c is not None:
             f_n = np.einsum("ia,ia->i", f_seen, n)
-            q_d = fb.command(q_d, _contact_jacobians(tr, q, sim, g.normals), g.normals, f_n,
-                             g.f_des, TICK)  # fmt: skip
-        if est is not None:
-            est.predict(predicted_force_change(tr, q, sim.x_u(), weights, q_d - q_prev))
+            q_d = fb.command(q_d, J_c, g.normals, f_n, g.f_des, TICK)
         sim.tick(q_d)
     return np.array(out)
-
-
-def predicted_force_change(
-    tr: Tracker, q: np.ndarray, x_u: np.ndarray, weights: Weights, dq_d: np.ndarray
-) -> np.ndarray:
-    """The change of the contact forces (nc, 3) [N] that the tracker's force-motion model
-    (eq. 5, linearised at joints q (nq,) and object pose x_u (7,), Table III weights) predicts
-    for the command change dq_d (nq,): ``-F^T K_coup J dq_d`` along each contact normal."""
-    kin = tr.kin.update(q, x_u)
-    points = kin.p_tip - tr.kin.tip_radius[:, None] * weights.normals
-    J_c = contact_jacobians(kin, points)
-    G = force_motion.grasp_matrix(points, kin.center)
-    p = tr.cfg.mpc
-    _, B_d, _ = linear_model(J_c, np.zeros((tr.nc, 3)), weights, p, G, kin.motion_basis)
-    dlam = B_d[2 * tr.nq :] @ dq_d / p.dt  # B_d = dt B, u = dq_d / dt
-    return weights.normals * dlam[:, None]
 
 
 def _contact_jacobians(
@@ -375,6 +376,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--noise", type=float, default=0.0, help="std of white noise on the measured forces [N]"
     )
     parser.add_argument(
+        "--joint-noise",
+        type=float,
+        default=0.0,
+        help="std of white noise on the measured joints [rad] (FF reads none)",
+    )
+    parser.add_argument(
         "--k-e",
         type=float,
         default=SIM_K_E,
@@ -386,26 +393,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--q-u",
         type=float,
-        default=MpcParams.Q_u,
-        help="tracker control weight (larger: smoother, less noise-sensitive)",
+        default=GRASP_Q_U,
+        help="tracker control weight (larger: smoother, less noise-sensitive, slower)",
     )
     parser.add_argument(
         "--force-filter",
         type=float,
-        default=FORCE_FILTER.tau,
+        default=FORCE_FILTER_TAU,
         help="time constant [s] of ours' force estimate (0: the raw readings)",
     )
     parser.add_argument(
-        "--filter-model-error",
+        "--filter-joint-tau",
         type=float,
-        default=FORCE_FILTER.model_error,
-        help="relative error of the filter's predicted force change (0: fixed gain)",
-    )
-    parser.add_argument(
-        "--filter-sensor-std",
-        type=float,
-        default=FORCE_FILTER.sensor_std,
-        help="the filter's assumed force noise [N] (matters with --filter-model-error only)",
+        default=0.0,
+        help="low-pass time constant [s] on the joints of the filter's servo forces (0: none; "
+        "against encoder noise, at some cost in the transient)",
     )
     parser.add_argument(
         "--fb-filter",
@@ -426,10 +428,12 @@ def evaluate(
     names: list[str],
     params: MpcParams,
     noise: float = 0.0,
-    force_filter: ForceFilterParams | None = FORCE_FILTER,
+    force_filter: float | None = FORCE_FILTER_TAU,
+    joint_noise: float = 0.0,
+    filter_joint_tau: float = 0.0,
 ) -> dict:
-    """Run the experiment for the methods ``names`` (see :func:`methods`); force_filter: see
-    :func:`track`.
+    """Run the experiment for the methods ``names`` (see :func:`methods`); noise,
+    force_filter, joint_noise, filter_joint_tau: see :func:`track`.
 
     Returns {"objects": [labels], "errors": {method: [per grasp]}, "steady_errors": {...},
     "skipped": {reason: number of objects}} (reasons: see :func:`prepare`)."""
@@ -449,7 +453,8 @@ def evaluate(
                 continue
             labels.append(obj.label())
             for method in names:
-                f_n = track(g, method, duration, noise, seed + len(labels), force_filter)
+                f_n = track(g, method, duration, noise, seed + len(labels), force_filter,
+                            joint_noise, filter_joint_tau)  # fmt: skip
                 errors[method].append(relative_error(f_n, g.f_des))
                 steady[method].append(relative_error(f_n, g.f_des, steady=True))
     return {"objects": labels, "errors": errors, "steady_errors": steady, "skipped": skipped}
@@ -475,17 +480,17 @@ def plot(result: dict, path: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     numbers = (args.duration, args.force, args.lam, args.damping, args.noise, args.k_e,
-               args.k_t, args.q_u, args.force_filter, args.filter_model_error,
-               args.filter_sensor_std)  # fmt: skip
+               args.k_t, args.q_u, args.force_filter, args.joint_noise,
+               args.filter_joint_tau)  # fmt: skip
     if not all(np.isfinite(numbers)):
         raise UserError("every numeric option must be a finite number")
     if args.grasps < 1 or args.duration <= 0 or args.force <= 0 or args.lam <= 0:
         raise UserError("--grasps, --duration, --force and --lam must be positive")
     if args.k_e <= 0 or args.q_u <= 0 or min(args.k_t, args.damping, args.noise) < 0:
         raise UserError("--k-e and --q-u must be positive, --k-t, --damping, --noise not negative")
-    if min(args.force_filter, args.filter_model_error) < 0 or args.filter_sensor_std <= 0:
-        raise UserError("--force-filter and --filter-model-error must not be negative, "
-                        "--filter-sensor-std must be positive")  # fmt: skip
+    if min(args.force_filter, args.joint_noise, args.filter_joint_tau) < 0:
+        raise UserError("--force-filter (0: no filter), --filter-joint-tau and --joint-noise "
+                        "must not be negative")  # fmt: skip
     if args.fb_filter and args.force_filter == 0:
         raise UserError("--fb-filter needs ours' force filter (--force-filter > 0)")
     try:
@@ -499,19 +504,15 @@ def run(args: argparse.Namespace) -> int:
     if not HAND_MJCF.is_file():
         raise UserError(f"the Allegro hand model {HAND_MJCF} is missing")
     params = replace(MpcParams(), k_e=args.k_e, k_t=args.k_t, Q_u=args.q_u)
-    force_filter = None
-    if args.force_filter > 0:
-        force_filter = replace(FORCE_FILTER, tau=args.force_filter,
-                               model_error=args.filter_model_error,
-                               sensor_std=args.filter_sensor_std)  # fmt: skip
     names = methods(gains, args.fb_filter)
     result = evaluate(args.grasps, args.seed, args.duration, args.force, args.lam,
-                      args.damping, names, params, args.noise, force_filter)  # fmt: skip
+                      args.damping, names, params, args.noise, args.force_filter,
+                      args.joint_noise, args.filter_joint_tau)  # fmt: skip
     summary: dict = {"ours_k_e_N_per_m": params.k_e, "ours_k_t_N_per_m": params.k_t,
                      "ours_Q_u": params.Q_u,
-                     "force_filter_tau_s": force_filter.tau if force_filter else 0.0,
-                     "force_filter_model_error": force_filter.model_error if force_filter
-                     else 0.0, "noise_N": args.noise}  # fmt: skip
+                     "force_filter_tau_s": args.force_filter,
+                     "filter_joint_tau_s": args.filter_joint_tau, "noise_N": args.noise,
+                     "joint_noise_rad": args.joint_noise}  # fmt: skip
     for m in names:
         if result["errors"][m]:
             summary[f"{m}_median_rel_error"] = float(np.median(result["errors"][m]))

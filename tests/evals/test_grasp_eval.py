@@ -106,12 +106,12 @@ def test_scoring_is_on_the_true_forces_and_the_noise_reaches_the_controllers(gra
 
 
 def test_the_force_filter_makes_ours_robust_to_force_noise(tmp_path):
-    """0.05 N force noise on three seed-0 grasps: ours on the filtered estimate (the default)
-    has a clearly lower error than ours on the raw readings, and without noise the filter
-    costs little."""
+    """0.05 N force noise on three seed-0 grasps: ours on the force estimate (the default, the
+    readings fused with the servo forces) has a clearly lower error than ours on the raw
+    readings, and without noise the estimate costs little."""
     grasps = []
     for obj in ge.make_objects(12, seed=0):
-        g = ge.prepare(obj, tmp_path, 0.2, 1.0, 0.1, PARAMS)
+        g = ge.prepare(obj, tmp_path, 0.2, 1.0, 0.1, replace(PARAMS, Q_u=ge.GRASP_Q_U))
         if not isinstance(g, str):
             grasps.append(g)
         if len(grasps) == 3:
@@ -122,9 +122,9 @@ def test_the_force_filter_makes_ours_robust_to_force_noise(tmp_path):
                                                            force_filter), g.f_des)
                                 for i, g in enumerate(grasps)]))  # fmt: skip
 
-    raw, filtered = median(0.05, None), median(0.05, ge.FORCE_FILTER)
-    assert filtered < 0.7 * raw, (filtered, raw)
-    assert median(0.0, ge.FORCE_FILTER) < median(0.0, None) + 0.01
+    raw, filtered = median(0.05, None), median(0.05, ge.FORCE_FILTER_TAU)
+    assert filtered < 0.7 * raw, (filtered, raw)  # 4.1 % against 7.1 %
+    assert median(0.0, ge.FORCE_FILTER_TAU) < median(0.0, None) + 0.003  # 1.35 %, 1.30 %
 
 
 def test_cli_entry_rejects_bad_input_and_runs(tmp_path, capsys):
@@ -134,8 +134,8 @@ def test_cli_entry_rejects_bad_input_and_runs(tmp_path, capsys):
         ge.run(parser.parse_args(["--fb-gains", "x"]))
     for bad in (["--grasps", "0"], ["--q-u", "nan"], ["--fb-gains", "20,-5"],
                 ["--plot", str(tmp_path / "missing" / "fig.png")], ["--force-filter", "-1"],
-                ["--fb-filter", "--force-filter", "0"], ["--filter-sensor-std", "0"],
-                ["--filter-model-error", "inf"]):  # fmt: skip
+                ["--fb-filter", "--force-filter", "0"], ["--filter-joint-tau", "-0.1"],
+                ["--joint-noise", "-1"], ["--force-filter", "inf"]):  # fmt: skip
         with pytest.raises(ge.UserError):
             ge.run(parser.parse_args(bad))
     png = tmp_path / "fig.png"
