@@ -1,7 +1,10 @@
-"""``inhand bench planner``: CIMPC ticks of the rotate-sphere task, and the Crocoddyl set-up.
+"""``inhand bench planner``: CIMPC ticks of a task (``--scene``), and the Crocoddyl set-up.
 
 A real trajectory first: the planning-only closed loop (the first planned state becomes the
-next state) from the scene's initial grasp toward a target rotation. Every tick of it is timed
+next state) from the scene's initial grasp toward the task's goal: a target rotation for a ball
+object (rotate sphere, ``--angle``), the scene's constant rate (``task.step`` per planning step)
+for an object on a hinge, slide or planar joint (rotate valve: the valve turned continuously).
+Every tick of it is timed
 (``Cimpc.plan``: problem, warm start, 2 Box-DDP iterations, plan output). Then, when
 ``crocoddyl`` is importable (the ``bench`` extra), the same ticks (same state, goal and warm-start
 controls) go through Crocoddyl's ``SolverBoxDDP`` with the CQDC model and the same costs
@@ -30,22 +33,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from inhand.core import so3
-    from inhand.core.goal import Goal
     from inhand.models import load_scene
     from inhand.planners.cimpc import Cimpc, PlannerState
 
     if args.ticks < 2:
         raise UserError("--ticks must be at least 2")
     scene = load_scene(args.scene)
-    if scene.object_joint != "ball":
-        raise UserError(f"bench planner needs a ball-jointed object (rotate_sphere), "
-                        f"not {scene.object_joint!r}")
     mpc = Cimpc(scene)
     x = scene.x_init()
-    axis = np.array([0.0, 1.0, 1.0]) / np.sqrt(2.0)
-    target = so3.mul(so3.exp(np.deg2rad(args.angle) * axis), x[:4])
-    goal = Goal(0, quaternion=target)
+    goal, progress = _task(scene, x, args.angle, mpc.h)
     mpc.plan(PlannerState(0, x), goal)          # compile / warm caches, not timed
     ticks, times, cpu, costs, warm = [], [], [], [], None
     for k in range(args.ticks):
@@ -57,13 +53,11 @@ def run(args: argparse.Namespace) -> dict:
         times.append(plan.solve_time)
         costs.append(plan.cost)
         x, warm = plan.x[1].copy(), plan
-    err = np.rad2deg(np.linalg.norm(so3.log(so3.mul(so3.conj(target), x[:4]))))
     t = np.array(times) * 1e3
     out: dict[str, Any] = {
         "ticks": len(ticks), "p50_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)),
         "mean_ms": float(t.mean()), "cpu_p50_ms": float(np.median(cpu) * 1e3),
-        "cost_mean": float(np.mean(costs)),
-        "final_error_deg": float(err),
+        "cost_mean": float(np.mean(costs)), **progress(x),
     }
     if args.no_crocoddyl:
         return out
@@ -89,6 +83,35 @@ def run(args: argparse.Namespace) -> dict:
         "ticks_cost_leq_croc": int(np.sum(np.array(ours) <= np.array(theirs) * (1 + 1e-9))),
     })
     return out
+
+
+def _task(scene: Any, x: np.ndarray, angle_deg: float, h: float) -> tuple[Any, Any]:
+    """The benchmark's goal for a scene and how far the last state got: (goal, x -> dict)."""
+    from inhand.core import so3
+    from inhand.core.goal import CONSTANT_VELOCITY, FIXED_TARGET, Goal
+    from inhand.models import EUCLIDEAN_JOINTS
+
+    if scene.object_joint == "ball":
+        axis = np.array([0.0, 1.0, 1.0]) / np.sqrt(2.0)
+        target = so3.mul(so3.exp(np.deg2rad(angle_deg) * axis), x[:4])
+
+        def error(xn: np.ndarray) -> dict:
+            err = np.linalg.norm(so3.log(so3.mul(so3.conj(target), xn[:4])))
+            return {"final_error_deg": float(np.rad2deg(err))}
+
+        return Goal(FIXED_TARGET, quaternion=target), error
+    if scene.object_joint in EUCLIDEAN_JOINTS and scene.task.step is not None:
+        rate = np.zeros(3)
+        rate[0] = scene.task.step / h
+        start = x[: scene.nq_u].copy()
+
+        def travel(xn: np.ndarray) -> dict:
+            return {"object_travel": float(xn[0] - start[0])}
+
+        return Goal(CONSTANT_VELOCITY, velocity=rate), travel
+    raise UserError(f"bench planner: scene {scene.name!r} has a {scene.object_joint} object "
+                    "without a task the benchmark knows (a ball object, or a hinge, slide or "
+                    "planar one with params.task.step)")
 
 
 def crocoddyl_tick(mpc: Any, state: Any, goal: Any, warm: Any) -> dict:

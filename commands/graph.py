@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def builtin_node_classes() -> list[type]:
     """Every Node subclass defined in the node rooms of inhand, base classes (the ones without
-    a ``step``) left out."""
+    a ``step``, or marked ``abstract = True`` in their own body) left out."""
     found = []
     for room in NODE_ROOMS:
         package = importlib.import_module(f"inhand.{room}")
@@ -47,7 +47,7 @@ def builtin_node_classes() -> list[type]:
             module = importlib.import_module(f"inhand.{room}.{info.name}")
             found += [obj for obj in vars(module).values() if isinstance(obj, type)
                       and issubclass(obj, Node) and obj.__module__ == module.__name__
-                      and obj.step is not Node.step]
+                      and obj.step is not Node.step and not vars(obj).get("abstract")]
     return found
 
 

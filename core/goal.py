@@ -21,8 +21,9 @@ class Goal:
     """The desired object motion (the goal message).
 
     mode 0: fixed target pose (position (3,), quaternion (4,) x,y,z,w); mode 1: constant
-    angular velocity (3,) rad/s in the hand frame (and ``velocity`` (3,) m/s for positions).
-    Euclidean object joints (hinge, slide) take their target from position[:nq_u].
+    angular velocity (3,) rad/s in the hand frame and ``velocity`` (3,) m/s for positions.
+    Euclidean object joints (hinge, slide, planar) take their target from position[:nq_u] and
+    their constant rate from velocity[:nq_u].
     """
 
     mode: int = FIXED_TARGET
@@ -34,12 +35,12 @@ class Goal:
 
 def write_goal(record: np.ndarray, goal: Goal) -> None:
     """Fill a 0-d ``goal`` record (e.g. a publisher's loan) from ``goal``: every field; a field
-    that is None goes out as zeros (the identity for the quaternion). ``velocity`` is not
-    carried (the message has no field for it)."""
+    that is None goes out as zeros (the identity for the quaternion)."""
     record["mode"] = goal.mode
     record["position"] = 0.0 if goal.position is None else goal.position
     record["quaternion"] = IDENTITY if goal.quaternion is None else goal.quaternion
     record["angular_velocity"] = 0.0 if goal.angular_velocity is None else goal.angular_velocity
+    record["velocity"] = 0.0 if goal.velocity is None else goal.velocity
 
 
 def read_goal(record: np.ndarray) -> Goal | None:
@@ -48,10 +49,11 @@ def read_goal(record: np.ndarray) -> Goal | None:
     quat = np.array(record["quaternion"], float)
     pos = np.array(record["position"], float)
     omega = np.array(record["angular_velocity"], float)
+    vel = np.array(record["velocity"], float)
     qn = np.linalg.norm(quat)
     mode = int(record["mode"])
     if mode not in (FIXED_TARGET, CONSTANT_VELOCITY) or not (
             np.isfinite(qn) and qn > 0.5 and np.all(np.isfinite(pos))
-            and np.all(np.isfinite(omega))):
+            and np.all(np.isfinite(omega)) and np.all(np.isfinite(vel))):
         return None
-    return Goal(mode, position=pos, quaternion=quat / qn, angular_velocity=omega)
+    return Goal(mode, position=pos, quaternion=quat / qn, angular_velocity=omega, velocity=vel)

@@ -134,11 +134,19 @@ def object_pose() -> MessageType:
     return define("object_pose", [("position", _F8, (3,)), ("quaternion", _F8, (4,))])
 
 
+def object_state(nq_u: int, nv_u: int) -> MessageType:
+    """The object's joint configuration q (nq_u,) and velocity dq (nv_u,) in the scene's order
+    (hinge [rad], slide [m], planar [m, m, rad]; docs/conventions.md)."""
+    nq, nv = _count("nq_u", nq_u), _count("nv_u", nv_u)
+    return define("object_state", [("q", _F8, (nq,)), ("dq", _F8, (nv,))])
+
+
 def goal() -> MessageType:
     """Target pose (position (3,), quaternion (4,) x,y,z,w), mode u1 (0 fixed target pose,
-    1 constant velocity) and angular_velocity (3,) [rad/s]."""
+    1 constant velocity), angular_velocity (3,) [rad/s] and velocity (3,) [m/s; a Euclidean
+    object joint (hinge, slide, planar): its first nq_u entries are the joint rates]."""
     return define("goal", [("position", _F8, (3,)), ("quaternion", _F8, (4,)), ("mode", "u1"),
-                           ("angular_velocity", _F8, (3,))])
+                           ("angular_velocity", _F8, (3,)), ("velocity", _F8, (3,))])
 
 
 def plan(nx: int, nu: int, nc: int, horizon: int) -> MessageType:

@@ -89,6 +89,9 @@ class TaskParams:
 
     success_error_deg: float = SUCCESS_DEG   # success: minimum orientation error below this
     step: float | None = None    # largest move of the object reference per knot [rad or m]
+    # the object's target joint configuration [rad or m]: the door handle's angle (the latch),
+    # a board's (x, y, yaw)
+    target: float | tuple[float, ...] | None = None
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], where: str = "scene") -> TaskParams:
@@ -98,7 +101,8 @@ class TaskParams:
             raise UserError(f"{where}: params.task must be a mapping, got {task!r}")
         p = _Reader(task, where, "params.task")
         return cls(success_error_deg=p.number("success_error_deg", SUCCESS_DEG, "> 0"),
-                   step=p.number("step", None, "> 0"))
+                   step=p.number("step", None, "> 0"),
+                   target=p.numbers("target", None, "any"))
 
 
 class _Reader:

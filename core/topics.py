@@ -15,6 +15,8 @@ JOINT_COMMAND = "joint_command"
 TACTILE = "tactile"
 OBJECT_POSE = "object_pose"
 OBJECT_POSE_TRUE = "object_pose_true"
+OBJECT_STATE = "object_state"
+OBJECT_STATE_TRUE = "object_state_true"
 GOAL = "goal"
 PLAN = "plan"
 TRACKER_REFERENCE = "tracker/reference"
@@ -33,7 +35,11 @@ MEANING: dict[str, str] = {
     OBJECT_POSE_TRUE: "simulation only: the true object pose (no noise, no latency), at the "
                       "object_pose rate; evaluations score on it, planner and tracker never "
                       "read it",
-    GOAL: "the task's target pose of the object (and angular velocity)",
+    OBJECT_STATE: "measured object joint configuration q and velocity dq (hinge, slide, planar "
+                  "objects: the valve angle, the door handle angle)",
+    OBJECT_STATE_TRUE: "simulation only: the true object joint state, at the object_state "
+                       "rate; evaluations score on it, planner and tracker never read it",
+    GOAL: "the task's target pose of the object, or its constant velocity",
     PLAN: "the planner's trajectory: states, inputs, contact forces (inhand.core.plan)",
     TRACKER_REFERENCE: "the force reference the tracker tracked, per MPC solve",
     LEAP_HEALTH: "LEAP servos: temperature [C], hardware error bits, motor IDs",

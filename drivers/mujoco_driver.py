@@ -14,7 +14,15 @@ import numpy as np
 
 from inhand.core import messages
 from inhand.core.errors import UserError
-from inhand.core.topics import JOINT_COMMAND, JOINT_STATE, OBJECT_POSE, OBJECT_POSE_TRUE, TACTILE
+from inhand.core.topics import (
+    JOINT_COMMAND,
+    JOINT_STATE,
+    OBJECT_POSE,
+    OBJECT_POSE_TRUE,
+    OBJECT_STATE,
+    OBJECT_STATE_TRUE,
+    TACTILE,
+)
 from inhand.drivers.api import Driver
 from inhand.drivers.mujoco_sim import (
     MAX_CATCH_UP,
@@ -24,19 +32,24 @@ from inhand.drivers.mujoco_sim import (
     fill,
     sensor_configs,
     sensor_messages,
+    sensor_names,
 )
-from inhand.models import load_scene
+from inhand.models import EUCLIDEAN_JOINTS, load_scene, object_joint
+from inhand.runtime.node import Declared
 
 
 class MujocoDriver(Driver):
     """MuJoCo simulation of a scene: hand servos, tactile fingertips, object pose."""
 
     summary: ClassVar[str] = ("MuJoCo simulation: hand joint servos, tactile fingertips, "
-                              "object pose, disturbances, sensor noise and latency")
+                              "object pose (and joint state of a hinged object), "
+                              "disturbances, sensor noise and latency")
     outputs: ClassVar[dict[str, str]] = {JOINT_STATE: "joint_state(nq_a)",
                                          TACTILE: "tactile(n_fingertips)",
                                          OBJECT_POSE: "object_pose()",
-                                         OBJECT_POSE_TRUE: "object_pose()"}
+                                         OBJECT_POSE_TRUE: "object_pose()",
+                                         OBJECT_STATE: "object_state(nq_u, nv_u)",
+                                         OBJECT_STATE_TRUE: "object_state(nq_u, nv_u)"}
     inputs: ClassVar[dict[str, str]] = {JOINT_COMMAND: "joint_command(nq_a)"}
     period = 1.0 / 60.0
     defaults: ClassVar[dict] = {
@@ -49,13 +62,24 @@ class MujocoDriver(Driver):
         "joint_state": {},            # {rate: 60, latency, noise, bias}
         "tactile": {},                # {rate: 30, latency, noise, bias}
         "object_pose": {},            # {rate: 30, latency, noise, orientation_noise, bias}
+        "object_state": {},           # {rate: 30, latency, noise, bias}: hinge/slide/planar
         "wrenches": [],               # [{t, duration, force: [3], torque: [3]}], hand frame
         "seed": 0,
         "report_every": 5.0,          # s of sim time between real-time-factor log lines
         "snapshots": None,            # {dir, every: s, width, height}: PNGs (needs MUJOCO_GL)
     }
     DEFAULT_RATES: ClassVar[dict[str, float]] = {"joint_state": 60.0, "tactile": 30.0,
-                                                 "object_pose": 30.0}
+                                                 "object_pose": 30.0, "object_state": 30.0}
+
+    @classmethod
+    def topics_for(cls, params) -> Declared:
+        """Without a Euclidean object (hinge, slide, planar) no ``object_state`` streams."""
+        declared = super().topics_for(params)
+        if object_joint(str(params.get("scene", cls.defaults["scene"]))) in EUCLIDEAN_JOINTS:
+            return declared
+        outputs = {k: v for k, v in declared.outputs.items()
+                   if k not in (OBJECT_STATE, OBJECT_STATE_TRUE)}
+        return Declared(declared.inputs, outputs, declared.optional)
 
     def __init__(self, ctx) -> None:
         super().__init__(ctx)
@@ -71,7 +95,7 @@ class MujocoDriver(Driver):
             self.sim.reset(x)
         configs = sensor_configs(p, self.DEFAULT_RATES)
         for name, config in configs.items():
-            if config.rate > 1.0 / self.period + 1e-6:
+            if name in sensor_names(scene) and config.rate > 1.0 / self.period + 1e-6:
                 self.log.warning("%s rate %.1f Hz exceeds the node rate %.1f Hz; capped",
                                  name, config.rate, 1.0 / self.period)
         self.sensors = SensorSuite(self.sim, configs, np.random.default_rng(p["seed"]))

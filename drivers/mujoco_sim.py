@@ -25,11 +25,19 @@ import numpy as np
 
 from inhand.core import messages, so3
 from inhand.core.errors import UserError
-from inhand.core.topics import JOINT_STATE, OBJECT_POSE, OBJECT_POSE_TRUE, TACTILE
+from inhand.core.topics import (
+    JOINT_STATE,
+    OBJECT_POSE,
+    OBJECT_POSE_TRUE,
+    OBJECT_STATE,
+    OBJECT_STATE_TRUE,
+    TACTILE,
+)
 from inhand.drivers.joint_limits import check_joint_command
-from inhand.models import Scene, mj_qpos_to_x, quat_wxyz_to_xyzw, x_to_mj_qpos
+from inhand.models import EUCLIDEAN_JOINTS, Scene, mj_qpos_to_x, quat_wxyz_to_xyzw, x_to_mj_qpos
 
-SENSORS = (JOINT_STATE, TACTILE, OBJECT_POSE)
+SENSORS = (JOINT_STATE, TACTILE, OBJECT_POSE, OBJECT_STATE)
+TRUTH = {OBJECT_POSE: OBJECT_POSE_TRUE, OBJECT_STATE: OBJECT_STATE_TRUE}   # scoring only
 MAX_CATCH_UP = 0.25   # s of sim time one tick may simulate to catch up with the wall clock
 
 
@@ -43,7 +51,8 @@ class SensorConfig:
 
     rate: float = 30.0               # Hz
     latency: float = 0.0             # s between measurement and publication
-    noise: float = 0.0               # std of additive Gaussian noise (q [rad], force [N], pos [m])
+    noise: float = 0.0               # std of additive Gaussian noise (q [rad], force [N], pos [m],
+                                     # object_state q [rad or m])
     bias: float | list = 0.0         # added to the same quantity (scalar or per component)
     orientation_noise: float = 0.0   # rad, std of a rotation about a random axis (object_pose)
 
@@ -123,6 +132,8 @@ def corrupt(name: str, values: dict, channel: SensorChannel) -> dict:
         out["q"] = out["q"] + channel.gaussian(out["q"].shape) + bias
     elif name == "tactile":
         out["force"] = out["force"] + channel.gaussian(out["force"].shape) + bias
+    elif name == "object_state":
+        out["q"] = out["q"] + channel.gaussian(out["q"].shape) + bias
     elif name == "object_pose":
         out["position"] = out["position"] + channel.gaussian((3,)) + bias
         out["quaternion"] = so3.perturb(out["quaternion"], channel.config.orientation_noise,
@@ -314,6 +325,13 @@ class MujocoSim:
         return {"position": d.xpos[self.object_body].copy(),
                 "quaternion": quat_wxyz_to_xyzw(d.xquat[self.object_body])}
 
+    def object_state(self) -> dict:
+        """Object joint configuration q (nq_u,) and velocity dq (nv_u,) (scene order)."""
+        self._sync()
+        nq_u, nv_u = self.scene.nq_u, self.scene.nv_u
+        return {"q": mj_qpos_to_x(self.model, self.data.qpos)[:nq_u],
+                "dq": self.data.qvel[:nv_u].copy()}
+
     def tactile(self, phi_max: float = 0.1) -> dict:
         """Per fingertip (nc = number of fingertips), hand frame:
 
@@ -369,16 +387,17 @@ class MujocoSim:
 class SensorSuite:
     """The simulated sensors of a MujocoSim: one SensorChannel per stream (plain object).
 
-    ``configs``: sensor name (``SENSORS``) -> SensorConfig. ``sample(t)`` measures what is due
-    at sim time t [s] and returns name -> reading (dicts of arrays, message field names), with
-    the true object pose (``object_pose_true``: no noise, no latency) whenever ``object_pose``
-    is due.
+    ``configs``: sensor name (:func:`sensor_names`) -> SensorConfig. ``sample(t)`` measures
+    what is due at sim time t [s] and returns name -> reading (dicts of arrays, message field
+    names), with the truth beside each object stream when it is due (``object_pose_true``,
+    ``object_state_true``: no noise, no latency).
     """
 
     def __init__(self, sim: MujocoSim, configs: dict[str, SensorConfig],
                  rng: np.random.Generator) -> None:
         self.sim = sim
-        self.channels = {name: SensorChannel(configs[name], rng) for name in SENSORS}
+        self.channels = {name: SensorChannel(configs[name], rng)
+                         for name in sensor_names(sim.scene)}
         self.phi_max = sim.scene.planning.phi_active
 
     def measure(self, name: str) -> dict:
@@ -395,22 +414,33 @@ class SensorSuite:
             values = channel.ready(t) if due else None
             if values is not None:
                 out[name] = values
-            if due and name == OBJECT_POSE:     # the truth beside it, for scoring only
-                out[OBJECT_POSE_TRUE] = self.sim.object_pose()
+            if due and name in TRUTH:     # the truth beside it, for scoring only
+                out[TRUTH[name]] = self.measure(name)
         return out
 
 
+def sensor_names(scene: Scene) -> tuple[str, ...]:
+    """The sensor streams of a scene: joints, tactile, the object's pose and, for an object on
+    a Euclidean joint (hinge, slide, planar), its joint state."""
+    return SENSORS if scene.object_joint in EUCLIDEAN_JOINTS else SENSORS[:3]
+
+
 def sensor_configs(params: dict, rates: dict[str, float]) -> dict[str, SensorConfig]:
-    """SensorConfig per sensor from the driver params (``params[name]`` mappings)."""
-    return {name: SensorConfig.from_params(name, params.get(name), rates[name])
+    """SensorConfig per sensor (``SENSORS``) from the driver params (``params[name]``), at
+    ``rates[name]`` Hz unless the params say otherwise (30 Hz for a sensor not in ``rates``)."""
+    return {name: SensorConfig.from_params(name, params.get(name), rates.get(name, 30.0))
             for name in SENSORS}
 
 
 def sensor_messages(scene: Scene) -> dict[str, messages.MessageType]:
-    """The message type of each sensor stream of a scene."""
-    return {JOINT_STATE: messages.joint_state(scene.nq_a),
-            TACTILE: messages.tactile(len(scene.fingertips)),
-            OBJECT_POSE: messages.object_pose(), OBJECT_POSE_TRUE: messages.object_pose()}
+    """The message type of each sensor stream of a scene (and of the truth beside it)."""
+    out = {JOINT_STATE: messages.joint_state(scene.nq_a),
+           TACTILE: messages.tactile(len(scene.fingertips)),
+           OBJECT_POSE: messages.object_pose(), OBJECT_POSE_TRUE: messages.object_pose()}
+    if OBJECT_STATE in sensor_names(scene):
+        out[OBJECT_STATE] = out[OBJECT_STATE_TRUE] = messages.object_state(scene.nq_u,
+                                                                            scene.nv_u)
+    return out
 
 
 def fill(record: np.ndarray, values: dict) -> None:

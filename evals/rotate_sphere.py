@@ -46,10 +46,8 @@ and output (``trial_NNN/``) for the launch-file methods. Table II is printed at 
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
 import itertools
 import json
-import multiprocessing
 import sys
 import time
 from dataclasses import dataclass, field
@@ -61,6 +59,15 @@ import numpy as np
 from inhand.core import so3
 from inhand.core.errors import UserError
 from inhand.core.topics import JOINT_COMMAND, JOINT_STATE, OBJECT_POSE_TRUE, PLAN, TACTILE
+from inhand.evals.trials import (
+    flow_yaml,
+    node_status,
+    parse_disturbance,
+    parse_latency,
+    pulse_recoveries,
+    run_pool,
+    seed_role,
+)
 from inhand.tasks import metrics
 from inhand.tasks.targets import random_targets
 
@@ -68,9 +75,6 @@ if TYPE_CHECKING:
     from inhand.runtime.launchfile import LaunchSpec
 
 METHODS = ("ours", "planning", "openloop", "cem")
-# seeds below this are for tuning (every weight and gain of this project was tuned on them);
-# tables are reported on seeds from it on (docs/evaluation.md)
-EVALUATION_SEEDS_FROM = 1000
 CURVE_RATE = 10.0      # Hz of the error curves kept in the JSON / plot
 LAUNCH_FILES = {"ours": "sim_rotate_sphere.yaml", "openloop": "sim_rotate_sphere_openloop.yaml"}
 TASK_NODE = "task"    # the launch files' task node (goal, summary): not a node of the method
@@ -255,15 +259,7 @@ def trial_overrides(spec: TrialSpec, log_path: Path) -> list[str]:
             sets[f"sim.{name}"] = settings
     if spec.disturbances:
         sets["sim.wrenches"] = spec.disturbances
-    return [f"{key}={_flow_yaml(value)}" for key, value in sets.items()] + spec.overrides
-
-
-def _flow_yaml(value: object) -> str:
-    """``value`` as one line of YAML that loads back to the same value (floats exactly)."""
-    import yaml
-
-    text = yaml.safe_dump(value, default_flow_style=True, sort_keys=False, width=1 << 30)
-    return text.removesuffix("\n...\n").strip()
+    return [f"{key}={flow_yaml(value)}" for key, value in sets.items()] + spec.overrides
 
 
 def trial_launch(spec: TrialSpec, log_path: Path) -> LaunchSpec:
@@ -318,15 +314,7 @@ def read_log(path: Path, ignore: tuple[str, ...] = ()) -> Trajectory:
     t_js, js, _ = reader.decode(JOINT_STATE)
     t_plan, _, _ = reader.decode(PLAN)
     low = reader.decode(JOINT_COMMAND)[0] if JOINT_COMMAND in topics else None
-    status = {}
-    for topic in topics:
-        if topic.startswith("status/") and topic[7:] not in ignore:
-            _, recs, _ = reader.decode(topic)
-            if len(recs):
-                last = recs[-1]
-                status[topic[7:]] = {k: float(last[k]) for k in
-                                     ("ticks", "exec_p50", "exec_p99", "overruns", "skipped",
-                                      "rejected")}
+    status = node_status(reader, ignore)
     t0 = min(int(t_obj[0]), int(t_js[0])) if len(t_obj) and len(t_js) else 0
     s = 1e-9
     return Trajectory((t_obj - t0) * s, np.array(poses["quaternion"]), (t_js - t0) * s,
@@ -344,22 +332,9 @@ PUSH_BIG_DEG = 20.0    # a pulse that turns the object at least this far away is
 PUSH_BACK_S = 5.0      # ... and should be back below the success threshold within this
 
 
-def pulse_recoveries(t: np.ndarray, err: np.ndarray, disturbances: list[dict],
-                     threshold: float) -> list[dict]:
-    """Per torque pulse (in time order): its end [s], the peak error [rad] from its start until
-    the next pulse (or the trial's end), and the recovery time [s] from its end until the error
-    is below ``threshold`` again (0 if it never left it, None if it does not come back before
-    the next pulse)."""
-    pulses = sorted((float(d["t"]), float(d["t"]) + float(d["duration"])) for d in disturbances)
-    out = []
-    for i, (start, end) in enumerate(pulses):
-        until = pulses[i + 1][0] if i + 1 < len(pulses) else np.inf
-        during, after = (t >= start) & (t < until), (t >= end) & (t < until)
-        hit = metrics.first_below(t[after], err[after], threshold)
-        out.append({"t_end": end,
-                    "peak_error": float(err[during].max()) if during.any() else None,
-                    "recovery_time": None if hit is None else hit - end})
-    return out
+def lost_trial(spec: TrialSpec, reason: str) -> dict:
+    """The result of a trial whose worker process died."""
+    return {"index": spec.index, "target": spec.target, "error": reason, "wall_s": 0.0}
 
 
 def run_trial(spec: TrialSpec) -> dict:
@@ -440,36 +415,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cem-rate", type=float, default=10.0, metavar="HZ",
                         help="cem: re-planning rate (default 10; the paper's MJPC: 100)")
     parser.add_argument("--cem-rollouts", type=int, default=120, help="cem: rollouts per plan")
-
-
-def _disturbance(text: str) -> dict:
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 5 or values[1] < 0 or not np.all(np.isfinite(values)):
-        raise UserError(f"--disturbance wants t,duration,tx,ty,tz (s, s, N m), got {text!r}")
-    return {"t": values[0], "duration": values[1], "torque": values[2:]}
-
-
-def parse_latency(text: str) -> float | str:
-    """``--latency``: ``zero`` (0), ``budget`` (each node's budget; cem: its re-planning
-    period) or seconds >= 0."""
-    if text in ("zero", "budget"):
-        return 0.0 if text == "zero" else "budget"
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (np.isfinite(value) and value >= 0):
-        raise UserError(f"--latency must be zero, budget or a number of seconds >= 0, got "
-                        f"{text!r}")
-    return value
-
-
-def seed_role(seed: int) -> str:
-    """"evaluation" for a seed whose targets no tuning saw, else "tuning" (not for tables)."""
-    return "evaluation" if seed >= EVALUATION_SEEDS_FROM else "tuning"
 
 
 def nominal_mass(scene) -> float:
@@ -651,7 +596,7 @@ def run(args: argparse.Namespace) -> int:
 
     _check(args)
     latency = parse_latency(args.latency)
-    disturbances = [_disturbance(d) for d in args.disturbance]
+    disturbances = [parse_disturbance(d) for d in args.disturbance]
     if args.method in ("ours", "openloop"):
         _require_nodes(args.method)
     elif args.set or args.clock != "lockstep":
@@ -684,18 +629,10 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     progress = Progress(len(jobs), f"rotate-sphere {args.method}", delay=0.0)
     progress.update(0)
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=min(args.jobs, len(jobs)), mp_context=ctx) as pool:
-        futures = {pool.submit(run_trial, spec): g for g, spec in jobs}
-        try:
-            for done, fut in enumerate(cf.as_completed(futures), 1):
-                futures[fut].results.append(fut.result())
-                if done < len(jobs):        # close() draws the 100 %
-                    progress.update(done)
-        except KeyboardInterrupt:
-            for fut in futures:
-                fut.cancel()
-            raise
+    results = run_pool(run_trial, [spec for _, spec in jobs], args.jobs, lost_trial,
+                       progress.update)
+    for (g, _), result in zip(jobs, results, strict=True):
+        g.results.append(result)
     progress.close()
     wall = time.perf_counter() - start
     settings = {k: v for k, v in vars(args).items() if k != "disturbance"}

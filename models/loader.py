@@ -30,6 +30,7 @@ from inhand.core.scene_params import PlanningParams, TaskParams
 
 SCENE_DIR = Path(__file__).resolve().parent / "scenes"
 OBJECT_JOINTS = ("ball", "free", "hinge", "slide", "planar", "fixed")
+EUCLIDEAN_JOINTS = ("hinge", "slide", "planar")   # x_u in R^nq_u: a joint state, not a pose
 OBJECT_PRIORITY = 1    # geom priority of a friction variant's object: its friction wins
 VARIANT_KEYS = ("object_radius", "object_mass", "object_friction", "params")
 DECOR_GROUP = 2  # geoms in group >= 2 are decoration: not in the Coal geometry model
@@ -110,6 +111,19 @@ class Scene(StateSpace):
                                    planning=PlanningParams.from_params(params, where),
                                    task=TaskParams.from_params(params, where))
 
+    def object_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper limits (nq_u,) of a Euclidean object joint (hinge [rad], slide [m],
+        planar), -inf / inf where the MJCF leaves it unlimited."""
+        if self.object_joint not in EUCLIDEAN_JOINTS:
+            raise ValueError(f"a {self.object_joint} object has no joint range")
+        m = self.mj_model()
+        lower, upper = np.full(self.nq_u, -np.inf), np.full(self.nq_u, np.inf)
+        for j in range(m.njnt):
+            adr = int(m.jnt_qposadr[j])
+            if adr < self.nq_u and m.jnt_limited[j]:
+                lower[adr], upper[adr] = m.jnt_range[j]
+        return lower, upper
+
     def x_init(self) -> np.ndarray:
         """Initial configuration ``[x_u_init; q_init]`` (nq,), Pinocchio conventions."""
         return np.concatenate([self.params["x_u_init"], self.params["q_init"]]).astype(float)
@@ -167,6 +181,35 @@ def _names(d: dict, key: str, where: str) -> tuple[str, ...]:
     return tuple(value)
 
 
+def _read_scene(name_or_path: str) -> tuple[Path, dict]:
+    """The scene file's path and its YAML mapping."""
+    path = _resolve(name_or_path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise UserError(f"scene {path}{where}: invalid YAML ({getattr(exc, 'problem', exc)})") \
+            from None
+    if not isinstance(doc, dict):
+        raise UserError(f"scene {path}: expected a mapping at the top level")
+    return path, doc
+
+
+def _declared_joint(doc: dict, where: str) -> str:
+    declared = _need(_need(doc, "object", dict, where), "joint", str, f"{where}: object")
+    if declared not in OBJECT_JOINTS:
+        raise UserError(f"{where}: object.joint {declared!r} is not one of {OBJECT_JOINTS}")
+    return declared
+
+
+def object_joint(name_or_path: str) -> str:
+    """The object joint a scene declares (``OBJECT_JOINTS``), from its YAML alone (no MJCF
+    compile: for nodes' ``topics_for``)."""
+    path, doc = _read_scene(name_or_path)
+    return _declared_joint(doc, f"scene {path}")
+
+
 def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
     """Load a scene by name (``"rotate_sphere"``, ``"leap_open_door"``) or YAML path.
 
@@ -176,17 +219,8 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
     with it), ``object_friction`` (sliding mu of the object's geoms), ``params`` (a dict merged
     over the scene's params). Any bad input raises a one-line UserError.
     """
-    path = _resolve(name_or_path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark is not None else ""
-        raise UserError(f"scene {path}{where}: invalid YAML ({getattr(exc, 'problem', exc)})") \
-            from None
+    path, doc = _read_scene(name_or_path)
     where = f"scene {path}"
-    if not isinstance(doc, dict):
-        raise UserError(f"{where}: expected a mapping at the top level")
     name = _need(doc, "name", str, where)
     mjcf = (path.parent / _need(doc, "mjcf", str, where)).resolve()
     hand = _need(doc, "hand", dict, where)
@@ -195,9 +229,7 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
     if len(fingertips) != len(tip_geoms):
         raise UserError(f"{where}: hand.fingertips and hand.fingertip_geoms differ in length")
     obj = _need(doc, "object", dict, where)
-    declared = _need(obj, "joint", str, f"{where}: object")
-    if declared not in OBJECT_JOINTS:
-        raise UserError(f"{where}: object.joint {declared!r} is not one of {OBJECT_JOINTS}")
+    declared = _declared_joint(doc, where)
     object_geoms = _names(obj, "geoms", f"{where}: object")
     env_geoms = _names(doc, "env_geoms", where) if "env_geoms" in doc else ()
     params = dict(_need(doc, "params", dict, where))

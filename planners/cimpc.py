@@ -48,14 +48,14 @@ class Cimpc:
     """
 
     def __init__(self, scene: Any, model: Any = None, **overrides: Any) -> None:
-        if model is None:
+        tuned = scene.with_params(**overrides)
+        if model is None:   # the contact model of the tuned parameters (kappa, mu, K_a, h)
             from inhand.planners.cqdc import CqdcModel
 
-            model = CqdcModel(scene)
+            model = CqdcModel(tuned)
         self.scene, self.model = scene, model
         self.data = model.make_data()
         self.layout = costs.StateLayout.from_scene(scene)
-        tuned = scene.with_params(**overrides)
         planning = tuned.planning
         self.N = planning.horizon
         self.h = planning.h
@@ -103,17 +103,21 @@ class Cimpc:
 
     def finger_reference(self, x0: np.ndarray, goal: Goal) -> np.ndarray:
         """x_ref_a (nq_a,) of the finger regulation (eq. 11). Goal hold (``hold_deg`` =
-        (enter, leave)): once the object is within ``enter`` degrees of a fixed target the
+        (enter, leave)): once the object (its orientation, or a hinge's angle) is within
+        ``enter`` degrees of a fixed target the
         fingers regulate to where they are then (nothing needs to move: no regrasp), until the
         error exceeds ``leave``. With ``hold_gap``, a finger whose tip is farther than that from
         the object (a finger lifted when the hold began, or since) regulates to its x_ref_a
         posture instead, so that the grasp that holds has every finger on the object."""
         lay = self.layout
         if self.hold_deg is None or goal.mode != FIXED_TARGET or lay.object_joint not in (
-                "ball", "free"):
+                "ball", "free", "hinge"):
             return self.x_ref_a
-        error = np.rad2deg(float(np.squeeze(so3.angle(goal.quaternion,
-                                                       x0[lay.nq_u - 4: lay.nq_u]))))
+        if lay.object_joint == "hinge":      # the angle to the target angle
+            error = np.rad2deg(abs(float(goal.position[0]) - float(x0[0])))
+        else:                                # the orientation error
+            error = np.rad2deg(float(np.squeeze(so3.angle(goal.quaternion,
+                                                           x0[lay.nq_u - 4: lay.nq_u]))))
         if self.hold_ref is None and error < self.hold_deg[0]:
             self.hold_ref = np.array(x0[lay.nq_u:], float)
         elif self.hold_ref is not None and error > self.hold_deg[1]:

@@ -1,19 +1,22 @@
 """The planner node: the CIMPC at 10 Hz on the bus (a thin wrapper of ``Cimpc``).
 
-Reads the latest ``joint_state`` (x_a = q), ``object_pose`` (x_u) and ``goal``; publishes
-``plan``. Under the wall clock each tick plans against a deadline (the budget minus a margin,
-from the start of the period): the solver returns its best plan so far when time runs out, and a
-tick that still ends past its budget is not published (the tracker keeps interpolating the last
-plan) and is counted as ``skipped_plan``. Bad input (NaN, a zero quaternion) is counted as
-``rejected`` and the tick is skipped. The goal: the newest ``goal`` record; before one
-arrives, the ``goal`` parameter (mode, quaternion, position, angular_velocity, as in the goal
-message), else the object's current pose (hold).
+Reads the latest ``joint_state`` (x_a = q), the object's state x_u (``object_pose`` for a
+ball or free object, ``object_state`` for one on a hinge, slide or planar joint; none for a
+fixed one) and ``goal``; publishes ``plan``. Under the wall clock each tick plans against a
+deadline (the budget minus a margin, from the start of the period): the solver returns its
+best plan so far when time runs out, and a tick that still ends past its budget is not
+published (the tracker keeps interpolating the last plan) and is counted as
+``skipped_plan``. Bad input (NaN, a zero quaternion) is counted as ``rejected`` and the tick
+is skipped. The goal: the newest ``goal`` record; before one
+arrives, the ``goal`` parameter (mode, quaternion, position, angular_velocity, velocity, as
+in the goal message), else the object's current pose (hold).
 """
 
 from __future__ import annotations
 
 import time
-from typing import ClassVar
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -21,9 +24,11 @@ from inhand.core import messages, so3
 from inhand.core.errors import UserError
 from inhand.core.goal import FIXED_TARGET, Goal, read_goal, write_goal
 from inhand.core.plan import Plan, write_plan
-from inhand.core.topics import GOAL, JOINT_STATE, OBJECT_POSE, PLAN, PLANNER_INPUTS
+from inhand.core.topics import GOAL, JOINT_STATE, OBJECT_POSE, OBJECT_STATE, PLAN, PLANNER_INPUTS
 from inhand.planners.cimpc import Cimpc, PlannerState, log_iterations
-from inhand.runtime.node import Node, NodeContext
+from inhand.runtime.node import Declared, Node, NodeContext
+
+OBJECT_STATE_SPEC = "object_state(nq_u, nv_u)"
 
 
 class PlannerNode(Node):
@@ -35,19 +40,29 @@ class PlannerNode(Node):
     period = 0.1
     defaults: ClassVar[dict] = {"scene": "rotate_sphere", "iterations": 0, "margin": 0.004,
                                 "goal": {}, "scene_params": {}}
-    inputs: ClassVar[dict[str, str]] = PLANNER_INPUTS
+    inputs: ClassVar[dict[str, str]] = {**PLANNER_INPUTS, OBJECT_STATE: OBJECT_STATE_SPEC}
     outputs: ClassVar[dict[str, str]] = {PLAN: "plan(nq, nq_a, n_fingertips, horizon)"}
     optional: ClassVar[frozenset[str]] = frozenset({GOAL})   # the goal parameter, else hold
 
+    @classmethod
+    def topics_for(cls, params: Mapping[str, Any]) -> Declared:
+        """The object's state from ``object_pose`` (ball, free), ``object_state`` (hinge, slide,
+        planar) or neither (fixed)."""
+        from inhand.models import EUCLIDEAN_JOINTS, object_joint
+
+        joint = object_joint(str(params.get("scene", cls.defaults["scene"])))
+        drop = {"fixed": (OBJECT_POSE, OBJECT_STATE)}.get(
+            joint, (OBJECT_POSE,) if joint in EUCLIDEAN_JOINTS else (OBJECT_STATE,))
+        inputs = {k: v for k, v in cls.inputs.items() if k not in drop}
+        return Declared(inputs, dict(cls.outputs), cls.optional)
+
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
-        from inhand.models import load_scene
+        from inhand.models import EUCLIDEAN_JOINTS, load_scene
 
         p = ctx.params
         scene = load_scene(str(p["scene"]))
-        if scene.object_joint not in ("ball", "free", "fixed"):
-            raise UserError(f"planner node: object joint {scene.object_joint!r} has no pose "
-                            "on the object_pose topic (ball, free or fixed objects only)")
+        self.euclidean = scene.object_joint in EUCLIDEAN_JOINTS
         self.default_goal = self._goal_param(p["goal"])
         overrides = dict(p["scene_params"])
         if int(p["iterations"]) > 0:
@@ -56,7 +71,11 @@ class PlannerNode(Node):
         self.scene, self.margin = scene, float(p["margin"])
         model = self.cimpc.model
         self.joint_state = ctx.bus.subscriber(JOINT_STATE, messages.joint_state(scene.nq_a))
-        self.object_pose = ctx.bus.subscriber(OBJECT_POSE, messages.object_pose())
+        if self.euclidean:
+            self.object_sub = ctx.bus.subscriber(
+                OBJECT_STATE, messages.object_state(scene.nq_u, scene.nv_u))
+        elif scene.object_joint != "fixed":
+            self.object_sub = ctx.bus.subscriber(OBJECT_POSE, messages.object_pose())
         self.goal_sub = ctx.bus.subscriber(GOAL, messages.goal())
         self.pub = ctx.bus.publisher(PLAN, messages.plan(model.nq, model.nu, model.nc,
                                                          self.cimpc.N))
@@ -71,12 +90,15 @@ class PlannerNode(Node):
     def _state(self, now: int) -> tuple[PlannerState | None, bool]:
         """(the current state or None, whether the input was bad)."""
         js = self.joint_state.latest()
-        ball_or_free = self.scene.object_joint != "fixed"
-        pose = self.object_pose.latest() if ball_or_free else None
-        if js is None or (ball_or_free and pose is None):
+        moving = self.scene.object_joint != "fixed"
+        obj = self.object_sub.latest() if moving else None
+        if js is None or (moving and obj is None):
             return None, False                      # waiting for the first records
         xu = np.zeros(0)
-        if ball_or_free:
+        if self.euclidean:
+            xu = np.array(obj["q"], float)
+        elif moving:
+            pose = obj
             quat = np.array(pose["quaternion"], float)
             qn = np.linalg.norm(quat)
             if not np.isfinite(qn) or qn < 0.5:
@@ -90,7 +112,7 @@ class PlannerNode(Node):
     def _goal_param(values: dict) -> Goal | None:
         if not values:
             return None
-        known = {"mode", "position", "quaternion", "angular_velocity"}
+        known = {"mode", "position", "quaternion", "angular_velocity", "velocity"}
         if not isinstance(values, dict) or set(values) - known:
             raise UserError(f"planner goal: a mapping of {sorted(known)}, got {values!r}")
         rec = messages.goal().zeros()
@@ -114,10 +136,15 @@ class PlannerNode(Node):
             self.count("rejected")                  # a bad goal record: keep the fallback
         if self.default_goal is not None:
             return self.default_goal
-        lay = self.cimpc.layout   # hold the current pose
+        lay = self.cimpc.layout   # hold the current pose (joint state)
         xu = x[: lay.nq_u]
-        return Goal(FIXED_TARGET, position=xu[:3] if lay.nq_u == 7 else np.zeros(3),
-                    quaternion=xu[-4:] if lay.nq_u else np.r_[0.0, 0, 0, 1])
+        position = np.zeros(3)
+        if self.euclidean:
+            position[: lay.nq_u] = xu
+        elif lay.nq_u == 7:
+            position = xu[:3]
+        return Goal(FIXED_TARGET, position=position,
+                    quaternion=xu[-4:] if lay.nq_u in (4, 7) else np.r_[0.0, 0, 0, 1])
 
     def step(self, now: int) -> None:
         state, bad = self._state(now)

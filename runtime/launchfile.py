@@ -443,7 +443,8 @@ def installed() -> dict[str, Path]:
 
 
 def resolve(file: str | None) -> Path:
-    """The launch file to run: a path, an installed name, or the default."""
+    """The launch file to run: a path, an installed name (``sim_rotate_valve``), a task name
+    (``rotate_valve``: its simulation, ``sim_<task>.yaml``), or the default."""
     shipped = installed()
     if file is None:
         for name in DEFAULTS:
@@ -454,7 +455,7 @@ def resolve(file: str | None) -> Path:
     path = Path(file)
     if path.is_file():
         return path
-    for name in (file, f"{file}.yaml"):
+    for name in (file, f"{file}.yaml", f"sim_{file}.yaml"):
         if "/" not in file and name in shipped:
             return shipped[name]
     raise UserError(f"no launch file {file!r} (installed: {', '.join(shipped) or 'none'})")

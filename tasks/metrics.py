@@ -67,6 +67,31 @@ def first_below(t: np.ndarray, error: np.ndarray, threshold: float) -> float | N
     return float(t[hit[0]]) if hit.size else None
 
 
+def reach(t: np.ndarray, error: np.ndarray, threshold: float) -> dict:
+    """How a run approached its target, from errors (T,) at times t (T,) [s], T >= 1:
+    ``success`` (the error went below ``threshold``), ``min_error``, ``final_error``,
+    ``time_to_success`` [s] (None if never) and ``duration`` [s]."""
+    hit = first_below(t, error, threshold)
+    return {"success": hit is not None, "min_error": float(np.min(error)),
+            "final_error": float(error[-1]), "time_to_success": hit,
+            "duration": float(t[-1])}
+
+
+def rotation_speed(t: np.ndarray, angle: np.ndarray, window: float) -> dict:
+    """A continuous rotation's figures from angle samples (T,) [rad] at times t (T,) [s],
+    T >= 2: ``rotation`` (last - first) [rad], ``duration`` [s], ``speed`` = rotation /
+    duration [rad/s] (the paper's average rotation speed) and ``speed_final`` over the last
+    ``window`` seconds (or the whole run if shorter)."""
+    t, angle = np.asarray(t, float), np.asarray(angle, float)
+    duration = float(t[-1] - t[0])
+    start = int(np.searchsorted(t, t[-1] - window))
+    start = min(start, len(t) - 2)
+    span = float(t[-1] - t[start])
+    return {"rotation": float(angle[-1] - angle[0]), "duration": duration,
+            "speed": float(angle[-1] - angle[0]) / duration if duration > 0 else 0.0,
+            "speed_final": float(angle[-1] - angle[start]) / span if span > 0 else 0.0}
+
+
 def joint_acceleration(t: np.ndarray, q: np.ndarray, rate: float = ACC_RATE) -> float:
     """Mean |q''| [rad/s^2] over joints and samples of q (T, n) at times t (T,) [s], after
     resampling q at ``rate`` Hz over [t0, t_end] (linear interpolation, central second

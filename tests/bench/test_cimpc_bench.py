@@ -20,6 +20,18 @@ def test_bench_planner_cli_json(inhand_cmd):
     assert figures["cost_mean"] > 0 and np.isfinite(figures["final_error_deg"])
 
 
+def test_bench_planner_on_the_valve():
+    """A hinge task: the valve turned at the scene's rate; the ticks timed, the travel given."""
+    import argparse
+
+    from inhand.bench import planner
+
+    figures = planner.run(argparse.Namespace(scene="allegro_valve", ticks=4, angle=60.0,
+                                             no_crocoddyl=True))
+    assert figures["ticks"] == 4 and 0 < figures["p50_ms"] <= figures["p95_ms"]
+    assert figures["object_travel"] > 0 and "final_error_deg" not in figures
+
+
 def test_bench_planner_bad_input_is_a_user_error(inhand_cmd):
     out = subprocess.run([*inhand_cmd, "bench", "planner", "--ticks", "1"],
                          capture_output=True, text=True, timeout=120)

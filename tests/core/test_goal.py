@@ -14,7 +14,8 @@ def test_round_trip_normalises_the_quaternion() -> None:
     write_goal(rec, Goal(FIXED_TARGET, position=np.array([0.1, 0.2, 0.3]),
                          quaternion=np.array([0.0, 0.0, 2.0, 0.0])))
     g = read_goal(rec)
-    assert g.mode == FIXED_TARGET and g.velocity is None
+    assert g.mode == FIXED_TARGET
+    np.testing.assert_array_equal(g.velocity, np.zeros(3))
     np.testing.assert_array_equal(g.position, [0.1, 0.2, 0.3])
     np.testing.assert_array_equal(g.quaternion, [0.0, 0.0, 1.0, 0.0])
     np.testing.assert_array_equal(g.angular_velocity, np.zeros(3))
@@ -34,10 +35,17 @@ def test_missing_fields_go_out_as_zeros_and_the_identity() -> None:
 
 @pytest.mark.parametrize(("field", "value"), [
     ("quaternion", 0.0), ("quaternion", np.nan), ("position", np.inf),
-    ("angular_velocity", np.nan), ("mode", 2)])
+    ("angular_velocity", np.nan), ("velocity", np.inf), ("mode", 2)])
 def test_unusable_records_read_as_none(field: str, value) -> None:
     rec = messages.goal().zeros()
     write_goal(rec, Goal())
     assert read_goal(rec) is not None
     rec[field] = value
     assert read_goal(rec) is None
+
+
+def test_a_joint_rate_goes_through_velocity() -> None:
+    """A Euclidean object joint (a valve's hinge) takes its constant rate from velocity."""
+    rec = messages.goal().zeros()
+    write_goal(rec, Goal(CONSTANT_VELOCITY, velocity=np.array([0.785, 0.0, 0.0])))
+    np.testing.assert_array_equal(read_goal(rec).velocity, [0.785, 0.0, 0.0])

@@ -229,3 +229,35 @@ def test_the_true_pose_goes_out_beside_the_noisy_delayed_one() -> None:
             seen += 1
             assert so3.angle(out["object_pose"]["quaternion"], truth["quaternion"]) > 1e-4
     assert 20 <= seen < 30
+
+
+def test_a_hinged_object_publishes_its_joint_state_and_the_truth() -> None:
+    """The valve's angle goes out on object_state (noisy here) with object_state_true beside
+    it; a ball object (the sphere) has no object_state stream."""
+    from inhand.drivers.mujoco_sim import SensorSuite, sensor_configs, sensor_messages
+
+    scene = load_scene("allegro_valve")
+    x = scene.x_init()
+    x[0] = 0.3
+    sim = MujocoSim(scene)
+    sim.reset(x)
+    params = {"object_state": {"noise": 0.01}}
+    suite = SensorSuite(sim, sensor_configs(params, {}), np.random.default_rng(0))
+    out = suite.sample(0.0)
+    assert set(out) == {"joint_state", "tactile", "object_pose", "object_pose_true",
+                        "object_state", "object_state_true"}
+    np.testing.assert_allclose(out["object_state_true"]["q"], [0.3], atol=1e-12)
+    assert out["object_state_true"]["dq"].shape == (1,)
+    assert 1e-6 < abs(out["object_state"]["q"][0] - 0.3) < 0.05       # the noise
+    assert set(sensor_messages(scene)) >= {"object_state", "object_state_true"}
+    assert "object_state" not in sensor_messages(load_scene("rotate_sphere"))
+    sphere = SensorSuite(MujocoSim(load_scene("rotate_sphere")), sensor_configs({}, {}),
+                         np.random.default_rng(0))
+    assert "object_state" not in sphere.sample(0.0)
+
+
+def test_the_driver_declares_object_state_only_for_a_euclidean_object() -> None:
+    from inhand.drivers.mujoco_driver import MujocoDriver
+
+    assert "object_state" in MujocoDriver.topics_for({"scene": "allegro_valve"}).outputs
+    assert "object_state" not in MujocoDriver.topics_for({"scene": "rotate_sphere"}).outputs

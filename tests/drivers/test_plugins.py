@@ -137,7 +137,8 @@ def test_inhand_drivers_lists_builtin_and_third_party_drivers(tmp_path: Path) ->
     assert drivers["toy"]["actuators"] == {"toy_command": "joint_command(2)"}
     assert "inhand_toy_missing" in drivers["broken"]["error"]     # listed, not fatal
     mujoco = drivers["mujoco"]
-    assert set(mujoco["sensors"]) == {"joint_state", "tactile", "object_pose", "object_pose_true"}
+    assert set(mujoco["sensors"]) == {"joint_state", "tactile", "object_pose", "object_pose_true",
+                                      "object_state", "object_state_true"}   # (hinged objects)
     assert set(mujoco["actuators"]) == {"joint_command"}
     text = subprocess.run(cli("drivers"), env=env, capture_output=True, text=True, timeout=60,
                           check=True).stdout

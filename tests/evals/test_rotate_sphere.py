@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from inhand.commands.cli import main
 from inhand.evals import rotate_sphere as rs
+from inhand.evals.trials import parse_disturbance, pulse_recoveries
 from inhand.runtime import launchfile
 from inhand.tasks.targets import random_targets
 
@@ -51,12 +52,12 @@ def test_recovery_after_each_pulse() -> None:
     err = np.where((t > 4) & (t < 6.5), 0.5, 0.01) + np.where(t > 11.5, 0.4, 0.0)
     pulses = [{"t": 11.0, "duration": 1.0, "torque": [0, 0.1, 0]},     # never comes back
               {"t": 4.0, "duration": 0.5, "torque": [0.1, 0, 0]}]      # out of order
-    first, second = rs.pulse_recoveries(t, err, pulses, 0.1)
+    first, second = pulse_recoveries(t, err, pulses, 0.1)
     assert first["t_end"] == 4.5 and first["peak_error"] == pytest.approx(0.5)
     assert first["recovery_time"] == pytest.approx(6.5 - 4.5, abs=0.011)
     assert second["t_end"] == 12.0 and second["recovery_time"] is None
     assert second["peak_error"] == pytest.approx(0.41)
-    assert rs.pulse_recoveries(t, err, [], 0.1) == []
+    assert pulse_recoveries(t, err, [], 0.1) == []
 
 
 @pytest.mark.parametrize("argv", [
@@ -107,16 +108,11 @@ def test_nominal_mass_is_the_mjcf_objects() -> None:
     assert rs.nominal_mass(load_scene("rotate_sphere")) == pytest.approx(1.0)
 
 
-def test_latency_settings() -> None:
-    assert rs.parse_latency("zero") == 0.0 and rs.parse_latency("budget") == "budget"
-    assert rs.parse_latency("0.05") == 0.05
-
-
 def test_trials_are_the_shipped_launch_files_with_overrides(tmp_path) -> None:
     target = Rotation.from_rotvec([0.1, -0.2, 0.3]).as_quat()
     spec = rs.TrialSpec(3, "ours", target.tolist(), 5.0, 7, str(tmp_path), noise_sigma=0.02,
                         sim_variant={"object_radius": 0.055},
-                        disturbances=[rs._disturbance("1,0.2,0,0,0.05")],
+                        disturbances=[parse_disturbance("1,0.2,0,0,0.05")],
                         overrides=["tracker.mode=jsc"])
     launch = rs.trial_launch(spec, tmp_path / "x.mcap")
     assert launch.source.endswith("sim_rotate_sphere.yaml") and launch.name == \
@@ -205,11 +201,6 @@ def test_eval_ours_lockstep_and_wall_agree(tmp_path, inhand_cmd) -> None:
     wall = trials["wall"]
     assert lock["success"], lock
     assert wall["min_error"] < 0.5 * wall["curve_error"][0], wall
-
-
-def test_seed_roles() -> None:
-    assert rs.seed_role(0) == "tuning" and rs.seed_role(rs.EVALUATION_SEEDS_FROM - 1) == "tuning"
-    assert rs.seed_role(rs.EVALUATION_SEEDS_FROM) == "evaluation"
 
 
 def test_box_plot_per_group(tmp_path) -> None:

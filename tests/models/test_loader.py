@@ -44,6 +44,13 @@ def point_jacobian_pin(pm, pd, frame_id: int, point: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("name", SCENES)
+def test_the_declared_object_joint_is_read_without_compiling(name: str) -> None:
+    from inhand.models import object_joint
+
+    assert object_joint(name) == load_scene(name).object_joint
+
+
+@pytest.mark.parametrize("name", SCENES)
 def test_fingertips_and_contact_jacobians_agree(name: str) -> None:
     scene = load_scene(name)
     m = scene.mj_model()

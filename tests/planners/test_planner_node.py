@@ -105,3 +105,58 @@ def test_goal_parameter_until_a_goal_record_arrives():
     assert g.mode == 0 and np.allclose(g.quaternion, target)
     with pytest.raises(UserError, match="planner goal"):
         _node(LoopbackBus(), "lockstep", goal={"quaternion": [1.0, 2.0]})
+
+
+def test_a_hinged_object_comes_from_object_state():
+    """The valve (a hinge): x_u is the object_state's angle; a constant-rate goal turns it;
+    without a goal the planner holds the current angle; the declared inputs follow the scene."""
+    from inhand.planners.planner_node import PlannerNode
+
+    declared = PlannerNode.topics_for({"scene": "allegro_valve"}).inputs
+    assert "object_state" in declared and "object_pose" not in declared
+    declared = PlannerNode.topics_for({"scene": "rotate_sphere"}).inputs
+    assert "object_pose" in declared and "object_state" not in declared
+    bus = LoopbackBus()
+    node, clock = _node(bus, "lockstep", scene="allegro_valve")
+    plan_sub = bus.subscriber("plan", node.pub.mtype)
+    x0 = node.scene.x_init()
+    x0[0] = 0.2
+    js = bus.publisher("joint_state", messages.joint_state(16))
+    rec = js.loan()
+    rec["q"], rec["dq"], rec["effort"] = x0[1:], 0.0, 0.0
+    js.publish()
+    clock.advance(1_000_000_000)
+    node.step(clock.now())
+    assert plan_sub.latest() is None and not node.counters     # waiting for the valve angle
+    held = node._goal(x0)
+    assert held.mode == 0 and held.position[0] == pytest.approx(0.2)
+    state = bus.publisher("object_state", messages.object_state(1, 1))
+    rec = state.loan()
+    rec["q"], rec["dq"] = [0.2], [0.0]
+    state.publish()
+    goal = bus.publisher("goal", messages.goal())
+    from inhand.core.goal import CONSTANT_VELOCITY, Goal, write_goal
+
+    write_goal(goal.loan(), Goal(CONSTANT_VELOCITY, velocity=np.array([0.785, 0.0, 0.0])))
+    goal.publish()
+    node.step(clock.now())
+    plan = plan_sub.latest()
+    np.testing.assert_allclose(plan["x"][0], x0)
+    for _ in range(15):          # the planned next state fed back: the valve turns on
+        x = np.array(plan["x"][1])
+        rec = state.loan()
+        rec["q"], rec["dq"] = x[:1], 0.0
+        state.publish()
+        rec = js.loan()
+        rec["q"], rec["dq"], rec["effort"] = x[1:], 0.0, 0.0
+        js.publish()
+        clock.advance(clock.now() + 100_000_000)
+        node.step(clock.now())
+        plan = plan_sub.latest()
+    assert plan["x"][0][0] > 0.2 + 0.3, plan["x"][0][0]
+    rec = state.loan()
+    rec["q"], rec["dq"] = [np.nan], [0.0]
+    state.publish()
+    clock.advance(clock.now() + 100_000_000)
+    node.step(clock.now())
+    assert node.counters["rejected"] == 1

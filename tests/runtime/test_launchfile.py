@@ -170,6 +170,9 @@ def test_shipped_demo_file_is_valid_and_resolvable() -> None:
     assert launchfile.resolve(None).name in ("sim_rotate_sphere.yaml", "demo.yaml")
     with pytest.raises(UserError, match="no launch file 'nope'"):
         launchfile.resolve("nope")
+    # a task name runs its simulation: rotate_valve -> sim_rotate_valve.yaml
+    assert launchfile.resolve("rotate_valve").name == "sim_rotate_valve.yaml"
+    assert launchfile.resolve("sim_rotate_valve").name == "sim_rotate_valve.yaml"
 
 
 def test_cli_rejects_bad_file_with_exit_2_and_starts_nothing(inhand_cmd: list[str],

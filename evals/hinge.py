@@ -1,0 +1,319 @@
+"""Trials of the tasks whose object turns about a hinge (rotate valve, open door; paper App.
+G.1): one trial spec, two ways to run it, and the angle plot. ``inhand eval rotate-valve`` and
+``inhand eval open-door`` (:mod:`inhand.evals.rotate_valve`, :mod:`inhand.evals.open_door`)
+build the trials, score them and make their tables.
+
+- ``ours``: the task's shipped launch file (task node, MuJoCo, CIMPC, HFMC tracker, recorder)
+  under the supervisor with the trial's overrides (:func:`trial_overrides`), lockstep by
+  default, with the ``latency`` of the planner and the tracker (``budget``: plans seen 0.1 s
+  after their tick, commands 1/30 s after theirs); the angle is read from the log's
+  ``object_state_true``, the simulation's truth;
+- ``planning``: the CIMPC alone in this process, the first planned state becoming the next
+  (no MuJoCo, no pushes), as the paper's studies of Figs. 10 and 11 (App. G.2).
+
+A trial's raw record: times ``t`` [s] (T,), the hinge ``angle`` [rad] (T,), the planner's
+``solve_time`` [s] and ``iterations`` per tick, and the nodes' last heartbeats.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from inhand.core.errors import UserError
+from inhand.core.goal import CONSTANT_VELOCITY, FIXED_TARGET, Goal
+from inhand.core.topics import OBJECT_STATE_TRUE, PLAN
+from inhand.evals.trials import flow_yaml, node_status, run_pool, seed_role
+
+CURVE_RATE = 10.0     # Hz of the angle curves kept in the JSON and plotted
+SIM_K_E = 2000.0      # N/m: the tracker's contact stiffness for MuJoCo (sim launch files)
+
+
+@dataclass(frozen=True)
+class HingeTask:
+    """A hinged-object task: its scene, its launch file ("": the planner alone only) and its
+    goal (``target`` [rad] a fixed angle, else the scene's constant rate ``task.step`` / h)."""
+
+    name: str
+    scene: str
+    launch_file: str
+    target: float | None = None
+
+    def goal(self, scene: Any) -> Goal:
+        if self.target is not None:
+            return Goal(FIXED_TARGET, position=np.r_[self.target, 0.0, 0.0])
+        return Goal(CONSTANT_VELOCITY,
+                    velocity=np.r_[scene.task.step / scene.planning.h, 0.0, 0.0])
+
+
+TASKS = {
+    "rotate_valve": HingeTask("rotate_valve", "allegro_valve", "sim_rotate_valve.yaml"),
+    "open_door": HingeTask("open_door", "leap_open_door", "sim_open_door.yaml", np.pi),
+    # Fig. 11's door: the handle replaced by a 0.06 m sphere, turned continuously (the
+    # planner alone)
+    "open_door_sphere": HingeTask("open_door_sphere", "leap_door_sphere", ""),
+}
+
+
+@dataclass
+class TrialSpec:
+    """One trial (picklable: it goes to a worker process). ``scene_params``: entries of the
+    scene's params for the planner and the tracker (``horizon``, ``kappa``: the studies);
+    ``wrenches``: the MuJoCo driver's pulses on the object (pushes)."""
+
+    index: int
+    task: str
+    method: str
+    start_angle: float           # rad
+    duration: float              # s
+    seed: int
+    out: str                     # the group's output folder
+    group: str = ""
+    latency: float | str = "budget"
+    clock: str = "lockstep"
+    scene_params: dict = field(default_factory=dict)
+    wrenches: list[dict] = field(default_factory=list)
+    overrides: list[str] = field(default_factory=list)
+
+
+def trial_overrides(spec: TrialSpec, log_path: Path) -> list[str]:
+    """The ``--set`` overrides that make the task's launch file one trial, then the user's."""
+    from inhand.models import load_scene
+
+    task = TASKS[spec.task]
+    x = load_scene(task.scene).x_init()
+    x[0] = spec.start_angle
+    tag = f"_{spec.group}" if spec.group else ""
+    sets = {"name": f"{spec.task}{tag}_{spec.index:03d}", "clock": spec.clock,
+            "duration": spec.duration, "task.report": "", "sim.seed": spec.seed,
+            "sim.x_init": x.tolist(), "recorder.path": str(log_path),
+            "nodes.planner.latency": spec.latency, "nodes.tracker.latency": spec.latency,
+            "tracker.scene_params": {**spec.scene_params, "tracker": {"K_e": SIM_K_E}}}
+    if spec.scene_params:
+        sets["planner.scene_params"] = dict(spec.scene_params)
+    if spec.wrenches:
+        sets["sim.wrenches"] = spec.wrenches
+    return [f"{key}={flow_yaml(value)}" for key, value in sets.items()] + spec.overrides
+
+
+def trial_launch(spec: TrialSpec, log_path: Path):
+    """The LaunchSpec of one ``ours`` trial."""
+    from inhand.runtime import launchfile
+
+    path = launchfile.installed()[TASKS[spec.task].launch_file]
+    return launchfile.load(path, trial_overrides(spec, log_path))
+
+
+def run_ours(spec: TrialSpec) -> dict:
+    """The launch file under the supervisor; the raw record from the trial's MCAP log."""
+    from inhand.runtime.logread import open_log
+    from inhand.runtime.session import run_session
+
+    trial_dir = Path(spec.out) / f"trial_{spec.index:03d}"
+    trial_dir.mkdir(parents=True, exist_ok=True)
+    log_path = trial_dir / "run.mcap"
+    log_path.unlink(missing_ok=True)
+    launch = trial_launch(spec, log_path)
+    (trial_dir / "launch.yaml").write_text(launch.text)
+    code = run_session(launch, output=trial_dir / "run.txt")
+    if code != 0:
+        raise RuntimeError(f"the run failed (exit code {code}); see {trial_dir / 'run.txt'}")
+    reader = open_log(log_path)
+    missing = [t for t in (OBJECT_STATE_TRUE, PLAN) if t not in reader.topics()]
+    if missing:
+        raise RuntimeError(f"{log_path}: no {', '.join(missing)} in the log")
+    stamps, states, _ = reader.decode(OBJECT_STATE_TRUE)
+    _, plans, _ = reader.decode(PLAN)
+    return {"t": (stamps - stamps[0]) * 1e-9, "angle": np.array(states["q"])[:, 0],
+            "solve_time": np.array(plans["solve_time"]),
+            "iterations": np.array(plans["iterations"]),
+            "nodes": node_status(reader, ignore=("task",))}
+
+
+def run_planning(spec: TrialSpec) -> dict:
+    """The CIMPC alone: the first planned state is the next state (App. G.2)."""
+    from inhand.models import load_scene
+    from inhand.planners.cimpc import Cimpc, PlannerState
+
+    task = TASKS[spec.task]
+    scene = load_scene(task.scene)
+    cimpc = Cimpc(scene, **spec.scene_params)
+    goal = task.goal(scene)
+    x = scene.x_init()
+    x[0] = spec.start_angle
+    steps = round(spec.duration / cimpc.h)
+    angle, solve, iters, plan = [x[0]], [], [], None
+    for k in range(steps):
+        plan = cimpc.plan(PlannerState(round(k * cimpc.h * 1e9), x), goal, plan)
+        solve.append(plan.solve_time)
+        iters.append(plan.iterations)
+        x = np.asarray(plan.x[1], float)
+        angle.append(x[0])
+    return {"t": np.arange(steps + 1) * cimpc.h, "angle": np.array(angle),
+            "solve_time": np.array(solve), "iterations": np.array(iters), "nodes": {}}
+
+
+RUNNERS = {"ours": run_ours, "planning": run_planning}
+
+
+def run_trial(spec: TrialSpec, score) -> dict:
+    """One trial: ``score(spec, t, angle)`` (a dict of the task's figures), the planner's solve
+    times, the angle curve; never raises (a failed trial carries its ``error``)."""
+    start = time.perf_counter()
+    head = {"index": spec.index, "group": spec.group, "start_angle": spec.start_angle}
+    try:
+        r = RUNNERS[spec.method](spec)
+        figures = score(spec, r["t"], r["angle"])
+    except Exception as exc:   # a failed trial is reported, the others go on
+        return {**head, "error": f"{type(exc).__name__}: {exc}",
+                "wall_s": time.perf_counter() - start}
+    per_iteration = r["solve_time"] / np.maximum(r["iterations"], 1)
+    grid = np.arange(0.0, float(r["t"][-1]) + 1e-9, 1.0 / CURVE_RATE)
+    out = {**head, **figures,
+           "solve_ms_per_iteration": float(np.mean(per_iteration) * 1e3),
+           "solve_ms_p95": float(np.percentile(r["solve_time"], 95) * 1e3),
+           "curve_t": grid.round(3).tolist(),
+           "curve_angle": np.interp(grid, r["t"], r["angle"]).round(5).tolist(),
+           "nodes": r["nodes"], "wall_s": time.perf_counter() - start}
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+            for k, v in out.items()}
+
+
+def lost_trial(spec: TrialSpec, reason: str) -> dict:
+    """The result of a trial whose worker process died."""
+    return {"index": spec.index, "group": spec.group, "start_angle": spec.start_angle,
+            "error": reason, "wall_s": 0.0}
+
+
+def start_angles(trials: int, seed: int, spread: float, centre: float = 0.0) -> np.ndarray:
+    """Seeded start angles uniform within ``spread`` rad of ``centre`` (trials,)."""
+    return centre + np.random.default_rng(seed).uniform(-spread, spread, trials)
+
+
+def plot_angles(groups: dict[str, list[dict]], path: Path, title: str, *, relative: bool,
+                target: float | None = None, pulses: list[dict] = ()) -> None:
+    """Every trial's angle against time, one panel per group: relative to its start
+    (``relative``) or absolute with the ``target`` dashed; pulses shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(groups), figsize=(4.5 * len(groups), 3.6), squeeze=False,
+                             sharey=True)
+    for ax, (label, results) in zip(axes[0], groups.items(), strict=True):
+        for r in results:
+            if "error" not in r:
+                a = np.array(r["curve_angle"]) - (r["start_angle"] if relative else 0.0)
+                ax.plot(r["curve_t"], np.rad2deg(a), lw=0.8)
+        if target is not None:
+            ax.axhline(np.rad2deg(target), ls="--", color="k", lw=0.8)
+        for p in pulses:
+            ax.axvspan(p["t"], p["t"] + p["duration"], color="r", alpha=0.15)
+        ax.set(title=label, xlabel="time [s]")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("rotation [deg]" if relative else "angle [deg]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------
+# what the commands share
+
+
+def add_trial_arguments(parser: Any, name: str, duration: float, spread: float) -> None:
+    """The options of every hinged-object evaluation (``name``: the experiment, for --out)."""
+    parser.add_argument("--method", choices=tuple(RUNNERS), default="ours")
+    parser.add_argument("--trials", type=int, default=20, help="runs per group (default 20)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the start angles")
+    parser.add_argument("--jobs", type=int, default=1, help="trials at a time (processes)")
+    parser.add_argument("--duration", type=float, default=duration,
+                        help=f"seconds per trial (default {duration:g})")
+    parser.add_argument("--start-spread", type=float, default=spread, metavar="RAD",
+                        help=f"start angles uniform within this of the scene's (default "
+                        f"{spread:g})")
+    parser.add_argument("--latency", default="budget", metavar="zero|budget|S",
+                        help="ours: computation latency of the planner and the tracker")
+    parser.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
+                        help="ours: run clock")
+    parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                        help="ours: override a node parameter of the launch file; repeatable")
+    parser.add_argument("--out", help=f"output directory (default runs/eval-{name}-<method>-"
+                        "<time>)")
+
+
+def check_trial_arguments(args: Any, max_spread: float) -> None:
+    """One-line errors for the shared options (``max_spread``: where the grasp still holds)."""
+    if args.trials < 1 or args.jobs < 1:
+        raise UserError("--trials and --jobs must be >= 1")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise UserError(f"--duration must be > 0 s, got {args.duration}")
+    if not (math.isfinite(args.start_spread) and 0 <= args.start_spread <= max_spread):
+        raise UserError(f"--start-spread must be within 0..{max_spread:g} rad (the initial "
+                        f"grasp holds within it), got {args.start_spread}")
+    if args.method == "planning" and (args.set or args.clock != "lockstep"):
+        raise UserError("--set and --clock apply to --method ours only")
+
+
+def sweep(text: str | None, option: str, kind: type) -> list:
+    """A comma-separated list of numbers > 0 of ``kind`` (int or float), duplicates dropped;
+    [None] (the scene's value) when the option is not given."""
+    if text is None:
+        return [None]
+    values = []
+    for item in text.split(","):
+        try:
+            v = kind(item)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and v > 0):
+            what = "integers >= 1" if kind is int else "numbers > 0"
+            raise UserError(f"{option} must be {what} separated by commas, got {text!r}")
+        values.append(v)
+    return list(dict.fromkeys(values))
+
+
+def run_trials(specs: list[TrialSpec], args: Any, score, name: str) -> tuple[list[dict], float]:
+    """Every trial, ``args.jobs`` at a time, with progress; (results in spec order, wall s).
+    A bad ``--set`` fails once, before any trial, and creates nothing."""
+    from inhand.runtime.progress import Progress
+
+    out = Path(args.out)
+    if specs[0].method == "ours" and specs[0].overrides:
+        trial_launch(specs[0], out / "check.mcap")
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    progress = Progress(len(specs), f"{name} {specs[0].method}", delay=0.0)
+    progress.update(0)
+    results = run_pool(functools.partial(run_trial, score=score), specs, args.jobs, lost_trial,
+                       progress.update)
+    progress.close()
+    return results, time.perf_counter() - start
+
+
+def report(args: Any, results: list[dict], wall: float, document: dict, table: str) -> int:
+    """Write ``results.json`` (settings, wall time and ``document``) and ``table.md``, print
+    the table, its provenance and the first failures; the exit code (1 if every trial
+    failed)."""
+    out = Path(args.out)
+    settings = {**vars(args), "seed_role": seed_role(args.seed)}
+    (out / "results.json").write_text(json.dumps({"settings": settings, "wall_s": wall,
+                                                  **document}, indent=1))
+    (out / "table.md").write_text(table)
+    print(table, end="")
+    print(f"{len(results)} trials in {wall:.1f} s wall ({args.jobs} jobs), "
+          f"{seed_role(args.seed)} seed {args.seed}, latency {args.latency}; results in {out}")
+    failed = [r for r in results if "error" in r]
+    for r in failed[:3]:
+        print(f"{r['group']} trial {r['index']} failed: {r['error']}", file=sys.stderr)
+    return 1 if len(failed) == len(results) else 0

@@ -1,0 +1,225 @@
+"""``inhand eval open-door``: the open-door task (paper Sec. C, Fig. 3): the LEAP Hand turns the
+door handle 180 deg to its latch, with pushes on the handle, and the smoothing study of
+Fig. 11 (``--kappa``).
+
+``--trials`` runs of ``--duration`` seconds each, from start angles drawn uniformly within
+``--start-spread`` rad of the scene's (seeded by ``--seed``), ``--jobs`` at a time in worker
+processes, by ``--method ours`` (the closed loop of ``sim_open_door.yaml`` in MuJoCo, scored on
+the true handle angle) or ``planning`` (the CIMPC alone, as the paper's Fig. 11; no pushes);
+see :mod:`inhand.evals.hinge`.
+
+Pushes (``ours``): torque pulses about the hinge, ``--push t,duration,torque`` [s, s, N m]
+(repeatable); without one, :data:`DEFAULT_PUSHES`, one against the turn while it turns and one
+after the handle has arrived; ``--push none``: no pushes. ``--kappa K[,K...]``: the CQDC
+smoothing of eq. (8) (a list sweeps; the paper: 10, 50, 100, 500, 1000), with ``--handle
+sphere`` (the handle replaced by a 0.06 m sphere, ``models/scenes/leap_door_sphere.yaml``) and
+``--method planning`` as in the paper's Fig. 11: the sphere turned continuously at the scene's
+rate, its rotation and speed per kappa.
+
+Figures per trial: success (the error to the target went below 8 deg), whether it ended within
+8 deg, the minimum and final error, the time to success, and per push how far it moved the
+handle (its deviation: within 1 s of its end, from the angle at its start), its peak error to
+the target and the time from its end until the error is below 8 deg again. Output
+(``--out``): ``results.json``, ``table.md``, ``angle_vs_time.png`` (every trial's angle, the
+target dashed, pushes shaded; per kappa) and, when sweeping kappa, ``kappa_study.png`` (the
+mean angle against time per kappa).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from inhand.core.errors import UserError
+from inhand.evals import hinge
+from inhand.evals.trials import parse_latency, pulse_recoveries
+from inhand.tasks import metrics
+
+TASK = hinge.TASKS["open_door"]
+THRESHOLD = np.deg2rad(metrics.SUCCESS_DEG)
+# one push against the turn while the handle turns, one after it has arrived (Fig. 3b)
+# (0.08 N m for 0.3 s turns the handle back ~40 deg mid-turn; tuning seed 0)
+DEFAULT_PUSHES = ("3,0.3,-0.08", "15,0.3,0.08")
+PUSH_WINDOW = 1.0     # s after a push's end within which its deviation is measured
+
+
+def score(spec: hinge.TrialSpec, t: np.ndarray, angle: np.ndarray) -> dict:
+    """Reach figures toward the target angle, final within 8 deg, the pushes' recoveries; for
+    the continuously turned sphere of Fig. 11, its rotation and speed."""
+    out = {"kappa": spec.scene_params.get("kappa")}
+    if hinge.TASKS[spec.task].target is None:
+        return {**out, **metrics.rotation_speed(t, angle, t[-1] - t[0])}
+    err = np.abs(angle - TASK.target)
+    out.update(metrics.reach(t, err, THRESHOLD))
+    out["final_within"] = bool(out["final_error"] < THRESHOLD)
+    if spec.wrenches:
+        out["pushes"] = pulse_recoveries(t, err, spec.wrenches, THRESHOLD)
+        for push, w in zip(out["pushes"], sorted(spec.wrenches, key=lambda w: w["t"]),
+                           strict=True):
+            window = (t >= w["t"]) & (t <= push["t_end"] + PUSH_WINDOW)
+            at = angle[np.searchsorted(t, w["t"]).clip(max=len(t) - 1)]
+            push["deviation"] = float(np.max(np.abs(angle[window] - at))) if window.any() \
+                else 0.0
+    return out
+
+
+def group_row(results: list[dict]) -> dict:
+    """One table row: successes, ended within, errors and times (means over the trials)."""
+    ok = [r for r in results if "error" not in r]
+    row = {"trials": len(results), "failed": len(results) - len(ok),
+           "successes": sum(r["success"] for r in ok),
+           "final_within": sum(r["final_within"] for r in ok)}
+    if ok:
+        times = [r["time_to_success"] for r in ok if r["time_to_success"] is not None]
+        pushes = [p for r in ok for p in r.get("pushes", [])]
+        back = [p["recovery_time"] for p in pushes if p["recovery_time"] is not None]
+        row.update(
+            min_error_mean=float(np.mean([r["min_error"] for r in ok])),
+            final_error_mean=float(np.mean([r["final_error"] for r in ok])),
+            final_error_max=float(np.max([r["final_error"] for r in ok])),
+            time_to_success_mean=float(np.mean(times)) if times else None,
+            pushes=len(pushes), pushes_back=len(back),
+            push_deviation_mean=float(np.mean([p["deviation"] for p in pushes]))
+            if pushes else None,
+            recovery_time_mean=float(np.mean(back)) if back else None,
+            solve_ms_per_iteration=float(np.mean([r["solve_ms_per_iteration"] for r in ok])))
+    return row
+
+
+def study_table(groups: dict[str, list[dict]]) -> str:
+    """Fig. 11's table: rotation and speed (mean, S.D.) per kappa."""
+    lines = ["| group | trials | rotation mean +- S.D. | speed | solve / iteration |",
+             "|---|---|---|---|---|"]
+    for label, results in groups.items():
+        ok = [r for r in results if "error" not in r]
+        if not ok:
+            lines.append(f"| {label} | 0/{len(results)} | - | - | - |")
+            continue
+        rot = np.rad2deg([r["rotation"] for r in ok])
+        lines.append(f"| {label} | {len(ok)}/{len(results)} | {rot.mean():.1f} +- "
+                     f"{rot.std():.1f} deg | {np.mean([r['speed'] for r in ok]):.3f} rad/s | "
+                     f"{np.mean([r['solve_ms_per_iteration'] for r in ok]):.1f} ms |")
+    return "\n".join(lines) + "\n"
+
+
+def _cell(value: float | None, fmt: str, scale: float = 1.0) -> str:
+    return "-" if value is None else format(value * scale, fmt)
+
+
+def markdown_table(rows: dict[str, dict]) -> str:
+    lines = ["| group | success (below 8 deg) | ended within 8 deg | min error | final error "
+             "mean / max | time to success | pushes back within 8 deg | push deviation | "
+             "recovery time | solve / iteration |", "|---|---|---|---|---|---|---|---|---|---|"]
+    deg = 180 / math.pi
+    for label, r in rows.items():
+        n = r["trials"]
+        if "min_error_mean" not in r:
+            lines.append(f"| {label} | 0/{n} | - | - | - | - | - | - | - | - |")
+            continue
+        lines.append(
+            f"| {label} | {r['successes']}/{n} | {r['final_within']}/{n} | "
+            f"{_cell(r['min_error_mean'], '.2f', deg)} deg | "
+            f"{_cell(r['final_error_mean'], '.2f', deg)} / "
+            f"{_cell(r['final_error_max'], '.2f', deg)} deg | "
+            f"{_cell(r['time_to_success_mean'], '.2f')} s | {r['pushes_back']}/{r['pushes']} | "
+            f"{_cell(r['push_deviation_mean'], '.1f', deg)} deg | "
+            f"{_cell(r['recovery_time_mean'], '.2f')} s | "
+            f"{r['solve_ms_per_iteration']:.1f} ms |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_kappa_study(groups: dict[str, list[dict]], path: Path, title: str) -> None:
+    """Fig. 11: the mean handle rotation against time, one line per kappa."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for label, results in groups.items():
+        ok = [r for r in results if "error" not in r]
+        if ok:
+            n = min(len(r["curve_angle"]) for r in ok)
+            mean = np.mean([np.array(r["curve_angle"][:n]) - r["start_angle"] for r in ok], 0)
+            ax.plot(ok[0]["curve_t"][:n], np.rad2deg(mean), label=label)
+    ax.set(xlabel="time [s]", ylabel="handle rotation [deg]", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------
+# the command
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    hinge.add_trial_arguments(parser, "open-door", duration=30.0, spread=0.3)
+    parser.add_argument("--push", action="append", default=[], metavar="T,DUR,TORQUE",
+                        help="ours: a torque pulse about the hinge [s, s, N m]; repeatable; "
+                        f"default {' and '.join(DEFAULT_PUSHES)}; 'none': no pushes")
+    parser.add_argument("--handle", choices=("cylinder", "sphere"), default="cylinder",
+                        help="the door handle; sphere: Fig. 11's 0.06 m sphere (--method "
+                        "planning only)")
+    parser.add_argument("--kappa", default=None, metavar="K[,K...]",
+                        help="CQDC smoothing (default: the scene's, 100); a list sweeps (Fig. 11)")
+
+
+def pushes(values: list[str], method: str) -> list[dict]:
+    """The torque pulses about the hinge (z) of ``--push`` (MuJoCo driver wrenches)."""
+    if values == ["none"] or method == "planning":
+        if method == "planning" and values not in ([], ["none"]):
+            raise UserError("--push applies to --method ours only (the planner alone has no "
+                            "simulation to push)")
+        return []
+    out = []
+    for text in values or DEFAULT_PUSHES:
+        try:
+            t, duration, torque = (float(v) for v in text.split(","))
+        except ValueError:
+            t = duration = torque = math.nan
+        if not (math.isfinite(t) and t >= 0 and math.isfinite(duration) and duration > 0
+                and math.isfinite(torque)):
+            raise UserError(f"--push wants t,duration,torque (s >= 0, s > 0, N m), or none; "
+                            f"got {text!r}")
+        out.append({"t": t, "duration": duration, "torque": [0.0, 0.0, torque]})
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    hinge.check_trial_arguments(args, max_spread=0.5)
+    if args.handle == "sphere" and args.method != "planning":
+        raise UserError("--handle sphere is Fig. 11's planner-alone study: add --method "
+                        "planning")
+    wrenches = pushes(args.push, args.method)
+    ks = hinge.sweep(args.kappa, "--kappa", float)
+    latency = parse_latency(args.latency)
+    args.out = args.out or f"runs/eval-open-door-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = Path(args.out)
+    starts = hinge.start_angles(args.trials, args.seed, args.start_spread)
+    labels = {k: "default" if k is None else f"kappa={k:g}" for k in ks}
+    task = TASK.name if args.handle == "cylinder" else "open_door_sphere"
+    specs = [hinge.TrialSpec(i, task, args.method, float(starts[i]), args.duration,
+                             args.seed * 1000 + i, str((out / labels[k]).absolute()), labels[k],
+                             latency, args.clock, {} if k is None else {"kappa": k}, wrenches,
+                             list(args.set))
+             for k in ks for i in range(args.trials)]
+    results, wall = hinge.run_trials(specs, args, score, "open-door")
+    groups = {labels[k]: [r for r in results if r["group"] == labels[k]] for k in ks}
+    study = hinge.TASKS[task].target is None
+    rows = {} if study else {label: group_row(g) for label, g in groups.items()}
+    title = f"open door ({args.handle} handle), {args.method}, latency {args.latency}"
+    hinge.plot_angles(groups, out / "angle_vs_time.png", title, relative=study,
+                      target=None if study else TASK.target, pulses=wrenches)
+    if len(ks) > 1:
+        plot_kappa_study(groups, out / "kappa_study.png", f"{title} (Fig. 11)")
+    document = {"pushes": wrenches, "threshold_deg": metrics.SUCCESS_DEG,
+                "groups": [{"label": label, "row": rows.get(label), "trials": g}
+                           for label, g in groups.items()]}
+    table = study_table(groups) if study else markdown_table(rows)
+    return hinge.report(args, results, wall, document, table)

@@ -1,0 +1,72 @@
+# The smoothing study of Fig. 11 (paper App. G.5): the open-door task with the handle replaced
+# by a 0.06 m sphere on its hinge (the planner alone turns it; inhand eval open-door --handle
+# sphere --kappa ...). Everything else as leap_open_door.yaml.
+name: leap_door_sphere
+mjcf: ../mjcf/leap_door_sphere.xml
+
+hand:
+  fingertips: [index, middle, ring, thumb]
+  fingertip_geoms: [if_tip, mf_tip, rf_tip, th_tip]
+object:
+  joint: hinge
+  geoms: [ball]
+env_geoms: []
+
+params:
+  h: 0.1
+  kappa: 100.0
+  horizon: 10
+  ddp_iterations: 2
+  K_a: 200.0
+  mass_scale: 5.0
+  mu: 1.0
+  phi_active: 0.1
+  gravity: [0.0, 0.0, -9.81]
+  # motor ID of each model joint (model order: flexion before side in each finger, because
+  # the side joint follows the flexion joint in the LEAP chain); hardware = model + pi
+  motor_ids: [1, 0, 2, 3, 5, 4, 6, 7, 9, 8, 10, 11, 12, 13, 14, 15]
+  x_u_init: [0.0]                                  # handle angle (rad)
+  q_init:                                          # model order (see motor_ids)
+    [0.66, 0.67, 1.30, 0.77,    # index: flex, side, pip, dip
+     0.38, 0.0, 1.03, 1.05,     # middle
+     0.74, -0.82, 1.33, 0.67,   # ring
+     0.67, 1.33, 0.77, 1.40]    # thumb
+  x_ref_a:
+    [0.66, 0.67, 1.30, 0.77,
+     0.38, 0.0, 1.03, 1.05,
+     0.74, -0.82, 1.33, 0.67,
+     0.67, 1.33, 0.77, 1.40]
+  u_bound: 0.08
+  weights:
+    finger_reg: 0.1
+    finger_reg_last_quarter: 0.1
+    finger_terminal: 500.0
+    object_pos: 10.0             # handle angle error, running
+    object_pos_terminal: 100.0
+    control: 0.04
+    joint_limits: 0.0
+    self_collision: 0.0
+  beta1: 0.5
+  beta2: 0.75
+  hold_deg: [2.0, 5.0]   # goal hold at the 180 deg target, as the sphere's (rotate_sphere.yaml)
+  hold_gap: 0.006
+  warmstart_resample: 0.5
+  force_ref_scale: 0.01
+  tracker:
+    K_P: 4.0
+    K_D: 1.0
+    K_e: 200.0
+    T: 0.3
+    dt: 0.03
+    force_threshold: 0.5
+    force_soft_k: 0.04
+    force_soft_L: 2.0
+    force_ref_cap: 2.0
+    Qf: 0.2              # placeholder: the sphere's weights (see rotate_sphere.yaml for units)
+    Qp: 10000.0
+    Qp_orientation: 3.0
+  task:
+    goal: angle
+    target: 3.14159          # rad, 180 deg
+    step: 0.0785             # rad per planning step toward the target
+    timeout: 60.0

@@ -1,0 +1,83 @@
+"""``inhand eval open-door``: pushes, the kappa study on the planner alone, one closed-loop
+trial with pushes through the supervisor, bad options."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from inhand.commands.cli import main
+from inhand.evals import hinge
+from inhand.evals import open_door as od
+
+
+@pytest.mark.parametrize("argv", [
+    ["--trials", "0"], ["--duration", "0"], ["--push", "1,2"], ["--push=-1,0.3,0.1"],
+    ["--push", "1,0,0.1"], ["--push", "1,0.3,inf"], ["--kappa", "0"], ["--kappa", "100,x"],
+    ["--kappa", ""], ["--start-spread", "1"], ["--handle", "sphere"], ["--latency", "-2"],
+    ["--method", "planning", "--push", "1,0.3,0.1"], ["--method", "planning", "--set", "a.b=1"],
+    ["--set", "nosuch.x=1"],
+])
+def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_path) -> None:
+    out = tmp_path / "out"
+    assert main(["eval", "open-door", "--out", str(out), *argv]) == 2
+    assert not out.exists()
+    err = capsys.readouterr().err
+    assert err.startswith("inhand: error: ") and len(err.strip().splitlines()) == 1
+
+
+def test_pushes_default_and_none() -> None:
+    default = od.pushes([], "ours")
+    assert [p["t"] for p in default] == [3.0, 15.0] and default[0]["torque"][:2] == [0.0, 0.0]
+    assert od.pushes(["none"], "ours") == [] and od.pushes([], "planning") == []
+    assert od.pushes(["2,0.5,-0.1"], "ours") == [{"t": 2.0, "duration": 0.5,
+                                                  "torque": [0.0, 0.0, -0.1]}]
+
+
+def test_a_push_is_scored_by_how_far_it_moved_the_handle() -> None:
+    t = np.linspace(0.0, 10.0, 101)
+    angle = np.minimum(t * 0.5, np.pi)               # arrives at 2 pi s
+    angle[(t >= 7) & (t < 8)] -= 0.5                 # a push at 7 s knocks it 0.5 rad off
+    spec = hinge.TrialSpec(0, "open_door", "ours", 0.0, 10.0, 0, "unused",
+                           wrenches=[{"t": 7.0, "duration": 0.2, "torque": [0, 0, -0.1]}])
+    s = od.score(spec, t, angle)
+    assert s["success"] and s["final_within"]
+    (push,) = s["pushes"]
+    assert push["deviation"] == pytest.approx(0.5) and push["recovery_time"] == pytest.approx(0.8)
+
+
+def test_kappa_study_on_the_planner_alone(tmp_path, inhand_cmd) -> None:
+    """Fig. 11 on 3 s runs of the sphere handle: every kappa turns it; the table and plots."""
+    out = tmp_path / "kappa"
+    proc = subprocess.run([*inhand_cmd, "eval", "open-door", "--method", "planning",
+                           "--handle", "sphere", "--kappa", "10,100", "--trials", "1",
+                           "--duration", "3", "--jobs", "2", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads((out / "results.json").read_text())
+    trials = {g["label"]: g["trials"][0] for g in res["groups"]}
+    assert set(trials) == {"kappa=10", "kappa=100"}
+    assert all(t["rotation"] > 0.5 and t["kappa"] in (10, 100) for t in trials.values())
+    assert trials["kappa=10"]["rotation"] != trials["kappa=100"]["rotation"]   # kappa applied
+    assert (out / "kappa_study.png").stat().st_size > 1000
+    assert "| kappa=100 | 1/1 |" in (out / "table.md").read_text()
+
+
+@pytest.mark.slow
+def test_one_closed_loop_trial_reaches_the_latch_despite_a_push(tmp_path, inhand_cmd) -> None:
+    """MuJoCo + planner + tracker + recorder under lockstep with budget latency: a push against
+    the turn at 3 s, and the handle still reaches 180 deg (the task's CI run)."""
+    out = tmp_path / "ours"
+    proc = subprocess.run([*inhand_cmd, "eval", "open-door", "--trials", "1", "--duration",
+                           "14", "--push", "3,0.3,-0.08", "--out", str(out)],
+                          capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stderr
+    (group,) = json.loads((out / "results.json").read_text())["groups"]
+    (trial,) = group["trials"]
+    assert "error" not in trial, trial.get("error")
+    assert trial["success"] and trial["final_within"], trial
+    assert trial["pushes"][0]["deviation"] > np.deg2rad(10)      # the push did push
+    assert (out / "angle_vs_time.png").stat().st_size > 1000
