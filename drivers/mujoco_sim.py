@@ -38,6 +38,7 @@ from inhand.models import EUCLIDEAN_JOINTS, Scene, mj_qpos_to_x, quat_wxyz_to_xy
 
 SENSORS = (JOINT_STATE, TACTILE, OBJECT_POSE, OBJECT_STATE)
 TRUTH = {OBJECT_POSE: OBJECT_POSE_TRUE, OBJECT_STATE: OBJECT_STATE_TRUE}   # scoring only
+BIASED = {JOINT_STATE: "q", TACTILE: "force", OBJECT_POSE: "position", OBJECT_STATE: "q"}
 MAX_CATCH_UP = 0.25   # s of sim time one tick may simulate to catch up with the wall clock
 
 
@@ -396,9 +397,19 @@ class SensorSuite:
     def __init__(self, sim: MujocoSim, configs: dict[str, SensorConfig],
                  rng: np.random.Generator) -> None:
         self.sim = sim
+        self.phi_max = sim.scene.planning.phi_active
         self.channels = {name: SensorChannel(configs[name], rng)
                          for name in sensor_names(sim.scene)}
-        self.phi_max = sim.scene.planning.phi_active
+        for name, channel in self.channels.items():     # a bias that cannot apply: now
+            field = BIASED[name]
+            shape = np.shape(self.measure(name)[field])
+            try:
+                fits = np.broadcast_shapes(shape, np.shape(channel.config.bias)) == shape
+            except ValueError:
+                fits = False
+            if not fits:
+                raise UserError(f"{name}.bias: a number or a list that fits {field} "
+                                f"{shape}, got {channel.config.bias!r}")
 
     def measure(self, name: str) -> dict:
         if name == "tactile":

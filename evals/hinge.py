@@ -35,28 +35,36 @@ from inhand.evals.trials import flow_yaml, node_status, run_pool, seed_role
 
 CURVE_RATE = 10.0     # Hz of the angle curves kept in the JSON and plotted
 SIM_K_E = 2000.0      # N/m: the tracker's contact stiffness for MuJoCo (sim launch files)
+MIN_DURATION = 0.5    # s: the shortest trial (5 planning steps)
 
 
 @dataclass(frozen=True)
 class HingeTask:
     """A hinged-object task: its scene, its launch file ("": the planner alone only) and its
-    goal (``target`` [rad] a fixed angle, else the scene's constant rate ``task.step`` / h)."""
+    goal: the scene's ``task.target`` angle [rad] (``fixed_target``), else its constant rate
+    ``task.step`` / h."""
 
     name: str
     scene: str
     launch_file: str
-    target: float | None = None
+    fixed_target: bool = False
+
+    def target(self) -> float | None:
+        """The target angle [rad] of a fixed-target task (the scene's), else None."""
+        from inhand.models import load_scene
+
+        return float(load_scene(self.scene).task.target) if self.fixed_target else None
 
     def goal(self, scene: Any) -> Goal:
-        if self.target is not None:
-            return Goal(FIXED_TARGET, position=np.r_[self.target, 0.0, 0.0])
+        if self.fixed_target:
+            return Goal(FIXED_TARGET, position=np.r_[scene.task.target, 0.0, 0.0])
         return Goal(CONSTANT_VELOCITY,
                     velocity=np.r_[scene.task.step / scene.planning.h, 0.0, 0.0])
 
 
 TASKS = {
     "rotate_valve": HingeTask("rotate_valve", "allegro_valve", "sim_rotate_valve.yaml"),
-    "open_door": HingeTask("open_door", "leap_open_door", "sim_open_door.yaml", np.pi),
+    "open_door": HingeTask("open_door", "leap_open_door", "sim_open_door.yaml", True),
     # Fig. 11's door: the handle replaced by a 0.06 m sphere, turned continuously (the
     # planner alone)
     "open_door_sphere": HingeTask("open_door_sphere", "leap_door_sphere", ""),
@@ -171,18 +179,20 @@ def run_trial(spec: TrialSpec, score) -> dict:
     head = {"index": spec.index, "group": spec.group, "start_angle": spec.start_angle}
     try:
         r = RUNNERS[spec.method](spec)
+        if len(r["t"]) < 2 or not len(r["solve_time"]):
+            raise RuntimeError("the run recorded no plan or fewer than two angles")
         figures = score(spec, r["t"], r["angle"])
+        per_iteration = r["solve_time"] / np.maximum(r["iterations"], 1)
+        grid = np.arange(0.0, float(r["t"][-1]) + 1e-9, 1.0 / CURVE_RATE)
+        out = {**head, **figures,
+               "solve_ms_per_iteration": float(np.mean(per_iteration) * 1e3),
+               "solve_ms_p95": float(np.percentile(r["solve_time"], 95) * 1e3),
+               "curve_t": grid.round(3).tolist(),
+               "curve_angle": np.interp(grid, r["t"], r["angle"]).round(5).tolist(),
+               "nodes": r["nodes"], "wall_s": time.perf_counter() - start}
     except Exception as exc:   # a failed trial is reported, the others go on
         return {**head, "error": f"{type(exc).__name__}: {exc}",
                 "wall_s": time.perf_counter() - start}
-    per_iteration = r["solve_time"] / np.maximum(r["iterations"], 1)
-    grid = np.arange(0.0, float(r["t"][-1]) + 1e-9, 1.0 / CURVE_RATE)
-    out = {**head, **figures,
-           "solve_ms_per_iteration": float(np.mean(per_iteration) * 1e3),
-           "solve_ms_p95": float(np.percentile(r["solve_time"], 95) * 1e3),
-           "curve_t": grid.round(3).tolist(),
-           "curve_angle": np.interp(grid, r["t"], r["angle"]).round(5).tolist(),
-           "nodes": r["nodes"], "wall_s": time.perf_counter() - start}
     return {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
             for k, v in out.items()}
 
@@ -193,8 +203,11 @@ def lost_trial(spec: TrialSpec, reason: str) -> dict:
             "error": reason, "wall_s": 0.0}
 
 
-def start_angles(trials: int, seed: int, spread: float, centre: float = 0.0) -> np.ndarray:
-    """Seeded start angles uniform within ``spread`` rad of ``centre`` (trials,)."""
+def start_angles(task: str, trials: int, seed: int, spread: float) -> np.ndarray:
+    """Seeded start angles (trials,) uniform within ``spread`` rad of the task scene's."""
+    from inhand.models import load_scene
+
+    centre = float(load_scene(TASKS[task].scene).x_init()[0])
     return centre + np.random.default_rng(seed).uniform(-spread, spread, trials)
 
 
@@ -256,8 +269,9 @@ def check_trial_arguments(args: Any, max_spread: float) -> None:
     """One-line errors for the shared options (``max_spread``: where the grasp still holds)."""
     if args.trials < 1 or args.jobs < 1:
         raise UserError("--trials and --jobs must be >= 1")
-    if not (math.isfinite(args.duration) and args.duration > 0):
-        raise UserError(f"--duration must be > 0 s, got {args.duration}")
+    if not (math.isfinite(args.duration) and args.duration >= MIN_DURATION):
+        raise UserError(f"--duration must be at least {MIN_DURATION:g} s (a few planning "
+                        f"steps), got {args.duration}")
     if not (math.isfinite(args.start_spread) and 0 <= args.start_spread <= max_spread):
         raise UserError(f"--start-spread must be within 0..{max_spread:g} rad (the initial "
                         f"grasp holds within it), got {args.start_spread}")

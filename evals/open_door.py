@@ -18,8 +18,8 @@ rate, its rotation and speed per kappa.
 
 Figures per trial: success (the error to the target went below 8 deg), whether it ended within
 8 deg, the minimum and final error, the time to success, and per push how far it moved the
-handle (its deviation: within 1 s of its end, from the angle at its start), its peak error to
-the target and the time from its end until the error is below 8 deg again. Output
+handle its way (its deviation: within 1 s of its end, from the angle at its start), its peak
+error to the target and the time from its end until the error is below 8 deg again. Output
 (``--out``): ``results.json``, ``table.md``, ``angle_vs_time.png`` (every trial's angle, the
 target dashed, pushes shaded; per kappa) and, when sweeping kappa, ``kappa_study.png`` (the
 mean angle against time per kappa).
@@ -48,23 +48,34 @@ PUSH_WINDOW = 1.0     # s after a push's end within which its deviation is measu
 
 
 def score(spec: hinge.TrialSpec, t: np.ndarray, angle: np.ndarray) -> dict:
-    """Reach figures toward the target angle, final within 8 deg, the pushes' recoveries; for
-    the continuously turned sphere of Fig. 11, its rotation and speed."""
+    """Reach figures toward the scene's target angle, final within 8 deg, the pushes'
+    recoveries; for the continuously turned sphere of Fig. 11, its rotation and speed."""
     out = {"kappa": spec.scene_params.get("kappa")}
-    if hinge.TASKS[spec.task].target is None:
+    target = hinge.TASKS[spec.task].target()
+    if target is None:
         return {**out, **metrics.rotation_speed(t, angle, t[-1] - t[0])}
-    err = np.abs(angle - TASK.target)
+    err = np.abs(angle - target)
     out.update(metrics.reach(t, err, THRESHOLD))
     out["final_within"] = bool(out["final_error"] < THRESHOLD)
     if spec.wrenches:
-        out["pushes"] = pulse_recoveries(t, err, spec.wrenches, THRESHOLD)
-        for push, w in zip(out["pushes"], sorted(spec.wrenches, key=lambda w: w["t"]),
-                           strict=True):
-            window = (t >= w["t"]) & (t <= push["t_end"] + PUSH_WINDOW)
-            at = angle[np.searchsorted(t, w["t"]).clip(max=len(t) - 1)]
-            push["deviation"] = float(np.max(np.abs(angle[window] - at))) if window.any() \
-                else 0.0
+        pulses = sorted(spec.wrenches, key=lambda w: w["t"])
+        out["pushes"] = pulse_recoveries(t, err, pulses, THRESHOLD)
+        for push, w in zip(out["pushes"], pulses, strict=True):
+            push["deviation"] = push_deviation(t, angle, w)
     return out
+
+
+def push_deviation(t: np.ndarray, angle: np.ndarray, push: dict) -> float:
+    """How far a push moved the handle its way [rad]: the largest motion in the direction of
+    its torque, from the angle at its start, within ``PUSH_WINDOW`` of its end (0 if the
+    handle only moved the other way: the grasp held it)."""
+    end = push["t"] + push["duration"] + PUSH_WINDOW
+    window = (t >= push["t"]) & (t <= end)
+    if not window.any():
+        return 0.0
+    at = angle[np.flatnonzero(window)[0]]
+    way = np.sign(push["torque"][2])
+    return float(max(0.0, np.max(way * (angle[window] - at))))
 
 
 def group_row(results: list[dict]) -> dict:
@@ -170,8 +181,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="CQDC smoothing (default: the scene's, 100); a list sweeps (Fig. 11)")
 
 
-def pushes(values: list[str], method: str) -> list[dict]:
-    """The torque pulses about the hinge (z) of ``--push`` (MuJoCo driver wrenches)."""
+def pushes(values: list[str], method: str, duration: float) -> list[dict]:
+    """The torque pulses about the hinge (z) of ``--push`` (MuJoCo driver wrenches); the
+    default ones that start after ``duration`` are left out, a given one is an error."""
     if values == ["none"] or method == "planning":
         if method == "planning" and values not in ([], ["none"]):
             raise UserError("--push applies to --method ours only (the planner alone has no "
@@ -180,14 +192,18 @@ def pushes(values: list[str], method: str) -> list[dict]:
     out = []
     for text in values or DEFAULT_PUSHES:
         try:
-            t, duration, torque = (float(v) for v in text.split(","))
+            t, length, torque = (float(v) for v in text.split(","))
         except ValueError:
-            t = duration = torque = math.nan
-        if not (math.isfinite(t) and t >= 0 and math.isfinite(duration) and duration > 0
+            t = length = torque = math.nan
+        if not (math.isfinite(t) and t >= 0 and math.isfinite(length) and length > 0
                 and math.isfinite(torque)):
             raise UserError(f"--push wants t,duration,torque (s >= 0, s > 0, N m), or none; "
                             f"got {text!r}")
-        out.append({"t": t, "duration": duration, "torque": [0.0, 0.0, torque]})
+        if t >= duration:
+            if values:
+                raise UserError(f"--push at {t:g} s starts after the trial ({duration:g} s)")
+            continue
+        out.append({"t": t, "duration": length, "torque": [0.0, 0.0, torque]})
     return out
 
 
@@ -196,14 +212,14 @@ def run(args: argparse.Namespace) -> int:
     if args.handle == "sphere" and args.method != "planning":
         raise UserError("--handle sphere is Fig. 11's planner-alone study: add --method "
                         "planning")
-    wrenches = pushes(args.push, args.method)
+    wrenches = pushes(args.push, args.method, args.duration)
     ks = hinge.sweep(args.kappa, "--kappa", float)
     latency = parse_latency(args.latency)
     args.out = args.out or f"runs/eval-open-door-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = Path(args.out)
-    starts = hinge.start_angles(args.trials, args.seed, args.start_spread)
-    labels = {k: "default" if k is None else f"kappa={k:g}" for k in ks}
     task = TASK.name if args.handle == "cylinder" else "open_door_sphere"
+    starts = hinge.start_angles(task, args.trials, args.seed, args.start_spread)
+    labels = {k: "default" if k is None else f"kappa={k:g}" for k in ks}
     specs = [hinge.TrialSpec(i, task, args.method, float(starts[i]), args.duration,
                              args.seed * 1000 + i, str((out / labels[k]).absolute()), labels[k],
                              latency, args.clock, {} if k is None else {"kappa": k}, wrenches,
@@ -211,11 +227,12 @@ def run(args: argparse.Namespace) -> int:
              for k in ks for i in range(args.trials)]
     results, wall = hinge.run_trials(specs, args, score, "open-door")
     groups = {labels[k]: [r for r in results if r["group"] == labels[k]] for k in ks}
-    study = hinge.TASKS[task].target is None
+    target = hinge.TASKS[task].target()
+    study = target is None
     rows = {} if study else {label: group_row(g) for label, g in groups.items()}
     title = f"open door ({args.handle} handle), {args.method}, latency {args.latency}"
     hinge.plot_angles(groups, out / "angle_vs_time.png", title, relative=study,
-                      target=None if study else TASK.target, pulses=wrenches)
+                      target=target, pulses=wrenches)
     if len(ks) > 1:
         plot_kappa_study(groups, out / "kappa_study.png", f"{title} (Fig. 11)")
     document = {"pushes": wrenches, "threshold_deg": metrics.SUCCESS_DEG,

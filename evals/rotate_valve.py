@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     latency = parse_latency(args.latency)
     args.out = args.out or f"runs/eval-rotate-valve-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = Path(args.out)
-    starts = hinge.start_angles(args.trials, args.seed, args.start_spread)
+    starts = hinge.start_angles(TASK.name, args.trials, args.seed, args.start_spread)
     specs = [hinge.TrialSpec(i, TASK.name, args.method, float(starts[i]), args.duration,
                              args.seed * 1000 + i, str((out / f"N{n}").absolute()), f"N{n}",
                              latency, args.clock, {"horizon": n}, overrides=list(args.set))

@@ -8,7 +8,8 @@
 #   inhand launch rotate_valve                         # real time, 60 s
 #   inhand launch rotate_valve --clock lockstep        # as fast as the CPU allows
 #   inhand launch rotate_valve --set task.speed=0.4    # another reference rate [rad/s]
-#   inhand launch rotate_valve --set planner.scene_params.horizon=4   # the Fig. 10 study
+#   inhand launch rotate_valve --set planner.scene_params.horizon=4 \
+#       --set tracker.scene_params.horizon=4       # N = 4 (Fig. 10; the tracker reads N-knot plans)
 # Simulation only: the paper runs this task on the Allegro hand in simulation.
 name: sim_rotate_valve
 clock: wall

@@ -37,7 +37,8 @@ class PlannerState:
 class Cimpc:
     """CIMPC over a CQDC model of a scene.
 
-    scene: ``inhand.models.Scene``; model: a ``CqdcModel`` (built from the scene if None);
+    scene: ``inhand.models.Scene``; model: a ``CqdcModel`` (None: built from the scene with the
+    overrides; a given model keeps its own kappa, mu, K_a and h whatever the overrides say);
     overrides: entries of ``scene.params`` to replace (``Scene.with_params``: horizon, h,
     ddp_iterations, u_bound, beta1, weights, x_ref_a, self_collision_pairs, task.step: the
     largest move of the object reference per knot toward a fixed target, ...).

@@ -86,6 +86,7 @@ class PlannerNode(Node):
         rest = Goal(FIXED_TARGET, position=np.zeros(3), quaternion=np.array(so3.IDENTITY),
                     angular_velocity=np.zeros(3))
         self.cimpc.plan(PlannerState(0, scene.x_init()), rest)
+        self.cimpc.hold_ref = None     # that plan's goal is no task's: no hold carried over
 
     def _state(self, now: int) -> tuple[PlannerState | None, bool]:
         """(the current state or None, whether the input was bad)."""

@@ -261,3 +261,17 @@ def test_the_driver_declares_object_state_only_for_a_euclidean_object() -> None:
 
     assert "object_state" in MujocoDriver.topics_for({"scene": "allegro_valve"}).outputs
     assert "object_state" not in MujocoDriver.topics_for({"scene": "rotate_sphere"}).outputs
+
+
+def test_a_bias_that_does_not_fit_its_stream_is_refused_at_start() -> None:
+    from inhand.core.errors import UserError
+    from inhand.drivers.mujoco_sim import SensorSuite, sensor_configs
+
+    sim = MujocoSim(load_scene("allegro_valve"))
+    for name, bias in (("object_state", [0.1, 0.2]), ("joint_state", [0.0] * 3)):
+        with pytest.raises(UserError, match=f"{name}.bias"):
+            SensorSuite(sim, sensor_configs({name: {"bias": bias}}, {}),
+                        np.random.default_rng(0))
+    SensorSuite(sim, sensor_configs({"object_state": {"bias": [0.1]},
+                                     "joint_state": {"bias": [0.0] * 16}}, {}),
+                np.random.default_rng(0))

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from inhand.evals import hinge
+from inhand.models import load_scene
 
 
 def test_trials_are_the_shipped_launch_files_with_overrides(tmp_path) -> None:
@@ -45,7 +46,20 @@ def test_a_failing_trial_is_reported_not_raised() -> None:
     assert r["index"] == 3 and r["error"] == "ValueError: no figures"
 
 
-def test_start_angles_are_seeded_within_the_spread() -> None:
-    a = hinge.start_angles(50, 4, 0.3, centre=1.0)
-    assert np.all(np.abs(a - 1.0) <= 0.3) and np.array_equal(a, hinge.start_angles(50, 4, 0.3,
-                                                                                    centre=1.0))
+def test_start_angles_are_seeded_within_the_spread_of_the_scene() -> None:
+    a = hinge.start_angles("open_door", 50, 4, 0.3)
+    centre = load_scene("leap_open_door").x_init()[0]
+    assert np.all(np.abs(a - centre) <= 0.3) and a.std() > 0.05
+    assert np.array_equal(a, hinge.start_angles("open_door", 50, 4, 0.3))
+
+
+def test_a_run_without_figures_is_a_failed_trial() -> None:
+    """Too short to plan: reported as failed, not raised (the pool would stop every trial)."""
+    spec = hinge.TrialSpec(0, "rotate_valve", "planning", 0.0, 0.04, 0, "unused")
+    r = hinge.run_trial(spec, lambda spec, t, angle: {})
+    assert "fewer than two angles" in r["error"]
+
+
+def test_the_door_target_is_the_scenes() -> None:
+    assert hinge.TASKS["open_door"].target() == load_scene("leap_open_door").task.target
+    assert hinge.TASKS["rotate_valve"].target() is None

@@ -19,7 +19,7 @@ from inhand.evals import open_door as od
     ["--push", "1,0,0.1"], ["--push", "1,0.3,inf"], ["--kappa", "0"], ["--kappa", "100,x"],
     ["--kappa", ""], ["--start-spread", "1"], ["--handle", "sphere"], ["--latency", "-2"],
     ["--method", "planning", "--push", "1,0.3,0.1"], ["--method", "planning", "--set", "a.b=1"],
-    ["--set", "nosuch.x=1"],
+    ["--set", "nosuch.x=1"], ["--duration", "0.2"], ["--duration", "10", "--push", "12,0.3,0.1"],
 ])
 def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_path) -> None:
     out = tmp_path / "out"
@@ -30,23 +30,29 @@ def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_
 
 
 def test_pushes_default_and_none() -> None:
-    default = od.pushes([], "ours")
+    default = od.pushes([], "ours", 30.0)
     assert [p["t"] for p in default] == [3.0, 15.0] and default[0]["torque"][:2] == [0.0, 0.0]
-    assert od.pushes(["none"], "ours") == [] and od.pushes([], "planning") == []
-    assert od.pushes(["2,0.5,-0.1"], "ours") == [{"t": 2.0, "duration": 0.5,
-                                                  "torque": [0.0, 0.0, -0.1]}]
+    assert [p["t"] for p in od.pushes([], "ours", 10.0)] == [3.0]   # the run ends before 15 s
+    assert od.pushes(["none"], "ours", 30.0) == [] and od.pushes([], "planning", 30.0) == []
+    assert od.pushes(["2,0.5,-0.1"], "ours", 30.0) == [{"t": 2.0, "duration": 0.5,
+                                                        "torque": [0.0, 0.0, -0.1]}]
 
 
-def test_a_push_is_scored_by_how_far_it_moved_the_handle() -> None:
+def test_a_push_is_scored_by_how_far_it_moved_the_handle_its_way() -> None:
     t = np.linspace(0.0, 10.0, 101)
-    angle = np.minimum(t * 0.5, np.pi)               # arrives at 2 pi s
-    angle[(t >= 7) & (t < 8)] -= 0.5                 # a push at 7 s knocks it 0.5 rad off
-    spec = hinge.TrialSpec(0, "open_door", "ours", 0.0, 10.0, 0, "unused",
-                           wrenches=[{"t": 7.0, "duration": 0.2, "torque": [0, 0, -0.1]}])
-    s = od.score(spec, t, angle)
+    turning = np.minimum(t * 0.5, np.pi)              # arrives at 2 pi s
+    pushed = turning.copy()
+    pushed[(t > 5.01) & (t < 6)] -= 0.5               # a push at 5 s knocks it 0.5 rad back
+    push = {"t": 5.0, "duration": 0.2, "torque": [0, 0, -0.1]}
+    spec = hinge.TrialSpec(0, "open_door", "ours", 0.0, 10.0, 0, "unused", wrenches=[push])
+    s = od.score(spec, t, pushed)
     assert s["success"] and s["final_within"]
-    (push,) = s["pushes"]
-    assert push["deviation"] == pytest.approx(0.5) and push["recovery_time"] == pytest.approx(0.8)
+    (p,) = s["pushes"]
+    assert p["deviation"] == pytest.approx(0.5 - 0.05, abs=1e-9)    # 2.5 -> 2.55 - 0.5
+    assert p["recovery_time"] == pytest.approx(0.9)     # below 8 deg again at 6.1 s
+    # without the push the handle only moved forward: no deviation against the turn
+    (p,) = od.score(spec, t, turning)["pushes"]
+    assert p["deviation"] == 0.0
 
 
 def test_kappa_study_on_the_planner_alone(tmp_path, inhand_cmd) -> None:
