@@ -315,6 +315,12 @@ def run_trials(specs: list[TrialSpec], args: Any, score, name: str) -> tuple[lis
     return results, time.perf_counter() - start
 
 
+def latency_label(args: Any) -> str:
+    """What a table's latency model is: the loop's computation latency, or none (the planner
+    alone)."""
+    return f"latency {args.latency}" if args.method == "ours" else "planner alone, no latency"
+
+
 def report(args: Any, results: list[dict], wall: float, document: dict, table: str) -> int:
     """Write ``results.json`` (settings, wall time and ``document``) and ``table.md``, print
     the table, its provenance and the first failures; the exit code (1 if every trial
@@ -326,7 +332,7 @@ def report(args: Any, results: list[dict], wall: float, document: dict, table: s
     (out / "table.md").write_text(table)
     print(table, end="")
     print(f"{len(results)} trials in {wall:.1f} s wall ({args.jobs} jobs), "
-          f"{seed_role(args.seed)} seed {args.seed}, latency {args.latency}; results in {out}")
+          f"{seed_role(args.seed)} seed {args.seed}, {latency_label(args)}; results in {out}")
     failed = [r for r in results if "error" in r]
     for r in failed[:3]:
         print(f"{r['group']} trial {r['index']} failed: {r['error']}", file=sys.stderr)

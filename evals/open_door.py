@@ -230,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
     target = hinge.TASKS[task].target()
     study = target is None
     rows = {} if study else {label: group_row(g) for label, g in groups.items()}
-    title = f"open door ({args.handle} handle), {args.method}, latency {args.latency}"
+    title = f"open door ({args.handle} handle), {args.method}, {hinge.latency_label(args)}"
     hinge.plot_angles(groups, out / "angle_vs_time.png", title, relative=study,
                       target=target, pulses=wrenches)
     if len(ks) > 1:

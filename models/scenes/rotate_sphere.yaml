@@ -55,9 +55,10 @@ params:
                          # 4 trials: final error 0.005 rad against 0.027 without it)
   hold_gap: 0.006        # m: in the hold, a finger lifted off the planning sphere by more
                          # than this goes back to its x_ref_a posture (all four fingers hold)
-  compensate_penetration: false  # true: a fingertip the measured state puts inside the planning
-                         # sphere is taken as touching it (a smaller real object); measured
-                         # under model error only so far (README), hence off by default
+  compensate_penetration: true   # a fingertip the measured state puts inside the planning
+                         # sphere is taken as touching it (a smaller real object); on the
+                         # nominal plant it costs nothing (100 trials, seed 1000: final error
+                         # 0.0064 rad against 0.0076 without it), hence on (README)
   warmstart_resample: 0.5  # spline knots every 0.5 h
   force_ref_scale: 0.01  # tracker force reference = 0.01 x CQDC dual force
   tracker:               # HFMC MPC (eqs. 3-6, 15-24, Table III)
