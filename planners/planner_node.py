@@ -6,10 +6,11 @@ fixed one) and ``goal``; publishes ``plan``. Under the wall clock each tick plan
 deadline (the budget minus a margin, from the start of the period): the solver returns its
 best plan so far when time runs out, and a tick that still ends past its budget is not
 published (the tracker keeps interpolating the last plan) and is counted as
-``skipped_plan``. Bad input (NaN, a zero quaternion) is counted as ``rejected`` and the tick
-is skipped. The goal: the newest ``goal`` record; before one
-arrives, the ``goal`` parameter (mode, quaternion, position, angular_velocity, velocity, as
-in the goal message), else the object's current pose (hold).
+``skipped_plan``. Bad input (NaN, a zero quaternion) is counted as ``rejected``: a bad joint
+state skips the tick, a bad object pose is skipped and the last good one kept. The goal: the
+newest ``goal`` record; before one arrives, the ``goal`` parameter (mode, quaternion,
+position, angular_velocity, velocity, as in the goal message), else the object's current pose
+(hold).
 """
 
 from __future__ import annotations
@@ -35,11 +36,13 @@ class PlannerNode(Node):
     """CIMPC planner. Params: scene (name or path), iterations (0: the scene's ddp_iterations),
     margin [s] (kept free before the budget ends, for publishing), goal (a default goal, see
     the module docstring), scene_params (entries of the scene's ``params`` to replace, e.g.
-    ``{hold_deg: [2, 5]}``)."""
+    ``{hold_deg: [2, 5]}``), pose_filter_tau [s] (> 0: every measured object pose goes through
+    a :class:`~inhand.planners.pose_filter.PoseFilter` of this time constant, predicted with
+    the last plan's object velocity; 0: the latest pose as measured)."""
 
     period = 0.1
     defaults: ClassVar[dict] = {"scene": "rotate_sphere", "iterations": 0, "margin": 0.004,
-                                "goal": {}, "scene_params": {}}
+                                "goal": {}, "scene_params": {}, "pose_filter_tau": 0.0}
     inputs: ClassVar[dict[str, str]] = {**PLANNER_INPUTS, OBJECT_STATE: OBJECT_STATE_SPEC}
     outputs: ClassVar[dict[str, str]] = {PLAN: "plan(nq, nq_a, n_fingertips, horizon)"}
     optional: ClassVar[frozenset[str]] = frozenset({GOAL})   # the goal parameter, else hold
@@ -75,7 +78,17 @@ class PlannerNode(Node):
             self.object_sub = ctx.bus.subscriber(
                 OBJECT_STATE, messages.object_state(scene.nq_u, scene.nv_u))
         elif scene.object_joint != "fixed":
-            self.object_sub = ctx.bus.subscriber(OBJECT_POSE, messages.object_pose())
+            self.object_sub = ctx.bus.subscriber(OBJECT_POSE, messages.object_pose(), queue=64)
+        tau = p["pose_filter_tau"]
+        if not isinstance(tau, int | float) or isinstance(tau, bool) or not tau >= 0 \
+                or tau == float("inf"):
+            raise UserError(f"planner node: pose_filter_tau must be seconds >= 0, got {tau!r}")
+        self.pose_filter = None
+        if tau > 0 and scene.object_joint in ("ball", "free"):
+            from inhand.planners.pose_filter import PoseFilter
+
+            self.pose_filter = PoseFilter(float(tau))
+        self.pose: tuple[np.ndarray, np.ndarray] | None = None   # (position, quaternion)
         self.goal_sub = ctx.bus.subscriber(GOAL, messages.goal())
         self.pub = ctx.bus.publisher(PLAN, messages.plan(model.nq, model.nu, model.nc,
                                                          self.cimpc.N))
@@ -92,22 +105,39 @@ class PlannerNode(Node):
         """(the current state or None, whether the input was bad)."""
         js = self.joint_state.latest()
         moving = self.scene.object_joint != "fixed"
-        obj = self.object_sub.latest() if moving else None
-        if js is None or (moving and obj is None):
-            return None, False                      # waiting for the first records
+        bad = False
         xu = np.zeros(0)
         if self.euclidean:
-            xu = np.array(obj["q"], float)
+            obj = self.object_sub.latest()
+            if obj is not None:
+                xu = np.array(obj["q"], float)
         elif moving:
-            pose = obj
-            quat = np.array(pose["quaternion"], float)
-            qn = np.linalg.norm(quat)
-            if not np.isfinite(qn) or qn < 0.5:
-                return None, True
-            quat /= qn
-            xu = quat if self.scene.object_joint == "ball" else np.r_[pose["position"], quat]
+            bad = self._read_poses()
+            if self.pose is not None:
+                position, quat = self.pose
+                xu = quat if self.scene.object_joint == "ball" else np.r_[position, quat]
+        if js is None or (moving and xu.size == 0):
+            return None, bad                        # waiting for the first records
         x = np.r_[xu, np.array(js["q"], float)]
-        return (PlannerState(now, x), False) if np.all(np.isfinite(x)) else (None, True)
+        return (PlannerState(now, x), bad) if np.all(np.isfinite(x)) else (None, True)
+
+    def _read_poses(self) -> bool:
+        """Fold every object pose received since the last tick into ``self.pose`` (through the
+        filter when there is one; else the newest); whether one was unusable (skipped)."""
+        bad = False
+        for rec in self.object_sub.take():
+            quat = np.array(rec["quaternion"], float)
+            position = np.array(rec["position"], float)
+            qn = np.linalg.norm(quat)
+            if not (np.isfinite(qn) and qn > 0.5 and np.all(np.isfinite(position))):
+                bad = True
+                continue
+            if self.pose_filter is None:
+                self.pose = (position, quat / qn)
+            else:
+                self.pose = self.pose_filter.update(int(rec["header"]["stamp"]) * 1e-9,
+                                                    position, quat)
+        return bad
 
     @staticmethod
     def _goal_param(values: dict) -> Goal | None:
@@ -149,9 +179,9 @@ class PlannerNode(Node):
 
     def step(self, now: int) -> None:
         state, bad = self._state(now)
+        if bad:       # counted; a bad object pose is skipped, the last good one kept
+            self.count("rejected")
         if state is None:
-            if bad:
-                self.count("rejected")
             return
         wall = self.ctx.clock.kind == "wall"
         deadline = None
@@ -165,9 +195,23 @@ class PlannerNode(Node):
             self.last = None
             return
         self.last = plan
+        if self.pose_filter is not None:    # predict the pose with the plan's object velocity
+            self.pose_filter.set_velocity(*object_velocity(plan.x[0], plan.x[1], plan.h,
+                                                           self.scene.object_joint))
         if wall and (self.ctx.clock.now() - now) * 1e-9 > self.budget:
             self.count("skipped_plan")
             return
         write_plan(self.pub.loan(), plan)
         self.pub.publish(stamp=now)
 
+
+
+def object_velocity(x0: np.ndarray, x1: np.ndarray, h: float, joint: str
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The object's linear [m/s] and angular [rad/s] velocity (hand frame) between two plan
+    knots h [s] apart (ball: x_u = quaternion; free: x_u = [position, quaternion])."""
+    nq_u = 4 if joint == "ball" else 7
+    q0, q1 = x0[nq_u - 4: nq_u], x1[nq_u - 4: nq_u]
+    angular = so3.log(so3.mul(q1, so3.conj(q0))) / h
+    linear = (x1[:3] - x0[:3]) / h if joint == "free" else np.zeros(3)
+    return linear, angular

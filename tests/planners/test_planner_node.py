@@ -160,3 +160,29 @@ def test_a_hinged_object_comes_from_object_state():
     clock.advance(clock.now() + 100_000_000)
     node.step(clock.now())
     assert node.counters["rejected"] == 1
+
+
+def test_pose_filter_smooths_every_pose_received_and_keeps_the_last_good_one():
+    from inhand.core.errors import UserError
+
+    bus = LoopbackBus()
+    node, clock = _node(bus, "lockstep", pose_filter_tau=0.1)
+    x0 = node.scene.x_init()
+    pubs = _publish_state(bus, x0[4:], x0[:4], x0[:4])
+    turned = so3.mul(so3.exp(np.array([0.0, 0.0, 0.3])), x0[:4])
+    for k in range(1, 4):                     # three poses 1/30 s apart, turned by 0.3 rad
+        rec = pubs["object_pose"].loan()
+        rec["position"], rec["quaternion"] = 0.0, turned
+        pubs["object_pose"].publish(stamp=round(k * 1e9 / 30))
+    clock.advance(200_000_000)
+    state, bad = node._state(clock.now())
+    seen = float(so3.angle(state.x[:4], x0[:4]))
+    assert not bad and 0.05 < seen < 0.3              # on its way, not there: filtered
+    rec = pubs["object_pose"].loan()
+    rec["position"], rec["quaternion"] = 0.0, 0.0     # a zero quaternion: skipped, counted
+    pubs["object_pose"].publish(stamp=200_000_000)
+    node.step(clock.now())
+    assert node.counters["rejected"] == 1
+    assert float(so3.angle(node.pose[1], state.x[:4])) < 1e-12   # the last good estimate
+    with pytest.raises(UserError, match="pose_filter_tau"):
+        _node(LoopbackBus(), "lockstep", pose_filter_tau=-0.1)
