@@ -1,7 +1,8 @@
 """``inhand launch [FILE] [--duration S] [--clock wall|lockstep] [--set node.param=value ...]``.
 
-FILE is a path, or the name of a launch file shipped in ``inhand.launch`` (``demo`` or
-``demo.yaml``). Without FILE: ``sim_rotate_sphere.yaml`` when it is installed, else
+FILE is a path, the name of a launch file shipped in ``inhand.launch`` (``demo`` or
+``demo.yaml``), or a task name (``rotate_valve``: its simulation, ``sim_rotate_valve.yaml``).
+Without FILE: ``sim_rotate_sphere.yaml`` when it is installed, else
 ``demo.yaml``. The launch-file schema is documented in :mod:`inhand.runtime.launchfile`.
 Exit code: 0 the run completed (or was stopped with Ctrl-C), 1 it failed, 2 bad input.
 """
@@ -15,8 +16,8 @@ from inhand.runtime import launchfile
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", nargs="?", help="launch file (path or installed name; default: "
-                        "sim_rotate_sphere.yaml if installed, else demo.yaml)")
+    parser.add_argument("file", nargs="?", help="launch file (path, installed name or task "
+                        "name; default: sim_rotate_sphere.yaml if installed, else demo.yaml)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop after S seconds (of the run clock)")
     parser.add_argument("--clock", choices=launchfile.CLOCKS, help="override the file's clock")
