@@ -7,6 +7,12 @@ with Catmull-Rom tangents, force magnitudes with Fritsch-Carlson (PCHIP) tangent
 each interval monotone (no overshoot below zero at a contact break). Closed-form tangents keep
 a new plan cheap (scipy's CubicSpline costs ~0.3 ms to build, at every plan). On each new plan
 the receiver shifts it toward the old one by beta2 (``core.plan.shift_plan``, Fig. 6).
+
+A reference may lead the clock: sampled at ``t + lead`` instead of ``t``. The servos lag their
+commands (K_D / K_P = 0.25 s with the paper's gains; the paper's Fig. 6 notes that the real
+state "always falls behind"), so a tracker that follows the plan at the clock's time stays
+about a knot behind it; a lead of about one knot makes up for that, and makes the loop's
+behaviour independent of when the plan arrives (docs/evaluation.md, "Latency").
 """
 
 from __future__ import annotations
@@ -103,7 +109,8 @@ class PlanReference:
 
     t0 int ns plan start; h s knot spacing; q (N+1, nq) planned hand joints; forces (N, nc, 3)
     planned contact forces (docs/conventions.md: on the fingertip); normals (nc, 3) planned contact
-    normals (object outward). ``k``, ``L``: eq. (24).
+    normals (object outward). ``k``, ``L``: eq. (24). ``lead`` [s]: the reference at time t is
+    the plan's at t + lead.
     """
 
     def __init__(
@@ -115,8 +122,9 @@ class PlanReference:
         normals: np.ndarray,
         k: float = FORCE_SOFT_K,
         L: float = FORCE_SOFT_L,
+        lead: float = 0.0,
     ) -> None:
-        self.t0, self.h = int(t0), float(h)
+        self.t0, self.h, self.lead = int(t0), float(h), float(lead)
         self.q = np.ascontiguousarray(q, dtype=float)
         N = self.q.shape[0] - 1
         self._q_spline = HermiteSpline(self.q, catmull_rom_tangents(self.q, self.h), self.h)
@@ -143,15 +151,18 @@ class PlanReference:
         beta2: float = BETA2,
         k: float = FORCE_SOFT_K,
         L: float = FORCE_SOFT_L,
+        lead: float = 0.0,
     ) -> PlanReference:
         """A new plan as the receiver uses it: joints shifted by beta2 toward ``previous``
-        at t_recv (int ns) (App. D.2); no previous plan, no shift."""
+        where the reference is sampled at t_recv (int ns), t_recv + lead (App. D.2); no
+        previous plan, no shift."""
         if previous is not None:
-            q = shift_plan(q, t0, previous.q, previous.t0, h, t_recv, beta2)
-        return cls(t0, h, q, forces, normals, k, L)
+            at = t_recv + round(lead * 1e9)
+            q = shift_plan(q, t0, previous.q, previous.t0, h, at, beta2)
+        return cls(t0, h, q, forces, normals, k, L, lead)
 
     def _times(self, t: int, n: int, dt: float) -> np.ndarray:
-        return (t - self.t0) * 1e-9 + dt * np.arange(1, n + 1)
+        return (t - self.t0) * 1e-9 + self.lead + dt * np.arange(1, n + 1)
 
     def joints(self, t: int, n: int, dt: float) -> np.ndarray:
         """q_ref (n, nq) at ``t + k dt``, k = 1..n (t int ns)."""

@@ -119,6 +119,10 @@ def _point_jacobians(J_tip: np.ndarray, r: np.ndarray) -> np.ndarray:
 FORCE_REFERENCE_KEYS = ("force_soft_k", "force_soft_L", "force_ref_cap")   # eq. (24)
 
 
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, np.number)) and not isinstance(value, bool)
+
+
 @dataclass
 class TrackerConfig:
     """Tracker settings besides the MPC's (times in s)."""
@@ -130,6 +134,7 @@ class TrackerConfig:
     beta2: float = BETA2
     force_soft_k: float = FORCE_SOFT_K
     force_soft_cap: float = FORCE_SOFT_L  # eq. (24) L [N]: the reference force cap
+    lead: float = 0.0  # the plan is followed this far ahead of the clock (references.py)
 
     @classmethod
     def from_scene_params(cls, params: dict, **overrides) -> TrackerConfig:
@@ -143,15 +148,22 @@ class TrackerConfig:
         names = {"K_P": "K_P", "K_D": "K_D", "K_e": "k_e", "K_t": "k_t", "T": "horizon",
                  "dt": "dt", "force_threshold": "force_threshold", "Qf": "Q_f", "Qp": "Q_p",
                  "Qp_orientation": "Q_p_ori"}  # fmt: skip
-        unknown = sorted(set(t) - set(names) - set(FORCE_REFERENCE_KEYS))
+        unknown = sorted(set(t) - set(names) - set(FORCE_REFERENCE_KEYS) - {"lead"})
         if unknown:
-            valid = ", ".join([*names, *FORCE_REFERENCE_KEYS])
+            valid = ", ".join([*names, *FORCE_REFERENCE_KEYS, "lead"])
             raise UserError(f"tracker settings: unknown {', '.join(unknown)}; valid: {valid}")
+        bad = [k for k, v in t.items() if not _is_number(v)]
+        if bad or not _is_number(params.get("beta2", BETA2)):
+            raise UserError(f"tracker settings: numbers expected, got "
+                            f"{ {k: t[k] for k in bad} or {'beta2': params.get('beta2')} }")
         mpc = replace(MpcParams(), **{names[k]: float(v) for k, v in t.items() if k in names})
         cfg = cls(mpc=mpc, beta2=float(params.get("beta2", BETA2)),
                   force_soft_k=float(t.get("force_soft_k", FORCE_SOFT_K)),
                   force_soft_cap=min(float(t.get("force_soft_L", FORCE_SOFT_L)),
-                                     float(t.get("force_ref_cap", np.inf))))
+                                     float(t.get("force_ref_cap", np.inf))),
+                  lead=float(t.get("lead", 0.0)))
+        if not (np.isfinite(cfg.lead) and cfg.lead >= 0):
+            raise UserError(f"tracker lead: a time >= 0 [s], got {t.get('lead')!r}")
         return replace(cfg, **overrides)
 
 
@@ -179,7 +191,7 @@ class Tracker:
         self.events: Counter[str] = Counter()
         self.last_event = ""  # the degradation of the last tick ("" = none)
         self.last_weights = None  # Table III weights of the last solve
-        self.last_force_ref: np.ndarray | None = None  # its reference forces (nc,) at t0 + dt
+        self.last_force_ref: np.ndarray | None = None  # its reference forces (nc,) at t + lead + dt
         self._weights_key: tuple | None = None
         self._weights = None
 
@@ -218,7 +230,7 @@ class Tracker:
         self.x_u = x[0, : x.shape[1] - self.nq]
         self.plan = PlanReference.received(
             t0, h, x[:, -self.nq :], forces, normals, self.plan, t_recv, self.cfg.beta2,
-            self.cfg.force_soft_k, self.cfg.force_soft_cap,
+            self.cfg.force_soft_k, self.cfg.force_soft_cap, self.cfg.lead,
         )  # fmt: skip
 
     # ---- one tick

@@ -102,7 +102,7 @@ class TrackerNode(Node):
 
     def _publish_reference(self, now: int, event: str, tactile: Tactile | None) -> None:
         """``tracker/reference`` of this tick's solve: the reference forces of the MPC's first
-        knot (t0 + dt), from which Table III's choice ``active`` is made."""
+        knot (tick + lead + dt), from which Table III's choice ``active`` is made."""
         tracker, W = self.tracker, self.tracker.last_weights
         rec = self.ref_pub.loan()
         rec["force_ref"] = tracker.last_force_ref

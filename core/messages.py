@@ -164,7 +164,7 @@ def plan(nx: int, nu: int, nc: int, horizon: int) -> MessageType:
 
 def tracker_reference(n_contacts: int) -> MessageType:
     """The force reference a tracker solve used, per contact: force_ref (nc,) [N] the eq. (24)
-    reference normal-force magnitude at the MPC's first knot (tick start + dt), normal (nc,3)
+    reference normal-force magnitude at the MPC's first knot (tick start + lead + dt), normal (nc,3)
     the unit normals it is tracked along (hand frame), active (nc,) u1 force-tracked (Table III
     threshold), force_measured (nc,) [N] the measured normal force, mode u1 (0 HFMC, 1 JSC),
     iterations i4 and status u1 of the QP solve (OSQP's code: 1 solved, 2 solved inaccurate,

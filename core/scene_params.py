@@ -53,6 +53,11 @@ class PlanningParams:
     # touching it: each tick's penetration at x0 is subtracted from that pair's distance over
     # the horizon (a simulated or real object smaller than its model)
     compensate_penetration: bool = False
+    # m (None: off): treat a fingertip that the tactile sensors report touching, but that the
+    # measured state puts outside the object (planning model) by less than this, as touching
+    # it: each tick's gap at x0 is subtracted from that pair's distance over the horizon (a
+    # simulated or real object larger than its model)
+    compensate_gap: float | None = None
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], where: str = "scene") -> PlanningParams:
@@ -73,7 +78,8 @@ class PlanningParams:
             hold_deg=_hold(p.vector("hold_deg", 2), where),
             hold_gap=p.number("hold_gap", d.hold_gap, "> 0"),
             compensate_penetration=p.flag("compensate_penetration",
-                                          d.compensate_penetration))
+                                          d.compensate_penetration),
+            compensate_gap=p.number("compensate_gap", d.compensate_gap, "> 0"))
 
 
 def _hold(values: tuple[float, ...] | None, where: str) -> tuple[float, ...] | None:

@@ -31,7 +31,7 @@ import numpy as np
 from inhand.core.errors import UserError
 from inhand.core.goal import CONSTANT_VELOCITY, FIXED_TARGET, Goal
 from inhand.core.topics import OBJECT_STATE_TRUE, PLAN
-from inhand.evals.trials import flow_yaml, node_status, run_pool, seed_role
+from inhand.evals.trials import flow_yaml, latency_label, node_status, run_pool, seed_role
 
 CURVE_RATE = 10.0     # Hz of the angle curves kept in the JSON and plotted
 SIM_K_E = 2000.0      # N/m: the tracker's contact stiffness for MuJoCo (sim launch files)
@@ -313,12 +313,6 @@ def run_trials(specs: list[TrialSpec], args: Any, score, name: str) -> tuple[lis
                        progress.update)
     progress.close()
     return results, time.perf_counter() - start
-
-
-def latency_label(args: Any) -> str:
-    """What a table's latency model is: the loop's computation latency, or none (the planner
-    alone)."""
-    return f"latency {args.latency}" if args.method == "ours" else "planner alone, no latency"
 
 
 def report(args: Any, results: list[dict], wall: float, document: dict, table: str) -> int:

@@ -36,7 +36,7 @@ import numpy as np
 
 from inhand.core.errors import UserError
 from inhand.evals import hinge
-from inhand.evals.trials import parse_latency, pulse_recoveries
+from inhand.evals.trials import latency_label, parse_latency, pulse_recoveries
 from inhand.tasks import metrics
 
 TASK = hinge.TASKS["open_door"]
@@ -230,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
     target = hinge.TASKS[task].target()
     study = target is None
     rows = {} if study else {label: group_row(g) for label, g in groups.items()}
-    title = f"open door ({args.handle} handle), {args.method}, {hinge.latency_label(args)}"
+    title = f"open door ({args.handle} handle), {args.method}, {latency_label(args)}"
     hinge.plot_angles(groups, out / "angle_vs_time.png", title, relative=study,
                       target=target, pulses=wrenches)
     if len(ks) > 1:

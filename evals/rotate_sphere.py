@@ -61,6 +61,7 @@ from inhand.core.errors import UserError
 from inhand.core.topics import JOINT_COMMAND, JOINT_STATE, OBJECT_POSE_TRUE, PLAN, TACTILE
 from inhand.evals.trials import (
     flow_yaml,
+    latency_label,
     node_status,
     parse_disturbance,
     parse_latency,
@@ -652,7 +653,7 @@ def run(args: argparse.Namespace) -> int:
         plot_boxes(summaries, out / "errors_by_group.png")
     print(metrics.text_table(rows), end="")
     print(f"{len(jobs)} trials in {wall:.1f} s wall ({args.jobs} jobs), {seed_role(args.seed)} "
-          f"seed {args.seed}, latency {args.latency}; results in {out}")
+          f"seed {args.seed}, {latency_label(args)}; results in {out}")
     failed = [(s["label"], r) for s in summaries for r in s["trials"] if "error" in r]
     for label, r in failed[:3]:
         print(f"{label} trial {r['index']} failed: {r['error']}", file=sys.stderr)

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from inhand.evals import hinge
-from inhand.evals.trials import parse_latency
+from inhand.evals.trials import latency_label, parse_latency
 from inhand.tasks import metrics
 
 TASK = hinge.TASKS["rotate_valve"]
@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     results, wall = hinge.run_trials(specs, args, score, "rotate-valve")
     groups = {n: [r for r in results if r["group"] == f"N{n}"] for n in ns}
     rows = {n: group_row(g) for n, g in groups.items()}
-    label = f"rotate valve, {args.method}, {hinge.latency_label(args)}"
+    label = f"rotate valve, {args.method}, {latency_label(args)}"
     hinge.plot_angles({f"N = {n}": g for n, g in groups.items()}, out / "angle_vs_time.png",
                       label, relative=True)
     if len(ns) > 1:

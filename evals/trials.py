@@ -36,6 +36,16 @@ def flow_yaml(value: object) -> str:
     return text.removesuffix("\n...\n").strip()
 
 
+def latency_label(args: Any) -> str:
+    """What a table's latency model is: real time (the computation's own latency), a lockstep
+    latency, or none (the planner alone)."""
+    if args.method == "planning":
+        return "planner alone, no latency"
+    if getattr(args, "clock", "lockstep") == "wall":
+        return "wall clock (the computation's own latency)"
+    return f"lockstep, latency {args.latency}"
+
+
 def parse_latency(text: str) -> float | str:
     """``--latency``: ``zero`` (0), ``budget`` (each node's budget; cem: its re-planning
     period) or seconds >= 0."""

@@ -28,10 +28,13 @@ STATUS = {"max_iter": 0, "converged": 1, "deadline": 2, "reg_max": 3}
 
 @dataclass
 class PlannerState:
-    """t: int ns of the run clock; x (nq,) = [x_u; x_a] (object pose, hand joints)."""
+    """t: int ns of the run clock; x (nq,) = [x_u; x_a] (object pose, hand joints);
+    in_contact (n_fingertips,) bool: the fingertips the tactile sensors report touching
+    (None: no fresh tactile reading)."""
 
     t: int
     x: np.ndarray
+    in_contact: np.ndarray | None = None
 
 
 class Cimpc:
@@ -69,6 +72,7 @@ class Cimpc:
         self.hold_deg = planning.hold_deg
         self.hold_gap = planning.hold_gap
         self.compensate_penetration = planning.compensate_penetration
+        self.compensate_gap = planning.compensate_gap
         self.hold_ref: np.ndarray | None = None   # the fingers' reference while holding
         # (nc, nq_a) bool: each fingertip's finger joints (the hold puts lifted fingers back)
         self.finger_joints = model.contacts.slot_dofs()[:, self.layout.nv_u:]
@@ -154,6 +158,31 @@ class Cimpc:
         return ShootingProblem(x0, self.model, cost_sum, N, -self.u_bound, self.u_bound,
                                self.data, difference=diff)
 
+    def phi_offset(self, x0: np.ndarray, in_contact: np.ndarray | None) -> np.ndarray | None:
+        """(P,) [m] what each pair's signed distance loses over the horizon (None: nothing):
+        a fingertip inside the model object (``compensate_penetration``) and one the tactile
+        sensors report touching within ``compensate_gap`` of it are taken as touching it."""
+        if not self.compensate_penetration and (self.compensate_gap is None or in_contact is None):
+            return None
+        contacts = self.model.contacts
+        phi = contacts.pair_distances(x0)
+        offset = np.zeros_like(phi)
+        tips = contacts.tip_object
+        if self.compensate_penetration:
+            offset = np.where(tips, np.minimum(phi, 0.0), 0.0)
+        if self.compensate_gap is not None and in_contact is not None:
+            # the touched fingertip's nearest object geometry, if the model gap is small
+            nearest = np.full(contacts.n_slots, -1)
+            for i in np.flatnonzero(tips):
+                s = contacts.slot[i]
+                if nearest[s] < 0 or phi[i] < phi[nearest[s]]:
+                    nearest[s] = i
+            for s in np.flatnonzero(np.asarray(in_contact, bool)):
+                i = nearest[s]
+                if i >= 0 and 0.0 < phi[i] < self.compensate_gap:
+                    offset[i] = phi[i]
+        return offset
+
     # -- one tick ------------------------------------------------------------------------------
 
     def plan(self, state: PlannerState, goal: Goal, warm: Plan | None = None,
@@ -164,10 +193,7 @@ class Cimpc:
         """
         start = time.perf_counter()
         x0 = np.asarray(state.x, float)
-        if self.compensate_penetration:   # fingertips inside the model object touch it
-            tips = self.model.contacts.tip_object
-            self.data.phi_offset = np.where(
-                tips, np.minimum(self.model.contacts.pair_distances(x0), 0.0), 0.0)
+        self.data.phi_offset = self.phi_offset(x0, state.in_contact)
         pb = self.problem(x0, goal, self.finger_reference(x0, goal))
         tau = 0.0 if warm is None else max(0.0, (state.t - warm.t0) * 1e-9)
         init = warm_start(pb, None if warm is None else warm.u, tau, self.h, self.beta1)

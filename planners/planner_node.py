@@ -10,7 +10,8 @@ published (the tracker keeps interpolating the last plan) and is counted as
 state skips the tick, a bad object pose is skipped and the last good one kept. The goal: the
 newest ``goal`` record; before one arrives, the ``goal`` parameter (mode, quaternion,
 position, angular_velocity, velocity, as in the goal message), else the object's current pose
-(hold).
+(hold). ``tactile`` (optional): its contact flags, when fresh, let the planner close the model
+gap of a fingertip that touches a larger object (the scene's ``compensate_gap``).
 """
 
 from __future__ import annotations
@@ -25,7 +26,15 @@ from inhand.core import messages, so3
 from inhand.core.errors import UserError
 from inhand.core.goal import FIXED_TARGET, Goal, read_goal, write_goal
 from inhand.core.plan import Plan, write_plan
-from inhand.core.topics import GOAL, JOINT_STATE, OBJECT_POSE, OBJECT_STATE, PLAN, PLANNER_INPUTS
+from inhand.core.topics import (
+    GOAL,
+    JOINT_STATE,
+    OBJECT_POSE,
+    OBJECT_STATE,
+    PLAN,
+    PLANNER_INPUTS,
+    TACTILE,
+)
 from inhand.planners.cimpc import Cimpc, PlannerState, log_iterations
 from inhand.runtime.node import Declared, Node, NodeContext
 
@@ -38,14 +47,18 @@ class PlannerNode(Node):
     the module docstring), scene_params (entries of the scene's ``params`` to replace, e.g.
     ``{hold_deg: [2, 5]}``), pose_filter_tau [s] (> 0: every measured object pose goes through
     a :class:`~inhand.planners.pose_filter.PoseFilter` of this time constant, predicted with
-    the last plan's object velocity; 0: the latest pose as measured)."""
+    the last plan's object velocity; 0: the latest pose as measured), tactile_max_age [s]
+    (older contact flags are not used)."""
 
     period = 0.1
     defaults: ClassVar[dict] = {"scene": "rotate_sphere", "iterations": 0, "margin": 0.004,
-                                "goal": {}, "scene_params": {}, "pose_filter_tau": 0.0}
-    inputs: ClassVar[dict[str, str]] = {**PLANNER_INPUTS, OBJECT_STATE: OBJECT_STATE_SPEC}
+                                "goal": {}, "scene_params": {}, "pose_filter_tau": 0.0,
+                                "tactile_max_age": 0.2}
+    inputs: ClassVar[dict[str, str]] = {**PLANNER_INPUTS, OBJECT_STATE: OBJECT_STATE_SPEC,
+                                        TACTILE: "tactile(n_fingertips)"}
     outputs: ClassVar[dict[str, str]] = {PLAN: "plan(nq, nq_a, n_fingertips, horizon)"}
-    optional: ClassVar[frozenset[str]] = frozenset({GOAL})   # the goal parameter, else hold
+    # the goal parameter, else hold; without tactile no gap is closed
+    optional: ClassVar[frozenset[str]] = frozenset({GOAL, TACTILE})
 
     @classmethod
     def topics_for(cls, params: Mapping[str, Any]) -> Declared:
@@ -79,10 +92,7 @@ class PlannerNode(Node):
                 OBJECT_STATE, messages.object_state(scene.nq_u, scene.nv_u))
         elif scene.object_joint != "fixed":
             self.object_sub = ctx.bus.subscriber(OBJECT_POSE, messages.object_pose(), queue=64)
-        tau = p["pose_filter_tau"]
-        if not isinstance(tau, int | float) or isinstance(tau, bool) or not tau >= 0 \
-                or tau == float("inf"):
-            raise UserError(f"planner node: pose_filter_tau must be seconds >= 0, got {tau!r}")
+        tau = _seconds(p, "pose_filter_tau")
         self.pose_filter = None
         if tau > 0 and scene.object_joint in ("ball", "free"):
             from inhand.planners.pose_filter import PoseFilter
@@ -90,6 +100,8 @@ class PlannerNode(Node):
             self.pose_filter = PoseFilter(float(tau))
         self.pose: tuple[np.ndarray, np.ndarray] | None = None   # (position, quaternion)
         self.goal_sub = ctx.bus.subscriber(GOAL, messages.goal())
+        self.tactile_sub = ctx.bus.subscriber(TACTILE, messages.tactile(len(scene.fingertips)))
+        self.tactile_max_age = _seconds(p, "tactile_max_age")
         self.pub = ctx.bus.publisher(PLAN, messages.plan(model.nq, model.nu, model.nc,
                                                          self.cimpc.N))
         self.last: Plan | None = None
@@ -119,7 +131,16 @@ class PlannerNode(Node):
         if js is None or (moving and xu.size == 0):
             return None, bad                        # waiting for the first records
         x = np.r_[xu, np.array(js["q"], float)]
-        return (PlannerState(now, x), bad) if np.all(np.isfinite(x)) else (None, True)
+        if not np.all(np.isfinite(x)):
+            return None, True
+        return PlannerState(now, x, self._contacts(now)), bad
+
+    def _contacts(self, now: int) -> np.ndarray | None:
+        """The fingertips the newest tactile reading reports touching, if it is fresh."""
+        tac = self.tactile_sub.latest()
+        if tac is None or (now - int(tac["header"]["stamp"])) * 1e-9 > self.tactile_max_age:
+            return None
+        return np.array(tac["in_contact"], bool)
 
     def _read_poses(self) -> bool:
         """Fold every object pose received since the last tick into ``self.pose`` (through the
@@ -204,6 +225,14 @@ class PlannerNode(Node):
         write_plan(self.pub.loan(), plan)
         self.pub.publish(stamp=now)
 
+
+
+def _seconds(params: Mapping[str, Any], name: str) -> float:
+    value = params[name]
+    if not isinstance(value, int | float) or isinstance(value, bool) or not value >= 0 \
+            or value == float("inf"):
+        raise UserError(f"planner node: {name} must be seconds >= 0, got {value!r}")
+    return float(value)
 
 
 def object_velocity(x0: np.ndarray, x1: np.ndarray, h: float, joint: str

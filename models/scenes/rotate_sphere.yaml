@@ -78,6 +78,12 @@ params:
     Qf: 0.2                # per N^2 of normal-force error
     Qp: 10000.0            # per m^2 of fingertip position error (tangential when in contact)
     Qp_orientation: 3.0    # per rad^2 of fingertip orientation error
+    # follow the plan one knot (h) ahead of the clock: the servos lag their commands
+    # (K_D/K_P = 0.25 s), and without a lead the loop turns the sphere half as fast when a
+    # plan arrives at once (real time, ~20 ms solves) as when it arrives 0.1 s late (tuning
+    # seed 0, 6 trials of 20 s, lockstep: task time 9.6 s at zero latency, 4.7 s at the 0.1 s
+    # budget; with lead 0.1: 3.7 s and 3.5 s). controllers/references.py
+    lead: 0.1
   task:                  # benchmark protocol
     goal: orientation
     n_targets: 100

@@ -50,6 +50,32 @@ def test_plan_reference_splines_and_receiver_shift():
                                atol=5e-3)
 
 
+def test_a_lead_samples_the_plan_ahead_of_the_clock():
+    N, h, lead = 10, 0.1, 0.1
+    t = np.arange(N + 1) * h
+    q = np.stack([t, t**2], axis=1)
+    forces = np.zeros((N, 1, 3))
+    forces[:, 0, 2] = 40.0 + 10 * np.arange(N)
+    normals = np.array([[0.0, 0.0, 1.0]])
+    plain = PlanReference(5 * S, h, q, forces, normals)
+    ahead = PlanReference(5 * S, h, q, forces, normals, lead=lead)
+    at = int(5.23 * S)
+    np.testing.assert_allclose(ahead.joints(at, 4, 0.03), plain.joints(at + int(lead * S), 4, 0.03))
+    np.testing.assert_allclose(ahead.force_magnitudes(at, 4, 0.03),
+                               plain.force_magnitudes(at + int(lead * S), 4, 0.03))
+    assert ahead.age(at) == plain.age(at)        # staleness is judged on the clock
+    # the receiver's shift closes the jump where the reference is sampled: at t_recv + lead
+    t_recv = int(5.12 * S)
+    new = PlanReference.received(int(5.1 * S), h, q + 0.5, forces, normals, ahead, t_recv,
+                                 lead=lead)
+    assert new.lead == lead
+    sampled = int(t_recv + lead * S)
+    jump = new.joints(t_recv, 1, 1e-9)[0] - ahead.joints(t_recv, 1, 1e-9)[0]
+    unshifted = PlanReference(int(5.1 * S), h, q + 0.5, forces, normals).joints(sampled, 1, 1e-9)
+    np.testing.assert_allclose(jump, 0.25 * (unshifted[0] - plain.joints(sampled, 1, 1e-9)[0]),
+                               atol=1e-6)
+
+
 def test_hermite_splines_interpolate_and_pchip_does_not_overshoot():
     h = 0.1
     t = np.arange(11) * h
@@ -179,5 +205,9 @@ def test_config_from_scene_params(scene):
     assert (cfg.mpc.k_e, cfg.mpc.k_t) == (500.0, 50.0)
     with pytest.raises(UserError):
         Tracker.from_scene(scene, mode="force")
-    with pytest.raises(UserError, match=r"unknown K_x; valid: K_P, .*force_ref_cap$"):
+    with pytest.raises(UserError, match=r"unknown K_x; valid: K_P, .*force_ref_cap, lead$"):
         TrackerConfig.from_scene_params({"tracker": {"K_x": 1.0}})
+    assert TrackerConfig.from_scene_params({"tracker": {"lead": 0.1}}).lead == 0.1
+    for bad in (-0.1, float("nan"), "abc", None, True):
+        with pytest.raises(UserError, match=r"lead|numbers expected"):
+            TrackerConfig.from_scene_params({"tracker": {"lead": bad}})

@@ -4,6 +4,7 @@ joint_command and tracker/reference, degradations counted for the heartbeat."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from nodectx import node_context
 
 from inhand.core import messages
@@ -100,19 +101,23 @@ def test_tracker_node_commands_and_counts_degradations():
     np.testing.assert_allclose(ref["force_ref"], expected, rtol=1e-9)
 
 
-def test_a_late_plan_is_shifted_at_its_age():
+@pytest.mark.parametrize("lead_knots", [0, 1])
+def test_a_late_plan_is_shifted_at_its_age(lead_knots):
     """Under a planner latency the plan arrives one latency after its t0: the receiver shift
-    (App. D.2) blends it at the tick it arrives, where it is already that old."""
+    (App. D.2) blends it at the tick it arrives, where it is already that old (plus the
+    tracker's lead, where the reference is sampled)."""
     from inhand.controllers.tracker_node import TrackerNode
     from inhand.core.plan import BETA2, shift_plan
     from inhand.models import load_scene
 
     bus = LoopbackBus()
-    ctx = node_context(bus, TrackerNode, "tracker", period=1 / 30)
+    nq, h = 16, 0.1
+    ctx = node_context(bus, TrackerNode, "tracker", period=1 / 30,
+                       scene_params={"tracker": {"lead": lead_knots * h}})
     node = TrackerNode(ctx)
+    assert node.tracker.nq == nq
     plan = bus.publisher("plan", node.plan_sub.mtype)
     x0 = load_scene("rotate_sphere").x_init()
-    nq, h = node.tracker.nq, 0.1
     ramp = np.linspace(0.0, 0.2, 11)[:, None] * np.ones(nq)
     plans = {}
     for name, t0, offset in (("old", S, 0.0), ("new", S + S // 10, 0.05)):
@@ -127,12 +132,14 @@ def test_a_late_plan_is_shifted_at_its_age():
         ctx.clock.advance(now)
         node.step(now)
     (t_old, q_old), (t_new, q_new) = plans["old"], plans["new"]
-    expected = shift_plan(q_new, t_new, q_old, t_old, h, t_new + S // 10, BETA2)
+    lead = lead_knots * S // 10
+    expected = shift_plan(q_new, t_new, q_old, t_old, h, t_new + S // 10 + lead, BETA2)
     np.testing.assert_allclose(node.tracker.plan.q, expected)
     # at the receive time the shifted plan is 1 - beta2 of the way from the old to the new
-    # one, each sampled at its own age: the new plan at 0.1 s (knot 1), not at its knot 0
+    # one, each sampled at its own age: the new plan at 0.1 s (knot 1, or 2 with a one-knot
+    # lead), not at its knot 0
     at_recv = node.tracker.plan.joints(t_new + S // 10 - S // 30, 1, 1 / 30)[0]
-    old_at, new_at = q_old[2], q_new[1]
+    old_at, new_at = q_old[2 + lead_knots], q_new[1 + lead_knots]
     np.testing.assert_allclose(at_recv, old_at + (1 - BETA2) * (new_at - old_at), atol=1e-9)
 
 

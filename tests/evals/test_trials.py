@@ -20,6 +20,15 @@ def test_latency_settings() -> None:
             trials.parse_latency(bad)
 
 
+def test_latency_labels_name_the_clock() -> None:
+    from types import SimpleNamespace as Args
+
+    assert trials.latency_label(Args(method="ours", clock="lockstep", latency="budget")) \
+        == "lockstep, latency budget"
+    assert "wall clock" in trials.latency_label(Args(method="ours", clock="wall", latency="budget"))
+    assert "no latency" in trials.latency_label(Args(method="planning", latency=0.0))
+
+
 def test_seed_roles() -> None:
     first = trials.EVALUATION_SEEDS_FROM
     assert trials.seed_role(0) == "tuning" and trials.seed_role(first - 1) == "tuning"

@@ -205,3 +205,30 @@ def test_penetration_compensation_treats_a_fingertip_inside_the_object_as_touchi
     assert compensated.data.phi_offset[index_pairs].min() == pytest.approx(
         plain.model.contacts.object_distances(x)[0])
     assert np.all(compensated.data.phi_offset[~contacts.tip_object] == 0.0)
+
+
+def test_gap_compensation_closes_a_touched_fingertip_s_gap_only() -> None:
+    from inhand.core.goal import FIXED_TARGET, Goal
+    from inhand.models import load_scene
+
+    scene = load_scene("rotate_sphere")
+    x = scene.x_init()
+    x[5:8] -= 0.04                                   # the index finger opened off the sphere
+    goal = Goal(FIXED_TARGET, position=np.zeros(3), quaternion=x[:4])
+    mpc = Cimpc(scene.with_params(compensate_penetration=False, compensate_gap=0.01))
+    contacts = mpc.model.contacts
+    gap = contacts.object_distances(x)[0]
+    assert 0.001 < gap < 0.01, gap
+    index_pairs = contacts.tip_object & (contacts.slot == 0)
+    touched = np.array([True, False, False, False])
+    offset = mpc.phi_offset(x, touched)
+    assert offset[index_pairs].max() == pytest.approx(gap)      # closed where it is touched
+    assert np.all(offset[~index_pairs] == 0.0)
+    assert mpc.phi_offset(x, None) is None                      # no fresh tactile: nothing
+    assert np.all(mpc.phi_offset(x, ~touched)[index_pairs] == 0.0)   # not reported touching
+    far = Cimpc(scene.with_params(compensate_penetration=False, compensate_gap=0.5 * gap))
+    assert np.all(far.phi_offset(x, touched) == 0.0)           # farther than the bound
+    # the plan uses it: the touched fingertip pushes on the model sphere
+    f_plain = np.linalg.norm(Cimpc(scene).plan(PlannerState(0, x), goal).forces[0, 0])
+    f_gap = np.linalg.norm(mpc.plan(PlannerState(0, x, touched), goal).forces[0, 0])
+    assert f_gap > f_plain + 0.1, (f_gap, f_plain)

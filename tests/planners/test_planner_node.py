@@ -186,3 +186,28 @@ def test_pose_filter_smooths_every_pose_received_and_keeps_the_last_good_one():
     assert float(so3.angle(node.pose[1], state.x[:4])) < 1e-12   # the last good estimate
     with pytest.raises(UserError, match="pose_filter_tau"):
         _node(LoopbackBus(), "lockstep", pose_filter_tau=-0.1)
+
+
+def test_fresh_tactile_contacts_close_the_model_gap_of_a_touched_fingertip():
+    from inhand.core.errors import UserError
+
+    bus = LoopbackBus()
+    node, clock = _node(bus, "lockstep", scene_params={"compensate_gap": 0.01})
+    x0 = node.scene.x_init()
+    q = x0[4:].copy()
+    q[1:4] -= 0.04                              # the index finger off the planning sphere
+    _publish_state(bus, q, x0[:4], x0[:4])
+    tactile = bus.publisher("tactile", messages.tactile(4))
+    rec = tactile.loan()
+    rec["in_contact"] = [1, 0, 0, 0]            # ... but its sensor says it touches
+    clock.advance(1_000_000_000)
+    tactile.publish(stamp=clock.now())
+    node.step(clock.now())
+    contacts = node.cimpc.model.contacts
+    index = contacts.tip_object & (contacts.slot == 0)
+    assert node.cimpc.data.phi_offset[index].max() > 0.001
+    clock.advance(clock.now() + 300_000_000)    # 0.3 s later, no newer reading: not used
+    node.step(clock.now())
+    assert np.all(node.cimpc.data.phi_offset[index] <= 0.0)
+    with pytest.raises(UserError, match="tactile_max_age"):
+        _node(LoopbackBus(), "lockstep", tactile_max_age="soon")
