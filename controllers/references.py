@@ -12,7 +12,7 @@ A reference may lead the clock: sampled at ``t + lead`` instead of ``t``. The se
 commands (K_D / K_P = 0.25 s with the paper's gains; the paper's Fig. 6 notes that the real
 state "always falls behind"), so a tracker that follows the plan at the clock's time stays
 about a knot behind it; a lead of about one knot makes up for that, and makes the loop's
-behaviour independent of when the plan arrives (docs/evaluation.md, "Latency").
+behaviour independent of when the plan arrives (docs/evaluation.md, "Latency models").
 """
 
 from __future__ import annotations
@@ -165,11 +165,11 @@ class PlanReference:
         return (t - self.t0) * 1e-9 + self.lead + dt * np.arange(1, n + 1)
 
     def joints(self, t: int, n: int, dt: float) -> np.ndarray:
-        """q_ref (n, nq) at ``t + k dt``, k = 1..n (t int ns)."""
+        """q_ref (n, nq) at ``t + lead + k dt``, k = 1..n (t int ns)."""
         return self._q_spline(self._times(t, n, dt))
 
     def force_magnitudes(self, t: int, n: int, dt: float) -> np.ndarray:
-        """Soft-thresholded reference normal-force magnitudes (n, nc) [N] at ``t + k dt``."""
+        """Soft-thresholded reference normal-force magnitudes (n, nc) [N] at ``t + lead + k dt``."""
         mags = self._f_spline(self._times(t, n, dt) - self.h)
         return soft_threshold(np.maximum(mags, 0.0), self.k, self.L)
 

@@ -142,7 +142,10 @@ class TrackerConfig:
 
         ``K_e`` is the isotropic contact stiffness (``K_e I``, docs/paper.md): it sets the normal
         and, unless ``K_t`` is given, the tangential stiffness of MpcParams."""
-        t = dict(params.get("tracker") or {})
+        block = params.get("tracker") or {}
+        if not isinstance(block, dict):
+            raise UserError(f"tracker settings: a mapping of names to numbers, got {block!r}")
+        t = dict(block)
         if "K_e" in t:
             t.setdefault("K_t", t["K_e"])
         names = {"K_P": "K_P", "K_D": "K_D", "K_e": "k_e", "K_t": "k_t", "T": "horizon",
@@ -162,9 +165,10 @@ class TrackerConfig:
                   force_soft_cap=min(float(t.get("force_soft_L", FORCE_SOFT_L)),
                                      float(t.get("force_ref_cap", np.inf))),
                   lead=float(t.get("lead", 0.0)))
+        cfg = replace(cfg, **overrides)
         if not (np.isfinite(cfg.lead) and cfg.lead >= 0):
-            raise UserError(f"tracker lead: a time >= 0 [s], got {t.get('lead')!r}")
-        return replace(cfg, **overrides)
+            raise UserError(f"tracker lead: a time >= 0 [s], got {cfg.lead!r}")
+        return cfg
 
 
 class Tracker:
@@ -198,6 +202,11 @@ class Tracker:
     @classmethod
     def from_scene(cls, scene, **overrides) -> Tracker:
         cfg = TrackerConfig.from_scene_params(scene.params, **overrides)
+        plan_length = scene.planning.horizon * scene.planning.h
+        if cfg.lead + cfg.mpc.horizon >= plan_length:
+            raise UserError(f"tracker lead {cfg.lead:g} s: the lead plus the MPC horizon "
+                            f"({cfg.mpc.horizon:g} s) must stay within a plan "
+                            f"({plan_length:g} s), or the reference is the plan's last knot")
         return cls(HandKinematics(scene), scene.q_lower, scene.q_upper, cfg)
 
     def initial_grasp(self, scene) -> tuple[np.ndarray, Kinematics, np.ndarray]:

@@ -129,8 +129,9 @@ class Cimpc:
             self.hold_ref = None
         if self.hold_ref is None:
             return self.x_ref_a
-        if self.hold_gap is not None:
-            lifted = self.model.contacts.object_distances(x0) > self.hold_gap
+        if self.hold_gap is not None:   # on the distances as compensated (phi_offset)
+            lifted = self.model.contacts.object_distances(x0, self.data.phi_offset) \
+                > self.hold_gap
             joints = self.finger_joints[lifted].any(axis=0)
             self.hold_ref[joints] = self.x_ref_a[joints]
         return self.hold_ref
@@ -161,10 +162,15 @@ class Cimpc:
     def phi_offset(self, x0: np.ndarray, in_contact: np.ndarray | None) -> np.ndarray | None:
         """(P,) [m] what each pair's signed distance loses over the horizon (None: nothing):
         a fingertip inside the model object (``compensate_penetration``) and one the tactile
-        sensors report touching within ``compensate_gap`` of it are taken as touching it."""
+        sensors report touching within ``compensate_gap`` of it are taken as touching it
+        (in_contact (n_fingertips,) bool or None). For an object of several geometries the gap
+        closed is the one to the fingertip's nearest."""
+        contacts = self.model.contacts
+        if in_contact is not None and np.shape(in_contact) != (contacts.n_slots,):
+            raise ValueError(f"in_contact: {contacts.n_slots} flags expected, got shape "
+                             f"{np.shape(in_contact)}")
         if not self.compensate_penetration and (self.compensate_gap is None or in_contact is None):
             return None
-        contacts = self.model.contacts
         phi = contacts.pair_distances(x0)
         offset = np.zeros_like(phi)
         tips = contacts.tip_object

@@ -137,10 +137,10 @@ class ContactSet:
             out[self.slot[i]] |= self.mask_a[i] > 0
         return out
 
-    def object_distances(self, x: np.ndarray) -> np.ndarray:
+    def object_distances(self, x: np.ndarray, offset: np.ndarray | None = None) -> np.ndarray:
         """(n_slots,) [m] each fingertip's signed distance to the object (its nearest object
-        geometry) at the configuration x (nq,)."""
-        phi = self.pair_distances(x)
+        geometry) at the configuration x (nq,), less the pairs' offsets (P,) if given."""
+        phi = self.pair_distances(x) if offset is None else self.pair_distances(x) - offset
         out = np.full(self.n_slots, np.inf)
         np.minimum.at(out, self.slot[self.tip_object], phi[self.tip_object])
         return out

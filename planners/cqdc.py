@@ -78,7 +78,7 @@ class CqdcData:
     def __init__(self, model: pin.Model) -> None:
         self.pin = model.createData()
         # (P,) [m] subtracted from each pair's signed distance, or None: the user's estimate of
-        # the model's geometric error (``Cimpc``'s ``compensate_penetration``)
+        # the model's geometric error (``Cimpc.phi_offset``: compensate_penetration, _gap)
         self.phi_offset: np.ndarray | None = None
 
 

@@ -140,6 +140,9 @@ class PlannerNode(Node):
         tac = self.tactile_sub.latest()
         if tac is None or (now - int(tac["header"]["stamp"])) * 1e-9 > self.tactile_max_age:
             return None
+        if not np.isfinite(np.sum(tac["force"])):    # a broken reading: its flags neither
+            self.count("rejected")
+            return None
         return np.array(tac["in_contact"], bool)
 
     def _read_poses(self) -> bool:

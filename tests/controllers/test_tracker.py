@@ -211,3 +211,7 @@ def test_config_from_scene_params(scene):
     for bad in (-0.1, float("nan"), "abc", None, True):
         with pytest.raises(UserError, match=r"lead|numbers expected"):
             TrackerConfig.from_scene_params({"tracker": {"lead": bad}})
+    with pytest.raises(UserError, match="within a plan"):   # 1 s: knots taken for seconds
+        Tracker.from_scene(scene, lead=1.0)
+    with pytest.raises(UserError, match="a mapping"):
+        TrackerConfig.from_scene_params({"tracker": 5})

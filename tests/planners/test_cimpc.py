@@ -228,6 +228,8 @@ def test_gap_compensation_closes_a_touched_fingertip_s_gap_only() -> None:
     assert np.all(mpc.phi_offset(x, ~touched)[index_pairs] == 0.0)   # not reported touching
     far = Cimpc(scene.with_params(compensate_penetration=False, compensate_gap=0.5 * gap))
     assert np.all(far.phi_offset(x, touched) == 0.0)           # farther than the bound
+    with pytest.raises(ValueError, match="4 flags"):
+        mpc.phi_offset(x, np.ones(5, bool))
     # the plan uses it: the touched fingertip pushes on the model sphere
     f_plain = np.linalg.norm(Cimpc(scene).plan(PlannerState(0, x), goal).forces[0, 0])
     f_gap = np.linalg.norm(mpc.plan(PlannerState(0, x, touched), goal).forces[0, 0])

@@ -209,5 +209,10 @@ def test_fresh_tactile_contacts_close_the_model_gap_of_a_touched_fingertip():
     clock.advance(clock.now() + 300_000_000)    # 0.3 s later, no newer reading: not used
     node.step(clock.now())
     assert np.all(node.cimpc.data.phi_offset[index] <= 0.0)
+    rec = tactile.loan()
+    rec["in_contact"], rec["force"] = [1, 0, 0, 0], np.nan   # a broken reading: not used
+    tactile.publish(stamp=clock.now())
+    node.step(clock.now())
+    assert np.all(node.cimpc.data.phi_offset[index] <= 0.0) and node.counters["rejected"] == 1
     with pytest.raises(UserError, match="tactile_max_age"):
         _node(LoopbackBus(), "lockstep", tactile_max_age="soon")
