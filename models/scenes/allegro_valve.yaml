@@ -59,6 +59,9 @@ params:
     Qf: 0.2              # placeholder: the sphere's weights (see rotate_sphere.yaml for units)
     Qp: 10000.0
     Qp_orientation: 3.0
+    # the plan followed one knot ahead of the clock, as in rotate_sphere.yaml (tuning seed 0,
+    # 4 trials of 30 s, lockstep: valve: 0.389 -> 0.593 rad/s at zero latency, 0.501 -> 0.578 at the budget)
+    lead: 0.1
   task:
     goal: angle
     step: 0.0785                 # rad per planning step (continuous rotation)

@@ -64,6 +64,9 @@ params:
     Qf: 0.2              # placeholder: the sphere's weights (see rotate_sphere.yaml for units)
     Qp: 10000.0
     Qp_orientation: 3.0
+    # the plan followed one knot ahead of the clock, as in rotate_sphere.yaml (tuning seed 0,
+    # 4 trials of 30 s, lockstep: door: 180 deg reached after 14.3 -> 7.7 s at zero latency)
+    lead: 0.1
   task:
     goal: angle
     target: 3.14159          # rad, 180 deg
