@@ -3,9 +3,14 @@ Pinocchio (kinematics, dynamics) and Coal (fingertip, object and environment geo
 
 A scene is a YAML file (``models/scenes/<name>.yaml``) naming its MJCF file, the fingertip
 contact geoms in finger order, the object's and environment's geoms, and the task and planning
-parameters. The configuration is ``x = [x_u; x_a]`` (object joints first in the MJCF file) in
-both engines. Quaternions in ``x`` are (x, y, z, w) as in Pinocchio; MuJoCo's (w, x, y, z) is
-converted here (``mj_qpos_to_x``, ``x_to_mj_qpos``) and in the MuJoCo driver only.
+parameters. An optional ``sim_mjcf`` names a simulation-only MJCF (the door on its own hinge):
+the MuJoCo driver simulates it, while the planner, the tracker, Pinocchio and Coal keep
+``mjcf``. It holds every joint of the planning model (same name and type) and may add joints
+the planner does not know; ``Scene.sim_qpos_index`` / ``sim_qvel_index`` map x and dx into its
+qpos and qvel by joint name. The configuration is ``x = [x_u; x_a]`` (object joints first in
+the MJCF file) in both engines. Quaternions in ``x`` are (x, y, z, w) as in Pinocchio;
+MuJoCo's (w, x, y, z) is converted here (``mj_qpos_to_x``, ``x_to_mj_qpos``; for the
+simulation's model ``Scene.x_from_sim``, ``Scene.x_to_sim``) and in the MuJoCo driver only.
 
 The Pinocchio model is built from the compiled ``MjModel`` (body tree, joint types, axes and
 anchors, body frames, inertias, geoms), not parsed from the file, so the two engines agree by
@@ -70,14 +75,21 @@ class Scene(StateSpace):
     """A loaded scene. ``x = [x_u; x_a]`` with ``nq_u`` object and ``nq_a`` hand coordinates.
 
     ``params``: the scene file's ``params`` block; ``planning`` and ``task``: its planning and
-    task settings, parsed (``inhand.core.scene_params``).
+    task settings, parsed (``inhand.core.scene_params``). ``sim_mjcf_path``: the MJCF the
+    simulation runs (the scene's ``sim_mjcf``, else ``mjcf_path``); ``sim_qpos_index`` (nq,)
+    and ``sim_qvel_index`` (nv,): the address in that model's qpos / qvel of each coordinate
+    of x / dx (``arange`` when the simulation runs ``mjcf_path``).
     """
 
     name: str
     mjcf_path: Path
+    sim_mjcf_path: Path
+    sim_qpos_index: np.ndarray
+    sim_qvel_index: np.ndarray
     params: dict
     planning: PlanningParams
     task: TaskParams
+    object_joint_names: tuple[str, ...]
     hand_joint_names: tuple[str, ...]
     q_lower: np.ndarray
     q_upper: np.ndarray
@@ -87,8 +99,25 @@ class Scene(StateSpace):
     env_geoms: tuple[str, ...]
 
     def mj_model(self) -> mujoco.MjModel:
-        """A freshly compiled MuJoCo model of the scene (callers may modify it)."""
+        """A freshly compiled MuJoCo model of the scene, the planning model (callers may
+        modify it)."""
         return _compile_file(self.mjcf_path)
+
+    def sim_mj_model(self) -> mujoco.MjModel:
+        """A freshly compiled MuJoCo model of what the simulation runs (``sim_mjcf_path``)."""
+        return _compile_file(self.sim_mjcf_path)
+
+    def x_from_sim(self, model: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
+        """The simulation's qpos (model.nq,) -> x (nq,), quaternions (x, y, z, w); ``model``:
+        :meth:`sim_mj_model`."""
+        return mj_qpos_to_x(model, qpos)[self.sim_qpos_index]
+
+    def x_to_sim(self, model: mujoco.MjModel, x: np.ndarray, qpos: np.ndarray) -> np.ndarray:
+        """The simulation's qpos (model.nq,) with the coordinates of x (nq,) replaced; the
+        joints x does not have keep their values in ``qpos``."""
+        full = mj_qpos_to_x(model, qpos)
+        full[self.sim_qpos_index] = x
+        return x_to_mj_qpos(model, full)
 
     def pin_model(self):
         """``(pinocchio.Model, pinocchio.GeometryModel)`` built from the compiled MjModel.
@@ -118,10 +147,10 @@ class Scene(StateSpace):
             raise ValueError(f"a {self.object_joint} object has no joint range")
         m = self.mj_model()
         lower, upper = np.full(self.nq_u, -np.inf), np.full(self.nq_u, np.inf)
-        for j in range(m.njnt):
-            adr = int(m.jnt_qposadr[j])
-            if adr < self.nq_u and m.jnt_limited[j]:
-                lower[adr], upper[adr] = m.jnt_range[j]
+        for i, name in enumerate(self.object_joint_names):   # one coordinate each
+            j = m.joint(name).id
+            if m.jnt_limited[j]:
+                lower[i], upper[i] = m.jnt_range[j]
         return lower, upper
 
     def x_init(self) -> np.ndarray:
@@ -217,12 +246,15 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
     rewritten into a cache file, which becomes ``mjcf_path``): ``object_radius`` (m, the
     radius of the object's sphere/cylinder/capsule geoms), ``object_mass`` (kg, inertia scaled
     with it), ``object_friction`` (sliding mu of the object's geoms), ``params`` (a dict merged
-    over the scene's params). Any bad input raises a one-line UserError.
+    over the scene's params); with a ``sim_mjcf``, both files get the object variant. Any bad
+    input raises a one-line UserError.
     """
     path, doc = _read_scene(name_or_path)
     where = f"scene {path}"
     name = _need(doc, "name", str, where)
     mjcf = (path.parent / _need(doc, "mjcf", str, where)).resolve()
+    sim_mjcf = (path.parent / _need(doc, "sim_mjcf", str, where)).resolve() \
+        if "sim_mjcf" in doc else None
     hand = _need(doc, "hand", dict, where)
     fingertips = _names(hand, "fingertips", f"{where}: hand")
     tip_geoms = _names(hand, "fingertip_geoms", f"{where}: hand")
@@ -233,8 +265,9 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
     object_geoms = _names(obj, "geoms", f"{where}: object")
     env_geoms = _names(doc, "env_geoms", where) if "env_geoms" in doc else ()
     params = dict(_need(doc, "params", dict, where))
-    if not mjcf.is_file():
-        raise UserError(f"{where}: MJCF file {mjcf} not found")
+    for key, file in (("mjcf", mjcf), ("sim_mjcf", sim_mjcf)):
+        if file is not None and not file.is_file():
+            raise UserError(f"{where}: {key} file {file} not found")
 
     variant = dict(variant or {})
     unknown = set(variant) - set(VARIANT_KEYS)
@@ -243,10 +276,21 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
     params.update(variant.pop("params", None) or {})
     if variant:
         mjcf = _write_variant(mjcf, name, object_geoms, variant)
+        if sim_mjcf is not None:
+            sim_mjcf = _write_variant(sim_mjcf, f"{name}-sim", object_geoms, variant)
     model = _compile_file(mjcf)
     info = _inspect(model, where, tip_geoms, object_geoms, env_geoms, declared)
     _check_params(params, info, where)
-    return Scene(name=name, mjcf_path=mjcf, params=params,
+    if sim_mjcf is None:
+        sim = dict(sim_mjcf_path=mjcf, sim_qpos_index=np.arange(model.nq),
+                   sim_qvel_index=np.arange(model.nv))
+    else:
+        sim_model = _compile_file(sim_mjcf)
+        for g in tip_geoms + object_geoms + env_geoms:
+            _geom_id(sim_model, g, f"{where}: sim_mjcf")
+        sim = dict(sim_mjcf_path=sim_mjcf,
+                   **_sim_index(model, sim_model, f"{where}: sim_mjcf {sim_mjcf.name}"))
+    return Scene(name=name, mjcf_path=mjcf, **sim, params=params,
                  planning=PlanningParams.from_params(params, where),
                  task=TaskParams.from_params(params, where), fingertips=fingertips,
                  fingertip_geoms=tip_geoms, object_geoms=object_geoms, env_geoms=env_geoms,
@@ -359,11 +403,31 @@ def _inspect(model: mujoco.MjModel, where: str, tip_geoms, object_geoms, env_geo
     nq_u = int(sum(_qsize(model, j) for j in obj_joints))
     nv_u = int(sum(_vsize(model, j) for j in obj_joints))
     return dict(
+        object_joint_names=tuple(model.joint(j).name for j in obj_joints),
         hand_joint_names=tuple(model.joint(j).name for j in hand_joints),
         q_lower=np.array([model.jnt_range[j, 0] for j in hand_joints]),
         q_upper=np.array([model.jnt_range[j, 1] for j in hand_joints]),
         nq_u=nq_u, nv_u=nv_u, nq_a=len(hand_joints),
     )
+
+
+def _sim_index(model: mujoco.MjModel, sim: mujoco.MjModel, where: str) -> dict:
+    """``sim_qpos_index`` (model.nq,) and ``sim_qvel_index`` (model.nv,): where each qpos and
+    qvel coordinate of the planning ``model`` is in the simulated model ``sim``, by joint
+    name; a joint that ``sim`` lacks, or has with another type, is a UserError."""
+    qidx, vidx, missing = [], [], []
+    for j in range(model.njnt):
+        name = model.joint(j).name
+        js = mujoco.mj_name2id(sim, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if js < 0 or sim.jnt_type[js] != model.jnt_type[j]:
+            missing.append(name)
+            continue
+        qidx.extend(range(sim.jnt_qposadr[js], sim.jnt_qposadr[js] + _qsize(sim, js)))
+        vidx.extend(range(sim.jnt_dofadr[js], sim.jnt_dofadr[js] + _vsize(sim, js)))
+    if missing:
+        raise UserError(f"{where} lacks the planning model's joints {missing} (same name and "
+                        "type)")
+    return dict(sim_qpos_index=np.array(qidx), sim_qvel_index=np.array(vidx))
 
 
 def _qsize(model: mujoco.MjModel, j: int) -> int:

@@ -325,3 +325,81 @@ def test_hand_files_load_alone_with_the_published_limits(hand, joints, limits) -
         np.testing.assert_array_equal(m.joint(name).range, [lo, hi])
     tips = [g for g in range(m.ngeom) if m.geom(g).name.endswith("_tip")]
     assert len(tips) == 4 and all(m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE for g in tips)
+
+
+def test_a_sim_mjcf_is_mapped_to_x_by_joint_name() -> None:
+    """The door scene simulates leap_open_door_sim.xml (the door on its hinge, first in qpos):
+    x = [handle; hand] lands on those joints of the sim model, the rest keeps its value."""
+    scene = load_scene("leap_open_door")
+    assert scene.sim_mjcf_path.name == "leap_open_door_sim.xml"
+    assert scene.mjcf_path.name == "leap_open_door.xml"
+    plan, sim = scene.mj_model(), scene.sim_mj_model()
+    assert sim.nq == plan.nq + 2
+    names = [plan.joint(j).name for j in range(plan.njnt)]
+    assert [sim.joint(int(np.flatnonzero(sim.jnt_qposadr == a)[0])).name
+            for a in scene.sim_qpos_index] == names
+    np.testing.assert_array_equal(scene.sim_qvel_index, scene.sim_qpos_index)
+    x = random_x(scene, np.random.default_rng(3))
+    qpos = np.full(sim.nq, 0.25)
+    qpos = scene.x_to_sim(sim, x, qpos)
+    np.testing.assert_array_equal(scene.x_from_sim(sim, qpos), x)
+    others = np.setdiff1d(np.arange(sim.nq), scene.sim_qpos_index)
+    assert [sim.joint(int(np.flatnonzero(sim.jnt_qposadr == a)[0])).name
+            for a in others] == ["door_pull", "door_hinge"]
+    np.testing.assert_array_equal(qpos[others], 0.25)
+    # at the closed door, the geoms the planner knows are where its model has them
+    dp, ds = mujoco.MjData(plan), mujoco.MjData(sim)
+    dp.qpos[:] = x_to_mj_qpos(plan, x)
+    ds.qpos[:] = scene.x_to_sim(sim, x, ds.qpos)
+    mujoco.mj_kinematics(plan, dp)
+    mujoco.mj_kinematics(sim, ds)
+    for g in scene.fingertip_geoms + scene.object_geoms + scene.env_geoms:
+        np.testing.assert_allclose(ds.geom(g).xpos, dp.geom(g).xpos, atol=1e-12)
+        np.testing.assert_allclose(ds.geom(g).xmat, dp.geom(g).xmat, atol=1e-12)
+
+
+def test_without_a_sim_mjcf_the_simulation_runs_the_planning_model() -> None:
+    scene = load_scene("rotate_sphere")
+    assert scene.sim_mjcf_path == scene.mjcf_path
+    np.testing.assert_array_equal(scene.sim_qpos_index, np.arange(scene.nq))
+    np.testing.assert_array_equal(scene.sim_qvel_index, np.arange(scene.nv))
+    m = scene.sim_mj_model()
+    qpos = x_to_mj_qpos(m, random_x(scene, np.random.default_rng(4)))
+    np.testing.assert_array_equal(scene.x_from_sim(m, qpos), mj_qpos_to_x(m, qpos))
+
+
+def test_a_variant_changes_both_models_of_a_sim_mjcf_scene() -> None:
+    var = load_scene("leap_open_door", variant={"object_radius": 0.032})
+    assert var.sim_mjcf_path != load_scene("leap_open_door").sim_mjcf_path
+    for m in (var.mj_model(), var.sim_mj_model()):
+        assert m.geom("handle").size[0] == 0.032
+    assert var.sim_mj_model().nq == var.nq + 2
+
+
+def _door_scene(tmp_path: Path, sim_mjcf: str) -> Path:
+    text = (SCENE_DIR / "leap_open_door.yaml").read_text()
+    for name in ("leap_open_door.xml", "leap_open_door_sim.xml", "leap_right.xml"):
+        (tmp_path / name).write_text((SCENE_DIR.parent / "mjcf" / name).read_text())
+    (tmp_path / "sim.xml").write_text(sim_mjcf)
+    path = tmp_path / "door.yaml"
+    path.write_text(text.replace("../mjcf/leap_open_door_sim.xml", "sim.xml")
+                    .replace("../mjcf/", ""))
+    return path
+
+
+def test_a_sim_mjcf_without_a_planning_joint_is_a_one_line_error(tmp_path: Path) -> None:
+    sim = (SCENE_DIR.parent / "mjcf" / "leap_open_door_sim.xml").read_text()
+    renamed = sim.replace('name="handle_hinge"', 'name="knob"')
+    path = _door_scene(tmp_path, renamed)
+    with pytest.raises(UserError) as info:
+        load_scene(str(path))
+    text = str(info.value)
+    assert "\n" not in text and str(path) in text and "sim_mjcf" in text
+    assert "['handle_hinge']" in text
+    retyped = sim.replace('<joint name="handle_hinge" type="hinge"',
+                          '<joint name="handle_hinge" type="slide"')
+    with pytest.raises(UserError, match=r"sim_mjcf .*\['handle_hinge'\]"):
+        load_scene(str(_door_scene(tmp_path, retyped)))
+    (tmp_path / "sim.xml").unlink()
+    with pytest.raises(UserError, match="sim_mjcf file"):
+        load_scene(str(path))
