@@ -141,6 +141,14 @@ def object_state(nq_u: int, nv_u: int) -> MessageType:
     return define("object_state", [("q", _F8, (nq,)), ("dq", _F8, (nv,))])
 
 
+def door_state() -> MessageType:
+    """The simulated door (open-door task): angle [rad] of the leaf on its hinge (0 closed,
+    opening positive), velocity [rad/s], pull [rad] the door frame's turn (the wrist's pull as
+    seen from the hand), latched u1 (1 while the latch holds the door closed)."""
+    return define("door_state", [("angle", _F8), ("velocity", _F8), ("pull", _F8),
+                                 ("latched", "u1")])
+
+
 def goal() -> MessageType:
     """Target pose (position (3,), quaternion (4,) x,y,z,w), mode u1 (0 fixed target pose,
     1 constant velocity), angular_velocity (3,) [rad/s] and velocity (3,) [m/s; a Euclidean

@@ -17,6 +17,7 @@ OBJECT_POSE = "object_pose"
 OBJECT_POSE_TRUE = "object_pose_true"
 OBJECT_STATE = "object_state"
 OBJECT_STATE_TRUE = "object_state_true"
+DOOR_STATE_TRUE = "door_state_true"
 GOAL = "goal"
 PLAN = "plan"
 TRACKER_REFERENCE = "tracker/reference"
@@ -39,6 +40,9 @@ MEANING: dict[str, str] = {
                   "objects: the valve angle, the door handle angle)",
     OBJECT_STATE_TRUE: "simulation only: the true object joint state, at the object_state "
                        "rate; evaluations score on it, planner and tracker never read it",
+    DOOR_STATE_TRUE: "simulation only: the open-door task's door: its opening angle, the "
+                     "wrist's pull and whether the latch holds; tasks and evaluations judge "
+                     "the opening on it, planner and tracker never read it",
     GOAL: "the task's target pose of the object, or its constant velocity",
     PLAN: "the planner's trajectory: states, inputs, contact forces (inhand.core.plan)",
     TRACKER_REFERENCE: "the force reference the tracker tracked, per MPC solve",

@@ -2,7 +2,17 @@
 :class:`inhand.drivers.mujoco_sim.MujocoSim` and its sensor suite.
 
 Each tick applies the newest ``joint_command``, simulates up to the tick's time and publishes
-the sensor streams that are due (``joint_state``, ``tactile``, ``object_pose``).
+the sensor streams that are due (``joint_state``, ``tactile``, ``object_pose``; for a hinged
+object ``object_state``), with the truth beside them (``object_pose_true``,
+``object_state_true``).
+
+The open-door task's door (``params.door``, :mod:`inhand.drivers.mujoco_door`; the scene's
+``sim_mjcf`` has the door on its hinge): ``door: {latch_deg: 8, pull_delay: 0.5, pull_rate:
+0.3, pull_to_deg: 60}`` (each optional, these are the defaults; ``null``, the default: no
+script, the door stays latched). The latch releases once the handle is within ``latch_deg``
+of the scene's ``task.target``; from ``pull_delay`` s later the door frame turns at
+``pull_rate`` rad/s up to ``pull_to_deg`` (the scripted wrist pulling the door open, as seen
+from the hand). The door's true state goes out on ``door_state_true`` every tick.
 """
 
 from __future__ import annotations
@@ -15,6 +25,7 @@ import numpy as np
 from inhand.core import messages
 from inhand.core.errors import UserError
 from inhand.core.topics import (
+    DOOR_STATE_TRUE,
     JOINT_COMMAND,
     JOINT_STATE,
     OBJECT_POSE,
@@ -24,6 +35,7 @@ from inhand.core.topics import (
     TACTILE,
 )
 from inhand.drivers.api import Driver
+from inhand.drivers.mujoco_door import DoorConfig
 from inhand.drivers.mujoco_sim import (
     MAX_CATCH_UP,
     MujocoSim,
@@ -49,7 +61,8 @@ class MujocoDriver(Driver):
                                          OBJECT_POSE: "object_pose()",
                                          OBJECT_POSE_TRUE: "object_pose()",
                                          OBJECT_STATE: "object_state(nq_u, nv_u)",
-                                         OBJECT_STATE_TRUE: "object_state(nq_u, nv_u)"}
+                                         OBJECT_STATE_TRUE: "object_state(nq_u, nv_u)",
+                                         DOOR_STATE_TRUE: "door_state()"}
     inputs: ClassVar[dict[str, str]] = {JOINT_COMMAND: "joint_command(nq_a)"}
     period = 1.0 / 60.0
     defaults: ClassVar[dict] = {
@@ -64,6 +77,8 @@ class MujocoDriver(Driver):
         "object_pose": {},            # {rate: 30, latency, noise, orientation_noise, bias}
         "object_state": {},           # {rate: 30, latency, noise, bias}: hinge/slide/planar
         "wrenches": [],               # [{t, duration, force: [3], torque: [3]}], hand frame
+        "door": None,                 # {latch_deg, pull_delay, pull_rate, pull_to_deg}: the
+                                      # open-door latch and pull (module docstring)
         "seed": 0,
         "report_every": 5.0,          # s of sim time between real-time-factor log lines
         "snapshots": None,            # {dir, every: s, width, height}: PNGs (needs MUJOCO_GL)
@@ -73,12 +88,16 @@ class MujocoDriver(Driver):
 
     @classmethod
     def topics_for(cls, params) -> Declared:
-        """Without a Euclidean object (hinge, slide, planar) no ``object_state`` streams."""
+        """Without a Euclidean object (hinge, slide, planar) no ``object_state`` streams,
+        without ``params.door`` no ``door_state_true``."""
         declared = super().topics_for(params)
-        if object_joint(str(params.get("scene", cls.defaults["scene"]))) in EUCLIDEAN_JOINTS:
-            return declared
-        outputs = {k: v for k, v in declared.outputs.items()
-                   if k not in (OBJECT_STATE, OBJECT_STATE_TRUE)}
+        dropped = set()
+        if object_joint(str(params.get("scene", cls.defaults["scene"]))) not in \
+                EUCLIDEAN_JOINTS:
+            dropped |= {OBJECT_STATE, OBJECT_STATE_TRUE}
+        if params.get("door") is None:
+            dropped.add(DOOR_STATE_TRUE)
+        outputs = {k: v for k, v in declared.outputs.items() if k not in dropped}
         return Declared(declared.inputs, outputs, declared.optional)
 
     def __init__(self, ctx) -> None:
@@ -86,8 +105,9 @@ class MujocoDriver(Driver):
         p = {**self.defaults, **ctx.params}
         scene = load_scene(p["scene"], variant=p["variant"])
         wrenches = tuple(WrenchPulse.from_params(i, w) for i, w in enumerate(p["wrenches"]))
+        door = None if p["door"] is None else DoorConfig.from_params(p["door"])
         self.sim = MujocoSim(scene, kp=p["kp"], kd=p["kd"], timestep=p["timestep"],
-                             wrenches=wrenches)
+                             wrenches=wrenches, door=door)
         if p["x_init"] is not None:
             x = np.asarray(p["x_init"], dtype=float)
             if x.shape != (scene.nq,) or not np.all(np.isfinite(x)):
@@ -101,6 +121,8 @@ class MujocoDriver(Driver):
         self.sensors = SensorSuite(self.sim, configs, np.random.default_rng(p["seed"]))
         self.pubs = {name: ctx.bus.publisher(name, mtype)
                      for name, mtype in sensor_messages(scene).items()}
+        self.door_pub = None if door is None else \
+            ctx.bus.publisher(DOOR_STATE_TRUE, messages.door_state())
         self.cmd_sub = ctx.bus.subscriber(JOINT_COMMAND, messages.joint_command(scene.nq_a))
         self.report_every = float(p["report_every"])
         self.t0: int | None = None
@@ -153,6 +175,9 @@ class MujocoDriver(Driver):
             pub = self.pubs[name]
             fill(pub.loan(), values)
             pub.publish(stamp=now)
+        if self.door_pub is not None:
+            fill(self.door_pub.loan(), self.sim.door.state())
+            self.door_pub.publish(stamp=now)
         if self.snapshotter is not None:
             self.snapshotter.maybe_write()
         self._account(t, compute)

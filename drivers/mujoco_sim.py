@@ -3,8 +3,11 @@ physics.
 
 :class:`MujocoSim` is the physics and sensor logic as a plain object (no processes): the
 hand's joint-space PD as MuJoCo position servos (``kp``, ``kd``), per-fingertip tactile
-sensing, the object's pose, scheduled external wrench pulses on the object, and a simulated
-object that may differ from the planning model (``variant``: radius, mass, friction).
+sensing, the object's pose, scheduled external wrench pulses on the object, a simulated
+object that may differ from the planning model (``variant``: radius, mass, friction), and the
+open-door task's door (:mod:`inhand.drivers.mujoco_door`). It runs the scene's simulation model
+(``Scene.sim_mj_model``: its ``sim_mjcf``, which may have joints the planner does not know)
+and maps its qpos / qvel to x / dx by joint name.
 :class:`SensorChannel` adds a sensor's rate, latency, Gaussian noise and bias.
 :class:`inhand.drivers.mujoco_driver.MujocoDriver` is the thin node around them.
 
@@ -34,7 +37,8 @@ from inhand.core.topics import (
     TACTILE,
 )
 from inhand.drivers.joint_limits import check_joint_command
-from inhand.models import EUCLIDEAN_JOINTS, Scene, mj_qpos_to_x, quat_wxyz_to_xyzw, x_to_mj_qpos
+from inhand.drivers.mujoco_door import Door, DoorConfig
+from inhand.models import EUCLIDEAN_JOINTS, Scene, quat_wxyz_to_xyzw
 
 SENSORS = (JOINT_STATE, TACTILE, OBJECT_POSE, OBJECT_STATE)
 TRUTH = {OBJECT_POSE: OBJECT_POSE_TRUE, OBJECT_STATE: OBJECT_STATE_TRUE}   # scoring only
@@ -182,15 +186,19 @@ class MujocoSim:
     ``scene``: a Scene (the simulated one, possibly a variant of the planning model).
     ``kp`` [N m/rad], ``kd`` [N m s/rad]: servo gains for every hand joint (None: the MJCF's).
     ``timestep`` [s]: physics step (None: the MJCF's). ``wrenches``: WrenchPulse list.
+    ``door``: the door's latch and pull (None: none; the scene's simulation model must have
+    the door, and its task a target angle).
     """
 
     def __init__(self, scene: Scene, kp: float | None = None, kd: float | None = None,
-                 timestep: float | None = None, wrenches: tuple[WrenchPulse, ...] = ()) -> None:
+                 timestep: float | None = None, wrenches: tuple[WrenchPulse, ...] = (),
+                 door: DoorConfig | None = None) -> None:
         self.scene = scene
-        self.model = m = scene.mj_model()
+        self.model = m = scene.sim_mj_model()
         if timestep is not None:
             m.opt.timestep = timestep
         self.data = mujoco.MjData(m)
+        self.door = None if door is None else self._door(door)
         self.hand_qadr = np.array([m.joint(n).qposadr[0] for n in scene.hand_joint_names])
         self.hand_vadr = np.array([m.joint(n).dofadr[0] for n in scene.hand_joint_names])
         self.actuators = self._hand_actuators()
@@ -204,6 +212,14 @@ class MujocoSim:
         self.q_d = np.zeros(scene.nq_a)
         self.steps = 0
         self.reset()
+
+    def _door(self, config: DoorConfig) -> Door:
+        scene = self.scene
+        if scene.object_joint != "hinge" or scene.task.target is None:
+            raise UserError(f"door: scene {scene.name} has no handle on a hinge with a "
+                            "params.task.target")
+        return Door(config, self.model, self.data, int(scene.sim_qpos_index[0]),
+                    float(scene.task.target), f"scene {scene.name}")
 
     def _hand_actuators(self) -> np.ndarray:
         """Actuator id of each hand joint (a position servo on exactly that joint)."""
@@ -233,7 +249,9 @@ class MujocoSim:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         x = self.scene.x_init() if x is None else np.asarray(x, dtype=float)
-        d.qpos[:] = x_to_mj_qpos(m, x)
+        d.qpos[:] = self.scene.x_to_sim(m, x, d.qpos)
+        if self.door is not None:
+            self.door.reset()
         self.q_d = d.qpos[self.hand_qadr].copy()
         d.ctrl[self.actuators] = self.q_d
         mujoco.mj_forward(m, d)
@@ -248,8 +266,11 @@ class MujocoSim:
         """Everything needed to continue the simulation bit for bit (JSON-able)."""
         sig = int(mujoco.mjtState.mjSTATE_INTEGRATION)
         state = np.zeros(mujoco.mj_stateSize(self.model, sig))
-        mujoco.mj_getState(self.model, self.data, state, sig)
-        return {"mj_state": state.tolist(), "q_d": self.q_d.tolist()}
+        mujoco.mj_getState(self.model, self.data, state, sig)   # with eq_active, mocap poses
+        out = {"mj_state": state.tolist(), "q_d": self.q_d.tolist()}
+        if self.door is not None:
+            out["door"] = self.door.get_state()
+        return out
 
     def set_state(self, state: dict) -> None:
         """Restore what :meth:`get_state` returned."""
@@ -257,6 +278,8 @@ class MujocoSim:
         mujoco.mj_setState(self.model, self.data, np.asarray(state["mj_state"], dtype=float),
                            sig)
         self.q_d = np.asarray(state["q_d"], dtype=float)
+        if self.door is not None:
+            self.door.set_state(state["door"])
         self._fresh = False
 
     def command(self, q_d: np.ndarray) -> str | None:
@@ -288,6 +311,8 @@ class MujocoSim:
         for _ in range(n):
             if self.wrenches:
                 self._apply_wrenches()
+            if self.door is not None:
+                self.door.before_step()
             mujoco.mj_step(m, d)
         self.steps += n
         self._fresh = False
@@ -310,7 +335,12 @@ class MujocoSim:
     def x(self) -> np.ndarray:
         """Configuration x = [x_u; x_a] (nq,), quaternions (x,y,z,w)."""
         self._sync()
-        return mj_qpos_to_x(self.model, self.data.qpos)
+        return self.scene.x_from_sim(self.model, self.data.qpos)
+
+    def v(self) -> np.ndarray:
+        """Velocity dx = [dx_u; dx_a] (nv,) in MuJoCo's convention (a ball's angular velocity
+        in its body frame)."""
+        return self.data.qvel[self.scene.sim_qvel_index]
 
     def joint_state(self) -> dict:
         """q [rad], dq [rad/s], effort [N m] of the hand joints, each (nq_a,)."""
@@ -330,8 +360,8 @@ class MujocoSim:
         """Object joint configuration q (nq_u,) and velocity dq (nv_u,) (scene order)."""
         self._sync()
         nq_u, nv_u = self.scene.nq_u, self.scene.nv_u
-        return {"q": mj_qpos_to_x(self.model, self.data.qpos)[:nq_u],
-                "dq": self.data.qvel[:nv_u].copy()}
+        return {"q": self.scene.x_from_sim(self.model, self.data.qpos)[:nq_u],
+                "dq": self.v()[:nv_u]}
 
     def tactile(self, phi_max: float = 0.1) -> dict:
         """Per fingertip (nc = number of fingertips), hand frame:

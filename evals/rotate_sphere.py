@@ -176,7 +176,7 @@ def run_cem(spec: TrialSpec) -> Trajectory:
     try:
         for k in range(steps + 1):
             x = sim.x()
-            measured.append((sim.time, x, sim.data.qvel.copy()))
+            measured.append((sim.time, x, sim.v()))
             t.append(sim.time)
             quats.append(x[:4])
             qs.append(x[4:])
@@ -420,7 +420,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def nominal_mass(scene) -> float:
     """The simulated object's mass [kg] in the scene's MJCF (the bodies of its geoms)."""
-    m = scene.mj_model()
+    m = scene.sim_mj_model()
     return float(sum(m.body_mass[b] for b in {m.geom_bodyid[m.geom(g).id]
                                              for g in scene.object_geoms}))
 

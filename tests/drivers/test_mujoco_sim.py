@@ -275,3 +275,32 @@ def test_a_bias_that_does_not_fit_its_stream_is_refused_at_start() -> None:
     SensorSuite(sim, sensor_configs({"object_state": {"bias": [0.1]},
                                      "joint_state": {"bias": [0.0] * 16}}, {}),
                 np.random.default_rng(0))
+
+
+def test_the_driver_publishes_the_door_only_with_its_script() -> None:
+    """With params.door the driver declares and publishes door_state_true every tick (the
+    door closed and latched at the start); the door scene simulates its sim_mjcf, the handle
+    angle of x going out on object_state as before."""
+    from nodectx import node_context
+
+    from inhand.core import messages
+    from inhand.drivers.mujoco_driver import MujocoDriver
+    from inhand.runtime.loopback import LoopbackBus
+
+    door = {"scene": "leap_open_door", "door": {"pull_rate": 0.2}}
+    assert "door_state_true" in MujocoDriver.topics_for(door).outputs
+    assert "door_state_true" not in MujocoDriver.topics_for({"scene": "leap_open_door"}).outputs
+    bus = LoopbackBus()
+    node = MujocoDriver(node_context(bus, MujocoDriver, "sim", period=1 / 60, **door))
+    assert node.sim.door.config.pull_rate == 0.2 and node.sim.model.nq == 19
+    doors = bus.subscriber("door_state_true", messages.door_state(), queue=10)
+    handle = bus.subscriber("object_state_true", messages.object_state(1, 1))
+    for k in range(3):
+        node.step(round(k * 1e9 / 60))
+    recs = doors.take()
+    assert len(recs) == 3 and all(r["latched"] == 1 for r in recs)
+    assert abs(float(recs[-1]["angle"])) < 1e-3
+    assert float(handle.latest()["q"][0]) == pytest.approx(0.0, abs=1e-3)
+    with pytest.raises(UserError, match=r"door\.pull_rate"):
+        MujocoDriver(node_context(LoopbackBus(), MujocoDriver, "sim", scene="leap_open_door",
+                                  door={"pull_rate": 0}))
