@@ -31,6 +31,9 @@ Beside the paper's columns, figures that a best instant cannot flatter:
   and, of those, the lift-offs: breaks after which the flag stays 0 for at least
   ``LIFT_OFF_S`` (0.1 s: a regrasp or a slip, not a one-sample chatter of a held contact).
 
+For the open-door task's door (:func:`door_opening`): its largest and final angle, when the
+latch released and when the door first passed the opening angle (30 deg in the issue).
+
 Plain functions over numpy arrays; no knowledge of processes or logs.
 """
 
@@ -75,6 +78,21 @@ def reach(t: np.ndarray, error: np.ndarray, threshold: float) -> dict:
     return {"success": hit is not None, "min_error": float(np.min(error)),
             "final_error": float(error[-1]), "time_to_success": hit,
             "duration": float(t[-1])}
+
+
+def door_opening(t: np.ndarray, angle: np.ndarray, latched: np.ndarray,
+                 open_angle: float) -> dict:
+    """How far a door opened, from its angle (T,) [rad, 0 closed] and latch flags (T,) at
+    times t (T,) [s], T >= 1: ``door_opened`` (the angle reached ``open_angle``),
+    ``door_max``, ``door_final`` [rad], ``latch_released_at`` and ``door_open_time`` [s]
+    (None if never)."""
+    angle = np.asarray(angle, dtype=float)
+    released = np.flatnonzero(~np.asarray(latched, dtype=bool))
+    opened = np.flatnonzero(angle >= open_angle)
+    return {"door_opened": bool(opened.size), "door_max": float(np.max(angle)),
+            "door_final": float(angle[-1]),
+            "latch_released_at": float(t[released[0]]) if released.size else None,
+            "door_open_time": float(t[opened[0]]) if opened.size else None}
 
 
 def rotation_speed(t: np.ndarray, angle: np.ndarray, window: float) -> dict:

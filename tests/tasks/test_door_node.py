@@ -44,6 +44,51 @@ def test_goal_is_the_latch_angle_and_the_summary_its_reach(tmp_path: Path, capsy
 def test_bad_settings_are_one_line_errors() -> None:
     with pytest.raises(UserError, match="open-door task turns a hinge"):
         OpenDoorTask(node_context(LoopbackBus(), OpenDoorTask, "t", scene="rotate_sphere"))
-    for key, value in (("target", "open"), ("target", np.nan), ("threshold_deg", 0)):
+    for key, value in (("target", "open"), ("target", np.nan), ("threshold_deg", 0),
+                       ("open_deg", -5)):
         with pytest.raises(UserError, match=f"task: {key}"):
             OpenDoorTask(node_context(LoopbackBus(), OpenDoorTask, "t", **{key: value}))
+
+
+def test_with_the_door_success_needs_the_opening_too(tmp_path: Path, capsys) -> None:
+    """The handle reaches the latch at 2 s, the latch releases, the door passes 30 deg at 4 s
+    and swings back to 20 deg: success, with the door's figures; a door that stays below 30
+    deg fails the run although the handle got there."""
+    def run(door_angles: list[float]) -> dict:
+        bus = LoopbackBus()
+        node = OpenDoorTask(node_context(bus, OpenDoorTask, "task"))
+        state = bus.publisher("object_state", messages.object_state(1, 1))
+        door = bus.publisher("door_state_true", messages.door_state())
+        for k, (a, d) in enumerate(zip([0.0, 1.5, 3.1, 3.14, 3.14, 3.14], door_angles,
+                                       strict=True)):
+            rec = state.loan()
+            rec["q"], rec["dq"] = [a], [0.0]
+            state.publish(stamp=k * S)
+            rec = door.loan()
+            rec["angle"], rec["latched"] = np.deg2rad(d), int(k < 2)
+            door.publish(stamp=k * S)
+        node.step(0)
+        s = node.summary()
+        node.close()
+        return s
+
+    s = run([0.0, 0.0, 0.0, 10.0, 35.0, 20.0])
+    assert s["success"] and s["handle_success"] and s["door_opened"]
+    assert s["latch_released_at"] == pytest.approx(2.0)
+    assert s["door_open_time"] == pytest.approx(4.0)
+    assert s["door_max"] == pytest.approx(np.deg2rad(35.0))
+    assert s["door_final"] == pytest.approx(np.deg2rad(20.0)) and s["open_deg"] == 30.0
+    err = capsys.readouterr().err
+    assert "latch released at 2.00 s, past 30 deg at 4.00 s" in err and "max 35.0 deg" in err
+    s = run([0.0, 0.0, 0.0, 10.0, 25.0, 20.0])
+    assert s["handle_success"] and not s["door_opened"] and not s["success"]
+    assert s["door_open_time"] is None
+    assert "not past 30 deg" in capsys.readouterr().err
+
+
+def test_without_the_door_topic_only_the_handle_is_judged() -> None:
+    assert "door_state_true" in OpenDoorTask.optional
+    node = OpenDoorTask(node_context(LoopbackBus(), OpenDoorTask, "task"))
+    node.angle, node.t = [np.pi], [0.0]
+    s = node.summary()
+    assert s["success"] and "door_opened" not in s
