@@ -7,12 +7,15 @@ build the trials, score them and make their tables.
   under the supervisor with the trial's overrides (:func:`trial_overrides`), lockstep by
   default, with the ``latency`` of the planner and the tracker (``budget``: plans seen 0.1 s
   after their tick, commands 1/30 s after theirs); the angle is read from the log's
-  ``object_state_true``, the simulation's truth;
+  ``object_state_true``, the simulation's truth, and the door's from ``door_state_true`` when
+  the simulation has the door (the open-door task);
 - ``planning``: the CIMPC alone in this process, the first planned state becoming the next
   (no MuJoCo, no pushes), as the paper's studies of Figs. 10 and 11 (App. G.2).
 
 A trial's raw record: times ``t`` [s] (T,), the hinge ``angle`` [rad] (T,), the planner's
-``solve_time`` [s] and ``iterations`` per tick, and the nodes' last heartbeats.
+``solve_time`` [s] and ``iterations`` per tick, the nodes' last heartbeats and ``door``: None,
+or the simulated door's ``t`` [s, same origin] (D,), ``angle`` [rad] (D,) and ``latched``
+(D,) bool. A task's ``score(spec, record)`` turns it into the task's figures.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ import numpy as np
 
 from inhand.core.errors import UserError
 from inhand.core.goal import CONSTANT_VELOCITY, FIXED_TARGET, Goal
-from inhand.core.topics import OBJECT_STATE_TRUE, PLAN
+from inhand.core.topics import DOOR_STATE_TRUE, OBJECT_STATE_TRUE, PLAN
 from inhand.evals.trials import flow_yaml, latency_label, node_status, run_pool, seed_role
 
 CURVE_RATE = 10.0     # Hz of the angle curves kept in the JSON and plotted
@@ -140,10 +143,15 @@ def run_ours(spec: TrialSpec) -> dict:
         raise RuntimeError(f"{log_path}: no {', '.join(missing)} in the log")
     stamps, states, _ = reader.decode(OBJECT_STATE_TRUE)
     _, plans, _ = reader.decode(PLAN)
+    door = None
+    if DOOR_STATE_TRUE in reader.topics():
+        door_stamps, doors, _ = reader.decode(DOOR_STATE_TRUE)
+        door = {"t": (door_stamps - stamps[0]) * 1e-9, "angle": np.array(doors["angle"]),
+                "latched": np.array(doors["latched"]).astype(bool)}
     return {"t": (stamps - stamps[0]) * 1e-9, "angle": np.array(states["q"])[:, 0],
             "solve_time": np.array(plans["solve_time"]),
             "iterations": np.array(plans["iterations"]),
-            "nodes": node_status(reader, ignore=("task",))}
+            "nodes": node_status(reader, ignore=("task",)), "door": door}
 
 
 def run_planning(spec: TrialSpec) -> dict:
@@ -166,22 +174,24 @@ def run_planning(spec: TrialSpec) -> dict:
         x = np.asarray(plan.x[1], float)
         angle.append(x[0])
     return {"t": np.arange(steps + 1) * cimpc.h, "angle": np.array(angle),
-            "solve_time": np.array(solve), "iterations": np.array(iters), "nodes": {}}
+            "solve_time": np.array(solve), "iterations": np.array(iters), "nodes": {},
+            "door": None}
 
 
 RUNNERS = {"ours": run_ours, "planning": run_planning}
 
 
 def run_trial(spec: TrialSpec, score) -> dict:
-    """One trial: ``score(spec, t, angle)`` (a dict of the task's figures), the planner's solve
-    times, the angle curve; never raises (a failed trial carries its ``error``)."""
+    """One trial: ``score(spec, record)`` (a dict of the task's figures from the raw record),
+    the planner's solve times, the angle curve (and the door's, ``curve_door``, when the
+    record has the door); never raises (a failed trial carries its ``error``)."""
     start = time.perf_counter()
     head = {"index": spec.index, "group": spec.group, "start_angle": spec.start_angle}
     try:
         r = RUNNERS[spec.method](spec)
         if len(r["t"]) < 2 or not len(r["solve_time"]):
             raise RuntimeError("the run recorded no plan or fewer than two angles")
-        figures = score(spec, r["t"], r["angle"])
+        figures = score(spec, r)
         per_iteration = r["solve_time"] / np.maximum(r["iterations"], 1)
         grid = np.arange(0.0, float(r["t"][-1]) + 1e-9, 1.0 / CURVE_RATE)
         out = {**head, **figures,
@@ -190,6 +200,9 @@ def run_trial(spec: TrialSpec, score) -> dict:
                "curve_t": grid.round(3).tolist(),
                "curve_angle": np.interp(grid, r["t"], r["angle"]).round(5).tolist(),
                "nodes": r["nodes"], "wall_s": time.perf_counter() - start}
+        if r["door"] is not None:
+            door = r["door"]
+            out["curve_door"] = np.interp(grid, door["t"], door["angle"]).round(5).tolist()
     except Exception as exc:   # a failed trial is reported, the others go on
         return {**head, "error": f"{type(exc).__name__}: {exc}",
                 "wall_s": time.perf_counter() - start}
@@ -212,16 +225,31 @@ def start_angles(task: str, trials: int, seed: int, spread: float) -> np.ndarray
 
 
 def plot_angles(groups: dict[str, list[dict]], path: Path, title: str, *, relative: bool,
-                target: float | None = None, pulses: list[dict] = ()) -> None:
+                target: float | None = None, pulses: list[dict] = (),
+                door_open: float | None = None) -> None:
     """Every trial's angle against time, one panel per group: relative to its start
-    (``relative``) or absolute with the ``target`` dashed; pulses shaded."""
+    (``relative``) or absolute with the ``target`` dashed; pulses shaded. When trials carry
+    the door (``curve_door``), a second row of panels has its angle, ``door_open`` [rad]
+    dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(groups), figsize=(4.5 * len(groups), 3.6), squeeze=False,
-                             sharey=True)
+    door = any("curve_door" in r for results in groups.values() for r in results)
+    rows = 2 if door else 1
+    fig, axes = plt.subplots(rows, len(groups), figsize=(4.5 * len(groups), 3.6 * rows),
+                             squeeze=False, sharey="row", sharex=True)
+    if door:
+        for ax, results in zip(axes[1], groups.values(), strict=True):
+            for r in results:
+                if "curve_door" in r:
+                    ax.plot(r["curve_t"], np.rad2deg(r["curve_door"]), lw=0.8)
+            if door_open is not None:
+                ax.axhline(np.rad2deg(door_open), ls="--", color="k", lw=0.8)
+            ax.set(xlabel="time [s]")
+            ax.grid(alpha=0.3)
+        axes[1][0].set_ylabel("door angle [deg]")
     for ax, (label, results) in zip(axes[0], groups.items(), strict=True):
         for r in results:
             if "error" not in r:
@@ -231,7 +259,7 @@ def plot_angles(groups: dict[str, list[dict]], path: Path, title: str, *, relati
             ax.axhline(np.rad2deg(target), ls="--", color="k", lw=0.8)
         for p in pulses:
             ax.axvspan(p["t"], p["t"] + p["duration"], color="r", alpha=0.15)
-        ax.set(title=label, xlabel="time [s]")
+        ax.set(title=label, xlabel="" if door else "time [s]")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("rotation [deg]" if relative else "angle [deg]")
     fig.suptitle(title)

@@ -1,6 +1,7 @@
 """``inhand eval open-door``: the open-door task (paper Sec. C, Fig. 3): the LEAP Hand turns the
-door handle 180 deg to its latch, with pushes on the handle, and the smoothing study of
-Fig. 11 (``--kappa``).
+door handle 180 deg to its latch, with pushes on the handle, and the door is pulled open (the
+simulation's latch and scripted wrist, ``sim.door`` of ``sim_open_door.yaml``); and the
+smoothing study of Fig. 11 (``--kappa``).
 
 ``--trials`` runs of ``--duration`` seconds each, from start angles drawn uniformly within
 ``--start-spread`` rad of the scene's (seeded by ``--seed``), ``--jobs`` at a time in worker
@@ -16,13 +17,16 @@ sphere`` (the handle replaced by a 0.06 m sphere, ``models/scenes/leap_door_sphe
 ``--method planning`` as in the paper's Fig. 11: the sphere turned continuously at the scene's
 rate, its rotation and speed per kappa.
 
-Figures per trial: success (the error to the target went below 8 deg), whether it ended within
-8 deg, the minimum and final error, the time to success, and per push how far it moved the
-handle its way (its deviation: within 1 s of its end, from the angle at its start), its peak
-error to the target and the time from its end until the error is below 8 deg again. Output
-(``--out``): ``results.json``, ``table.md``, ``angle_vs_time.png`` (every trial's angle, the
-target dashed, pushes shaded; per kappa) and, when sweeping kappa, ``kappa_study.png`` (the
-mean angle against time per kappa).
+Figures per trial: success (the handle's error to the target went below 8 deg and, when the
+simulation has the door, the door opened past 30 deg), whether the handle ended within 8 deg,
+its minimum and final error, the time to success; the door's largest and final angle, whether
+and when it passed 30 deg and when the latch released (from the log's ``door_state_true``);
+and per push how far it moved the handle its way (its deviation: within 1 s of its end, from
+the angle at its start), its peak error to the target and the time from its end until the
+error is below 8 deg again. Output (``--out``): ``results.json``, ``table.md``,
+``angle_vs_time.png`` (every trial's handle angle, the target dashed, pushes shaded, and below
+it the door angle, 30 deg dashed; per kappa) and, when sweeping kappa, ``kappa_study.png``
+(the mean angle against time per kappa).
 """
 
 from __future__ import annotations
@@ -38,18 +42,23 @@ from inhand.core.errors import UserError
 from inhand.evals import hinge
 from inhand.evals.trials import latency_label, parse_latency, pulse_recoveries
 from inhand.tasks import metrics
+from inhand.tasks.door_node import OPEN_DEG
 
 TASK = hinge.TASKS["open_door"]
 THRESHOLD = np.deg2rad(metrics.SUCCESS_DEG)
+DOOR_OPEN = np.deg2rad(OPEN_DEG)     # the door counts as opened past this
 # one push against the turn while the handle turns, one after it has arrived (Fig. 3b)
 # (0.08 N m for 0.3 s turns the handle back ~40 deg mid-turn; tuning seed 0)
 DEFAULT_PUSHES = ("3,0.3,-0.08", "15,0.3,0.08")
 PUSH_WINDOW = 1.0     # s after a push's end within which its deviation is measured
 
 
-def score(spec: hinge.TrialSpec, t: np.ndarray, angle: np.ndarray) -> dict:
-    """Reach figures toward the scene's target angle, final within 8 deg, the pushes'
-    recoveries; for the continuously turned sphere of Fig. 11, its rotation and speed."""
+def score(spec: hinge.TrialSpec, record: dict) -> dict:
+    """From a trial's raw record (:mod:`inhand.evals.hinge`): reach figures toward the scene's
+    target angle, final within 8 deg, the door's opening (success needs it when the record
+    has the door), the pushes' recoveries; for the continuously turned sphere of Fig. 11, its
+    rotation and speed."""
+    t, angle = record["t"], record["angle"]
     out = {"kappa": spec.scene_params.get("kappa")}
     target = hinge.TASKS[spec.task].target()
     if target is None:
@@ -57,6 +66,11 @@ def score(spec: hinge.TrialSpec, t: np.ndarray, angle: np.ndarray) -> dict:
     err = np.abs(angle - target)
     out.update(metrics.reach(t, err, THRESHOLD))
     out["final_within"] = bool(out["final_error"] < THRESHOLD)
+    door = record["door"]
+    if door is not None:
+        out.update(handle_success=out["success"],
+                   **metrics.door_opening(door["t"], door["angle"], door["latched"], DOOR_OPEN))
+        out["success"] = bool(out["handle_success"] and out["door_opened"])
     if spec.wrenches:
         pulses = sorted(spec.wrenches, key=lambda w: w["t"])
         out["pushes"] = pulse_recoveries(t, err, pulses, THRESHOLD)
@@ -84,6 +98,14 @@ def group_row(results: list[dict]) -> dict:
     row = {"trials": len(results), "failed": len(results) - len(ok),
            "successes": sum(r["success"] for r in ok),
            "final_within": sum(r["final_within"] for r in ok)}
+    doors = [r for r in ok if "door_opened" in r]
+    if doors:
+        opened = [r["door_open_time"] for r in doors if r["door_opened"]]
+        row.update(doors=len(doors), door_opened=len(opened),
+                   door_max_mean=float(np.mean([r["door_max"] for r in doors])),
+                   door_final_mean=float(np.mean([r["door_final"] for r in doors])),
+                   door_final_min=float(np.min([r["door_final"] for r in doors])),
+                   door_open_time_mean=float(np.mean(opened)) if opened else None)
     if ok:
         times = [r["time_to_success"] for r in ok if r["time_to_success"] is not None]
         pushes = [p for r in ok for p in r.get("pushes", [])]
@@ -121,22 +143,36 @@ def _cell(value: float | None, fmt: str, scale: float = 1.0) -> str:
     return "-" if value is None else format(value * scale, fmt)
 
 
+def _door_cells(r: dict, deg: float) -> str:
+    """The door's columns: opened past 30 deg, max / final angle (final: mean and smallest),
+    time to open; dashes without the door."""
+    if "doors" not in r:
+        return "- | - | - |"
+    return (f"{r['door_opened']}/{r['doors']} | {_cell(r['door_max_mean'], '.1f', deg)} / "
+            f"{_cell(r['door_final_mean'], '.1f', deg)} (min "
+            f"{_cell(r['door_final_min'], '.1f', deg)}) deg | "
+            f"{_cell(r['door_open_time_mean'], '.2f')} s |")
+
+
 def markdown_table(rows: dict[str, dict]) -> str:
-    lines = ["| group | success (below 8 deg) | ended within 8 deg | min error | final error "
-             "mean / max | time to success | pushes back within 8 deg | push deviation | "
-             "recovery time | solve / iteration |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [f"| group | success (handle below 8 deg, door past {OPEN_DEG:g} deg) | ended "
+             "within 8 deg | min error | final error mean / max | time to success | door past "
+             f"{OPEN_DEG:g} deg | door max / final | time to open | pushes back within 8 deg | "
+             "push deviation | recovery time | solve / iteration |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     deg = 180 / math.pi
     for label, r in rows.items():
         n = r["trials"]
         if "min_error_mean" not in r:
-            lines.append(f"| {label} | 0/{n} | - | - | - | - | - | - | - | - |")
+            lines.append(f"| {label} | 0/{n} |" + " - |" * 11)
             continue
         lines.append(
             f"| {label} | {r['successes']}/{n} | {r['final_within']}/{n} | "
             f"{_cell(r['min_error_mean'], '.2f', deg)} deg | "
             f"{_cell(r['final_error_mean'], '.2f', deg)} / "
             f"{_cell(r['final_error_max'], '.2f', deg)} deg | "
-            f"{_cell(r['time_to_success_mean'], '.2f')} s | {r['pushes_back']}/{r['pushes']} | "
+            f"{_cell(r['time_to_success_mean'], '.2f')} s | {_door_cells(r, deg)} "
+            f"{r['pushes_back']}/{r['pushes']} | "
             f"{_cell(r['push_deviation_mean'], '.1f', deg)} deg | "
             f"{_cell(r['recovery_time_mean'], '.2f')} s | "
             f"{r['solve_ms_per_iteration']:.1f} ms |")
@@ -232,10 +268,10 @@ def run(args: argparse.Namespace) -> int:
     rows = {} if study else {label: group_row(g) for label, g in groups.items()}
     title = f"open door ({args.handle} handle), {args.method}, {latency_label(args)}"
     hinge.plot_angles(groups, out / "angle_vs_time.png", title, relative=study,
-                      target=target, pulses=wrenches)
+                      target=target, pulses=wrenches, door_open=DOOR_OPEN)
     if len(ks) > 1:
         plot_kappa_study(groups, out / "kappa_study.png", f"{title} (Fig. 11)")
-    document = {"pushes": wrenches, "threshold_deg": metrics.SUCCESS_DEG,
+    document = {"pushes": wrenches, "threshold_deg": metrics.SUCCESS_DEG, "open_deg": OPEN_DEG,
                 "groups": [{"label": label, "row": rows.get(label), "trials": g}
                            for label, g in groups.items()]}
     table = study_table(groups) if study else markdown_table(rows)

@@ -32,10 +32,11 @@ TASK = hinge.TASKS["rotate_valve"]
 FINAL_WINDOW = 10.0   # s: the speed at the end of a run, over this window
 
 
-def score(spec: hinge.TrialSpec, t: np.ndarray, angle: np.ndarray) -> dict:
-    """Rotation [rad], average speed and speed over the last 10 s [rad/s]."""
+def score(spec: hinge.TrialSpec, record: dict) -> dict:
+    """Rotation [rad], average speed and speed over the last 10 s [rad/s] of a trial's raw
+    record (:mod:`inhand.evals.hinge`)."""
     return {"horizon": spec.scene_params.get("horizon"),
-            **metrics.rotation_speed(t, angle, FINAL_WINDOW)}
+            **metrics.rotation_speed(record["t"], record["angle"], FINAL_WINDOW)}
 
 
 def group_row(results: list[dict]) -> dict:

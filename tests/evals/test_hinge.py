@@ -29,8 +29,10 @@ def test_trials_are_the_shipped_launch_files_with_overrides(tmp_path) -> None:
 
 def test_planner_alone_trial_and_its_record() -> None:
     spec = hinge.TrialSpec(0, "open_door", "planning", 0.1, 1.0, 0, "unused")
-    r = hinge.run_trial(spec, lambda spec, t, angle: {"last": float(angle[-1])})
+    r = hinge.run_trial(spec, lambda spec, rec: {"last": float(rec["angle"][-1]),
+                                                 "door": rec["door"]})
     assert "error" not in r, r.get("error")
+    assert r["door"] is None and "curve_door" not in r     # the planner alone has no door
     assert r["curve_angle"][0] == pytest.approx(0.1) and len(r["curve_t"]) == 11
     assert r["last"] > 0.1                         # toward the handle's 180 deg target
     assert 0 < r["solve_ms_per_iteration"] <= r["solve_ms_p95"]
@@ -39,7 +41,7 @@ def test_planner_alone_trial_and_its_record() -> None:
 def test_a_failing_trial_is_reported_not_raised() -> None:
     spec = hinge.TrialSpec(3, "open_door", "planning", 0.0, 0.5, 0, "unused")
 
-    def broken(spec, t, angle):
+    def broken(spec, record):
         raise ValueError("no figures")
 
     r = hinge.run_trial(spec, broken)
@@ -56,7 +58,7 @@ def test_start_angles_are_seeded_within_the_spread_of_the_scene() -> None:
 def test_a_run_without_figures_is_a_failed_trial() -> None:
     """Too short to plan: reported as failed, not raised (the pool would stop every trial)."""
     spec = hinge.TrialSpec(0, "rotate_valve", "planning", 0.0, 0.04, 0, "unused")
-    r = hinge.run_trial(spec, lambda spec, t, angle: {})
+    r = hinge.run_trial(spec, lambda spec, record: {})
     assert "fewer than two angles" in r["error"]
 
 

@@ -45,14 +45,47 @@ def test_a_push_is_scored_by_how_far_it_moved_the_handle_its_way() -> None:
     pushed[(t > 5.01) & (t < 6)] -= 0.5               # a push at 5 s knocks it 0.5 rad back
     push = {"t": 5.0, "duration": 0.2, "torque": [0, 0, -0.1]}
     spec = hinge.TrialSpec(0, "open_door", "ours", 0.0, 10.0, 0, "unused", wrenches=[push])
-    s = od.score(spec, t, pushed)
+    s = od.score(spec, {"t": t, "angle": pushed, "door": None})
     assert s["success"] and s["final_within"]
     (p,) = s["pushes"]
     assert p["deviation"] == pytest.approx(0.5 - 0.05, abs=1e-9)    # 2.5 -> 2.55 - 0.5
     assert p["recovery_time"] == pytest.approx(0.9)     # below 8 deg again at 6.1 s
     # without the push the handle only moved forward: no deviation against the turn
-    (p,) = od.score(spec, t, turning)["pushes"]
+    (p,) = od.score(spec, {"t": t, "angle": turning, "door": None})["pushes"]
     assert p["deviation"] == 0.0
+    assert "door_opened" not in s
+
+
+def test_with_the_door_a_trial_succeeds_when_it_opened_past_30_deg(tmp_path) -> None:
+    """The handle arrives at 2 pi s; the door, released then, opens to 40 deg, or only to 20:
+    the trial's figures, the table's door columns and the plot's door panel."""
+    t = np.linspace(0.0, 10.0, 101)
+    angle = np.minimum(t * 0.5, np.pi)
+    spec = hinge.TrialSpec(0, "open_door", "ours", 0.0, 10.0, 0, "unused")
+    latched = t < 2 * np.pi
+    results = []
+    for top in (40.0, 20.0):
+        door = {"t": t, "angle": np.deg2rad(np.clip((t - 7.0) * 20.0, 0.0, top)),
+                "latched": latched}
+        s = od.score(spec, {"t": t, "angle": angle, "door": door})
+        assert s["handle_success"] and s["latch_released_at"] == pytest.approx(6.3)
+        results.append({**s, "curve_t": t.tolist(), "curve_angle": angle.tolist(),
+                        "curve_door": door["angle"].tolist(), "start_angle": 0.0,
+                        "solve_ms_per_iteration": 1.0})
+    opened, closed = results
+    assert opened["success"] and opened["door_open_time"] == pytest.approx(8.5)
+    assert opened["door_final"] == pytest.approx(np.deg2rad(40.0))
+    assert not closed["success"] and not closed["door_opened"]
+    row = od.group_row(results)
+    assert row["successes"] == 1 and row["door_opened"] == 1 and row["doors"] == 2
+    assert row["door_max_mean"] == pytest.approx(np.deg2rad(30.0))
+    table = od.markdown_table({"default": row})
+    assert "door past 30 deg" in table and "| 1/2 | 30.0 / 30.0 (min 20.0) deg | 8.50 s |" \
+        in table
+    path = tmp_path / "angles.png"
+    hinge.plot_angles({"default": results}, path, "t", relative=False, target=np.pi,
+                      door_open=od.DOOR_OPEN)
+    assert path.stat().st_size > 1000
 
 
 def test_kappa_study_on_the_planner_alone(tmp_path, inhand_cmd) -> None:
@@ -75,7 +108,8 @@ def test_kappa_study_on_the_planner_alone(tmp_path, inhand_cmd) -> None:
 @pytest.mark.slow
 def test_one_closed_loop_trial_reaches_the_latch_despite_a_push(tmp_path, inhand_cmd) -> None:
     """MuJoCo + planner + tracker + recorder under lockstep with budget latency: a push against
-    the turn at 3 s, and the handle still reaches 180 deg (the task's CI run)."""
+    the turn at 3 s, and the handle still reaches 180 deg (the task's CI run; the opening
+    after it: tests/tasks/test_open_door_launch.py)."""
     out = tmp_path / "ours"
     proc = subprocess.run([*inhand_cmd, "eval", "open-door", "--trials", "1", "--duration",
                            "14", "--push", "3,0.3,-0.08", "--out", str(out)],
@@ -84,6 +118,8 @@ def test_one_closed_loop_trial_reaches_the_latch_despite_a_push(tmp_path, inhand
     (group,) = json.loads((out / "results.json").read_text())["groups"]
     (trial,) = group["trials"]
     assert "error" not in trial, trial.get("error")
-    assert trial["success"] and trial["final_within"], trial
+    assert trial["handle_success"] and trial["final_within"], trial
+    assert trial["latch_released_at"] is not None      # at the latch: the door was released
+    assert len(trial["curve_door"]) == len(trial["curve_t"])
     assert trial["pushes"][0]["deviation"] > np.deg2rad(10)      # the push did push
     assert (out / "angle_vs_time.png").stat().st_size > 1000
