@@ -1,5 +1,6 @@
-"""``inhand graph``: every shipped launch file is clean (exit 0); wiring problems are one line
-each on stderr (exit 2)."""
+"""``inhand graph``: every shipped launch file is clean (exit 0), but the one that waits for a
+sensor driver not written yet, which names what it lacks; wiring problems are one line each on
+stderr (exit 2)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-LAUNCH_FILES = sorted((REPO / "launch").glob("*.yaml"))
+AWAITING = "leap_open_door"     # its handle angle needs a sensor driver not written yet
+LAUNCH_FILES = sorted(p for p in (REPO / "launch").glob("*.yaml") if p.stem != AWAITING)
 
 
 def graph(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -25,6 +27,15 @@ def test_every_shipped_launch_file_is_clean(path: Path) -> None:
     run = graph(str(path))
     assert run.returncode == 0, run.stderr
     assert run.stderr == "" and run.stdout.rstrip().endswith("no problems")
+
+
+def test_the_hardware_door_file_names_the_missing_handle_sensor() -> None:
+    run = graph(AWAITING)
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    lines = run.stderr.splitlines()
+    assert [line.split(": ", 1)[1] for line in lines] == [
+        f"node {node!r} reads 'object_state' (object_state(nq_u, nv_u)), which no node produces"
+        for node in ("task", "planner")]
 
 
 def test_json_output_of_the_default_file() -> None:

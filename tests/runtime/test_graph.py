@@ -60,12 +60,34 @@ def toy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     return graph
 
 
+# a shipped launch file that waits for a driver not written yet: its problems, as its header
+# says (the handle angle comes from a sensor driver that does not exist yet)
+AWAITING = {"launch/leap_open_door.yaml": [
+    f"node {node!r} reads 'object_state' (object_state(nq_u, nv_u)), which no node produces"
+    for node in ("task", "planner")]}
+
+
 def test_shipped_launch_files_are_clean() -> None:
     graphs = shipped_graphs()
     assert {g.source for g in graphs} >= {"launch/demo.yaml", "launch/sim_rotate_sphere.yaml",
-                                          "launch/leap_emulated.yaml"}
+                                          "launch/leap_emulated.yaml", *AWAITING}
     for g in graphs:
-        assert g.problems() == [], g.source
+        assert g.problems() == AWAITING.get(g.source, []), g.source
+
+
+def test_the_hardware_door_graph_is_the_simulated_one_on_the_leap_driver() -> None:
+    """launch/leap_open_door.yaml: the nodes of sim_open_door.yaml with the leap driver for the
+    simulation; no door on hardware, so the task judges the handle alone."""
+    sim = build(launchfile.load(REPO / "launch" / "sim_open_door.yaml"))
+    leap = build(launchfile.load(REPO / "launch" / "leap_open_door.yaml"))
+    classes = {n.name: n.cls for n in leap.nodes}
+    assert classes["leap"] == "inhand.drivers.leap_driver:LeapDriver"
+    assert {k: v for k, v in classes.items() if k != "leap"} == \
+        {n.name: n.cls for n in sim.nodes if n.name != "sim"}
+    topics = leap.topics()
+    assert topics["door_state_true"]["producers"] == []
+    assert topics["door_state_true"]["consumers"][0] == "task (optional)"
+    assert sim.topics()["door_state_true"]["producers"] == ["sim"]
 
 
 def test_default_graph_has_the_papers_loop() -> None:
