@@ -138,7 +138,8 @@ def test_inhand_drivers_lists_builtin_and_third_party_drivers(tmp_path: Path) ->
     assert "inhand_toy_missing" in drivers["broken"]["error"]     # listed, not fatal
     mujoco = drivers["mujoco"]
     assert set(mujoco["sensors"]) == {"joint_state", "tactile", "object_pose", "object_pose_true",
-                                      "object_state", "object_state_true"}   # (hinged objects)
+                                      "object_state", "object_state_true",   # (hinged objects)
+                                      "door_state_true"}                     # (params.door)
     assert set(mujoco["actuators"]) == {"joint_command"}
     text = subprocess.run(cli("drivers"), env=env, capture_output=True, text=True, timeout=60,
                           check=True).stdout
