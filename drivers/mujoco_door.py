@@ -87,9 +87,10 @@ class Door:
             raise UserError(f"door: the door frame of {where} needs a joint with a position "
                             "servo (the wrist's pull)")
         self.servo, self.pull_qadr = servo, int(model.jnt_qposadr[pull])
-        if model.jnt_limited[j] and np.deg2rad(config.pull_to_deg) > model.jnt_range[j, 1]:
-            raise UserError(f"door.pull_to_deg {config.pull_to_deg:g} is beyond the door's "
-                            f"range ({np.rad2deg(model.jnt_range[j, 1]):.0f} deg)")
+        for k, what in ((j, "door's"), (pull, "door frame's")):   # the leaf follows the frame
+            if model.jnt_limited[k] and np.deg2rad(config.pull_to_deg) > model.jnt_range[k, 1]:
+                raise UserError(f"door.pull_to_deg {config.pull_to_deg:g} is beyond the "
+                                f"{what} range ({np.rad2deg(model.jnt_range[k, 1]):.0f} deg)")
         self.qadr, self.dofadr = int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j])
         self.handle_qadr, self.target = int(handle_qadr), float(target)
         self.released_at: float | None = None           # s of sim time

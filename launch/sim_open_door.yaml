@@ -29,6 +29,7 @@ nodes:
     rate: 10
     params:
       scene: leap_open_door
+      door: true      # the simulation runs the door: its opening is judged too
       nodes: [sim, planner, tracker]
       report: runs/sim_open_door-summary.json
   sim:

@@ -18,7 +18,7 @@ import numpy as np
 
 from inhand.core import messages
 from inhand.core.errors import UserError
-from inhand.core.goal import Goal, write_goal
+from inhand.core.goal import FIXED_TARGET, Goal, write_goal
 from inhand.core.topics import GOAL, OBJECT_STATE
 from inhand.runtime.node import Declared, Node, NodeContext
 
@@ -127,3 +127,65 @@ class JointTaskMonitor(TaskMonitor):
             self.t.append((int(rec["header"]["stamp"]) - self.t0) * 1e-9)
             self.angle.append(float(rec["q"][0]))
         self.watch()
+
+
+class TargetAngleTask(JointTaskMonitor):
+    """Base of the tasks that bring a hinge to a target angle (the door handle to its latch,
+    a box's lid open): a fixed-target goal (the angle in ``position[0]``; the planner moves
+    its reference toward it by the scene's ``task.step`` per knot) and the reach summary:
+    whether the error went below ``threshold_deg`` (``success``), the minimum and final error
+    [rad], the time to success [s], and whether the angle ended within the threshold
+    (``final_within``: falling back or a push after success must not leave it off).
+    Params: scene, target [rad] (null: the scene's task.target), threshold_deg, nodes,
+    report."""
+
+    abstract: ClassVar[bool] = True
+    part: ClassVar[str] = "hinge"    # what the angle is of, for the summary's lines
+
+    def __init__(self, ctx: NodeContext) -> None:
+        super().__init__(ctx)
+        p, scene = ctx.params, self.scene
+        target = scene.task.target if p["target"] is None else p["target"]
+        if isinstance(target, tuple) and len(target) == 1:
+            target = target[0]
+        if not is_number(target):
+            raise UserError(f"task: target must be an angle [rad] (or the scene's "
+                            f"params.task.target), got {target!r}")
+        lower, upper = (float(v[0]) for v in scene.object_range())
+        if not lower <= target <= upper:
+            raise UserError(f"task: target {target:g} rad is outside the {self.part}'s range "
+                            f"[{lower:g}, {upper:g}] (scene {scene.name})")
+        self.target = float(target)
+        self.threshold = positive(p, "threshold_deg")
+
+    def goal(self) -> Goal:
+        return Goal(FIXED_TARGET, position=np.r_[self.target, 0.0, 0.0])
+
+    def summary(self) -> dict:
+        """Success, min / final error [rad], time to success [s], final within, node timing."""
+        from inhand.tasks import metrics
+
+        out: dict = {"target": self.target, "threshold_deg": self.threshold}
+        if self.t:
+            err = np.abs(np.array(self.angle) - self.target)
+            out.update(metrics.reach(np.array(self.t), err, np.deg2rad(self.threshold)))
+            out["final_within"] = bool(out["final_error"] < np.deg2rad(self.threshold))
+        return {**out, **super().summary()}
+
+    def describe(self, summary: dict) -> list[str]:
+        if "min_error" not in summary:
+            return [f"  no {self.part} angle received"]
+        return [reach_line(summary, self.threshold)]
+
+
+def is_number(value: Any) -> bool:
+    """A finite int or float (not a bool)."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and \
+        bool(np.isfinite(value))
+
+
+def positive(params: Mapping[str, Any], key: str) -> float:
+    """``params[key]`` as a float > 0, else a one-line UserError naming it."""
+    if not is_number(params[key]) or params[key] <= 0:
+        raise UserError(f"task: {key} must be a number > 0, got {params[key]!r}")
+    return float(params[key])

@@ -1,7 +1,8 @@
 # Open-door task (paper Sec. C, Fig. 3): LEAP Hand turns a cylindrical door handle 180 deg
 # about its axis (a hinge), so the notch lines up with the latch.
 # The planner and the tracker model the door as a fixed plate (mjcf); the simulation runs the
-# door on its own hinge with its latch (sim_mjcf; qpos = [door_hinge, handle_hinge, hand]).
+# door on its own hinge with its latch, turned by a servoed door frame (sim_mjcf;
+# qpos = [door_pull, door_hinge, handle_hinge, hand]).
 name: leap_open_door
 mjcf: ../mjcf/leap_open_door.xml
 sim_mjcf: ../mjcf/leap_open_door_sim.xml

@@ -285,9 +285,12 @@ def test_the_driver_publishes_the_door_only_with_its_script() -> None:
 
     from inhand.core import messages
     from inhand.drivers.mujoco_driver import MujocoDriver
+    from inhand.models import load_scene
     from inhand.runtime.loopback import LoopbackBus
 
-    door = {"scene": "leap_open_door", "door": {"pull_rate": 0.2}}
+    x = load_scene("leap_open_door").x_init()
+    x[0] = 1.0      # the handle away from the door's joints' zeros: a wrong index map shows
+    door = {"scene": "leap_open_door", "door": {"pull_rate": 0.2}, "x_init": x.tolist()}
     assert "door_state_true" in MujocoDriver.topics_for(door).outputs
     assert "door_state_true" not in MujocoDriver.topics_for({"scene": "leap_open_door"}).outputs
     bus = LoopbackBus()
@@ -300,7 +303,7 @@ def test_the_driver_publishes_the_door_only_with_its_script() -> None:
     recs = doors.take()
     assert len(recs) == 3 and all(r["latched"] == 1 for r in recs)
     assert abs(float(recs[-1]["angle"])) < 1e-3
-    assert float(handle.latest()["q"][0]) == pytest.approx(0.0, abs=1e-3)
+    assert float(handle.latest()["q"][0]) == pytest.approx(1.0, abs=1e-3)
     with pytest.raises(UserError, match=r"door\.pull_rate"):
         MujocoDriver(node_context(LoopbackBus(), MujocoDriver, "sim", scene="leap_open_door",
                                   door={"pull_rate": 0}))

@@ -108,8 +108,8 @@ def test_kappa_study_on_the_planner_alone(tmp_path, inhand_cmd) -> None:
 @pytest.mark.slow
 def test_one_closed_loop_trial_reaches_the_latch_despite_a_push(tmp_path, inhand_cmd) -> None:
     """MuJoCo + planner + tracker + recorder under lockstep with budget latency: a push against
-    the turn at 3 s, and the handle still reaches 180 deg (the task's CI run; the opening
-    after it: tests/tasks/test_open_door_launch.py)."""
+    the turn at 3 s, and the handle still reaches 180 deg, and the door is pulled open past
+    30 deg (the task's CI run)."""
     out = tmp_path / "ours"
     proc = subprocess.run([*inhand_cmd, "eval", "open-door", "--trials", "1", "--duration",
                            "14", "--push", "3,0.3,-0.08", "--out", str(out)],
@@ -120,6 +120,7 @@ def test_one_closed_loop_trial_reaches_the_latch_despite_a_push(tmp_path, inhand
     assert "error" not in trial, trial.get("error")
     assert trial["handle_success"] and trial["final_within"], trial
     assert trial["latch_released_at"] is not None      # at the latch: the door was released
+    assert trial["door_opened"] and trial["success"]   # and the grasp pulled it open
     assert len(trial["curve_door"]) == len(trial["curve_t"])
     assert trial["pushes"][0]["deviation"] > np.deg2rad(10)      # the push did push
     assert (out / "angle_vs_time.png").stat().st_size > 1000

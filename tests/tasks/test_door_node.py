@@ -45,7 +45,7 @@ def test_bad_settings_are_one_line_errors() -> None:
     with pytest.raises(UserError, match="open-door task turns a hinge"):
         OpenDoorTask(node_context(LoopbackBus(), OpenDoorTask, "t", scene="rotate_sphere"))
     for key, value in (("target", "open"), ("target", np.nan), ("threshold_deg", 0),
-                       ("open_deg", -5)):
+                       ("open_deg", -5), ("door", "yes")):
         with pytest.raises(UserError, match=f"task: {key}"):
             OpenDoorTask(node_context(LoopbackBus(), OpenDoorTask, "t", **{key: value}))
 
@@ -92,3 +92,28 @@ def test_without_the_door_topic_only_the_handle_is_judged() -> None:
     node.angle, node.t = [np.pi], [0.0]
     s = node.summary()
     assert s["success"] and "door_opened" not in s
+
+
+def test_a_run_that_should_have_the_door_fails_without_its_state(capsys) -> None:
+    """``door: true`` (sim_open_door.yaml): a lost door topic is not judged on the handle."""
+    node = OpenDoorTask(node_context(LoopbackBus(), OpenDoorTask, "task", door=True))
+    node.angle, node.t = [np.pi], [0.0]
+    s = node.summary()
+    assert s["handle_success"] and not s["success"] and s["door_received"] is False
+    node.close()
+    assert "no door state received" in capsys.readouterr().err
+
+
+def test_a_non_finite_door_sample_is_counted_and_left_out() -> None:
+    bus = LoopbackBus()
+    node = OpenDoorTask(node_context(bus, OpenDoorTask, "task"))
+    door = bus.publisher("door_state_true", messages.door_state())
+    for k, angle in enumerate((0.1, np.nan, 0.6)):
+        rec = door.loan()
+        rec["angle"], rec["latched"] = angle, 0
+        door.publish(stamp=k * S)
+    node.step(0)
+    node.angle, node.t = [np.pi], [0.0]
+    s = node.summary()
+    assert node.counters["nonfinite"] == 1
+    assert s["door_max"] == pytest.approx(0.6) and s["door_opened"] and s["success"]
