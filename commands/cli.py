@@ -43,6 +43,7 @@ BENCHES: dict[str, str] = {
 EVALS: dict[str, str] = {
     "grasp": "inhand.evals.grasp",
     "in-grasp": "inhand.evals.in_grasp",
+    "open-box": "inhand.evals.open_box",
     "open-door": "inhand.evals.open_door",
     "rotate-sphere": "inhand.evals.rotate_sphere",
     "rotate-valve": "inhand.evals.rotate_valve",

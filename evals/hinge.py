@@ -8,7 +8,8 @@ build the trials, score them and make their tables.
   default, with the ``latency`` of the planner and the tracker (``budget``: plans seen 0.1 s
   after their tick, commands 1/30 s after theirs); the angle is read from the log's
   ``object_state_true``, the simulation's truth, and the door's from ``door_state_true`` when
-  the simulation has the door (the open-door task);
+  the simulation runs the door (the MuJoCo driver's ``door`` parameters: the open-door task;
+  a trial whose log then lacks the door fails);
 - ``planning``: the CIMPC alone in this process, the first planned state becoming the next
   (no MuJoCo, no pushes), as the paper's studies of Figs. 10 and 11 (App. G.2).
 
@@ -71,6 +72,7 @@ TASKS = {
     # Fig. 11's door: the handle replaced by a 0.06 m sphere, turned continuously (the
     # planner alone)
     "open_door_sphere": HingeTask("open_door_sphere", "leap_door_sphere", ""),
+    "open_box": HingeTask("open_box", "leap_open_box", "sim_open_box.yaml", True),
 }
 
 
@@ -78,7 +80,8 @@ TASKS = {
 class TrialSpec:
     """One trial (picklable: it goes to a worker process). ``scene_params``: entries of the
     scene's params for the planner and the tracker (``horizon``, ``kappa``: the studies);
-    ``wrenches``: the MuJoCo driver's pulses on the object (pushes)."""
+    ``wrenches``: the MuJoCo driver's pulses on the object (pushes); ``start_hand``: the
+    hand's start joints (nq_a,) [rad], None: the scene's."""
 
     index: int
     task: str
@@ -93,15 +96,24 @@ class TrialSpec:
     scene_params: dict = field(default_factory=dict)
     wrenches: list[dict] = field(default_factory=list)
     overrides: list[str] = field(default_factory=list)
+    start_hand: list[float] | None = None
+
+
+def start_state(spec: TrialSpec) -> np.ndarray:
+    """The trial's start x (nq,): the scene's, at the spec's start angle and hand joints."""
+    from inhand.models import load_scene
+
+    x = load_scene(TASKS[spec.task].scene).x_init()
+    x[0] = spec.start_angle
+    if spec.start_hand is not None:
+        x[len(x) - len(spec.start_hand):] = spec.start_hand
+    return x
 
 
 def trial_overrides(spec: TrialSpec, log_path: Path) -> list[str]:
     """The ``--set`` overrides that make the task's launch file one trial, then the user's."""
-    from inhand.models import load_scene
 
-    task = TASKS[spec.task]
-    x = load_scene(task.scene).x_init()
-    x[0] = spec.start_angle
+    x = start_state(spec)
     tag = f"_{spec.group}" if spec.group else ""
     sets = {"name": f"{spec.task}{tag}_{spec.index:03d}", "clock": spec.clock,
             "duration": spec.duration, "task.report": "", "sim.seed": spec.seed,
@@ -138,13 +150,17 @@ def run_ours(spec: TrialSpec) -> dict:
     if code != 0:
         raise RuntimeError(f"the run failed (exit code {code}); see {trial_dir / 'run.txt'}")
     reader = open_log(log_path)
-    missing = [t for t in (OBJECT_STATE_TRUE, PLAN) if t not in reader.topics()]
+    sim = next(n for n in launch.nodes if n.name == "sim")
+    has_door = bool(sim.params.get("door"))     # the simulation was told to run the door
+    expected = (OBJECT_STATE_TRUE, PLAN, *((DOOR_STATE_TRUE,) if has_door else ()))
+    topics = reader.topics()
+    missing = [t for t in expected if t not in topics or not sum(c.count for c in topics[t])]
     if missing:
         raise RuntimeError(f"{log_path}: no {', '.join(missing)} in the log")
     stamps, states, _ = reader.decode(OBJECT_STATE_TRUE)
     _, plans, _ = reader.decode(PLAN)
     door = None
-    if DOOR_STATE_TRUE in reader.topics():
+    if has_door:
         door_stamps, doors, _ = reader.decode(DOOR_STATE_TRUE)
         door = {"t": (door_stamps - stamps[0]) * 1e-9, "angle": np.array(doors["angle"]),
                 "latched": np.array(doors["latched"]).astype(bool)}
@@ -163,8 +179,7 @@ def run_planning(spec: TrialSpec) -> dict:
     scene = load_scene(task.scene)
     cimpc = Cimpc(scene, **spec.scene_params)
     goal = task.goal(scene)
-    x = scene.x_init()
-    x[0] = spec.start_angle
+    x = start_state(spec)
     steps = round(spec.duration / cimpc.h)
     angle, solve, iters, plan = [x[0]], [], [], None
     for k in range(steps):

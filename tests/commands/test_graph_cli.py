@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-AWAITING = "leap_open_door"     # its handle angle needs a sensor driver not written yet
-LAUNCH_FILES = sorted(p for p in (REPO / "launch").glob("*.yaml") if p.stem != AWAITING)
+# their object angle (handle, lid) needs a sensor driver not written yet
+AWAITING = ("leap_open_door", "leap_open_box")
+LAUNCH_FILES = sorted(p for p in (REPO / "launch").glob("*.yaml") if p.stem not in AWAITING)
 
 
 def graph(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -29,8 +30,9 @@ def test_every_shipped_launch_file_is_clean(path: Path) -> None:
     assert run.stderr == "" and run.stdout.rstrip().endswith("no problems")
 
 
-def test_the_hardware_door_file_names_the_missing_handle_sensor() -> None:
-    run = graph(AWAITING)
+@pytest.mark.parametrize("name", AWAITING)
+def test_the_hardware_hinge_files_name_the_missing_angle_sensor(name: str) -> None:
+    run = graph(name)
     assert run.returncode == 2 and "Traceback" not in run.stderr
     lines = run.stderr.splitlines()
     assert [line.split(": ", 1)[1] for line in lines] == [
@@ -96,3 +98,4 @@ def test_bad_input_is_one_line(tmp_path: Path) -> None:
     run = graph(str(tmp_path / "nowhere.yaml"))
     assert run.returncode == 2 and len(run.stderr.splitlines()) == 1
     assert graph().returncode == 2
+

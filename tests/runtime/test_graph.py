@@ -60,11 +60,11 @@ def toy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     return graph
 
 
-# a shipped launch file that waits for a driver not written yet: its problems, as its header
-# says (the handle angle comes from a sensor driver that does not exist yet)
-AWAITING = {"launch/leap_open_door.yaml": [
+# shipped launch files that wait for a driver not written yet: their problems, as their headers
+# say (the handle's or the lid's angle comes from a sensor driver that does not exist yet)
+AWAITING = {f"launch/leap_open_{task}.yaml": [
     f"node {node!r} reads 'object_state' (object_state(nq_u, nv_u)), which no node produces"
-    for node in ("task", "planner")]}
+    for node in ("task", "planner")] for task in ("door", "box")}
 
 
 def test_shipped_launch_files_are_clean() -> None:
@@ -75,15 +75,25 @@ def test_shipped_launch_files_are_clean() -> None:
         assert g.problems() == AWAITING.get(g.source, []), g.source
 
 
-def test_the_hardware_door_graph_is_the_simulated_one_on_the_leap_driver() -> None:
-    """launch/leap_open_door.yaml: the nodes of sim_open_door.yaml with the leap driver for the
-    simulation; no door on hardware, so the task judges the handle alone."""
-    sim = build(launchfile.load(REPO / "launch" / "sim_open_door.yaml"))
-    leap = build(launchfile.load(REPO / "launch" / "leap_open_door.yaml"))
+@pytest.mark.parametrize("task", ["open_door", "open_box"])
+def test_the_hardware_hinge_graphs_are_the_simulated_ones_on_the_leap_driver(task: str) -> None:
+    """launch/leap_<task>.yaml: the nodes of sim_<task>.yaml with the leap driver for the
+    simulation, on the same scene."""
+    specs = [launchfile.load(REPO / "launch" / f"{kind}_{task}.yaml") for kind in ("sim", "leap")]
+    sim, leap = (build(spec) for spec in specs)
     classes = {n.name: n.cls for n in leap.nodes}
     assert classes["leap"] == "inhand.drivers.leap_driver:LeapDriver"
     assert {k: v for k, v in classes.items() if k != "leap"} == \
         {n.name: n.cls for n in sim.nodes if n.name != "sim"}
+    scenes = {n.name: n.params.get("scene") for spec in specs for n in spec.nodes}
+    assert {scenes[k] for k in ("sim", "leap", "planner", "tracker", "task")} == \
+        {f"leap_{task}"}
+
+
+def test_the_hardware_door_has_no_door() -> None:
+    """No door on hardware, so the task judges the handle alone."""
+    sim = build(launchfile.load(REPO / "launch" / "sim_open_door.yaml"))
+    leap = build(launchfile.load(REPO / "launch" / "leap_open_door.yaml"))
     topics = leap.topics()
     assert topics["door_state_true"]["producers"] == []
     assert topics["door_state_true"]["consumers"][0] == "task (optional)"

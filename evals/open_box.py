@@ -1,0 +1,110 @@
+"""``inhand eval open-box``: the open-box task (paper App. G.1, Fig. 19): the LEAP Hand lifts a
+box's hinged lid to its target angle (30 deg) with the index, middle and ring fingers.
+
+``--trials`` runs of ``--duration`` seconds each (see :mod:`inhand.evals.hinge`), ``--jobs``
+at a time, by ``--method ours`` (the closed loop of ``sim_open_box.yaml`` in MuJoCo, scored
+on the true lid angle) or ``planning`` (the CIMPC alone). The lid starts closed; the trials
+differ in where the hand starts: each of the three fingers' joints is offset from the scene's
+start by a normal draw of S.D. ``--hand-spread`` rad (seeded by ``--seed``; the thumb stays
+folded), as a hand placed a few millimetres differently against the box. ``--lid-mass
+KG[,KG...]`` sweeps the simulated lid's mass (the planning model keeps the scene's 0.05 kg):
+the paper's heavier boxes as model error.
+
+Figures per trial, as for the door's handle: success (the lid's error to the target went
+below 8 deg), whether it ended within 8 deg (a lid that falls back is not open), the minimum
+and final error and the time to success. Output (``--out``): ``results.json``, ``table.md``
+and ``angle_vs_time.png`` (every trial's lid angle, the target dashed; per group).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from inhand.core.errors import UserError
+from inhand.evals import hinge
+from inhand.evals.open_door import group_row, score
+from inhand.evals.trials import flow_yaml, latency_label, parse_latency
+from inhand.tasks import metrics
+
+TASK = hinge.TASKS["open_box"]
+FINGERS = 3           # index, middle, ring: the fingers whose start is varied (4 joints each)
+
+
+def hand_starts(trials: int, seed: int, spread: float) -> np.ndarray:
+    """Seeded start joints (trials, nq_a) [rad]: the scene's, the three fingers' joints offset
+    by N(0, spread^2), within the joint limits."""
+    from inhand.models import load_scene
+
+    scene = load_scene(TASK.scene)
+    q = np.tile(scene.x_init()[scene.nq_u:], (trials, 1))
+    q[:, : 4 * FINGERS] += np.random.default_rng(seed).normal(0.0, spread, (trials, 4 * FINGERS))
+    return np.clip(q, scene.q_lower, scene.q_upper)
+
+
+def markdown_table(rows: dict[str, dict]) -> str:
+    lines = ["| group | success (lid within 8 deg of the target) | ended within 8 deg | min "
+             "error | final error mean / max | time to success | solve / iteration |",
+             "|---|---|---|---|---|---|---|"]
+    deg = 180 / math.pi
+    for label, r in rows.items():
+        n = r["trials"]
+        if "min_error_mean" not in r:
+            lines.append(f"| {label} | 0/{n} |" + " - |" * 5)
+            continue
+        tts = r["time_to_success_mean"]
+        lines.append(
+            f"| {label} | {r['successes']}/{n} | {r['final_within']}/{n} | "
+            f"{r['min_error_mean'] * deg:.2f} deg | {r['final_error_mean'] * deg:.2f} / "
+            f"{r['final_error_max'] * deg:.2f} deg | {'-' if tts is None else f'{tts:.2f} s'} | "
+            f"{r['solve_ms_per_iteration']:.1f} ms |")
+    return "\n".join(lines) + "\n"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    hinge.add_trial_arguments(parser, "open-box", duration=30.0, spread=0.0)
+    parser.add_argument("--hand-spread", type=float, default=0.02, metavar="RAD",
+                        help="S.D. of the fingers' start joint offsets (default 0.02)")
+    parser.add_argument("--lid-mass", default=None, metavar="KG[,KG...]",
+                        help="simulated lid mass (default the scene's 0.05 kg); a list sweeps")
+
+
+def run(args: argparse.Namespace) -> int:
+    hinge.check_trial_arguments(args, max_spread=0.0)
+    if not (math.isfinite(args.hand_spread) and 0 <= args.hand_spread <= 0.1):
+        raise UserError(f"--hand-spread must be within 0..0.1 rad, got {args.hand_spread}")
+    masses = hinge.sweep(args.lid_mass, "--lid-mass", float)
+    if args.method == "planning" and masses != [None]:
+        raise UserError("--lid-mass applies to --method ours only (the planner keeps its model)")
+    from inhand.models import load_scene
+
+    for m in masses:      # a lid the simulation cannot take fails here, before any trial
+        if m is not None:
+            load_scene(TASK.scene, variant={"object_mass": m})
+    latency = parse_latency(args.latency)
+    args.out = args.out or f"runs/eval-open-box-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = Path(args.out)
+    hands = hand_starts(args.trials, args.seed, args.hand_spread)
+    labels = {m: "box A" if m is None else f"lid {m:g} kg" for m in masses}
+    specs = [hinge.TrialSpec(i, TASK.name, args.method, 0.0, args.duration,
+                             args.seed * 1000 + i, str((out / labels[m]).absolute()), labels[m],
+                             latency, args.clock,
+                             overrides=([] if m is None else
+                                        [f"sim.variant={flow_yaml({'object_mass': m})}"])
+                             + list(args.set),
+                             start_hand=hands[i].tolist())
+             for m in masses for i in range(args.trials)]
+    results, wall = hinge.run_trials(specs, args, score, "open-box")
+    groups = {labels[m]: [r for r in results if r["group"] == labels[m]] for m in masses}
+    rows = {label: group_row(g) for label, g in groups.items()}
+    title = f"open box, {args.method}, {latency_label(args)}"
+    hinge.plot_angles(groups, out / "angle_vs_time.png", title, relative=False,
+                      target=TASK.target())
+    document = {"threshold_deg": metrics.SUCCESS_DEG, "hand_spread": args.hand_spread,
+                "groups": [{"label": label, "row": rows[label], "trials": g}
+                           for label, g in groups.items()]}
+    return hinge.report(args, results, wall, document, markdown_table(rows))
