@@ -9,7 +9,7 @@
 #   inhand launch --set task.target=[0,0,0.5,0.866] # a fixed target (x, y, z, w)
 #   inhand launch --set tracker.mode=jsc            # joint-space tracking instead of HFMC
 # Measured with these settings (`inhand eval rotate-sphere --trials 100 --seed 1000`: lockstep,
-# latency budget): 100/100 below 8 deg, after 3.7 s on average; final error 0.36 deg mean.
+# latency budget): 100/100 below 8 deg, after 3.65 s on average; final error 0.38 deg mean.
 name: sim_rotate_sphere
 clock: wall
 duration: 60

@@ -59,6 +59,12 @@ params:
                          # sphere is taken as touching it (a smaller real object); on the
                          # nominal plant it costs nothing (100 trials, seed 1000: final error
                          # 0.0064 rad against 0.0076 without it), hence on (README)
+  compensate_gap: 0.01   # m: a fingertip the tactile sensors report touching but the measured
+                         # state puts outside the planning sphere by less than this is taken
+                         # as touching it (a larger real object: 0.064 m sphere, 10 trials,
+                         # final error 0.016 rad against 0.104); on the nominal plant it costs
+                         # nothing (100 trials, seed 1000: final error 0.0066 against 0.0063
+                         # rad, hold S.D. 0.0048 against 0.0055), hence on (README)
   warmstart_resample: 0.5  # spline knots every 0.5 h
   force_ref_scale: 0.01  # tracker force reference = 0.01 x CQDC dual force
   tracker:               # HFMC MPC (eqs. 3-6, 15-24, Table III)
