@@ -290,11 +290,14 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
             _geom_id(sim_model, g, f"{where}: sim_mjcf")
         sim = dict(sim_mjcf_path=sim_mjcf,
                    **_sim_index(model, sim_model, f"{where}: sim_mjcf {sim_mjcf.name}"))
-    return Scene(name=name, mjcf_path=mjcf, **sim, params=params,
-                 planning=PlanningParams.from_params(params, where),
-                 task=TaskParams.from_params(params, where), fingertips=fingertips,
-                 fingertip_geoms=tip_geoms, object_geoms=object_geoms, env_geoms=env_geoms,
-                 object_joint=declared, **info)
+    scene = Scene(name=name, mjcf_path=mjcf, **sim, params=params,
+                  planning=PlanningParams.from_params(params, where),
+                  task=TaskParams.from_params(params, where), fingertips=fingertips,
+                  fingertip_geoms=tip_geoms, object_geoms=object_geoms, env_geoms=env_geoms,
+                  object_joint=declared, **info)
+    if sim_mjcf is not None:
+        _check_sim_placement(scene, model, sim_model, f"{where}: sim_mjcf {sim_mjcf.name}")
+    return scene
 
 
 def _write_variant(mjcf: Path, name: str, object_geoms: tuple[str, ...], variant: dict) -> Path:
@@ -428,6 +431,33 @@ def _sim_index(model: mujoco.MjModel, sim: mujoco.MjModel, where: str) -> dict:
         raise UserError(f"{where} lacks the planning model's joints {missing} (same name and "
                         "type)")
     return dict(sim_qpos_index=np.array(qidx), sim_qvel_index=np.array(vidx))
+
+
+def _check_sim_placement(scene: Scene, model: mujoco.MjModel, sim: mujoco.MjModel,
+                         where: str, tol: float = 1e-6) -> None:
+    """The simulated model puts every contact geom where the planning model does, at the
+    scene's initial state and at every coordinate of it moved by 0.1 (the sim-only joints at
+    their zero): a UserError naming the first geom that is elsewhere (another axis, ref or
+    body offset in the sim file)."""
+    d, ds = mujoco.MjData(model), mujoco.MjData(sim)
+    x0 = scene.x_init()
+    moved = x0 + 0.1
+    if scene.object_joint in ("ball", "free"):      # a rotation again
+        q = moved[scene.nq_u - 4: scene.nq_u]
+        q /= np.linalg.norm(q)
+    for x, state in ((x0, "the initial state"), (moved, "a state near it")):
+        d.qpos[:] = x_to_mj_qpos(model, x)
+        ds.qpos[:] = sim.qpos0
+        ds.qpos[scene.sim_qpos_index] = d.qpos
+        mujoco.mj_kinematics(model, d)
+        mujoco.mj_kinematics(sim, ds)
+        for g in scene.fingertip_geoms + scene.object_geoms + scene.env_geoms:
+            a, b = d.geom(g), ds.geom(g)
+            off = max(float(np.abs(a.xpos - b.xpos).max()),
+                      float(np.abs(a.xmat - b.xmat).max()))
+            if off > tol:
+                raise UserError(f"{where}: geom {g!r} is not where the planning model puts it "
+                                f"at {state} (off by {off:.3g})")
 
 
 def _qsize(model: mujoco.MjModel, j: int) -> int:

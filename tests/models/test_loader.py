@@ -403,3 +403,15 @@ def test_a_sim_mjcf_without_a_planning_joint_is_a_one_line_error(tmp_path: Path)
     (tmp_path / "sim.xml").unlink()
     with pytest.raises(UserError, match="sim_mjcf file"):
         load_scene(str(path))
+
+
+def test_a_sim_mjcf_that_places_a_geom_elsewhere_is_a_one_line_error(tmp_path: Path) -> None:
+    """Same joint names and types, but the handle's hinge has a ref (the same x would put the
+    handle at another angle) or another axis: the geoms are compared at the initial state."""
+    sim = (SCENE_DIR.parent / "mjcf" / "leap_open_door_sim.xml").read_text()
+    assert 'name="handle_hinge" type="hinge" axis="0 0 1"' in sim
+    for change in ('axis="0 0 1" ref="0.5"', 'axis="1 0 0"'):
+        moved = sim.replace('name="handle_hinge" type="hinge" axis="0 0 1"',
+                            f'name="handle_hinge" type="hinge" {change}')
+        with pytest.raises(UserError, match=r"sim_mjcf sim.xml: geom 'handle' is not where"):
+            load_scene(str(_door_scene(tmp_path, moved)))
