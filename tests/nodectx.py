@@ -24,3 +24,15 @@ def node_context(bus: Any, cls: type, name: str, period: float = 0.1,
                        bus=NodeBus(bus, run_clock, name, cls.topics_for(params)),
                        clock=run_clock, log=logging.getLogger(f"test.{name}"), period=period,
                        budget=budget)
+
+
+def publish_angles(bus: Any, angles: list[float]) -> None:
+    """A hinge's angles [rad] on ``object_state``, one per second from t = 0 (a task node's
+    input, read at its next step)."""
+    from inhand.core import messages
+
+    state = bus.publisher("object_state", messages.object_state(1, 1))
+    for k, angle in enumerate(angles):
+        rec = state.loan()
+        rec["q"], rec["dq"] = [angle], [0.0]
+        state.publish(stamp=k * 1_000_000_000)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from nodectx import node_context
+from nodectx import node_context, publish_angles
 
 from inhand.core import messages
 from inhand.core.errors import UserError
@@ -24,13 +24,9 @@ def test_goal_is_the_lid_angle_and_a_lid_that_falls_back_is_not_open(tmp_path: P
     report = tmp_path / "summary.json"
     node = OpenBoxTask(node_context(bus, OpenBoxTask, "task", report=str(report)))
     goal = bus.subscriber("goal", messages.goal())
-    state = bus.publisher("object_state", messages.object_state(1, 1))
     target = node.target
     angles = [0.0, 0.1, target - 0.05, target + 0.01, target - 0.2]   # falls back at the end
-    for k, a in enumerate(angles):
-        rec = state.loan()
-        rec["q"], rec["dq"] = [a], [0.0]
-        state.publish(stamp=k * S)
+    publish_angles(bus, angles)
     node.step(0)
     g = read_goal(goal.latest())
     assert g.mode == FIXED_TARGET and g.position[0] == pytest.approx(target)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from nodectx import node_context
+from nodectx import node_context, publish_angles
 
 from inhand.core import messages
 from inhand.core.errors import UserError
@@ -23,12 +23,8 @@ def test_goal_is_the_latch_angle_and_the_summary_its_reach(tmp_path: Path, capsy
     report = tmp_path / "summary.json"
     node = OpenDoorTask(node_context(bus, OpenDoorTask, "task", report=str(report)))
     goal = bus.subscriber("goal", messages.goal())
-    state = bus.publisher("object_state", messages.object_state(1, 1))
     angles = [0.0, 1.5, 3.05, np.pi - 0.01, np.pi - 0.3]    # pushed off at the end
-    for k, a in enumerate(angles):
-        rec = state.loan()
-        rec["q"], rec["dq"] = [a], [0.0]
-        state.publish(stamp=k * S)
+    publish_angles(bus, angles)
     node.step(0)
     g = read_goal(goal.latest())
     assert g.mode == FIXED_TARGET and g.position[0] == pytest.approx(np.pi, abs=1e-5)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from nodectx import node_context
+from nodectx import node_context, publish_angles
 
 from inhand.core import messages
 from inhand.core.errors import UserError
@@ -24,12 +24,8 @@ def test_goal_is_the_scene_rate_and_the_summary_its_speed(tmp_path: Path, capsys
     node = RotateValveTask(node_context(bus, RotateValveTask, "task", report=str(report),
                                         window=2.0))
     goal = bus.subscriber("goal", messages.goal())
-    state = bus.publisher("object_state", messages.object_state(1, 1))
     angles = [0.0, 0.5, 1.0, 1.0, 1.2]        # at t = 0..4 s: 1.2 rad in 4 s, 0.2 in the last 2
-    for k, a in enumerate(angles):
-        rec = state.loan()
-        rec["q"], rec["dq"] = [a], [0.0]
-        state.publish(stamp=k * S)
+    publish_angles(bus, angles)
     node.step(0)
     g = read_goal(goal.latest())
     assert g.mode == CONSTANT_VELOCITY
