@@ -7,8 +7,9 @@ fingertip: docs/conventions.md), ``phi`` is the signed distance (negative in pen
 relative Jacobian ``J = J_pA - J_pB`` (3, nv) maps generalised velocities to the velocity of
 A's witness point relative to B's, in the world (= hand) frame, so ``n^T J`` is d(phi)/dt.
 
-Sphere-sphere pairs use the closed form, vectorised over a batch of states; any other pair goes
-through ``coal.distance`` (signed distance, witness points; coal's normal points from A to B).
+A sphere against a sphere, box, capsule or cylinder (every fingertip pair) uses the closed form,
+compiled over a batch of states; any other pair (two non-spheres: object against environment)
+goes through ``coal.distance`` (signed distance, witness points; coal's normal points from A to B).
 Kinematics as Pinocchio's ``data.J`` (joint Jacobians, world frame) and joint placements
 ``data.oMi`` (computed by ``cqdc_kinematics`` for whole batches), so the point Jacobian is
 ``S_j (J_v - [p]x J_w)`` with ``S_j`` the support (ancestor dofs) of the body's joint: the
@@ -116,17 +117,16 @@ class ContactSet:
         self.cols = np.zeros((self.n_pairs, max(int(self.ncol.max(initial=0)), 1)), np.int64)
         for i in range(self.n_pairs):
             self.cols[i, :self.ncol[i]] = np.flatnonzero(moved[i])
-        self.closed_form = np.array(
-            [isinstance(self.geometry[a], coal.Sphere) and isinstance(self.geometry[b], coal.Sphere)
-             for a, b in zip(self.geom_a, self.geom_b, strict=True)], dtype=bool)
-        # radii of the closed-form (sphere-sphere) pairs; 0 elsewhere (coal fills those)
-        self.radius_a = np.array(
-            [self.geometry[a].radius if cf else 0.0
-             for a, cf in zip(self.geom_a, self.closed_form, strict=True)])
-        self.radius_b = np.array(
-            [self.geometry[b].radius if cf else 0.0
-             for b, cf in zip(self.geom_b, self.closed_form, strict=True)])
-        self._coal_pairs = np.flatnonzero(~self.closed_form)
+        # a sphere A against a sphere, box, capsule or cylinder B: closed form (SHAPE_KINDS);
+        # any other pair (object-environment pairs of two non-spheres) through coal
+        self.shape_b = np.array([_shape_kind(self.geometry[a], self.geometry[b])
+                                 for a, b in zip(self.geom_a, self.geom_b, strict=True)], np.int64)
+        closed = self.shape_b >= 0
+        self.radius_a = np.array([self.geometry[a].radius if cf else 0.0
+                                  for a, cf in zip(self.geom_a, closed, strict=True)])
+        self.dims_b = np.array([_shape_dims(self.geometry[b]) if cf else np.zeros(3)
+                                for b, cf in zip(self.geom_b, closed, strict=True)]).reshape(-1, 3)
+        self._coal_pairs = np.flatnonzero(~closed)
         self._request = coal.DistanceRequest()  # read-only; results are per call (thread-safe)
         self._request.enable_signed_distance = True
 
@@ -165,8 +165,9 @@ class ContactSet:
         point_a = np.empty((B, P, 3))
         point_b = np.empty((B, P, 3))
         J = np.empty((B, P, 3, self.nv))
-        _sphere_pairs(kin.R, kin.p, self.joint_a, self.joint_b, self.pa_local, self.pb_local,
-                      self.radius_a, self.radius_b, phi, normal, point_a, point_b)
+        _sphere_shape_pairs(kin.R, kin.p, self.joint_a, self.joint_b, self.pa_local,
+                            self.pb_local, self.Rb_local, self.radius_a, self.shape_b,
+                            self.dims_b, phi, normal, point_a, point_b)
         if self._coal_pairs.size:
             self._coal(kin, phi, normal, point_a, point_b)
         _relative_jacobians(kin.Jw, point_a, point_b, self.mask_a, self.mask_b, J)
@@ -205,30 +206,109 @@ def _placements(R, p, joint, R_local, p_local, R_out, p_out):
                     p_out[b, k])
 
 
+SHAPE_KINDS = {coal.Sphere: 0, coal.Box: 1, coal.Capsule: 2, coal.Cylinder: 3}
+
+
+def _shape_kind(a: coal.CollisionGeometry, b: coal.CollisionGeometry) -> int:
+    """The closed-form kind of the pair (A, B): B's SHAPE_KINDS code if A is a sphere, else -1."""
+    return SHAPE_KINDS.get(type(b), -1) if isinstance(a, coal.Sphere) else -1
+
+
+def _shape_dims(g: coal.CollisionGeometry) -> np.ndarray:
+    """(3,) [m] a closed-form shape's size: sphere (r, 0, 0), box half sides, capsule and
+    cylinder (r, half length along local z, 0)."""
+    if isinstance(g, coal.Sphere):
+        return np.array([g.radius, 0.0, 0.0])
+    if isinstance(g, coal.Box):
+        return np.array(g.halfSide, float)
+    return np.array([g.radius, g.halfLength, 0.0])
+
+
 @njit(cache=True, error_model="numpy")
-def _sphere_pairs(R, p, joint_a, joint_b, pa_local, pb_local, ra, rb, phi, normal, point_a,
-                  point_b):
-    """Closed-form sphere-sphere geometry of every pair (coal overwrites the other pairs)."""
+def _point_shape(c, kind, dims, n, q):
+    """Signed distance of the point c (3,) to a shape centred at the origin of its frame (the
+    shape's local frame); writes the outward unit normal n (3,) at the nearest surface point q.
+    Inside, the nearest surface is the one of least depth (a box's face, a cylinder's side or
+    cap): as coal reports a sphere's penetration, except that coal takes a cylinder's side for
+    a centre inside it even where a cap is nearer."""
+    if kind == 0 or kind == 2:                      # sphere; capsule: a sphere swept along z
+        s = 0.0 if kind == 0 else min(max(c[2], -dims[1]), dims[1])
+        d = np.sqrt(c[0] ** 2 + c[1] ** 2 + (c[2] - s) ** 2)
+        if d > 1e-12:
+            n[0], n[1], n[2] = c[0] / d, c[1] / d, (c[2] - s) / d
+        else:
+            n[0], n[1], n[2] = 0.0, 0.0, 1.0
+        q[0], q[1], q[2] = dims[0] * n[0], dims[0] * n[1], s + dims[0] * n[2]
+        return d - dims[0]
+    if kind == 1:                                   # box of half sides dims
+        outside = False
+        for k in range(3):
+            q[k] = min(max(c[k], -dims[k]), dims[k])
+            outside = outside or abs(c[k]) > dims[k]
+        if outside:
+            d = np.sqrt((c[0] - q[0]) ** 2 + (c[1] - q[1]) ** 2 + (c[2] - q[2]) ** 2)
+            for k in range(3):
+                n[k] = (c[k] - q[k]) / d
+            return d
+        face, depth = 0, dims[0] - abs(c[0])
+        for k in range(1, 3):
+            if dims[k] - abs(c[k]) < depth:
+                face, depth = k, dims[k] - abs(c[k])
+        sign = 1.0 if c[face] >= 0.0 else -1.0
+        for k in range(3):
+            n[k] = 0.0
+        n[face] = sign
+        q[face] = sign * dims[face]
+        return -depth
+    # cylinder: radius dims[0], half length dims[1] along z
+    rho = np.sqrt(c[0] ** 2 + c[1] ** 2)
+    ux, uy = (c[0] / rho, c[1] / rho) if rho > 1e-12 else (1.0, 0.0)
+    sz = 1.0 if c[2] >= 0.0 else -1.0
+    r_out, z_out = rho > dims[0], abs(c[2]) > dims[1]
+    if not r_out and not z_out:                     # inside: the side or a cap, least depth
+        if dims[0] - rho < dims[1] - abs(c[2]):
+            n[0], n[1], n[2] = ux, uy, 0.0
+            q[0], q[1], q[2] = dims[0] * ux, dims[0] * uy, c[2]
+            return rho - dims[0]
+        n[0], n[1], n[2] = 0.0, 0.0, sz
+        q[0], q[1], q[2] = c[0], c[1], sz * dims[1]
+        return abs(c[2]) - dims[1]
+    rq = dims[0] if r_out else rho
+    q[0], q[1], q[2] = rq * ux, rq * uy, sz * dims[1] if z_out else c[2]
+    d = np.sqrt((c[0] - q[0]) ** 2 + (c[1] - q[1]) ** 2 + (c[2] - q[2]) ** 2)
+    for k in range(3):
+        n[k] = (c[k] - q[k]) / d
+    return d
+
+
+@njit(cache=True, error_model="numpy")
+def _sphere_shape_pairs(R, p, joint_a, joint_b, pa_local, pb_local, Rb_local, ra, kind, dims,
+                        phi, normal, point_a, point_b):
+    """Closed-form geometry of every pair of a sphere A (radius ra) and a shape B (``kind``,
+    ``dims``); pairs with kind < 0 are left to coal. The sphere's centre goes into B's frame,
+    the point-to-shape distance less ra is phi, and n, the witness points come back out."""
     B, P = phi.shape
-    ca = np.empty(3)
-    cb = np.empty(3)
+    ca, rel, c, n, q = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    Rb, pb = np.empty((3, 3)), np.empty(3)
     for b in range(B):
         for i in range(P):
+            if kind[i] < 0:
+                continue
             ja, jb = joint_a[i], joint_b[i]
+            compose(R[b, jb], p[b, jb], Rb_local[i], pb_local[i], Rb, pb)
             for k in range(3):
                 ca[k] = p[b, ja, k]
-                cb[k] = p[b, jb, k]
                 for m in range(3):
                     ca[k] += R[b, ja, k, m] * pa_local[i, m]
-                    cb[k] += R[b, jb, k, m] * pb_local[i, m]
-            dist = np.sqrt((ca[0] - cb[0]) ** 2 + (ca[1] - cb[1]) ** 2 + (ca[2] - cb[2]) ** 2)
-            inv = 1.0 / max(dist, 1e-12)
-            phi[b, i] = dist - ra[i] - rb[i]
+                rel[k] = ca[k] - pb[k]
+            for k in range(3):                      # c = Rb^T (ca - pb)
+                c[k] = Rb[0, k] * rel[0] + Rb[1, k] * rel[1] + Rb[2, k] * rel[2]
+            phi[b, i] = _point_shape(c, kind[i], dims[i], n, q) - ra[i]
             for k in range(3):
-                nk = (ca[k] - cb[k]) * inv
+                nk = Rb[k, 0] * n[0] + Rb[k, 1] * n[1] + Rb[k, 2] * n[2]
                 normal[b, i, k] = nk
                 point_a[b, i, k] = ca[k] - ra[i] * nk
-                point_b[b, i, k] = cb[k] + rb[i] * nk
+                point_b[b, i, k] = pb[k] + Rb[k, 0] * q[0] + Rb[k, 1] * q[1] + Rb[k, 2] * q[2]
 
 
 @njit(cache=True, error_model="numpy")

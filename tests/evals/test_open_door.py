@@ -112,7 +112,7 @@ def test_one_closed_loop_trial_reaches_the_latch_despite_a_push(tmp_path, inhand
     30 deg (the task's CI run)."""
     out = tmp_path / "ours"
     proc = subprocess.run([*inhand_cmd, "eval", "open-door", "--trials", "1", "--duration",
-                           "14", "--push", "3,0.3,-0.08", "--out", str(out)],
+                           "16", "--push", "3,0.3,-0.15", "--out", str(out)],
                           capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stderr
     (group,) = json.loads((out / "results.json").read_text())["groups"]
