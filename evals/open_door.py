@@ -32,6 +32,7 @@ it the door angle, 30 deg dashed; per kappa) and, when sweeping kappa, ``kappa_s
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import time
 from pathlib import Path
@@ -46,18 +47,38 @@ from inhand.tasks.door_node import OPEN_DEG
 
 TASK = hinge.TASKS["open_door"]
 THRESHOLD = np.deg2rad(metrics.SUCCESS_DEG)
-DOOR_OPEN = np.deg2rad(OPEN_DEG)     # the door counts as opened past this
 # one push against the turn while the handle turns, one after it has arrived (Fig. 3b)
 # (0.08 N m for 0.3 s turns the handle back ~40 deg mid-turn; tuning seed 0)
 DEFAULT_PUSHES = ("3,0.3,-0.08", "15,0.3,0.08")
 PUSH_WINDOW = 1.0     # s after a push's end within which its deviation is measured
 
 
-def score(spec: hinge.TrialSpec, record: dict) -> dict:
+def open_angle(spec: hinge.TrialSpec) -> float:
+    """[deg] The door angle the trials are judged by: the task node's ``open_deg`` in the
+    launch file after the ``--set`` overrides (``OPEN_DEG`` for the planner alone, which has
+    no door). A value that is not a number > 0, or a scripted pull that stops short of it
+    (``sim.door.pull_to_deg``), is a one-line error before any trial."""
+    if spec.method != "ours":
+        return OPEN_DEG
+    launch = hinge.trial_launch(spec, Path(spec.out) / "check.mcap")
+    params = {n.name: n.params for n in launch.nodes}
+    open_deg = params.get("task", {}).get("open_deg", OPEN_DEG)
+    if isinstance(open_deg, bool) or not isinstance(open_deg, int | float) or not (
+            math.isfinite(open_deg) and open_deg > 0):
+        raise UserError(f"task.open_deg must be a number > 0 (deg), got {open_deg!r}")
+    door = params.get("sim", {}).get("door")
+    pull_to = door.get("pull_to_deg") if isinstance(door, dict) else None
+    if isinstance(pull_to, int | float) and pull_to < open_deg:
+        raise UserError(f"sim.door.pull_to_deg ({pull_to:g} deg) is below task.open_deg "
+                        f"({open_deg:g} deg): the scripted pull could never open the door that far")
+    return float(open_deg)
+
+
+def score(spec: hinge.TrialSpec, record: dict, door_open: float = np.deg2rad(OPEN_DEG)) -> dict:
     """From a trial's raw record (:mod:`inhand.evals.hinge`): reach figures toward the scene's
-    target angle, final within 8 deg, the door's opening (success needs it when the record
-    has the door), the pushes' recoveries; for the continuously turned sphere of Fig. 11, its
-    rotation and speed."""
+    target angle, final within 8 deg, the door's opening past ``door_open`` [rad] (success
+    needs it when the record has the door), the pushes' recoveries; for the continuously
+    turned sphere of Fig. 11, its rotation and speed."""
     t, angle = record["t"], record["angle"]
     out = {"kappa": spec.scene_params.get("kappa")}
     target = hinge.TASKS[spec.task].target()
@@ -69,7 +90,7 @@ def score(spec: hinge.TrialSpec, record: dict) -> dict:
     door = record["door"]
     if door is not None:
         out.update(handle_success=out["success"],
-                   **metrics.door_opening(door["t"], door["angle"], door["latched"], DOOR_OPEN))
+                   **metrics.door_opening(door["t"], door["angle"], door["latched"], door_open))
         out["success"] = bool(out["handle_success"] and out["door_opened"])
     if spec.wrenches:
         pulses = sorted(spec.wrenches, key=lambda w: w["t"])
@@ -154,10 +175,10 @@ def _door_cells(r: dict, deg: float) -> str:
             f"{_cell(r['door_open_time_mean'], '.2f')} s |")
 
 
-def markdown_table(rows: dict[str, dict]) -> str:
-    lines = [f"| group | success (handle below 8 deg, door past {OPEN_DEG:g} deg) | ended "
+def markdown_table(rows: dict[str, dict], open_deg: float = OPEN_DEG) -> str:
+    lines = [f"| group | success (handle below 8 deg, door past {open_deg:g} deg) | ended "
              "within 8 deg | min error | final error mean / max | time to success | door past "
-             f"{OPEN_DEG:g} deg | door max / final | time to open | pushes back within 8 deg | "
+             f"{open_deg:g} deg | door max / final | time to open | pushes back within 8 deg | "
              "push deviation | recovery time | solve / iteration |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     deg = 180 / math.pi
@@ -261,18 +282,20 @@ def run(args: argparse.Namespace) -> int:
                              latency, args.clock, {} if k is None else {"kappa": k}, wrenches,
                              list(args.set))
              for k in ks for i in range(args.trials)]
-    results, wall = hinge.run_trials(specs, args, score, "open-door")
+    open_deg = open_angle(specs[0])
+    results, wall = hinge.run_trials(specs, args, functools.partial(
+        score, door_open=np.deg2rad(open_deg)), "open-door")
     groups = {labels[k]: [r for r in results if r["group"] == labels[k]] for k in ks}
     target = hinge.TASKS[task].target()
     study = target is None
     rows = {} if study else {label: group_row(g) for label, g in groups.items()}
     title = f"open door ({args.handle} handle), {args.method}, {latency_label(args)}"
     hinge.plot_angles(groups, out / "angle_vs_time.png", title, relative=study,
-                      target=target, pulses=wrenches, door_open=DOOR_OPEN)
+                      target=target, pulses=wrenches, door_open=np.deg2rad(open_deg))
     if len(ks) > 1:
         plot_kappa_study(groups, out / "kappa_study.png", f"{title} (Fig. 11)")
-    document = {"pushes": wrenches, "threshold_deg": metrics.SUCCESS_DEG, "open_deg": OPEN_DEG,
+    document = {"pushes": wrenches, "threshold_deg": metrics.SUCCESS_DEG, "open_deg": open_deg,
                 "groups": [{"label": label, "row": rows.get(label), "trials": g}
                            for label, g in groups.items()]}
-    table = study_table(groups) if study else markdown_table(rows)
+    table = study_table(groups) if study else markdown_table(rows, open_deg)
     return hinge.report(args, results, wall, document, table)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from inhand.commands.cli import main
+from inhand.core.errors import UserError
 from inhand.evals import hinge
 from inhand.evals import open_door as od
 
@@ -19,7 +20,9 @@ from inhand.evals import open_door as od
     ["--push", "1,0,0.1"], ["--push", "1,0.3,inf"], ["--kappa", "0"], ["--kappa", "100,x"],
     ["--kappa", ""], ["--start-spread", "1"], ["--handle", "sphere"], ["--latency", "-2"],
     ["--method", "planning", "--push", "1,0.3,0.1"], ["--method", "planning", "--set", "a.b=1"],
-    ["--set", "nosuch.x=1"], ["--duration", "0.2"], ["--duration", "10", "--push", "12,0.3,0.1"],
+    ["--set", "nosuch.x=1"], ["--set", "task.open_deg=-5"], ["--set", "task.open_deg=x"],
+    ["--set", "sim.door.pull_to_deg=20"], ["--duration", "0.2"],
+    ["--duration", "10", "--push", "12,0.3,0.1"],
 ])
 def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_path) -> None:
     out = tmp_path / "out"
@@ -84,8 +87,28 @@ def test_with_the_door_a_trial_succeeds_when_it_opened_past_30_deg(tmp_path) -> 
         in table
     path = tmp_path / "angles.png"
     hinge.plot_angles({"default": results}, path, "t", relative=False, target=np.pi,
-                      door_open=od.DOOR_OPEN)
+                      door_open=np.deg2rad(od.OPEN_DEG))
     assert path.stat().st_size > 1000
+    # judged past 45 deg (task.open_deg), the door that reached 40 did not open
+    s = od.score(spec, {"t": t, "angle": angle, "door": {**door, "angle": np.deg2rad(
+        np.clip((t - 7.0) * 20.0, 0.0, 40.0))}}, door_open=np.deg2rad(45.0))
+    assert s["handle_success"] and not s["door_opened"] and not s["success"]
+    assert "door past 45 deg" in od.markdown_table({"default": row}, 45.0)
+
+
+def test_the_open_angle_is_the_launch_files_after_the_overrides(tmp_path) -> None:
+    """The eval judges by the task node's open_deg as --set leaves it; the planner alone by
+    the default; a pull that stops short of it is refused."""
+    def spec(method: str, *sets: str) -> hinge.TrialSpec:
+        return hinge.TrialSpec(0, "open_door", method, 0.0, 10.0, 0, str(tmp_path),
+                               overrides=list(sets))
+
+    assert od.open_angle(spec("ours")) == od.OPEN_DEG
+    assert od.open_angle(spec("ours", "task.open_deg=45")) == 45.0
+    assert od.open_angle(spec("planning")) == od.OPEN_DEG
+    with pytest.raises(UserError, match="pull_to_deg"):
+        od.open_angle(spec("ours", "task.open_deg=50", "sim.door.pull_to_deg=40"))
+    assert not any(tmp_path.iterdir())      # nothing written
 
 
 def test_kappa_study_on_the_planner_alone(tmp_path, inhand_cmd) -> None:
