@@ -25,6 +25,7 @@ import functools
 import json
 import math
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -97,13 +98,19 @@ class TrialSpec:
     wrenches: list[dict] = field(default_factory=list)
     overrides: list[str] = field(default_factory=list)
     start_hand: list[float] | None = None
+    scene: str | None = None     # the trial's scene YAML (:func:`variant_scene`); None: the task's
+
+
+def trial_scene(spec: TrialSpec) -> str:
+    """The scene a trial runs: its own (a placement or finger-set variant), else its task's."""
+    return spec.scene or TASKS[spec.task].scene
 
 
 def start_state(spec: TrialSpec) -> np.ndarray:
     """The trial's start x (nq,): the scene's, at the spec's start angle and hand joints."""
     from inhand.models import load_scene
 
-    x = load_scene(TASKS[spec.task].scene).x_init()
+    x = load_scene(trial_scene(spec)).x_init()
     x[0] = spec.start_angle
     if spec.start_hand is not None:
         x[len(x) - len(spec.start_hand):] = spec.start_hand
@@ -124,6 +131,8 @@ def trial_overrides(spec: TrialSpec, log_path: Path) -> list[str]:
         sets["planner.scene_params"] = dict(spec.scene_params)
     if spec.wrenches:
         sets["sim.wrenches"] = spec.wrenches
+    if spec.scene:
+        sets.update({f"{node}.scene": spec.scene for node in ("task", "sim", "planner", "tracker")})
     return [f"{key}={flow_yaml(value)}" for key, value in sets.items()] + spec.overrides
 
 
@@ -176,7 +185,7 @@ def run_planning(spec: TrialSpec) -> dict:
     from inhand.planners.cimpc import Cimpc, PlannerState
 
     task = TASKS[spec.task]
-    scene = load_scene(task.scene)
+    scene = load_scene(trial_scene(spec))
     cimpc = Cimpc(scene, **spec.scene_params)
     goal = task.goal(scene)
     x = start_state(spec)
@@ -237,6 +246,106 @@ def start_angles(task: str, trials: int, seed: int, spread: float) -> np.ndarray
 
     centre = float(load_scene(TASKS[task].scene).x_init()[0])
     return centre + np.random.default_rng(seed).uniform(-spread, spread, trials)
+
+
+TILT_AXIS = (1.0, 0.0, 0.0)   # the hand's x, along its stretched fingers: the paper's vertical
+
+
+def finger_sets(text: str | None, task: str) -> list[tuple[str, ...] | None]:
+    """``--fingers``: comma-separated sets of the task scene's fingers joined by ``+``
+    (``index+middle+thumb``); [None] (every finger) when not given."""
+    from inhand.models import load_scene
+
+    if text is None:
+        return [None]
+    valid = load_scene(TASKS[task].scene).fingertips
+    out = []
+    for item in text.split(","):
+        names = tuple(item.split("+"))
+        unknown = [n for n in names if n not in valid]
+        if not item or unknown or len(set(names)) != len(names):
+            raise UserError(f"--fingers wants sets like {'+'.join(valid[:2])} separated by "
+                            f"commas, each finger once, of {', '.join(valid)}; got {item!r}")
+        out.append(names)
+    return list(dict.fromkeys(out))
+
+
+def tilts(text: str | None, limit: float = 45.0) -> list[float | None]:
+    """``--tilt``: comma-separated angles [deg] within +-limit; [None] when not given."""
+    if text is None:
+        return [None]
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = [math.nan]
+    if not all(math.isfinite(v) and abs(v) <= limit for v in values):
+        raise UserError(f"--tilt wants angles in deg within +-{limit:g} separated by commas, "
+                        f"got {text!r}")
+    return list(dict.fromkeys(values))
+
+
+def variant_scene(task: str, folder: Path, tilt_deg: float | None,
+                  fingers: tuple[str, ...] | None) -> str | None:
+    """A trial group's scene, written to ``folder/scene.yaml`` (None when neither is given):
+    the task's scene, with its fixture (object and environment) turned by ``tilt_deg`` about
+    ``TILT_AXIS`` through the object's centre (the paper's door turned +-30 deg about the
+    vertical, Fig. 16), and only ``fingers`` grasping: the others straightened (joints 0, in
+    q_init and x_ref_a) and out of the contact model."""
+    import yaml
+
+    from inhand.models import load_scene
+    from inhand.models.loader import scene_path
+
+    if tilt_deg is None and fingers is None:
+        return None
+    base = load_scene(TASKS[task].scene)
+    doc: dict[str, Any] = {"extends": str(scene_path(TASKS[task].scene)),
+                           "name": f"{base.name}-{folder.name}"}
+    if tilt_deg is not None:
+        m, d = _initial_kinematics(base)
+        centre = d.geom_xpos[m.geom(base.object_geoms[0]).id]
+        doc["fixture_rotation"] = {"axis": list(TILT_AXIS), "angle_deg": tilt_deg,
+                                   "point": [round(float(c), 6) for c in centre]}
+    if fingers is not None:
+        q_init = np.array(base.params["q_init"], float)
+        x_ref_a = np.array(base.params["x_ref_a"], float)
+        for finger in set(base.fingertips) - set(fingers):
+            q_init[base.finger_joints(finger)] = 0.0
+            x_ref_a[base.finger_joints(finger)] = 0.0
+        geoms = dict(zip(base.fingertips, base.fingertip_geoms, strict=True))
+        doc["hand"] = {"fingertips": list(fingers),
+                       "fingertip_geoms": [geoms[f] for f in fingers]}
+        doc["params"] = {"q_init": q_init.tolist(), "x_ref_a": x_ref_a.tolist()}
+    text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+    with tempfile.TemporaryDirectory() as tmp:   # a variant that does not load fails here,
+        (Path(tmp) / "scene.yaml").write_text(text)          # before anything is written
+        load_scene(str(Path(tmp) / "scene.yaml"))
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "scene.yaml"
+    path.write_text(text)
+    return str(path.absolute())
+
+
+def hinge_axis(scene_name: str) -> np.ndarray:
+    """The object hinge's unit axis (3,) in the hand frame at the scene's initial state."""
+    from inhand.models import load_scene
+
+    scene = load_scene(scene_name)
+    m, d = _initial_kinematics(scene)
+    return np.array(d.xaxis[m.joint(scene.object_joint_names[0]).id])
+
+
+def _initial_kinematics(scene: Any) -> tuple[Any, Any]:
+    """The planning model's MjModel and an MjData with the kinematics at ``x_init``."""
+    import mujoco
+
+    from inhand.models.loader import x_to_mj_qpos
+
+    m = scene.mj_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = x_to_mj_qpos(m, scene.x_init())
+    mujoco.mj_kinematics(m, d)
+    return m, d
 
 
 def plot_angles(groups: dict[str, list[dict]], path: Path, title: str, *, relative: bool,

@@ -95,21 +95,23 @@ def score(spec: hinge.TrialSpec, record: dict, door_open: float = np.deg2rad(OPE
     if spec.wrenches:
         pulses = sorted(spec.wrenches, key=lambda w: w["t"])
         out["pushes"] = pulse_recoveries(t, err, pulses, THRESHOLD)
+        axis = hinge.hinge_axis(hinge.trial_scene(spec))
         for push, w in zip(out["pushes"], pulses, strict=True):
-            push["deviation"] = push_deviation(t, angle, w)
+            push["deviation"] = push_deviation(t, angle, w, axis)
     return out
 
 
-def push_deviation(t: np.ndarray, angle: np.ndarray, push: dict) -> float:
+def push_deviation(t: np.ndarray, angle: np.ndarray, push: dict, axis: np.ndarray) -> float:
     """How far a push moved the handle its way [rad]: the largest motion in the direction of
-    its torque, from the angle at its start, within ``PUSH_WINDOW`` of its end (0 if the
-    handle only moved the other way: the grasp held it)."""
+    its torque about the hinge ``axis`` (3,), from the angle at its start, within
+    ``PUSH_WINDOW`` of its end (0 if the handle only moved the other way: the grasp held
+    it)."""
     end = push["t"] + push["duration"] + PUSH_WINDOW
     window = (t >= push["t"]) & (t <= end)
     if not window.any():
         return 0.0
     at = angle[np.flatnonzero(window)[0]]
-    way = np.sign(push["torque"][2])
+    way = np.sign(np.dot(push["torque"], axis))
     return float(max(0.0, np.max(way * (angle[window] - at))))
 
 
@@ -236,11 +238,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "planning only)")
     parser.add_argument("--kappa", default=None, metavar="K[,K...]",
                         help="CQDC smoothing (default: the scene's, 100); a list sweeps (Fig. 11)")
+    parser.add_argument("--tilt", default=None, metavar="DEG[,DEG...]",
+                        help="the door turned about the hand's x axis through the handle "
+                        "(Fig. 16: -30,30); a list: one group each")
+    parser.add_argument("--fingers", default=None, metavar="SET[,SET...]",
+                        help="the grasping fingers, e.g. index+middle+thumb (Fig. 16: three "
+                        "fingers); the others straightened; a list: one group each")
 
 
 def pushes(values: list[str], method: str, duration: float) -> list[dict]:
-    """The torque pulses about the hinge (z) of ``--push`` (MuJoCo driver wrenches); the
-    default ones that start after ``duration`` are left out, a given one is an error."""
+    """The torque pulses about the hinge (z; :func:`about_hinge` turns them onto a tilted one)
+    of ``--push`` (MuJoCo driver wrenches); the default ones that start after ``duration``
+    are left out, a given one is an error."""
     if values == ["none"] or method == "planning":
         if method == "planning" and values not in ([], ["none"]):
             raise UserError("--push applies to --method ours only (the planner alone has no "
@@ -264,6 +273,19 @@ def pushes(values: list[str], method: str, duration: float) -> list[dict]:
     return out
 
 
+def about_hinge(wrenches: list[dict], axis: np.ndarray) -> list[dict]:
+    """The pushes with their torque [0, 0, tau] turned onto the hinge's axis (3,): tau axis."""
+    return [{**w, "torque": (w["torque"][2] * np.asarray(axis)).round(9).tolist()}
+            for w in wrenches]
+
+
+def group_label(kappa: float | None, tilt: float | None, fingers: tuple | None) -> str:
+    """``default``, or the group's settings: ``kappa=100``, ``tilt=30``, ``index+ring+thumb``."""
+    parts = [f"kappa={kappa:g}" if kappa is not None else "",
+             f"tilt={tilt:g}" if tilt is not None else "", "+".join(fingers or ())]
+    return " ".join(p for p in parts if p) or "default"
+
+
 def run(args: argparse.Namespace) -> int:
     hinge.check_trial_arguments(args, max_spread=0.5)
     if args.handle == "sphere" and args.method != "planning":
@@ -275,17 +297,29 @@ def run(args: argparse.Namespace) -> int:
     args.out = args.out or f"runs/eval-open-door-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = Path(args.out)
     task = TASK.name if args.handle == "cylinder" else "open_door_sphere"
+    if args.handle == "sphere" and (args.tilt or args.fingers):
+        raise UserError("--tilt and --fingers apply to the cylinder handle")
+    configs = [(k, t, f) for k in ks for t in hinge.tilts(args.tilt)
+               for f in hinge.finger_sets(args.fingers, task)]
     starts = hinge.start_angles(task, args.trials, args.seed, args.start_spread)
-    labels = {k: "default" if k is None else f"kappa={k:g}" for k in ks}
-    specs = [hinge.TrialSpec(i, task, args.method, float(starts[i]), args.duration,
-                             args.seed * 1000 + i, str((out / labels[k]).absolute()), labels[k],
-                             latency, args.clock, {} if k is None else {"kappa": k}, wrenches,
-                             list(args.set))
-             for k in ks for i in range(args.trials)]
-    open_deg = open_angle(specs[0])
+    check = hinge.TrialSpec(0, task, args.method, float(starts[0]), args.duration, 0,
+                            str(out.absolute()), overrides=list(args.set))
+    open_deg = open_angle(check)     # a bad --set or open_deg: an error before any file
+    specs = []
+    for k, t, f in configs:
+        label = group_label(k, t, f)
+        folder = (out / label.replace(" ", "_")).absolute()
+        scene = hinge.variant_scene(task, folder, t, f) if t is not None or f else None
+        group_pushes = about_hinge(wrenches, hinge.hinge_axis(scene or TASK.scene))
+        specs += [hinge.TrialSpec(i, task, args.method, float(starts[i]), args.duration,
+                                  args.seed * 1000 + i, str(folder), label, latency, args.clock,
+                                  {} if k is None else {"kappa": k}, group_pushes,
+                                  list(args.set), scene=scene)
+                  for i in range(args.trials)]
     results, wall = hinge.run_trials(specs, args, functools.partial(
         score, door_open=np.deg2rad(open_deg)), "open-door")
-    groups = {labels[k]: [r for r in results if r["group"] == labels[k]] for k in ks}
+    labels = list(dict.fromkeys(s.group for s in specs))
+    groups = {label: [r for r in results if r["group"] == label] for label in labels}
     target = hinge.TASKS[task].target()
     study = target is None
     rows = {} if study else {label: group_row(g) for label, g in groups.items()}

@@ -153,6 +153,21 @@ class Scene(StateSpace):
                 lower[i], upper[i] = m.jnt_range[j]
         return lower, upper
 
+    def finger_joints(self, finger: str) -> np.ndarray:
+        """The indices into x_a (nq_a,) of the joints that move a fingertip (one of
+        ``fingertips``), from the body tree of the planning model."""
+        if finger not in self.fingertips:
+            raise UserError(f"scene {self.name}: no finger {finger!r}; valid: "
+                            f"{', '.join(self.fingertips)}")
+        m = self.mj_model()
+        body = m.geom_bodyid[m.geom(self.fingertip_geoms[self.fingertips.index(finger)]).id]
+        qpos = []
+        while body > 0:
+            adr, num = m.body_jntadr[body], m.body_jntnum[body]
+            qpos += [m.jnt_qposadr[j] for j in range(adr, adr + num)]
+            body = m.body_parentid[body]
+        return np.array(sorted(q - self.nq_u for q in qpos if q >= self.nq_u), dtype=int)
+
     def x_init(self) -> np.ndarray:
         """Initial configuration ``[x_u_init; q_init]`` (nq,), Pinocchio conventions."""
         return np.concatenate([self.params["x_u_init"], self.params["q_init"]]).astype(float)
@@ -167,7 +182,8 @@ def scene_names() -> list[str]:
     return sorted(p.stem for p in SCENE_DIR.glob("*.yaml"))
 
 
-def _resolve(name_or_path: str) -> Path:
+def scene_path(name_or_path: str) -> Path:
+    """The YAML file of a scene name (``models/scenes/<name>.yaml``) or path."""
     text = str(name_or_path)
     is_path = os.sep in text or "/" in text
     if is_path or (text.endswith((".yaml", ".yml")) and Path(text).is_file()):
@@ -210,9 +226,37 @@ def _names(d: dict, key: str, where: str) -> tuple[str, ...]:
     return tuple(value)
 
 
-def _read_scene(name_or_path: str) -> tuple[Path, dict]:
-    """The scene file's path and its YAML mapping."""
-    path = _resolve(name_or_path)
+def _read_scene(name_or_path: str, seen: tuple[Path, ...] = ()) -> tuple[Path, dict]:
+    """The scene file's path and its YAML mapping; a scene that ``extends`` another (a path
+    relative to it) is that scene's mapping with its own keys merged over it (mappings key by
+    key, anything else replaced), the base's MJCF paths kept relative to the base."""
+    path = scene_path(name_or_path)
+    if path in seen:
+        raise UserError(f"scene {path}: extends itself ({' -> '.join(p.name for p in seen)})")
+    doc = _read_yaml(path)
+    if "extends" not in doc:
+        return path, doc
+    base_name = _need(doc, "extends", str, f"scene {path}")
+    if not (path.parent / base_name).is_file():
+        raise UserError(f"scene {path}: extends {base_name!r}, which is not a file")
+    base_path, base = _read_scene(str((path.parent / base_name).resolve()), (*seen, path))
+    for key in ("mjcf", "sim_mjcf"):
+        if isinstance(base.get(key), str):
+            base[key] = str((base_path.parent / base[key]).resolve())
+    own = {k: v for k, v in doc.items() if k != "extends"}
+    return path, _merge(base, own)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    """``over`` merged into a copy of ``base``: nested mappings key by key, the rest replaced."""
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(
+            out.get(key), dict) else value
+    return out
+
+
+def _read_yaml(path: Path) -> dict:
     try:
         doc = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
@@ -222,7 +266,7 @@ def _read_scene(name_or_path: str) -> tuple[Path, dict]:
             from None
     if not isinstance(doc, dict):
         raise UserError(f"scene {path}: expected a mapping at the top level")
-    return path, doc
+    return doc
 
 
 def _declared_joint(doc: dict, where: str) -> str:
@@ -274,6 +318,11 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
     if unknown:
         raise UserError(f"unknown scene variant keys {sorted(unknown)}; valid: {VARIANT_KEYS}")
     params.update(variant.pop("params", None) or {})
+    if "fixture_rotation" in doc:
+        rotation = fixture_rotation(doc["fixture_rotation"], where)
+        mjcf = _write_fixture(mjcf, name, rotation, tip_geoms)
+        if sim_mjcf is not None:
+            sim_mjcf = _write_fixture(sim_mjcf, f"{name}-sim", rotation, tip_geoms)
     if variant:
         mjcf = _write_variant(mjcf, name, object_geoms, variant)
         if sim_mjcf is not None:
@@ -305,37 +354,97 @@ def _write_variant(mjcf: Path, name: str, object_geoms: tuple[str, ...], variant
     for key, value in variant.items():
         if not isinstance(value, int | float) or not np.isfinite(value) or value <= 0:
             raise UserError(f"scene variant {key!r} must be a positive number, got {value!r}")
+
+    def edit(spec: mujoco.MjSpec) -> None:
+        bodies = {}
+        for gname in object_geoms:
+            geom = spec.geom(gname)
+            if geom is None:
+                raise UserError(f"scene {name}: object geom {gname!r} not in {mjcf}")
+            if "object_radius" in variant:
+                if int(geom.type) not in (_SPHERE, _CYLINDER, _CAPSULE):
+                    raise UserError(f"object_radius: geom {gname!r} has no radius")
+                geom.size[0] = float(variant["object_radius"])
+            if "object_friction" in variant:
+                # MuJoCo mixes two geoms' friction by taking the larger one unless a geom has a
+                # higher priority: without it, a lower object friction would change nothing
+                geom.friction[0] = float(variant["object_friction"])
+                geom.priority = OBJECT_PRIORITY
+            bodies[geom.parent.name] = geom.parent
+        if "object_mass" in variant:
+            for body in bodies.values():
+                if body.mass <= 0:
+                    raise UserError(f"object_mass: body {body.name!r} has no explicit inertial")
+                scale = float(variant["object_mass"]) / body.mass / len(bodies)
+                body.mass = body.mass * scale
+                body.inertia = np.asarray(body.inertia) * scale
+
+    return _rewrite(mjcf, name, edit, f"variant {variant}")
+
+
+def fixture_rotation(doc: Any, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """The scene's ``fixture_rotation`` ({axis: [3], angle_deg, point: [3] m}) as a MuJoCo
+    quaternion (4,) (w, x, y, z) and its point (3,); a one-line error naming the field."""
+    field = f"{where}: fixture_rotation"
+    if not isinstance(doc, dict) or set(doc) != {"axis", "angle_deg", "point"}:
+        raise UserError(f"{field} must be a mapping of axis, angle_deg and point, got {doc!r}")
+    try:
+        axis = np.array(doc["axis"], float).reshape(3)
+        point = np.array(doc["point"], float).reshape(3)
+        angle = float(doc["angle_deg"])
+    except (TypeError, ValueError):
+        raise UserError(f"{field}: axis and point must be 3 numbers, angle_deg a number") \
+            from None
+    if not (np.all(np.isfinite(axis)) and np.all(np.isfinite(point)) and np.isfinite(angle)
+            and np.linalg.norm(axis) > 0):
+        raise UserError(f"{field}: needs a finite non-zero axis, a finite angle and point")
+    half = np.deg2rad(angle) / 2.0
+    return np.r_[np.cos(half), np.sin(half) * axis / np.linalg.norm(axis)], point
+
+
+def _write_fixture(mjcf: Path, name: str, rotation: tuple[np.ndarray, np.ndarray],
+                   tip_geoms: tuple[str, ...]) -> Path:
+    """Turn everything in the MJCF's world body but the hand (the body that holds the
+    fingertips) about ``rotation``'s point: the task's fixture placed differently relative to
+    a hand that stays where it is (the world frame is the hand frame)."""
+    quat, point = rotation
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, quat)
+    R = R.reshape(3, 3)
+
+    def edit(spec: mujoco.MjSpec) -> None:
+        tip = spec.geom(tip_geoms[0])
+        if tip is None:
+            raise UserError(f"scene {name}: fingertip geom {tip_geoms[0]!r} not in {mjcf}")
+        hand = tip.parent
+        while hand.parent is not None and hand.parent.name != "world":
+            hand = hand.parent
+        fixture = [b for b in spec.worldbody.bodies if b.name != hand.name]
+        for element in [*fixture, *spec.worldbody.geoms, *spec.worldbody.sites]:
+            if element.alt.type != mujoco.mjtOrientation.mjORIENTATION_QUAT:
+                raise UserError(f"fixture_rotation: {element.name!r} in {mjcf.name} gives its "
+                                "orientation other than as quat (not supported)")
+            element.pos = point + R @ (np.asarray(element.pos) - point)
+            turned = np.empty(4)
+            mujoco.mju_mulQuat(turned, quat, np.asarray(element.quat, float))
+            element.quat = turned
+
+    return _rewrite(mjcf, name, edit, "fixture_rotation")
+
+
+def _rewrite(mjcf: Path, name: str, edit, what: str) -> Path:
+    """The MJCF with ``edit(spec)`` applied, compiled to check it, written to a cache file
+    named by its content (atomic rename: concurrent loaders agree)."""
     try:
         spec = mujoco.MjSpec.from_file(str(mjcf))
     except (ValueError, OSError) as exc:
         raise UserError(f"MJCF {mjcf}: {_first_line(exc)}") from None
-    bodies = {}
-    for gname in object_geoms:
-        geom = spec.geom(gname)
-        if geom is None:
-            raise UserError(f"scene {name}: object geom {gname!r} not in {mjcf}")
-        if "object_radius" in variant:
-            if int(geom.type) not in (_SPHERE, _CYLINDER, _CAPSULE):
-                raise UserError(f"object_radius: geom {gname!r} has no radius")
-            geom.size[0] = float(variant["object_radius"])
-        if "object_friction" in variant:
-            # MuJoCo mixes two geoms' friction by taking the larger one unless a geom has a
-            # higher priority: without it, a lower object friction would change nothing
-            geom.friction[0] = float(variant["object_friction"])
-            geom.priority = OBJECT_PRIORITY
-        bodies[geom.parent.name] = geom.parent
-    if "object_mass" in variant:
-        for body in bodies.values():
-            if body.mass <= 0:
-                raise UserError(f"object_mass: body {body.name!r} has no explicit inertial")
-            scale = float(variant["object_mass"]) / body.mass / len(bodies)
-            body.mass = body.mass * scale
-            body.inertia = np.asarray(body.inertia) * scale
+    edit(spec)
     try:
         spec.compile()
         xml = spec.to_xml()
     except ValueError as exc:
-        raise UserError(f"MJCF {mjcf} with variant {variant}: {_first_line(exc)}") from None
+        raise UserError(f"MJCF {mjcf} with {what}: {_first_line(exc)}") from None
     digest = hashlib.sha1(xml.encode()).hexdigest()[:12]
     cache = Path(tempfile.gettempdir()) / "inhand_scenes"
     cache.mkdir(parents=True, exist_ok=True)

@@ -65,3 +65,46 @@ def test_a_run_without_figures_is_a_failed_trial() -> None:
 def test_the_door_target_is_the_scenes() -> None:
     assert hinge.TASKS["open_door"].target() == load_scene("leap_open_door").task.target
     assert hinge.TASKS["rotate_valve"].target() is None
+
+
+def test_a_variant_scene_turns_the_door_and_grasps_with_three_fingers(tmp_path) -> None:
+    """--tilt 30 --fingers index+ring+thumb: the written scene extends the task's, turns the
+    hinge axis 30 deg about the hand's x, keeps three fingertips, straightens the middle
+    finger; every node of the trial runs it; pushes turn onto the tilted axis."""
+    path = hinge.variant_scene("open_door", tmp_path / "g", 30.0, ("index", "ring", "thumb"))
+    scene, base = load_scene(path), load_scene("leap_open_door")
+    assert scene.fingertips == ("index", "ring", "thumb")
+    assert scene.fingertip_geoms == ("if_tip", "rf_tip", "th_tip")
+    x = scene.x_init()[scene.nq_u:]
+    assert np.all(x[base.finger_joints("middle")] == 0.0)
+    np.testing.assert_array_equal(x[base.finger_joints("ring")],
+                                  base.x_init()[base.nq_u:][base.finger_joints("ring")])
+    axis = hinge.hinge_axis(path)
+    assert np.degrees(np.arccos(axis @ hinge.hinge_axis("leap_open_door"))) == pytest.approx(
+        30.0, abs=1e-4)
+    assert abs(axis[0]) < 1e-9                   # turned about x
+    spec = hinge.TrialSpec(0, "open_door", "ours", 0.0, 5.0, 0, str(tmp_path), scene=path)
+    nodes = {n.name: n for n in hinge.trial_launch(spec, tmp_path / "x.mcap").nodes}
+    assert all(nodes[n].params["scene"] == path for n in ("task", "sim", "planner", "tracker"))
+    assert np.all(hinge.start_state(spec)[scene.nq_u:][base.finger_joints("middle")] == 0.0)
+    assert hinge.variant_scene("open_door", tmp_path / "none", None, None) is None
+    assert not (tmp_path / "none").exists()
+
+
+@pytest.mark.parametrize(("text", "parse"), [
+    ("index+pinky", "finger_sets"), ("index+index", "finger_sets"), ("index,", "finger_sets"),
+    ("60", "tilts"), ("x", "tilts"), ("30,nan", "tilts"),
+])
+def test_bad_tilts_and_finger_sets_are_one_line_errors(text: str, parse: str) -> None:
+    from inhand.core.errors import UserError
+
+    with pytest.raises(UserError) as info:
+        hinge.finger_sets(text, "open_door") if parse == "finger_sets" else hinge.tilts(text)
+    assert "\n" not in str(info.value)
+
+
+def test_tilts_and_finger_sets_parse() -> None:
+    assert hinge.tilts(None) == [None] and hinge.tilts("-30,30,30") == [-30.0, 30.0]
+    assert hinge.finger_sets(None, "open_door") == [None]
+    assert hinge.finger_sets("index+middle+thumb,middle+ring+thumb", "open_door") == [
+        ("index", "middle", "thumb"), ("middle", "ring", "thumb")]

@@ -22,7 +22,9 @@ from inhand.evals import open_door as od
     ["--method", "planning", "--push", "1,0.3,0.1"], ["--method", "planning", "--set", "a.b=1"],
     ["--set", "nosuch.x=1"], ["--set", "task.open_deg=-5"], ["--set", "task.open_deg=x"],
     ["--set", "sim.door.pull_to_deg=20"], ["--duration", "0.2"],
-    ["--duration", "10", "--push", "12,0.3,0.1"],
+    ["--duration", "10", "--push", "12,0.3,0.1"], ["--tilt", "50"], ["--tilt", "30,"],
+    ["--fingers", "index+pinky"], ["--fingers", "thumb+thumb"],
+    ["--method", "planning", "--handle", "sphere", "--tilt", "30"],
 ])
 def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_path) -> None:
     out = tmp_path / "out"
@@ -39,6 +41,15 @@ def test_pushes_default_and_none() -> None:
     assert od.pushes(["none"], "ours", 30.0) == [] and od.pushes([], "planning", 30.0) == []
     assert od.pushes(["2,0.5,-0.1"], "ours", 30.0) == [{"t": 2.0, "duration": 0.5,
                                                         "torque": [0.0, 0.0, -0.1]}]
+
+
+def test_pushes_turn_onto_the_hinge_axis_and_groups_are_labelled() -> None:
+    axis = np.array([0.0, -0.5, np.sqrt(3) / 2])
+    (p,) = od.about_hinge([{"t": 3.0, "duration": 0.3, "torque": [0.0, 0.0, -0.1]}], axis)
+    np.testing.assert_allclose(p["torque"], -0.1 * axis)
+    assert p["t"] == 3.0 and p["duration"] == 0.3
+    assert od.group_label(None, None, None) == "default"
+    assert od.group_label(100.0, -30.0, ("index", "thumb")) == "kappa=100 tilt=-30 index+thumb"
 
 
 def test_a_push_is_scored_by_how_far_it_moved_the_handle_its_way() -> None:
@@ -147,3 +158,21 @@ def test_one_closed_loop_trial_reaches_the_latch_despite_a_push(tmp_path, inhand
     assert len(trial["curve_door"]) == len(trial["curve_t"])
     assert trial["pushes"][0]["deviation"] > np.deg2rad(10)      # the push did push
     assert (out / "angle_vs_time.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_the_door_turned_30_deg_opens_with_three_fingers(tmp_path, inhand_cmd) -> None:
+    """Fig. 16's extension, CI-sized: the door turned -30 deg about the hand's x, the middle
+    finger straightened; the handle reaches the latch and the door opens."""
+    out = tmp_path / "tilt"
+    proc = subprocess.run([*inhand_cmd, "eval", "open-door", "--trials", "1", "--duration",
+                           "14", "--push", "none", "--tilt=-30", "--fingers",
+                           "index+ring+thumb", "--out", str(out)],
+                          capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stderr
+    (group,) = json.loads((out / "results.json").read_text())["groups"]
+    assert group["label"] == "tilt=-30 index+ring+thumb"
+    (trial,) = group["trials"]
+    assert "error" not in trial, trial.get("error")
+    assert trial["handle_success"] and trial["door_opened"] and trial["success"], trial
+    assert (out / "tilt=-30_index+ring+thumb" / "scene.yaml").is_file()

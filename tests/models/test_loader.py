@@ -415,3 +415,71 @@ def test_a_sim_mjcf_that_places_a_geom_elsewhere_is_a_one_line_error(tmp_path: P
                             f'name="handle_hinge" type="hinge" {change}')
         with pytest.raises(UserError, match=r"sim_mjcf sim.xml: geom 'handle' is not where"):
             load_scene(str(_door_scene(tmp_path, moved)))
+
+
+def _extending(tmp_path: Path, body: str, name: str = "child.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(f"extends: {(SCENE_DIR / 'leap_open_door.yaml').as_posix()}\n{body}")
+    return path
+
+
+def test_a_scene_extends_another_key_by_key(tmp_path: Path) -> None:
+    """Mappings merge, lists and values replace, the base's MJCF paths stay the base's."""
+    base = load_scene("leap_open_door")
+    child = load_scene(str(_extending(tmp_path, "name: three\nhand: {fingertips: [index, thumb],"
+                                      " fingertip_geoms: [if_tip, th_tip]}\n"
+                                      "params: {kappa: 50.0}\n")))
+    assert child.name == "three" and child.fingertips == ("index", "thumb")
+    assert child.mjcf_path == base.mjcf_path and child.sim_mjcf_path == base.sim_mjcf_path
+    assert child.params["kappa"] == 50.0 and child.planning.kappa == 50.0
+    assert child.params["q_init"] == base.params["q_init"]       # the rest of params kept
+    assert child.params["tracker"] == base.params["tracker"]
+    (tmp_path / "loop.yaml").write_text("extends: loop.yaml\nname: loop\n")
+    with pytest.raises(UserError, match="extends itself"):
+        load_scene(str(tmp_path / "loop.yaml"))
+    (tmp_path / "orphan.yaml").write_text("extends: nowhere.yaml\nname: orphan\n")
+    with pytest.raises(UserError, match=r"orphan\.yaml: extends 'nowhere\.yaml'"):
+        load_scene(str(tmp_path / "orphan.yaml"))
+
+
+def test_a_fixture_rotation_turns_object_and_environment_not_the_hand(tmp_path: Path) -> None:
+    """30 deg about x through the handle: the handle's axis and the door plate turn, every
+    fingertip stays, in the planning and the simulation model alike."""
+    base = load_scene("leap_open_door")
+    point = [-0.027, -0.036, -0.1]
+    turned = load_scene(str(_extending(tmp_path, "name: tilted\nfixture_rotation: {axis: "
+                                       f"[1, 0, 0], angle_deg: 30, point: {point}}}\n")))
+
+    def poses(scene, model):
+        d = mujoco.MjData(model)
+        d.qpos[:] = scene.x_to_sim(model, scene.x_init(), d.qpos) if model.nq != scene.nq \
+            else x_to_mj_qpos(model, scene.x_init())
+        mujoco.mj_kinematics(model, d)
+        return {g: (d.geom(g).xpos.copy(), d.geom(g).xmat.reshape(3, 3).copy())
+                for g in ("handle", "door", *scene.fingertip_geoms)}
+
+    c, s = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    R = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    for model_of in ("mj_model", "sim_mj_model"):
+        before = poses(base, getattr(base, model_of)())
+        after = poses(turned, getattr(turned, model_of)())
+        for g in base.fingertip_geoms:
+            np.testing.assert_allclose(after[g][0], before[g][0], atol=1e-12)
+        for g in ("handle", "door"):
+            # (the rewritten MJCF keeps 7-8 digits)
+            np.testing.assert_allclose(after[g][0], point + R @ (before[g][0] - point), atol=1e-6)
+            np.testing.assert_allclose(after[g][1], R @ before[g][1], atol=1e-6)
+    for bad in ("{axis: [0, 0, 0], angle_deg: 30, point: [0, 0, 0]}", "{axis: [1, 0]}",
+                "{axis: [1, 0, 0], angle_deg: x, point: [0, 0, 0]}", "30"):
+        with pytest.raises(UserError, match="fixture_rotation") as info:
+            load_scene(str(_extending(tmp_path, f"name: bad\nfixture_rotation: {bad}\n")))
+        assert "\n" not in str(info.value)
+
+
+def test_finger_joints_follow_the_body_tree() -> None:
+    door, box = load_scene("leap_open_door"), load_scene("leap_open_box")
+    assert door.finger_joints("index").tolist() == [0, 1, 2, 3]
+    assert door.finger_joints("thumb").tolist() == [12, 13, 14, 15]
+    assert box.finger_joints("ring").tolist() == [8, 9, 10, 11]
+    with pytest.raises(UserError, match=r"valid: index, middle, ring$"):
+        box.finger_joints("thumb")       # the box scene's thumb does not grasp
