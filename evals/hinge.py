@@ -54,11 +54,13 @@ class HingeTask:
     launch_file: str
     fixed_target: bool = False
 
-    def target(self) -> float | None:
-        """The target angle [rad] of a fixed-target task (the scene's), else None."""
+    def target(self, scene: str | None = None) -> float | None:
+        """The target angle [rad] of a fixed-target task (its ``scene``'s, default the
+        task's), else None."""
         from inhand.models import load_scene
 
-        return float(load_scene(self.scene).task.target) if self.fixed_target else None
+        return float(load_scene(scene or self.scene).task.target) if self.fixed_target \
+            else None
 
     def goal(self, scene: Any) -> Goal:
         if self.fixed_target:
@@ -349,10 +351,11 @@ def _initial_kinematics(scene: Any) -> tuple[Any, Any]:
 
 
 def plot_angles(groups: dict[str, list[dict]], path: Path, title: str, *, relative: bool,
-                target: float | None = None, pulses: list[dict] = (),
+                target: float | dict[str, float] | None = None, pulses: list[dict] = (),
                 door_open: float | None = None) -> None:
     """Every trial's angle against time, one panel per group: relative to its start
-    (``relative``) or absolute with the ``target`` dashed; pulses shaded. When trials carry
+    (``relative``) or absolute with the ``target`` (one, or one per group label) dashed;
+    pulses shaded. When trials carry
     the door (``curve_door``), a second row of panels has its angle, ``door_open`` [rad]
     dashed."""
     import matplotlib
@@ -379,8 +382,9 @@ def plot_angles(groups: dict[str, list[dict]], path: Path, title: str, *, relati
             if "error" not in r:
                 a = np.array(r["curve_angle"]) - (r["start_angle"] if relative else 0.0)
                 ax.plot(r["curve_t"], np.rad2deg(a), lw=0.8)
-        if target is not None:
-            ax.axhline(np.rad2deg(target), ls="--", color="k", lw=0.8)
+        goal = target.get(label) if isinstance(target, dict) else target
+        if goal is not None:
+            ax.axhline(np.rad2deg(goal), ls="--", color="k", lw=0.8)
         for p in pulses:
             ax.axvspan(p["t"], p["t"] + p["duration"], color="r", alpha=0.15)
         ax.set(title=label, xlabel="" if door else "time [s]")

@@ -1,5 +1,9 @@
 """``inhand eval open-box``: the open-box task (paper App. G.1, Fig. 19): the LEAP Hand lifts a
-box's hinged lid to its target angle (30 deg) with the index, middle and ring fingers.
+box's hinged lid to its target angle with the index, middle and ring fingers. ``--box A,B,C,D``
+(one group each): A, the lid opened to 30 deg; B, heavier (0.08 kg) with a rib under its free
+edge that the planning model does not have, to 35 deg; C, lacquered (friction 0.5 in the
+simulation, 1 in the planner), to 25 deg; D, deep and heavy (0.18 m, 0.15 kg), to 25 deg
+(``BOXES``: their scenes).
 
 ``--trials`` runs of ``--duration`` seconds each (see :mod:`inhand.evals.hinge`), ``--jobs``
 at a time, by ``--method ours`` (the closed loop of ``sim_open_box.yaml`` in MuJoCo, scored
@@ -33,14 +37,27 @@ from inhand.tasks import metrics
 
 TASK = hinge.TASKS["open_box"]
 FINGERS = 3           # index, middle, ring: the fingers whose start is varied (4 joints each)
+# the paper's four boxes (Fig. 19), one scene each (models/scenes/leap_open_box*.yaml)
+BOXES = {"A": "leap_open_box", "B": "leap_open_box_b", "C": "leap_open_box_c",
+         "D": "leap_open_box_d"}
 
 
-def hand_starts(trials: int, seed: int, spread: float) -> np.ndarray:
+def boxes(text: str) -> list[str]:
+    """``--box``: comma-separated letters of ``BOXES``."""
+    out = list(dict.fromkeys(text.split(",")))
+    if not all(b in BOXES for b in out):
+        raise UserError(f"--box wants letters of {', '.join(BOXES)} separated by commas, "
+                        f"got {text!r}")
+    return out
+
+
+def hand_starts(trials: int, seed: int, spread: float, scene_name: str = TASK.scene
+                ) -> np.ndarray:
     """Seeded start joints (trials, nq_a) [rad]: the scene's, the three fingers' joints offset
     by N(0, spread^2), within the joint limits."""
     from inhand.models import load_scene
 
-    scene = load_scene(TASK.scene)
+    scene = load_scene(scene_name)
     q = np.tile(scene.x_init()[scene.nq_u:], (trials, 1))
     q[:, : 4 * FINGERS] += np.random.default_rng(seed).normal(0.0, spread, (trials, 4 * FINGERS))
     return np.clip(q, scene.q_lower, scene.q_upper)
@@ -70,7 +87,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hand-spread", type=float, default=0.02, metavar="RAD",
                         help="S.D. of the fingers' start joint offsets (default 0.02)")
     parser.add_argument("--lid-mass", default=None, metavar="KG[,KG...]",
-                        help="simulated lid mass (default the scene's 0.05 kg); a list sweeps")
+                        help="simulated lid mass (default the box's); a list sweeps")
+    parser.add_argument("--box", default="A", metavar="X[,X...]",
+                        help="the box (A-D, Fig. 19; default A); a list: one group each")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -82,28 +101,34 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--lid-mass applies to --method ours only (the planner keeps its model)")
     from inhand.models import load_scene
 
-    for m in masses:      # a lid the simulation cannot take fails here, before any trial
+    configs = [(b, m) for b in boxes(args.box) for m in masses]
+    for b, m in configs:  # a lid the simulation cannot take fails here, before any trial
         if m is not None:
-            load_scene(TASK.scene, variant={"object_mass": m})
+            load_scene(BOXES[b], variant={"object_mass": m})
     latency = parse_latency(args.latency)
     args.out = args.out or f"runs/eval-open-box-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = Path(args.out)
-    hands = hand_starts(args.trials, args.seed, args.hand_spread)
-    labels = {m: "box A" if m is None else f"lid {m:g} kg" for m in masses}
-    specs = [hinge.TrialSpec(i, TASK.name, args.method, 0.0, args.duration,
-                             args.seed * 1000 + i, str((out / labels[m]).absolute()), labels[m],
-                             latency, args.clock,
-                             overrides=([] if m is None else
-                                        [f"sim.variant={flow_yaml({'object_mass': m})}"])
-                             + list(args.set),
-                             start_hand=hands[i].tolist())
-             for m in masses for i in range(args.trials)]
+    specs, targets = [], {}
+    for b, m in configs:
+        label = f"box {b}" + ("" if m is None else f", lid {m:g} kg")
+        targets[label] = TASK.target(BOXES[b])
+        hands = hand_starts(args.trials, args.seed, args.hand_spread, BOXES[b])
+        specs += [hinge.TrialSpec(i, TASK.name, args.method, 0.0, args.duration,
+                                  args.seed * 1000 + i,
+                                  str((out / label.replace(" ", "_").replace(",", "")).absolute()),
+                                  label, latency, args.clock,
+                                  overrides=([] if m is None else
+                                             [f"sim.variant={flow_yaml({'object_mass': m})}"])
+                                  + list(args.set),
+                                  start_hand=hands[i].tolist(),
+                                  scene=BOXES[b])
+                  for i in range(args.trials)]
     results, wall = hinge.run_trials(specs, args, score, "open-box")
-    groups = {labels[m]: [r for r in results if r["group"] == labels[m]] for m in masses}
+    groups = {label: [r for r in results if r["group"] == label] for label in targets}
     rows = {label: group_row(g) for label, g in groups.items()}
     title = f"open box, {args.method}, {latency_label(args)}"
     hinge.plot_angles(groups, out / "angle_vs_time.png", title, relative=False,
-                      target=TASK.target())
+                      target=targets)
     document = {"threshold_deg": metrics.SUCCESS_DEG, "hand_spread": args.hand_spread,
                 "groups": [{"label": label, "row": rows[label], "trials": g}
                            for label, g in groups.items()]}

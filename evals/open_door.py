@@ -81,7 +81,7 @@ def score(spec: hinge.TrialSpec, record: dict, door_open: float = np.deg2rad(OPE
     turned sphere of Fig. 11, its rotation and speed."""
     t, angle = record["t"], record["angle"]
     out = {"kappa": spec.scene_params.get("kappa")}
-    target = hinge.TASKS[spec.task].target()
+    target = hinge.TASKS[spec.task].target(hinge.trial_scene(spec))
     if target is None:
         return {**out, **metrics.rotation_speed(t, angle, t[-1] - t[0])}
     err = np.abs(angle - target)
