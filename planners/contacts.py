@@ -236,8 +236,8 @@ def _point_shape(c, kind, dims, n, q):
         d = np.sqrt(c[0] ** 2 + c[1] ** 2 + (c[2] - s) ** 2)
         if d > 1e-12:
             n[0], n[1], n[2] = c[0] / d, c[1] / d, (c[2] - s) / d
-        else:
-            n[0], n[1], n[2] = 0.0, 0.0, 1.0
+        else:   # on the centre or the capsule's axis: radial (along z, a capsule's is deeper)
+            n[0], n[1], n[2] = 1.0, 0.0, 0.0
         q[0], q[1], q[2] = dims[0] * n[0], dims[0] * n[1], s + dims[0] * n[2]
         return d - dims[0]
     if kind == 1:                                   # box of half sides dims

@@ -82,3 +82,30 @@ def test_pairs_of_two_non_spheres_are_left_to_coal():
     assert _shape_kind(coal.Box(1, 1, 1), coal.Box(1, 1, 1)) == -1
     assert _shape_kind(coal.Cylinder(1, 1), coal.Box(1, 1, 1)) == -1
     assert _shape_kind(coal.Sphere(1), coal.Box(1, 1, 1)) == 1
+
+
+@pytest.mark.parametrize(("name", "local", "depth"), [
+    ("capsule", (0.0, 0.0, 0.0), 0.012),       # on the axis: the side is the nearest surface
+    ("capsule", (0.0, 0.0, 0.03), 0.012),
+    ("sphere", (0.0, 0.0, 0.0), 0.03),
+    ("box", (0.06, 0.04, 0.0), 0.0),           # on an edge
+    ("box", (0.0, 0.0, 0.0), 0.03),            # the centre: the nearest face (z)
+    ("cylinder", (0.0, 0.0, 0.0), 0.03),       # on the axis
+    ("cylinder", (0.03, 0.0, 0.03), 0.0),      # on the rim
+])
+def test_degenerate_centres_have_a_consistent_normal_and_witness(name, local, depth):
+    """A centre on a shape's centre, axis, edge or rim: phi is minus the depth, and the
+    witness point on B is on B's surface, ``depth`` from the centre along the normal."""
+    shape, radius = SHAPES[name], 0.01
+    c = np.array(local, float)[None]
+    phi, normal, point_a, point_b = _closed_form(shape, radius, c, np.eye(3), np.zeros(3))
+    assert phi[0] == pytest.approx(-depth - radius, abs=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(normal[0]), 1.0, atol=1e-12)
+    np.testing.assert_allclose(point_b[0], c[0] + depth * normal[0], atol=1e-12)
+    np.testing.assert_allclose(point_a[0], c[0] - radius * normal[0], atol=1e-12)
+    req, res = coal.DistanceRequest(), coal.DistanceResult()
+    req.enable_signed_distance = True
+    probe = point_b[0] + 1e-4 * normal[0]     # just outside, along the outward normal
+    d = coal.distance(coal.Sphere(1e-6), coal.Transform3s(np.eye(3), probe), shape,
+                      coal.Transform3s(), req, res)
+    assert d == pytest.approx(1e-4 - 1e-6, abs=1e-9)   # point_b is on B's surface
