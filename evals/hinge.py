@@ -287,12 +287,25 @@ def tilts(text: str | None, limit: float = 45.0) -> list[float | None]:
 
 
 def variant_scene(task: str, folder: Path, tilt_deg: float | None,
-                  fingers: tuple[str, ...] | None) -> str | None:
-    """A trial group's scene, written to ``folder/scene.yaml`` (None when neither is given):
-    the task's scene, with its fixture (object and environment) turned by ``tilt_deg`` about
-    ``TILT_AXIS`` through the object's centre (the paper's door turned +-30 deg about the
-    vertical, Fig. 16), and only ``fingers`` grasping: the others straightened (joints 0, in
-    q_init and x_ref_a) and out of the contact model."""
+                  fingers: tuple[str, ...] | None, text: str | None = None) -> str | None:
+    """A trial group's scene (:func:`variant_text`, or the ``text`` it gave), written to
+    ``folder/scene.yaml``; None when neither ``tilt_deg`` nor ``fingers`` is given."""
+    text = text or variant_text(task, folder.name, tilt_deg, fingers)
+    if text is None:
+        return None
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "scene.yaml"
+    path.write_text(text)
+    return str(path.absolute())
+
+
+def variant_text(task: str, label: str, tilt_deg: float | None,
+                 fingers: tuple[str, ...] | None) -> str | None:
+    """The YAML of a trial group's scene, checked to load (writes nothing; None when neither
+    is given): the task's scene, with its fixture (object and environment) turned by
+    ``tilt_deg`` about ``TILT_AXIS`` through the object's centre (the paper's door turned
+    +-30 deg about the vertical, Fig. 16), and only ``fingers`` grasping: the others
+    straightened (joints 0, in q_init and x_ref_a) and out of the contact model."""
     import yaml
 
     from inhand.models import load_scene
@@ -302,7 +315,7 @@ def variant_scene(task: str, folder: Path, tilt_deg: float | None,
         return None
     base = load_scene(TASKS[task].scene)
     doc: dict[str, Any] = {"extends": str(scene_path(TASKS[task].scene)),
-                           "name": f"{base.name}-{folder.name}"}
+                           "name": f"{base.name}-{label}"}
     if tilt_deg is not None:
         m, d = _initial_kinematics(base)
         centre = d.geom_xpos[m.geom(base.object_geoms[0]).id]
@@ -322,10 +335,7 @@ def variant_scene(task: str, folder: Path, tilt_deg: float | None,
     with tempfile.TemporaryDirectory() as tmp:   # a variant that does not load fails here,
         (Path(tmp) / "scene.yaml").write_text(text)          # before anything is written
         load_scene(str(Path(tmp) / "scene.yaml"))
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / "scene.yaml"
-    path.write_text(text)
-    return str(path.absolute())
+    return text
 
 
 def hinge_axis(scene_name: str) -> np.ndarray:

@@ -305,12 +305,15 @@ def run(args: argparse.Namespace) -> int:
     check = hinge.TrialSpec(0, task, args.method, float(starts[0]), args.duration, 0,
                             str(out.absolute()), overrides=list(args.set))
     open_deg = open_angle(check)     # a bad --set or open_deg: an error before any file
+    folders = {c: (out / group_label(*c).replace(" ", "_")).absolute() for c in configs}
+    # every group's scene checked before any is written: a bad one creates nothing
+    texts = {c: hinge.variant_text(task, folders[c].name, *c[1:]) for c in configs}
     specs = []
     for k, t, f in configs:
-        label = group_label(k, t, f)
-        folder = (out / label.replace(" ", "_")).absolute()
-        scene = hinge.variant_scene(task, folder, t, f) if t is not None or f else None
-        group_pushes = about_hinge(wrenches, hinge.hinge_axis(scene or TASK.scene))
+        label, folder = group_label(k, t, f), folders[k, t, f]
+        scene = hinge.variant_scene(task, folder, t, f, texts[k, t, f]) if texts[k, t, f] \
+            else None
+        group_pushes = about_hinge(wrenches, hinge.hinge_axis(scene or hinge.TASKS[task].scene))
         specs += [hinge.TrialSpec(i, task, args.method, float(starts[i]), args.duration,
                                   args.seed * 1000 + i, str(folder), label, latency, args.clock,
                                   {} if k is None else {"kappa": k}, group_pushes,

@@ -34,6 +34,24 @@ def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_
     assert err.startswith("inhand: error: ") and len(err.strip().splitlines()) == 1
 
 
+def test_a_group_scene_that_does_not_load_creates_nothing(monkeypatch, capsys,
+                                                         tmp_path) -> None:
+    """Every group's scene is checked before the first is written: a bad second group leaves
+    no folder of the first behind."""
+    real = hinge.variant_text
+
+    def variant_text(task, label, tilt, fingers):
+        if tilt == 30.0:
+            raise UserError("scene does not load")
+        return real(task, label, tilt, fingers)
+
+    monkeypatch.setattr(hinge, "variant_text", variant_text)
+    out = tmp_path / "out"
+    assert main(["eval", "open-door", "--tilt=-30,30", "--out", str(out)]) == 2
+    assert not out.exists()
+    assert "scene does not load" in capsys.readouterr().err
+
+
 def test_pushes_default_and_none() -> None:
     default = od.pushes([], "ours", 30.0)
     assert [p["t"] for p in default] == [3.0, 15.0] and default[0]["torque"][:2] == [0.0, 0.0]
