@@ -58,6 +58,8 @@ def open_angle(spec: hinge.TrialSpec) -> float:
     launch file after the ``--set`` overrides (``OPEN_DEG`` for the planner alone, which has
     no door). A value that is not a number > 0, or a scripted pull that stops short of it
     (``sim.door.pull_to_deg``), is a one-line error before any trial."""
+    from inhand.drivers.mujoco_door import DoorConfig
+
     if spec.method != "ours":
         return OPEN_DEG
     launch = hinge.trial_launch(spec, Path(spec.out) / "check.mcap")
@@ -67,7 +69,8 @@ def open_angle(spec: hinge.TrialSpec) -> float:
             math.isfinite(open_deg) and open_deg > 0):
         raise UserError(f"task.open_deg must be a number > 0 (deg), got {open_deg!r}")
     door = params.get("sim", {}).get("door")
-    pull_to = door.get("pull_to_deg") if isinstance(door, dict) else None
+    pull_to = door.get("pull_to_deg", DoorConfig.pull_to_deg) if isinstance(door, dict) \
+        else None     # a door mapping without it pulls to the driver's default
     if isinstance(pull_to, int | float) and pull_to < open_deg:
         raise UserError(f"sim.door.pull_to_deg ({pull_to:g} deg) is below task.open_deg "
                         f"({open_deg:g} deg): the scripted pull could never open the door that far")

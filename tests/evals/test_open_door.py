@@ -137,6 +137,8 @@ def test_the_open_angle_is_the_launch_files_after_the_overrides(tmp_path) -> Non
     assert od.open_angle(spec("planning")) == od.OPEN_DEG
     with pytest.raises(UserError, match="pull_to_deg"):
         od.open_angle(spec("ours", "task.open_deg=50", "sim.door.pull_to_deg=40"))
+    with pytest.raises(UserError, match="pull_to_deg"):     # the driver's default, 60 deg
+        od.open_angle(spec("ours", "task.open_deg=70", "sim.door={latch_deg: 8}"))
     assert not any(tmp_path.iterdir())      # nothing written
 
 
