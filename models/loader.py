@@ -420,6 +420,10 @@ def _write_fixture(mjcf: Path, name: str, rotation: tuple[np.ndarray, np.ndarray
         while hand.parent is not None and hand.parent.name != "world":
             hand = hand.parent
         fixture = [b for b in spec.worldbody.bodies if b.name != hand.name]
+        for joint in (j for b in fixture for j in b.find_all(mujoco.mjtObj.mjOBJ_JOINT)):
+            if joint.type == mujoco.mjtJoint.mjJNT_FREE:   # its qpos (x_u_init) is absolute
+                raise UserError(f"fixture_rotation: {joint.name!r} in {mjcf.name} is a free "
+                                "joint, whose pose would not turn (not supported)")
         for element in [*fixture, *spec.worldbody.geoms, *spec.worldbody.sites]:
             if element.alt.type != mujoco.mjtOrientation.mjORIENTATION_QUAT:
                 raise UserError(f"fixture_rotation: {element.name!r} in {mjcf.name} gives its "

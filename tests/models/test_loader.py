@@ -483,3 +483,21 @@ def test_finger_joints_follow_the_body_tree() -> None:
     assert box.finger_joints("ring").tolist() == [8, 9, 10, 11]
     with pytest.raises(UserError, match=r"valid: index, middle, ring$"):
         box.finger_joints("thumb")       # the box scene's thumb does not grasp
+
+
+def test_a_fixture_rotation_refuses_a_free_object(tmp_path: Path) -> None:
+    """A free joint's qpos is its pose in the world: turning its body would not turn it."""
+    from inhand.models.loader import _write_fixture, fixture_rotation
+
+    mjcf_dir = SCENE_DIR.parent / "mjcf"
+    (tmp_path / "allegro_right.xml").write_text((mjcf_dir / "allegro_right.xml").read_text())
+    xml = (mjcf_dir / "rotate_sphere.xml").read_text()
+    free = tmp_path / "free.xml"
+    free.write_text(xml.replace('name="sphere_ball" type="ball"', 'name="sphere_free" type="free"'))
+    tip = load_scene("rotate_sphere").fingertip_geoms
+    rotation = fixture_rotation({"axis": [1, 0, 0], "angle_deg": 30, "point": [0, 0, 0]}, "t")
+    with pytest.raises(UserError, match=r"sphere_free.*free joint"):
+        _write_fixture(free, "free", rotation, tip)
+    ball = tmp_path / "ball.xml"
+    ball.write_text(xml)
+    assert _write_fixture(ball, "ball", rotation, tip).is_file()     # a ball joint turns
