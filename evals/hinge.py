@@ -255,7 +255,8 @@ TILT_AXIS = (1.0, 0.0, 0.0)   # the hand's x, along its stretched fingers: the p
 
 def finger_sets(text: str | None, task: str) -> list[tuple[str, ...] | None]:
     """``--fingers``: comma-separated sets of the task scene's fingers joined by ``+``
-    (``index+middle+thumb``); [None] (every finger) when not given."""
+    (``index+middle+thumb``), each put in the scene's finger order (``thumb+index`` is
+    ``index+thumb``); [None] (every finger) when not given."""
     from inhand.models import load_scene
 
     if text is None:
@@ -268,7 +269,7 @@ def finger_sets(text: str | None, task: str) -> list[tuple[str, ...] | None]:
         if not item or unknown or len(set(names)) != len(names):
             raise UserError(f"--fingers wants sets like {'+'.join(valid[:2])} separated by "
                             f"commas, each finger once, of {', '.join(valid)}; got {item!r}")
-        out.append(names)
+        out.append(tuple(sorted(names, key=valid.index)))     # in the hand's finger order
     return list(dict.fromkeys(out))
 
 

@@ -334,8 +334,9 @@ def run(args: argparse.Namespace) -> int:
                       target=target, pulses=wrenches, door_open=np.deg2rad(open_deg))
     if len(ks) > 1:
         plot_kappa_study(groups, out / "kappa_study.png", f"{title} (Fig. 11)")
+    pushed = {s.group: s.wrenches for s in specs}     # about each group's own hinge axis
     document = {"pushes": wrenches, "threshold_deg": metrics.SUCCESS_DEG, "open_deg": open_deg,
-                "groups": [{"label": label, "row": rows.get(label), "trials": g}
-                           for label, g in groups.items()]}
+                "groups": [{"label": label, "row": rows.get(label), "pushes": pushed[label],
+                            "trials": g} for label, g in groups.items()]}
     table = study_table(groups) if study else markdown_table(rows, open_deg)
     return hinge.report(args, results, wall, document, table)

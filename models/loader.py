@@ -424,7 +424,13 @@ def _write_fixture(mjcf: Path, name: str, rotation: tuple[np.ndarray, np.ndarray
             if joint.type == mujoco.mjtJoint.mjJNT_FREE:   # its qpos (x_u_init) is absolute
                 raise UserError(f"fixture_rotation: {joint.name!r} in {mjcf.name} is a free "
                                 "joint, whose pose would not turn (not supported)")
+        if spec.worldbody.frames:
+            raise UserError(f"fixture_rotation: {mjcf.name} has a <frame> in its world body "
+                            "(not supported: put its children in a body)")
         for element in [*fixture, *spec.worldbody.geoms, *spec.worldbody.sites]:
+            if getattr(element, "fromto", None) is not None and not np.isnan(element.fromto[0]):
+                raise UserError(f"fixture_rotation: {element.name!r} in {mjcf.name} is placed "
+                                "by fromto (not supported: give pos and quat)")
             if element.alt.type != mujoco.mjtOrientation.mjORIENTATION_QUAT:
                 raise UserError(f"fixture_rotation: {element.name!r} in {mjcf.name} gives its "
                                 "orientation other than as quat (not supported)")

@@ -106,5 +106,6 @@ def test_bad_tilts_and_finger_sets_are_one_line_errors(text: str, parse: str) ->
 def test_tilts_and_finger_sets_parse() -> None:
     assert hinge.tilts(None) == [None] and hinge.tilts("-30,30,30") == [-30.0, 30.0]
     assert hinge.finger_sets(None, "open_door") == [None]
-    assert hinge.finger_sets("index+middle+thumb,middle+ring+thumb", "open_door") == [
-        ("index", "middle", "thumb"), ("middle", "ring", "thumb")]
+    assert hinge.finger_sets("index+middle+thumb,thumb+ring+middle,middle+ring+thumb",
+                             "open_door") == [("index", "middle", "thumb"),
+                                              ("middle", "ring", "thumb")]   # hand order

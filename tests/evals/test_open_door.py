@@ -196,3 +196,4 @@ def test_the_door_turned_30_deg_opens_with_three_fingers(tmp_path, inhand_cmd) -
     assert "error" not in trial, trial.get("error")
     assert trial["handle_success"] and trial["door_opened"] and trial["success"], trial
     assert (out / "tilt=-30_index+ring+thumb" / "scene.yaml").is_file()
+    assert group["pushes"] == []

@@ -501,3 +501,23 @@ def test_a_fixture_rotation_refuses_a_free_object(tmp_path: Path) -> None:
     ball = tmp_path / "ball.xml"
     ball.write_text(xml)
     assert _write_fixture(ball, "ball", rotation, tip).is_file()     # a ball joint turns
+
+
+@pytest.mark.parametrize(("element", "message"), [
+    ('<geom name="bar" type="capsule" size="0.01" fromto="0 0 -0.2 0.1 0 -0.2"/>', "fromto"),
+    ('<frame pos="0 0 -0.3"><geom name="plate" type="box" size="0.1 0.1 0.01"/></frame>',
+     "<frame>"),
+])
+def test_a_fixture_rotation_refuses_what_it_cannot_turn(tmp_path: Path, element: str,
+                                                        message: str) -> None:
+    from inhand.models.loader import _write_fixture, fixture_rotation
+
+    mjcf_dir = SCENE_DIR.parent / "mjcf"
+    (tmp_path / "leap_right.xml").write_text((mjcf_dir / "leap_right.xml").read_text())
+    xml = (mjcf_dir / "leap_open_door.xml").read_text()
+    path = tmp_path / "door.xml"
+    path.write_text(xml.replace("<worldbody>", f"<worldbody>\n    {element}", 1))
+    rotation = fixture_rotation({"axis": [1, 0, 0], "angle_deg": 30, "point": [0, 0, 0]}, "t")
+    with pytest.raises(UserError, match=message) as info:
+        _write_fixture(path, "door", rotation, load_scene("leap_open_door").fingertip_geoms)
+    assert "\n" not in str(info.value)
