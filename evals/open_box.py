@@ -51,16 +51,42 @@ def boxes(text: str) -> list[str]:
     return out
 
 
+START_PENETRATION = 5e-4   # m: a drawn hand start may touch the box and lid, not sink into them
+START_DRAWS = 100           # draws per trial before a spread is refused
+
+
 def hand_starts(trials: int, seed: int, spread: float, scene_name: str = TASK.scene
                 ) -> np.ndarray:
     """Seeded start joints (trials, nq_a) [rad]: the scene's, the three fingers' joints offset
-    by N(0, spread^2), within the joint limits."""
+    by N(0, spread^2), within the joint limits, redrawn while a fingertip would start more
+    than ``START_PENETRATION`` inside the box, the lid or anything else the simulation has
+    (its contacts at the start, on the simulated model)."""
+    import mujoco
+
     from inhand.models import load_scene
 
     scene = load_scene(scene_name)
-    q = np.tile(scene.x_init()[scene.nq_u:], (trials, 1))
-    q[:, : 4 * FINGERS] += np.random.default_rng(seed).normal(0.0, spread, (trials, 4 * FINGERS))
-    return np.clip(q, scene.q_lower, scene.q_upper)
+    m = scene.sim_mj_model()
+    d = mujoco.MjData(m)
+    tips = {m.geom(g).id for g in scene.fingertip_geoms}
+    rng = np.random.default_rng(seed)
+    x0 = scene.x_init()
+    out = np.empty((trials, scene.nq_a))
+    for i in range(trials):
+        for _ in range(START_DRAWS):
+            q = x0[scene.nq_u:].copy()
+            q[: 4 * FINGERS] += rng.normal(0.0, spread, 4 * FINGERS)
+            q = np.clip(q, scene.q_lower, scene.q_upper)
+            d.qpos[:] = scene.x_to_sim(m, np.r_[x0[:scene.nq_u], q], d.qpos)
+            mujoco.mj_forward(m, d)
+            depth = [-c.dist for c in d.contact[:d.ncon] if {c.geom1, c.geom2} & tips]
+            if max(depth, default=0.0) <= START_PENETRATION:
+                break
+        else:
+            raise UserError(f"--hand-spread {spread:g}: no start of {START_DRAWS} draws keeps "
+                            f"the fingertips out of the box ({scene.name})")
+        out[i] = q
+    return out
 
 
 def markdown_table(rows: dict[str, dict]) -> str:

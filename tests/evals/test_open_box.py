@@ -42,6 +42,33 @@ def test_hand_starts_vary_the_three_fingers_by_seed() -> None:
     np.testing.assert_array_equal(ob.hand_starts(3, 1, 0.0), np.tile(q0, (3, 1)))
 
 
+@pytest.mark.parametrize("box", ["A", "B"])
+def test_no_hand_start_sinks_into_the_box(box: str) -> None:
+    """Plain draws of S.D. 0.02 rad put fingertips millimetres into the box's front wall (and
+    box B's rib); the starts are redrawn until none is deeper than START_PENETRATION."""
+    import mujoco
+
+    scene = load_scene(ob.BOXES[box])
+    m = scene.sim_mj_model()
+    d = mujoco.MjData(m)
+    tips = {m.geom(g).id for g in scene.fingertip_geoms}
+
+    def depth(q: np.ndarray) -> float:
+        d.qpos[:] = scene.x_to_sim(m, np.r_[scene.x_init()[:scene.nq_u], q], d.qpos)
+        mujoco.mj_forward(m, d)
+        return max([-c.dist for c in d.contact[:d.ncon] if {c.geom1, c.geom2} & tips],
+                   default=0.0)
+
+    rng = np.random.default_rng(1000)
+    q0 = scene.x_init()[scene.nq_u:]
+    plain = [np.clip(q0 + np.r_[rng.normal(0, 0.02, 12), np.zeros(4)], scene.q_lower,
+                     scene.q_upper) for _ in range(20)]
+    assert max(depth(q) for q in plain) > 2e-3
+    starts = ob.hand_starts(20, 1000, 0.02, ob.BOXES[box])
+    assert max(depth(q) for q in starts) <= ob.START_PENETRATION
+    assert len({tuple(q) for q in starts}) == 20
+
+
 def test_a_trial_starts_where_its_spec_says() -> None:
     hand = ob.hand_starts(1, 4, 0.02)[0].tolist()
     spec = hinge.TrialSpec(0, "open_box", "ours", 0.0, 5.0, 0, "unused", start_hand=hand)
