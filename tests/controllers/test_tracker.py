@@ -191,7 +191,21 @@ def test_nonfinite_joint_state_holds_the_last_command(tracker, scene):
     assert tracker.events["joint_state_nonfinite"] == 3
 
 
+def test_control_weight_damps_the_force_step(scene):
+    # the same force error (0.5 N measured against a 1.66 N reference): a larger eq. (6)
+    # control weight Q_u (the scene's tracker.Qu) moves the fingers less in one tick
+    steps = []
+    for Qu in (0.02, 0.1):
+        tracker = Tracker.from_scene(scene.with_params(tracker={**scene.params["tracker"],
+                                                                "Qu": Qu}))
+        assert tracker.cfg.mpc.Q_u == Qu
+        q, normals, kin = _plan(tracker, scene, 0)
+        steps.append(np.abs(tracker.step(S // 30, q, _tactile(normals, kin, S // 30)) - q).max())
+    assert 0 < steps[1] < steps[0]
+
+
 def test_config_from_scene_params(scene):
+    from inhand.controllers.mpc import MpcParams
     from inhand.controllers.tracker import TrackerConfig
 
     cfg = TrackerConfig.from_scene_params(scene.params, plan_max_age=0.5)
@@ -208,6 +222,9 @@ def test_config_from_scene_params(scene):
     with pytest.raises(UserError, match=r"unknown K_x; valid: K_P, .*force_ref_cap, lead$"):
         TrackerConfig.from_scene_params({"tracker": {"K_x": 1.0}})
     assert TrackerConfig.from_scene_params({"tracker": {"lead": 0.1}}).lead == 0.1
+    cfg = TrackerConfig.from_scene_params({"tracker": {"Qu": 0.1, "du_max": 0.5}})
+    assert (cfg.mpc.Q_u, cfg.mpc.du_max) == (0.1, 0.5)   # eq. (6) control weight, rate limit
+    assert TrackerConfig.from_scene_params({}).mpc.Q_u == MpcParams().Q_u
     for bad in (-0.1, float("nan"), "abc", None, True):
         with pytest.raises(UserError, match=r"lead|numbers expected"):
             TrackerConfig.from_scene_params({"tracker": {"lead": bad}})
