@@ -62,6 +62,16 @@ nodes:
           # reference ~1.5 N instead of ~0.9 N; tuning seed 0: lift-offs after success 0.13/s
           # instead of 0.42/s)
           force_soft_k: 0.08
+          # eq. (6) control weight on the command rate: 5x MpcParams' 0.02, the value of the
+          # grasp eval (evals/grasp.py GRASP_Q_U). With 0.02 each force error (and a tactile
+          # sample that catches a one-step contact flicker, read as 0 N) moves the fingers in
+          # 30 Hz jumps; a pressed fingertip then slides on the sphere, and a sliding MuJoCo
+          # contact chatters (um gaps for single 2 ms steps): most contact breaks after success
+          # were these. Tuning seed 0, 6 trials of 60 s: breaks 0.44/s against 0.88/s,
+          # lift-offs 0.05/s against 0.11/s, hold S.D. 0.0033 against 0.0039 rad, final error
+          # 0.0045 against 0.0048 rad, but task time 3.91 against 3.71 s (12 trials of 20 s:
+          # 3.57 against 3.33 s). The 100-trial figures in this file's header predate it
+          Qu: 0.1
     on_overrun: warn
     on_crash: {action: restart, max_restarts: 3, backoff: 0.5}
   recorder:
