@@ -9,7 +9,8 @@
 #   inhand launch --set task.target=[0,0,0.5,0.866] # a fixed target (x, y, z, w)
 #   inhand launch --set tracker.mode=jsc            # joint-space tracking instead of HFMC
 # Measured with these settings (`inhand eval rotate-sphere --trials 100 --seed 1000`: lockstep,
-# latency budget): 100/100 below 8 deg, after 3.65 s on average; final error 0.38 deg mean.
+# latency budget): 100/100 below 8 deg, after 3.92 s on average; final error 0.33 deg mean,
+# error S.D. over each trial's second half 0.0034 rad, contact breaks after success 0.52 /s.
 name: sim_rotate_sphere
 clock: wall
 duration: 60
@@ -70,7 +71,8 @@ nodes:
           # were these. Tuning seed 0, 6 trials of 60 s: breaks 0.44/s against 0.88/s,
           # lift-offs 0.05/s against 0.11/s, hold S.D. 0.0033 against 0.0039 rad, final error
           # 0.0045 against 0.0048 rad, but task time 3.91 against 3.71 s (12 trials of 20 s:
-          # 3.57 against 3.33 s). The 100-trial figures in this file's header predate it
+          # 3.57 against 3.33 s). Evaluation seed 1000, 100 trials: breaks 0.52 against
+          # 0.93 /s, hold S.D. 0.0034 against 0.0049 rad, task time 3.92 against 3.72 s (README)
           Qu: 0.1
     on_overrun: warn
     on_crash: {action: restart, max_restarts: 3, backoff: 0.5}
