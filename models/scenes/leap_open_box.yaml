@@ -38,8 +38,12 @@ params:
     finger_reg: 0.1
     finger_reg_last_quarter: 0.1
     finger_terminal: 500.0
-    object_pos: 10.0             # lid angle error, running
-    object_pos_terminal: 100.0
+    # lid angle error, running and terminal: 10x the door's (10, 100). Tuning seed 0, 4
+    # trials of 30 s, (10, 100) -> (100, 1000): box A 8 deg after 10.4 -> 3.7 s, final
+    # 9.98 -> 9.67 deg; box B 7.3 -> 2.4 s, 13.1 -> 9.7 deg; box C 7.0 -> 6.4 s, 4.9 ->
+    # 5.4 deg; box D, which never lifted with (10, 100), 0/2 -> 4/4
+    object_pos: 100.0
+    object_pos_terminal: 1000.0
     control: 0.04
     joint_limits: 0.0
     self_collision: 0.0
