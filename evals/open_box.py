@@ -31,7 +31,7 @@ import numpy as np
 
 from inhand.core.errors import UserError
 from inhand.evals import hinge
-from inhand.evals.open_door import group_row, score
+from inhand.evals.open_door import group_row, score, table_cell
 from inhand.evals.trials import flow_yaml, latency_label, parse_latency
 from inhand.tasks import metrics
 
@@ -91,19 +91,22 @@ def hand_starts(trials: int, seed: int, spread: float, scene_name: str = TASK.sc
 
 def markdown_table(rows: dict[str, dict]) -> str:
     lines = ["| group | success (lid within 8 deg of the target) | ended within 8 deg | min "
-             "error | final error mean / max | time to success | solve / iteration |",
-             "|---|---|---|---|---|---|---|"]
+             "error | final error mean / max | mean error after success | time to success | "
+             "solve / iteration |",
+             "|---|---|---|---|---|---|---|---|"]
     deg = 180 / math.pi
     for label, r in rows.items():
         n = r["trials"]
         if "min_error_mean" not in r:
-            lines.append(f"| {label} | 0/{n} |" + " - |" * 5)
+            lines.append(f"| {label} | 0/{n} |" + " - |" * 6)
             continue
         tts = r["time_to_success_mean"]
         lines.append(
             f"| {label} | {r['successes']}/{n} | {r['final_within']}/{n} | "
             f"{r['min_error_mean'] * deg:.2f} deg | {r['final_error_mean'] * deg:.2f} / "
-            f"{r['final_error_max'] * deg:.2f} deg | {'-' if tts is None else f'{tts:.2f} s'} | "
+            f"{r['final_error_max'] * deg:.2f} deg | "
+            f"{table_cell(r['mean_error_after_mean'], '.2f', deg)} deg | "
+            f"{'-' if tts is None else f'{tts:.2f} s'} | "
             f"{r['solve_ms_per_iteration']:.1f} ms |")
     return "\n".join(lines) + "\n"
 

@@ -140,6 +140,7 @@ def group_row(results: list[dict]) -> dict:
             min_error_mean=float(np.mean([r["min_error"] for r in ok])),
             final_error_mean=float(np.mean([r["final_error"] for r in ok])),
             final_error_max=float(np.max([r["final_error"] for r in ok])),
+            mean_error_after_mean=metrics.mean_defined([r.get("mean_error_after") for r in ok]),
             time_to_success_mean=float(np.mean(times)) if times else None,
             pushes=len(pushes), pushes_back=len(back),
             push_deviation_mean=float(np.mean([p["deviation"] for p in pushes]))
@@ -165,7 +166,8 @@ def study_table(groups: dict[str, list[dict]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _cell(value: float | None, fmt: str, scale: float = 1.0) -> str:
+def table_cell(value: float | None, fmt: str, scale: float = 1.0) -> str:
+    """A table cell: ``value * scale`` in ``fmt``, or a dash for None."""
     return "-" if value is None else format(value * scale, fmt)
 
 
@@ -174,33 +176,34 @@ def _door_cells(r: dict, deg: float) -> str:
     time to open; dashes without the door."""
     if "doors" not in r:
         return "- | - | - |"
-    return (f"{r['door_opened']}/{r['doors']} | {_cell(r['door_max_mean'], '.1f', deg)} / "
-            f"{_cell(r['door_final_mean'], '.1f', deg)} (min "
-            f"{_cell(r['door_final_min'], '.1f', deg)}) deg | "
-            f"{_cell(r['door_open_time_mean'], '.2f')} s |")
+    return (f"{r['door_opened']}/{r['doors']} | {table_cell(r['door_max_mean'], '.1f', deg)} / "
+            f"{table_cell(r['door_final_mean'], '.1f', deg)} (min "
+            f"{table_cell(r['door_final_min'], '.1f', deg)}) deg | "
+            f"{table_cell(r['door_open_time_mean'], '.2f')} s |")
 
 
 def markdown_table(rows: dict[str, dict], open_deg: float = OPEN_DEG) -> str:
     lines = [f"| group | success (handle below 8 deg, door past {open_deg:g} deg) | ended "
-             "within 8 deg | min error | final error mean / max | time to success | door past "
-             f"{open_deg:g} deg | door max / final | time to open | pushes back within 8 deg | "
-             "push deviation | recovery time | solve / iteration |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "within 8 deg | min error | final error mean / max | mean error after success | "
+             f"time to success | door past {open_deg:g} deg | door max / final | time to open | "
+             "pushes back within 8 deg | push deviation | recovery time | solve / iteration |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     deg = 180 / math.pi
     for label, r in rows.items():
         n = r["trials"]
         if "min_error_mean" not in r:
-            lines.append(f"| {label} | 0/{n} |" + " - |" * 11)
+            lines.append(f"| {label} | 0/{n} |" + " - |" * 12)
             continue
         lines.append(
             f"| {label} | {r['successes']}/{n} | {r['final_within']}/{n} | "
-            f"{_cell(r['min_error_mean'], '.2f', deg)} deg | "
-            f"{_cell(r['final_error_mean'], '.2f', deg)} / "
-            f"{_cell(r['final_error_max'], '.2f', deg)} deg | "
-            f"{_cell(r['time_to_success_mean'], '.2f')} s | {_door_cells(r, deg)} "
+            f"{table_cell(r['min_error_mean'], '.2f', deg)} deg | "
+            f"{table_cell(r['final_error_mean'], '.2f', deg)} / "
+            f"{table_cell(r['final_error_max'], '.2f', deg)} deg | "
+            f"{table_cell(r['mean_error_after_mean'], '.2f', deg)} deg | "
+            f"{table_cell(r['time_to_success_mean'], '.2f')} s | {_door_cells(r, deg)} "
             f"{r['pushes_back']}/{r['pushes']} | "
-            f"{_cell(r['push_deviation_mean'], '.1f', deg)} deg | "
-            f"{_cell(r['recovery_time_mean'], '.2f')} s | "
+            f"{table_cell(r['push_deviation_mean'], '.1f', deg)} deg | "
+            f"{table_cell(r['recovery_time_mean'], '.2f')} s | "
             f"{r['solve_ms_per_iteration']:.1f} ms |")
     return "\n".join(lines) + "\n"
 

@@ -73,11 +73,13 @@ def first_below(t: np.ndarray, error: np.ndarray, threshold: float) -> float | N
 def reach(t: np.ndarray, error: np.ndarray, threshold: float) -> dict:
     """How a run approached its target, from errors (T,) at times t (T,) [s], T >= 1:
     ``success`` (the error went below ``threshold``), ``min_error``, ``final_error``,
-    ``time_to_success`` [s] (None if never) and ``duration`` [s]."""
+    ``mean_error_after`` (the mean error from the first instant below the threshold on; None
+    if never), ``time_to_success`` [s] (None if never) and ``duration`` [s]."""
     hit = first_below(t, error, threshold)
+    after = None if hit is None else float(np.mean(np.asarray(error)[np.asarray(t) >= hit]))
     return {"success": hit is not None, "min_error": float(np.min(error)),
-            "final_error": float(error[-1]), "time_to_success": hit,
-            "duration": float(t[-1])}
+            "final_error": float(error[-1]), "mean_error_after": after,
+            "time_to_success": hit, "duration": float(t[-1])}
 
 
 def door_opening(t: np.ndarray, angle: np.ndarray, latched: np.ndarray,

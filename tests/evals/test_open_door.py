@@ -112,6 +112,7 @@ def test_with_the_door_a_trial_succeeds_when_it_opened_past_30_deg(tmp_path) -> 
     assert row["successes"] == 1 and row["door_opened"] == 1 and row["doors"] == 2
     assert row["door_max_mean"] == pytest.approx(np.deg2rad(30.0))
     table = od.markdown_table({"default": row})
+    assert "| mean error after success |" in table and row["mean_error_after_mean"] > 0
     assert "door past 30 deg" in table and "| 1/2 | 30.0 / 30.0 (min 20.0) deg | 8.50 s |" \
         in table
     path = tmp_path / "angles.png"

@@ -149,3 +149,12 @@ def test_hold_sd_is_the_second_half_only() -> None:
                               duration=60.0)
     assert m.success and m.error_sd_hold is None
     assert metrics.summarize([m])["error_sd_hold_success"] is None
+
+
+def test_reach_reports_the_mean_error_from_the_first_success_on() -> None:
+    t = np.arange(0.0, 5.0, 1.0)
+    r = metrics.reach(t, np.array([0.5, 0.2, 0.05, 0.1, 0.03]), 0.14)
+    assert r["success"] and r["time_to_success"] == 2.0
+    assert r["mean_error_after"] == pytest.approx((0.05 + 0.1 + 0.03) / 3)
+    assert r["min_error"] == 0.03 and r["final_error"] == 0.03
+    assert metrics.reach(t, np.full(5, 0.5), 0.14)["mean_error_after"] is None
