@@ -10,7 +10,8 @@ smoothed SOCP of eq. (8) (see ``cqdc_solver``) with
   ``q_a + u`` (``tau = K_a (q_a_cmd - q_a)``); ``tau_u`` is gravity on the object. The hand is
   taken as gravity-compensated (position-controlled servos), so no gravity acts on it,
 - one point contact per candidate pair (``contacts.ContactSet``), active when ``phi <= phi_active``
-  (0.1 m) and the dofs can change its distance (``n^T J != 0``), friction coefficient ``mu``.
+  (0.1 m) and the dofs can change its distance (``n^T J != 0``), friction coefficient ``mu``
+  (``mu_env`` and the barrier weight ``kappa_env`` for object-environment pairs: a table).
 
 Paper notation: eq. (7)'s ``dx`` is this ``v`` (a velocity) and its ``phi_i`` is ``phi_i / h``,
 which is how the authors' code (Pang's quasistatic simulator) states the problem; ``kappa``
@@ -38,8 +39,8 @@ from inhand.planners import cqdc_solver
 from inhand.planners.contacts import Contacts, ContactSet, slot_summary
 
 # the scene parameters of the model (``Scene.planning``; ``CqdcModel(scene, **overrides)``)
-PARAMETERS = ("h", "kappa", "K_a", "mass_scale", "mu", "mu_env", "phi_active", "newton_tol",
-              "fd_eps")
+PARAMETERS = ("h", "kappa", "kappa_env", "K_a", "mass_scale", "mu", "mu_env", "phi_active",
+              "newton_tol", "fd_eps")
 
 
 @dataclass(frozen=True)
@@ -49,7 +50,10 @@ class StepResult:
     x_next (nq,); forces (nc, 3) [N, on the fingertip, hand frame]; normals (nc, 3) (outward
     from the object); points (nc, 3) (witness point on the fingertip); phi (nc,) [m] (per
     fingertip slot: the nearest pair's geometry, the sum of its pairs' forces); v (nv,) the
-    solved velocity; status (0 = converged, see cqdc_solver); iterations."""
+    solved velocity; status (0 = converged, see cqdc_solver); iterations; env_forces (ne, 3)
+    [N, hand frame] the force each object-environment pair (``ContactSet.slot == -1``, in pair
+    order: support geometry by environment geometry) exerts on the object (a table's normal
+    and friction forces)."""
 
     x_next: np.ndarray
     forces: np.ndarray
@@ -59,6 +63,7 @@ class StepResult:
     v: np.ndarray
     status: int | np.ndarray
     iterations: int | np.ndarray
+    env_forces: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -107,11 +112,17 @@ class CqdcModel:
         self.fd_eps = p.fd_eps
         self.K_a = np.broadcast_to(np.asarray(p.K_a, dtype=float), (self.nu,)).copy()
         self.contacts = ContactSet(self.model, gmodel, tuple(scene.fingertip_geoms),
-                                   tuple(scene.object_geoms), tuple(scene.env_geoms))
+                                   tuple(scene.object_geoms), tuple(scene.env_geoms),
+                                   tuple(scene.support_geoms) or None)
         self.nc = self.contacts.n_slots
         mu_tip = np.broadcast_to(np.asarray(p.mu, dtype=float), (self.nc,))
         slot = self.contacts.slot
         self.mu = np.where(slot >= 0, mu_tip[np.maximum(slot, 0)], p.mu_env)
+        # per-pair barrier weights kappa / kappa_i: object-environment pairs smoothed with
+        # their own kappa_env (a stiffer table: its force at a distance does not lift a light
+        # object off it)
+        kappa_env = p.kappa if p.kappa_env is None else p.kappa_env
+        self.barrier_weight = np.where(slot >= 0, 1.0, p.kappa / kappa_env)
         self._mass_scale = p.mass_scale
         object_joints = [j for j in range(1, self.model.njoints)
                          if self.model.joints[j].idx_v < self.nv_u]
@@ -215,7 +226,8 @@ class CqdcModel:
         con = prob.contacts
         cs = self.contacts
         cqdc_solver.solve_batch(prob.Q, prob.c, con.J, cs.cols, cs.ncol, self._perm, self._first,
-                                con.normal, con.phi / self.h, self.mu, prob.active, self.kappa,
+                                con.normal, con.phi / self.h, self.mu, self.barrier_weight,
+                                prob.active, self.kappa,
                                 self.newton_tol, V, LAM, H, status, iters)
         return V, LAM, H, status, iters
 
@@ -230,7 +242,7 @@ class CqdcModel:
         """One forward step x+ = f(x, u): x (nq,), u (nu,) -> StepResult."""
         r = self.step_batch(data, np.asarray(x, float)[None], np.asarray(u, float)[None])
         return StepResult(r.x_next[0], r.forces[0], r.normals[0], r.points[0], r.phi[0],
-                          r.v[0], int(r.status[0]), int(r.iterations[0]))
+                          r.v[0], int(r.status[0]), int(r.iterations[0]), r.env_forces[0])
 
     def _result(self, X, prob, V, LAM, status, iters) -> StepResult:
         B = X.shape[0]
@@ -242,7 +254,8 @@ class CqdcModel:
         phis = np.empty((B, self.nc))
         slot_summary(LAM, con.phi, con.normal, con.point_a, self.contacts.slot, self.h, forces,
                      phis, normals, points)
-        return StepResult(Xn, forces, normals, points, phis, V, status, iters)
+        env_forces = LAM[:, self.contacts.slot < 0] / self.h
+        return StepResult(Xn, forces, normals, points, phis, V, status, iters, env_forces)
 
     # ---------------------------------------------------------------- gradients (eqs. 9-10)
     def _colour_groups(self) -> list[np.ndarray]:
@@ -266,24 +279,20 @@ class CqdcModel:
                           U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A (B, nv, nv) = d x+/d x, Bu (B, nv, nu) = d x+/d u in the tangent spaces (eq. 9)."""
         X, U = self._check(X, U)
-        B, nv, P = X.shape[0], self.nv, self.contacts.n_pairs
+        B, nv = X.shape[0], self.nv
         prob = self.problem(data, X, U)
-        V, _, H, _, _ = self._solve(prob)
-        con, eps = prob.contacts, self.fd_eps
+        V, LAM, H, _, _ = self._solve(prob)
+        eps = self.fd_eps
         G = len(self._groups)
         # perturbed states: every group of every state
         Xp = self.contacts.tree.integrate(np.repeat(X, G, axis=0), np.tile(self._perturb, (B, 1)))
         conp = self._contacts(data, Xp)
         Qp, cp = self._object_terms(data.pin, Xp, None)
-        activep = np.repeat(prob.active, G, axis=0)
-        Vp = np.repeat(V, G, axis=0)
-        gen0 = self._generalised(con, prob.active, V)  # (B, P, nv)
-        genp = self._generalised(conp, activep, Vp).reshape(B, G, P, nv)
         Qp = Qp.reshape(B, G, nv, nv)
         cp = cp.reshape(B, G, nv)
         c0 = prob.c.copy()
         c0[:, self.nv_u:] = 0.0  # U's part of c does not depend on x
-        dgen = (genp - gen0[:, None]) / eps  # (B, G, P, nv)
+        dgen = self._contact_differences(prob, conp, V, LAM) / eps  # (B, G, P, nv)
         dF = np.zeros((B, nv, nv + self.nu))
         # column j: the pairs dof j moves, from the evaluation that perturbed j
         dF[:, :, :nv] = -np.einsum("bjpn,pj->bnj", dgen[:, self._group_of], self._moved)
@@ -309,12 +318,41 @@ class CqdcModel:
                                        np.asarray(u, float)[None])
         return A[0], Bu[0]
 
-    def _generalised(self, con: Contacts, active: np.ndarray, V: np.ndarray) -> np.ndarray:
-        """J_i^T lambda_i (B, P, nv) of every pair at the velocities V (B, nv)."""
+    def _contact_differences(self, prob: Problem, conp: Contacts, V: np.ndarray,
+                             LAM: np.ndarray) -> np.ndarray:
+        """The change of every pair's J_i^T lambda_i (B, G, P, nv) at the velocities V (B, nv)
+        from the states of ``prob`` to their perturbed states (``conp``: B * G states, the
+        groups of each state in turn): the geometry (J, n, phi) by its difference, the
+        barrier's response to it in closed form, lambda(w, n) linearised at the solution
+        (duals LAM (B, P, 3)). A loaded contact's barrier is far too curved for a difference
+        of lambda itself: a card pressed on its table moved its height column by 90 %."""
+        con, active = prob.contacts, prob.active
         B, P = con.phi.shape
-        LAM = np.empty((B, P, 3))
-        GEN = np.empty((B, P, self.nv))
-        cs = self.contacts
-        cqdc_solver.contact_impulses(con.J, cs.cols, cs.ncol, con.normal, con.phi / self.h,
-                                     self.mu, active, self.kappa, V, LAM, GEN)
-        return GEN
+        G = conp.phi.shape[0] // B
+        shape = (B, G, P)
+        mu2 = (self.mu ** 2)[None, None, :, None]
+        n0 = con.normal[:, None]                                          # (B, 1, P, 3)
+        gn0 = (con.phi / self.h)[..., None] * con.normal
+        w0 = np.einsum("bpkn,bn->bpk", con.J, V)[:, None] + gn0[:, None]  # (B, 1, P, 3)
+        dJ = conp.J.reshape(*shape, 3, self.nv) - con.J[:, None]
+        dn = conp.normal.reshape(*shape, 3) - n0
+        gnp = (conp.phi / self.h).reshape(shape)[..., None] * conp.normal.reshape(*shape, 3)
+        dw = np.einsum("bgpkn,bn->bgpk", dJ, V) + gnp - gn0[:, None]
+        wn = np.einsum("bgpk,bgpk->bgp", w0, n0)[..., None]
+        Ww = (1 + mu2) * wn * n0 - mu2 * w0                # W(n) w
+        alpha = np.einsum("bgpk,bgpk->bgp", w0, Ww)[..., None]
+        dn_w = np.einsum("bgpk,bgpk->bgp", dn, w0)[..., None]
+        # lambda = 2 wt W w / (kappa alpha): its change with w and with n (through W)
+        dWw = (1 + mu2) * (np.einsum("bgpk,bgpk->bgp", n0, dw)[..., None] * n0 + dn * wn
+                           + n0 * dn_w) - mu2 * dw
+        dalpha = 2 * np.einsum("bgpk,bgpk->bgp", Ww, dw)[..., None] + \
+            2 * (1 + mu2) * wn * dn_w
+        inside = (alpha > 0) & (wn > 0)
+        # a state outside its cones (no strictly feasible point: no motion, no force) has none
+        feasible = np.all(inside | ~active[:, None, :, None], axis=2, keepdims=True)
+        ok = active[:, None, :, None] & inside & feasible
+        scale = 2 * self.barrier_weight[None, None, :, None] / self.kappa
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dlam = np.where(ok, scale * (dWw / alpha - Ww * dalpha / alpha ** 2), 0.0)
+        lam = np.where(active[..., None], LAM, 0.0)
+        return np.einsum("bgpkn,bpk->bgpn", dJ, lam) + np.einsum("bpkn,bgpk->bgpn", con.J, dlam)

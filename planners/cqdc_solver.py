@@ -3,15 +3,17 @@
 One problem per state of a batch, in the velocity form of Pang et al. (the form the authors'
 code solves; the configuration step is ``dx = h v``)::
 
-    min_v  1/2 v^T Q v + c^T v - (1/kappa) sum_i log(alpha_i),
+    min_v  1/2 v^T Q v + c^T v - (1/kappa) sum_i wt_i log(alpha_i),
     w_i = J_i v + g_i n_i,   alpha_i = w_i^T W_i w_i = (n_i.w_i)^2 - mu_i^2 |w_i - (n_i.w_i) n_i|^2
 
 with, per active contact i, ``J_i`` (3, n) the relative velocity Jacobian of the witness points
 in the world (hand) frame, ``n_i`` the unit normal, ``g_i = phi_i / h`` and
-``W_i = (1 + mu_i^2) n_i n_i^T - mu_i^2 I``: the paper's ``W_FC = blkdiag(1, -mu^2 I_2)``
-written without a tangent basis (the problem does not depend on one). The cone is the nappe
+``W_i = (1 + mu_i^2) n_i n_i^T - mu_i^2 I`` and the barrier weight ``wt_i = kappa / kappa_i``
+(1 for the paper's single kappa; a table's contacts get their own kappa_i); ``W_i`` is the
+paper's ``W_FC = blkdiag(1, -mu^2 I_2)`` written without a tangent basis (the problem does not
+depend on one). The cone is the nappe
 ``n_i.w_i > 0``. Stationarity gives the duals (Pang et al.)
-``lambda_i = 2 W_i w_i / (kappa alpha_i)``: an impulse on body A of the pair, in the friction
+``lambda_i = 2 wt_i W_i w_i / (kappa alpha_i)``: an impulse on body A of the pair, in the friction
 cone ``|lambda_t| <= mu lambda_n``, and ``Q v + c = sum_i J_i^T lambda_i``.
 
 Newton's method with backtracking (Armijo alpha 0.4, beta 0.5; the first trial step is the
@@ -45,7 +47,7 @@ INFEASIBLE = 3
 
 
 @njit(cache=True, error_model="numpy")
-def _cone_terms(Jz, cols, ncol, n, g, mu, active, z, w, ww):
+def _cone_terms(Jz, cols, ncol, n, g, mu, wt, active, z, w, ww):
     """w_i = J_i z + g_i n_i and W_i w_i for active contacts; returns (feasible, sum log alpha).
 
     Jz: (P, 3, m) Jacobians, nonzero only in the columns cols[i, :ncol[i]] (the dofs that move
@@ -69,7 +71,7 @@ def _cone_terms(Jz, cols, ncol, n, g, mu, active, z, w, ww):
             return False, 0.0
         for k in range(3):
             ww[i, k] = (1.0 + mu2) * wn * n[i, k] - mu2 * w[i, k]
-        logsum += np.log(alpha)
+        logsum += wt[i] * np.log(alpha)
     return True, logsum
 
 
@@ -113,9 +115,9 @@ def _max_step(Jz, cols, ncol, n, mu, active, w, dz):
 
 
 @njit(cache=True, error_model="numpy")
-def _objective(Q, c, Jz, cols, ncol, n, g, mu, active, kappa, z, w, ww):
+def _objective(Q, c, Jz, cols, ncol, n, g, mu, wt, active, kappa, z, w, ww):
     """kappa (1/2 z^T Q z + c^T z) - sum_i log(alpha_i); inf outside the cones."""
-    ok, logsum = _cone_terms(Jz, cols, ncol, n, g, mu, active, z, w, ww)
+    ok, logsum = _cone_terms(Jz, cols, ncol, n, g, mu, wt, active, z, w, ww)
     if not ok:
         return np.inf
     m = z.shape[0]
@@ -129,7 +131,8 @@ def _objective(Q, c, Jz, cols, ncol, n, g, mu, active, kappa, z, w, ww):
 
 
 @njit(cache=True, error_model="numpy")
-def _gradient_hessian(Q, c, Jz, cols, ncol, n, mu, active, kappa, z, w, ww, grad, H, D, JD):
+def _gradient_hessian(Q, c, Jz, cols, ncol, n, mu, wt, active, kappa, z, w, ww, grad, H, D,
+                      JD):
     """Gradient and Hessian of the kappa-scaled objective at z (w, ww from _cone_terms).
 
     D (3, 3) and JD (m, 3) are workspaces.
@@ -152,14 +155,14 @@ def _gradient_hessian(Q, c, Jz, cols, ncol, n, mu, active, kappa, z, w, ww, grad
         for k in range(3):
             for r in range(3):
                 Wkr = (1.0 + mu2) * n[i, k] * n[i, r] - (mu2 if k == r else 0.0)
-                D[k, r] = 4.0 * ww[i, k] * ww[i, r] / (alpha * alpha) - 2.0 * Wkr / alpha
+                D[k, r] = wt[i] * (4.0 * ww[i, k] * ww[i, r] / (alpha * alpha) - 2.0 * Wkr / alpha)
         nci = ncol[i]
         for q in range(nci):
             a = cols[i, q]
             s = 0.0
             for k in range(3):
                 s += Jz[i, k, a] * ww[i, k]
-            grad[a] -= 2.0 * s / alpha
+            grad[a] -= 2.0 * wt[i] * s / alpha
             for r in range(3):
                 t = 0.0
                 for k in range(3):
@@ -253,7 +256,7 @@ def _cholesky_solve(L, perm, first, b, x, y):
 
 
 @njit(cache=True, error_model="numpy")
-def _newton(Q, c, Jz, cols, ncol, n, g, mu, active, kappa, z, tol, phase1, perm, first):
+def _newton(Q, c, Jz, cols, ncol, n, g, mu, wt, active, kappa, z, tol, phase1, perm, first):
     """Damped Newton on the kappa-scaled barrier objective from a feasible z (updated in place).
 
     phase1: stop as soon as the last coordinate (the slack s) is negative. perm, first: the
@@ -272,10 +275,11 @@ def _newton(Q, c, Jz, cols, ncol, n, g, mu, active, kappa, z, tol, phase1, perm,
     y = np.empty(m)
     D = np.empty((3, 3))
     JD = np.empty((m, 3))
-    f = _objective(Q, c, Jz, cols, ncol, n, g, mu, active, kappa, z, w, ww)
-    quad = (f + _cone_terms(Jz, cols, ncol, n, g, mu, active, z, w, ww)[1]) / kappa
+    f = _objective(Q, c, Jz, cols, ncol, n, g, mu, wt, active, kappa, z, w, ww)
+    quad = (f + _cone_terms(Jz, cols, ncol, n, g, mu, wt, active, z, w, ww)[1]) / kappa
     for it in range(MAX_NEWTON):
-        _gradient_hessian(Q, c, Jz, cols, ncol, n, mu, active, kappa, z, w, ww, grad, H, D, JD)
+        _gradient_hessian(Q, c, Jz, cols, ncol, n, mu, wt, active, kappa, z, w, ww, grad, H, D,
+                          JD)
         if not _cholesky(H, perm, first, L):
             for a in range(m):
                 H[a, a] += 1e-12 * (1.0 + abs(H[a, a]))
@@ -289,7 +293,7 @@ def _newton(Q, c, Jz, cols, ncol, n, g, mu, active, kappa, z, tol, phase1, perm,
         if not phase1 and dec2 / 2.0 < tol:
             for a in range(m):
                 zt[a] = z[a] + dz[a]
-            ft = _objective(Q, c, Jz, cols, ncol, n, g, mu, active, kappa, zt, w, ww)
+            ft = _objective(Q, c, Jz, cols, ncol, n, g, mu, wt, active, kappa, zt, w, ww)
             if ft < np.inf:
                 z[:] = zt
             return CONVERGED, it
@@ -308,7 +312,7 @@ def _newton(Q, c, Jz, cols, ncol, n, g, mu, active, kappa, z, tol, phase1, perm,
         for _ in range(MAX_LINE_SEARCH):
             for a in range(m):
                 zt[a] = z[a] + t * dz[a]
-            ok, logsum = _cone_terms(Jz, cols, ncol, n, g, mu, active, zt, w, ww)
+            ok, logsum = _cone_terms(Jz, cols, ncol, n, g, mu, wt, active, zt, w, ww)
             qt = quad + t * g1 + 0.5 * t * t * q2
             ft = kappa * qt - logsum if ok else np.inf
             if ft < f - ARMIJO_ALPHA * t * dec2:
@@ -316,7 +320,7 @@ def _newton(Q, c, Jz, cols, ncol, n, g, mu, active, kappa, z, tol, phase1, perm,
                 break
             t *= ARMIJO_BETA
         if not accepted:
-            _cone_terms(Jz, cols, ncol, n, g, mu, active, z, w, ww)
+            _cone_terms(Jz, cols, ncol, n, g, mu, wt, active, z, w, ww)
             return LINE_SEARCH_FAILED, it
         z[:] = zt
         f = ft
@@ -365,7 +369,7 @@ def _phase1_problem(Q, c, Jz, cols, ncol, n, g, active, perm, first):
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_one(Q, c, Jz, cols, ncol, n, g, mu, active, kappa, tol, v, perm, first):
+def _solve_one(Q, c, Jz, cols, ncol, n, g, mu, wt, active, kappa, tol, v, perm, first):
     """Phase 1 if v = 0 is infeasible, then Newton on eq. (8); v (m,) out. (status, iterations).
 
     A single call site of _newton serves both phases: it keeps the compiled code, and the
@@ -395,7 +399,7 @@ def _solve_one(Q, c, Jz, cols, ncol, n, g, mu, active, kappa, tol, v, perm, firs
             Qs, cs, Js, cl, nc, zs, ps, fs = Qa, ca, Ja, colsa, ncola, za, perma, firsta
         else:
             Qs, cs, Js, cl, nc, zs, ps, fs = Q, c, Jz, cols, ncol, v, perm, first
-        status, it = _newton(Qs, cs, Js, cl, nc, n, g, mu, active, kappa, zs, tol, phase1, ps,
+        status, it = _newton(Qs, cs, Js, cl, nc, n, g, mu, wt, active, kappa, zs, tol, phase1, ps,
                              fs)
         total += it
         if not phase1:
@@ -410,13 +414,13 @@ def _solve_one(Q, c, Jz, cols, ncol, n, g, mu, active, kappa, tol, v, perm, firs
 
 
 @njit(cache=True, error_model="numpy")
-def solve_batch(Q, c, J, cols, ncol, perm, first, n, g, mu, active, kappa, tol, V, LAM, H,
+def solve_batch(Q, c, J, cols, ncol, perm, first, n, g, mu, wt, active, kappa, tol, V, LAM, H,
                 STATUS, ITERS):
     """Solve B smoothed CQDC problems.
 
     Q (B, m, m), c (B, m), J (B, P, 3, m) with nonzero columns cols[i, :ncol[i]] (P, C) int,
     perm, first (m,) int the Hessian's profile (``profile``), n (B, P, 3), g = phi / h (B, P),
-    mu (P,),
+    mu (P,), wt (P,) barrier weights,
     active (B, P) bool. Outputs: V (B, m) the velocities, LAM (B, P, 3) the duals (impulses on
     body A, world frame; zero for inactive contacts), H (B, m, m) the Hessian of the unscaled
     objective at the solution (d residual / d v, for the implicit function theorem), STATUS (B,)
@@ -432,57 +436,32 @@ def solve_batch(Q, c, J, cols, ncol, perm, first, n, g, mu, active, kappa, tol, 
     JD = np.empty((m, 3))
     for bi in range(B):
         v = V[bi]
-        status, it1 = _solve_one(Q[bi], c[bi], J[bi], cols, ncol, n[bi], g[bi], mu, active[bi],
-                                 kappa, tol, v, perm, first)
-        ok, _ = _cone_terms(J[bi], cols, ncol, n[bi], g[bi], mu, active[bi], v, w, ww)
+        status, it1 = _solve_one(Q[bi], c[bi], J[bi], cols, ncol, n[bi], g[bi], mu, wt,
+                                 active[bi], kappa, tol, v, perm, first)
+        ok, _ = _cone_terms(J[bi], cols, ncol, n[bi], g[bi], mu, wt, active[bi], v, w, ww)
         if not ok:  # no strictly feasible point found: no motion, no force
             status = INFEASIBLE
             v[:] = 0.0
-            _cone_terms(J[bi], cols, ncol, n[bi], g[bi], mu, none, v, w, ww)
+            _cone_terms(J[bi], cols, ncol, n[bi], g[bi], mu, wt, none, v, w, ww)
         STATUS[bi] = status
         ITERS[bi] = it1
         act = active[bi] if ok else none
-        _gradient_hessian(Q[bi], c[bi], J[bi], cols, ncol, n[bi], mu, act, kappa, v, w, ww, grad,
-                          H[bi], D, JD)
+        _gradient_hessian(Q[bi], c[bi], J[bi], cols, ncol, n[bi], mu, wt, act, kappa, v, w, ww,
+                          grad, H[bi], D, JD)
         for a in range(m):
             for b in range(m):
                 H[bi, a, b] /= kappa
-        _duals(act, kappa, w, ww, LAM[bi])
+        _duals(act, wt, kappa, w, ww, LAM[bi])
 
 
 @njit(cache=True, error_model="numpy")
-def _duals(active, kappa, w, ww, lam):
-    """lambda_i = 2 W_i w_i / (kappa alpha_i) (P, 3) from _cone_terms' w, ww; 0 if inactive."""
+def _duals(active, wt, kappa, w, ww, lam):
+    """lambda_i = 2 wt_i W_i w_i / (kappa alpha_i) (P, 3) from _cone_terms' w, ww; 0 if
+    inactive."""
     for i in range(w.shape[0]):
         if not active[i]:
             lam[i, :] = 0.0
             continue
         alpha = w[i, 0] * ww[i, 0] + w[i, 1] * ww[i, 1] + w[i, 2] * ww[i, 2]
         for k in range(3):
-            lam[i, k] = 2.0 * ww[i, k] / (kappa * alpha)
-
-
-@njit(cache=True, error_model="numpy")
-def contact_impulses(J, cols, ncol, n, g, mu, active, kappa, V, LAM, GEN):
-    """Duals at given velocities and their generalised forces J_i^T lambda_i.
-
-    J (B, P, 3, m) (nonzero columns cols[i, :ncol[i]]), n (B, P, 3), g (B, P), mu (P,),
-    active (B, P), V (B, m). Outputs LAM (B, P, 3) and GEN (B, P, m); rows of inactive contacts
-    (all rows of a state outside the cones) are 0. Used for the residual differences of eq. (10)
-    at perturbed states.
-    """
-    B, P = g.shape
-    w = np.zeros((P, 3))
-    ww = np.zeros((P, 3))
-    for bi in range(B):
-        GEN[bi] = 0.0
-        ok, _ = _cone_terms(J[bi], cols, ncol, n[bi], g[bi], mu, active[bi], V[bi], w, ww)
-        if not ok:
-            LAM[bi] = 0.0
-            continue
-        _duals(active[bi], kappa, w, ww, LAM[bi])
-        for i in range(P):
-            for q in range(ncol[i]):
-                a = cols[i, q]
-                GEN[bi, i, a] = (J[bi, i, 0, a] * LAM[bi, i, 0] + J[bi, i, 1, a] * LAM[bi, i, 1]
-                                 + J[bi, i, 2, a] * LAM[bi, i, 2])
+            lam[i, k] = 2.0 * wt[i] * ww[i, k] / (kappa * alpha)

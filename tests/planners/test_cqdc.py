@@ -162,8 +162,8 @@ def solve(Q, c, J, cols, ncol, perm, first, n, g, mu, active, kappa=100.0):
     P = g.shape[1]
     out = (np.empty((B, m)), np.empty((B, P, 3)), np.empty((B, m, m)), np.empty(B, np.int64),
            np.empty(B, np.int64))
-    cqdc_solver.solve_batch(Q, c, J, cols, ncol, perm, first, n, g, mu, active, kappa, 1e-6,
-                            *out)
+    cqdc_solver.solve_batch(Q, c, J, cols, ncol, perm, first, n, g, mu, np.ones(len(mu)), active,
+                            kappa, 1e-6, *out)
     return out
 
 
@@ -187,26 +187,59 @@ def test_solver_optimality_on_synthetic_problems():
 
 
 def test_duals_are_the_barrier_gradient():
-    """sum_i J_i^T lambda_i = grad_v (1/kappa) sum_i log alpha_i(v), lambda_i = 2 W w/(kappa a)."""
+    """At the solution, sum_i J_i^T lambda_i = grad_v (1/kappa) sum_i wt_i log alpha_i(v) =
+    Q v + c (stationarity), lambda_i = 2 wt_i W w/(kappa a), with per-pair barrier weights wt_i
+    (a table's own kappa)."""
     rng = np.random.default_rng(8)
-    _Q, c, J, cols, ncol, _perm, _first, n, g, mu = synthetic(rng, B=1, penetrate=False)
+    Q, c, J, cols, ncol, perm, first, n, g, mu = synthetic(rng, B=1, penetrate=False)
     kappa = 30.0
+    wt = rng.uniform(0.01, 3.0, len(mu))
     active = np.ones(g.shape, bool)
-    v = rng.normal(size=c.shape[1]) * 1e-3
-    LAM, GEN = np.empty((1, g.shape[1], 3)), np.empty((1, g.shape[1], c.shape[1]))
-    cqdc_solver.contact_impulses(J, cols, ncol, n, g, mu, active, kappa, v[None], LAM, GEN)
+    P, m = g.shape[1], c.shape[1]
+    V, LAM, H = np.empty((1, m)), np.empty((1, P, 3)), np.empty((1, m, m))
+    status, iters = np.empty(1, np.int64), np.empty(1, np.int64)
+    cqdc_solver.solve_batch(Q, c, J, cols, ncol, perm, first, n, g, mu, wt, active, kappa,
+                            1e-14, V, LAM, H, status, iters)
+    v = V[0]
+    assert status[0] == 0
 
     def barrier(v):
         w = np.einsum("pkm,m->pk", J[0], v) + g[0, :, None] * n[0]
         wn = np.einsum("pk,pk->p", w, n[0])
         alpha = (1 + mu**2) * wn**2 - mu**2 * np.einsum("pk,pk->p", w, w)
         assert (alpha > 0).all()
-        return np.log(alpha).sum() / kappa
+        return (wt * np.log(alpha)).sum() / kappa
 
     eps = 1e-7
     grad = np.array([(barrier(v + eps * e) - barrier(v - eps * e)) / (2 * eps)
                      for e in np.eye(len(v))])
-    np.testing.assert_allclose(GEN[0].sum(axis=0), grad, rtol=1e-6, atol=1e-9)
+    generalised = np.einsum("pkm,pk->m", J[0], LAM[0])
+    np.testing.assert_allclose(generalised, grad, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(generalised, Q[0] @ v + c[0], rtol=1e-6, atol=1e-9)
+
+
+def test_a_barrier_weight_is_a_pair_of_its_own_kappa():
+    """Weights wt on every pair solve the problem of kappa / wt: the same velocities, the same
+    duals (the weight is kappa / kappa_i)."""
+    rng = np.random.default_rng(9)
+    Q, c, J, cols, ncol, perm, first, n, g, mu = synthetic(rng, B=3)
+    active = np.ones(g.shape, bool)
+    P = g.shape[1]
+
+    def weighted(wt, kappa):
+        out = (np.empty(c.shape), np.empty((3, P, 3)), np.empty((3, *Q.shape[1:])),
+               np.empty(3, np.int64), np.empty(3, np.int64))
+        cqdc_solver.solve_batch(Q, c, J, cols, ncol, perm, first, n, g, mu, wt, active, kappa,
+                                1e-12, *out)
+        return out
+
+    V1, L1, _, s1, _ = weighted(np.full(P, 0.1), 50.0)
+    V2, L2, _, s2, _ = weighted(np.ones(P), 500.0)
+    assert (s1 == 0).all() and (s2 == 0).all()
+    np.testing.assert_allclose(V1, V2, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(L1, L2, rtol=1e-5, atol=1e-9)
+    V3, *_ = weighted(np.ones(P), 50.0)
+    assert np.abs(V3 - V1).max() > 1e-4      # and the weight matters
 
 
 def test_infeasible_problem_reports_and_stays_put():
@@ -485,6 +518,83 @@ def test_pairs_the_joints_constrain_stay_inactive():
     r = m.step(data, x, np.random.default_rng(0).uniform(-0.03, 0.03, size=m.nu))
     assert r.status == 0
     assert np.abs(m.difference(x, r.x_next)[:m.nv_u]).max() > 1e-4
+
+
+def card_on_table(kappa_env: float | None = 1e7, gravity=(0.0, 0.0, -9.81)):
+    """The rotate-card model with the fingers straight out (far from the card and the table),
+    its table smoothed by ``kappa_env``, under ``gravity``; its resting state."""
+    scene = load_scene("leap_rotate_card").with_params(kappa_env=kappa_env,
+                                                       gravity=list(gravity))
+    m = CqdcModel(scene)
+    x = scene.x_init()
+    x[m.nq_u:] = 0.0
+    return m, x
+
+
+def settle(m, x, steps=60):
+    data, u = m.make_data(), np.zeros(m.nu)
+    for _ in range(steps):
+        r = m.step(data, x, u)
+        x = r.x_next
+    return r
+
+
+@pytest.mark.parametrize("load", [1.0, 10.0])
+def test_a_card_rests_on_its_supports_with_the_load_it_carries(load: float) -> None:
+    """Quasi-static balance on the table: the four support points carry the card's weight
+    (times ``load``: the card pressed on the table), shared evenly, no friction, no motion;
+    the fingertips are far away. The table's own kappa keeps the card within 0.1 mm of it."""
+    m, x = card_on_table(gravity=(0.0, 0.0, -9.81 * load))
+    r = settle(m, x)
+    weight = 0.01 * 9.81 * load                        # the card's 10 g
+    assert r.status == 0 and np.abs(r.v[:m.nv_u]).max() < 1e-6
+    assert r.env_forces.shape == (4, 3)
+    np.testing.assert_allclose(r.env_forces[:, 2].sum(), weight, rtol=1e-3)
+    np.testing.assert_allclose(r.env_forces[:, 2], weight / 4, rtol=1e-2)
+    assert np.abs(r.env_forces[:, :2]).max() < 1e-6 * weight
+    assert np.abs(r.forces).max() < 1e-3 * weight      # no fingertip touches
+    assert 0 < r.x_next[3] < 1e-4                      # z: resting on the table
+
+
+def test_a_card_on_a_slope_sticks_inside_the_friction_cone_and_slides_past_it() -> None:
+    """Gravity tilted by theta about y: below the table's mu (tan theta = mu / 2) the card
+    stays (the smoothing lets it creep), past it (tan theta = 2 mu) it slides down the slope
+    with the friction at the cone's edge, mu times the normal force."""
+    mu = load_scene("leap_rotate_card").planning.mu_env
+    speed, friction = {}, {}
+    for ratio in (0.5, 2.0):
+        theta = np.arctan(ratio * mu)
+        m, x = card_on_table(gravity=(9.81 * np.sin(theta), 0.0, -9.81 * np.cos(theta)))
+        r = settle(m, x)
+        assert r.status == 0
+        total = r.env_forces.sum(axis=0)
+        speed[ratio], friction[ratio] = r.v[0], -total[0] / total[2]
+        for f in r.env_forces:                          # every support force in its cone
+            assert np.hypot(f[0], f[1]) <= mu * f[2] * (1 + 1e-9)
+    assert speed[2.0] > 1e-3 and 0 <= speed[0.5] < 0.05 * speed[2.0]
+    assert friction[0.5] == pytest.approx(0.5 * mu, rel=0.05)   # holds what the slope asks
+    assert friction[2.0] == pytest.approx(mu, rel=0.15)         # slides at the cone's edge
+
+
+@pytest.mark.parametrize("kappa_env", [None, 1e5])
+def test_gradients_match_central_differences_card_on_table(kappa_env) -> None:
+    """The card scene: fingertips on the card, its supports on the table, the gradients of
+    eq. (9) through both (the shipped smoothing and a stiffer table)."""
+    scene = load_scene("leap_rotate_card").with_params(kappa_env=kappa_env)
+    m = CqdcModel(scene)
+    data = m.make_data()
+    rng = np.random.default_rng(6)
+    x = m.integrate(scene.x_init(), np.r_[np.zeros(m.nv_u), rng.normal(size=m.nu) * 0.01])
+    x[3] = 1e-3                                          # the card 1 mm above the table
+    u = rng.uniform(-0.02, 0.02, size=m.nu)
+    u[:12] += 0.03 * np.tile([1.0, 0.0, 0.0, 0.0], 3)   # the fingers press down on the card
+    r = m.step(data, x, u)
+    assert r.status == 0 and (r.env_forces[:, 2] > 0).all()
+    A, B = m.derivatives(data, x, u)
+    A_fd, B_fd = fd_jacobians(m, data, x, u)
+    assert rel_err(A, A_fd) <= 1e-4
+    assert rel_err(B, B_fd) <= 1e-4
+    assert np.abs(B[2]).max() > 1e-4                     # the fingers can turn the card
 
 
 # ------------------------------------------------------------------------------------ batches
