@@ -33,7 +33,8 @@ class Kinematics:
 
     p_tip (nc, 3) fingertip sphere centres; J_tip (nc, 6, nq) their Jacobians (linear; angular);
     center (3,) the object's reference point; motion_basis (6, m) the object's allowed twists
-    at ``center`` (free: 6, ball: 3 rotations, hinge: 1, fixed: 0 columns).
+    at ``center`` (free: 6, ball: 3 rotations, hinge: 1, fixed: 0 columns; the scene's
+    ``held_joints`` left out).
     """
 
     p_tip: np.ndarray
@@ -73,6 +74,14 @@ class HandKinematics:
             if self.model.joints[jid].idx_v < self.nv_u:
                 self._obj_joint = jid
         self._x = pin.neutral(self.model)
+        # the object's dofs the tracker's force model lets move: all but the held joints
+        held = set(getattr(scene, "held_joints", ()))
+        self._free_dofs = np.array([v for j in range(1, self.model.njoints)
+                                    for v in range(self.model.joints[j].idx_v,
+                                                   self.model.joints[j].idx_v
+                                                   + self.model.joints[j].nv)
+                                    if v < self.nv_u and self.model.names[j] not in held],
+                                   dtype=int)
 
     def update(self, q: np.ndarray, x_u: np.ndarray | None = None) -> Kinematics:
         """Kinematics at hand joints q (nq,) and object configuration x_u (nq_u,) (None: the
@@ -92,7 +101,7 @@ class HandKinematics:
         if self._obj_joint:
             center = self.data.oMi[self._obj_joint].translation.copy()
             basis = pin.getJointJacobian(self.model, self.data, self._obj_joint, frame)
-            basis = basis[:, : self.nv_u]
+            basis = basis[:, self._free_dofs]
         else:
             center, basis = np.zeros(3), np.zeros((6, 0))
         return Kinematics(p_tip, J_tip, center, basis)

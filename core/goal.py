@@ -23,7 +23,8 @@ class Goal:
     mode 0: fixed target pose (position (3,), quaternion (4,) x,y,z,w); mode 1: constant
     angular velocity (3,) rad/s in the hand frame and ``velocity`` (3,) m/s for positions.
     Euclidean object joints (hinge, slide, planar) take their target from position[:nq_u] and
-    their constant rate from velocity[:nq_u].
+    their constant rate from velocity[:nq_u]; coordinates past the third (a planar object's
+    height z) target 0 at rate 0 (:func:`joint_target`).
     """
 
     mode: int = FIXED_TARGET
@@ -31,6 +32,24 @@ class Goal:
     quaternion: np.ndarray | None = None
     angular_velocity: np.ndarray | None = None
     velocity: np.ndarray | None = None
+
+
+def joint_target(values: np.ndarray, nq_u: int) -> np.ndarray:
+    """The target (or rate) (nq_u,) of a Euclidean object joint from a goal's position (or
+    velocity) (3,): its first nq_u entries, 0 past the third."""
+    out = np.zeros(nq_u)
+    k = min(nq_u, 3)
+    out[:k] = np.asarray(values, float)[:k]
+    return out
+
+
+def joint_position(xu: np.ndarray) -> np.ndarray:
+    """A goal position (3,) holding a Euclidean object's joint state xu (nq_u,) (the inverse
+    of :func:`joint_target` for an object at height 0)."""
+    out = np.zeros(3)
+    k = min(len(xu), 3)
+    out[:k] = np.asarray(xu, float)[:k]
+    return out
 
 
 def write_goal(record: np.ndarray, goal: Goal) -> None:

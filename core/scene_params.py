@@ -36,6 +36,10 @@ class PlanningParams:
     mass_scale: float = 5.0        # "unactuated mass scale" of M_u (<= 0: unscaled)
     mu: float | tuple[float, ...] = 1.0      # friction coefficient (scalar or per fingertip)
     mu_env: float = 1.0            # friction coefficient of object-environment contacts
+    # log-barrier weight of object-environment contacts (None: kappa). The smoothing's force at
+    # a distance 1/(kappa phi) would float a light object above its table: a card of 10 g
+    # needs kappa_env ~ 1e5 to rest within 0.5 mm of it
+    kappa_env: float | None = None
     phi_active: float = 0.1        # m, contacts with phi <= phi_active enter the problem
     newton_tol: float = 1e-6       # Newton decrement^2 / 2 stopping threshold
     fd_eps: float = 1e-8           # perturbation of the numerical differences of eq. (10)
@@ -70,6 +74,7 @@ class PlanningParams:
             kappa=p.number("kappa", d.kappa, "> 0"), K_a=p.numbers("K_a", d.K_a, "> 0"),
             mass_scale=p.number("mass_scale", d.mass_scale, "any"), mu=p.numbers("mu", d.mu),
             mu_env=p.number("mu_env", d.mu_env),
+            kappa_env=p.number("kappa_env", d.kappa_env, "> 0"),
             phi_active=p.number("phi_active", d.phi_active, "> 0"),
             newton_tol=p.number("newton_tol", d.newton_tol, "> 0"),
             fd_eps=p.number("fd_eps", d.fd_eps, "> 0"), gravity=p.vector("gravity", 3),

@@ -97,6 +97,12 @@ class Scene(StateSpace):
     fingertip_geoms: tuple[str, ...]
     object_geoms: tuple[str, ...]
     env_geoms: tuple[str, ...]
+    # the object's geometries that touch the environment (object.support_geoms; default: its
+    # geoms): spheres on its underside carry it on a table with lever arms (docs/scenes.md)
+    support_geoms: tuple[str, ...] = ()
+    # object joints the environment holds against the fingers' pushes (object.held_joints: a
+    # card's height, which the table carries): the tracker's force model keeps them still
+    held_joints: tuple[str, ...] = ()
 
     def mj_model(self) -> mujoco.MjModel:
         """A freshly compiled MuJoCo model of the scene, the planning model (callers may
@@ -128,6 +134,11 @@ class Scene(StateSpace):
         """
         return build_pinocchio(self.mj_model(), self.fingertip_geoms,
                                self.object_geoms + self.env_geoms)
+
+    @property
+    def contact_geoms(self) -> tuple[str, ...]:
+        """The object's and the environment's geometries of the contact model, each once."""
+        return tuple(dict.fromkeys(self.object_geoms + self.support_geoms + self.env_geoms))
 
     def with_params(self, **overrides: Any) -> Scene:
         """This scene with entries of ``params`` replaced (``planning`` and ``task`` parsed
@@ -307,6 +318,8 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
     obj = _need(doc, "object", dict, where)
     declared = _declared_joint(doc, where)
     object_geoms = _names(obj, "geoms", f"{where}: object")
+    support_geoms = _names(obj, "support_geoms", f"{where}: object") \
+        if "support_geoms" in obj else object_geoms
     env_geoms = _names(doc, "env_geoms", where) if "env_geoms" in doc else ()
     params = dict(_need(doc, "params", dict, where))
     for key, file in (("mjcf", mjcf), ("sim_mjcf", sim_mjcf)):
@@ -329,13 +342,20 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
             sim_mjcf = _write_variant(sim_mjcf, f"{name}-sim", object_geoms, variant)
     model = _compile_file(mjcf)
     info = _inspect(model, where, tip_geoms, object_geoms, env_geoms, declared)
+    if "support_geoms" in obj:
+        _check_supports(model, where, object_geoms, support_geoms, env_geoms)
+    held_joints = _names(obj, "held_joints", f"{where}: object") if "held_joints" in obj else ()
+    unknown = [j for j in held_joints if j not in info["object_joint_names"]]
+    if unknown:
+        raise UserError(f"{where}: object.held_joints: {', '.join(unknown)} not among the "
+                        f"object's joints ({', '.join(info['object_joint_names']) or 'none'})")
     _check_params(params, info, where)
     if sim_mjcf is None:
         sim = dict(sim_mjcf_path=mjcf, sim_qpos_index=np.arange(model.nq),
                    sim_qvel_index=np.arange(model.nv))
     else:
         sim_model = _compile_file(sim_mjcf)
-        for g in tip_geoms + object_geoms + env_geoms:
+        for g in dict.fromkeys(tip_geoms + object_geoms + support_geoms + env_geoms):
             _geom_id(sim_model, g, f"{where}: sim_mjcf")
         sim = dict(sim_mjcf_path=sim_mjcf,
                    **_sim_index(model, sim_model, f"{where}: sim_mjcf {sim_mjcf.name}"))
@@ -343,6 +363,7 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
                   planning=PlanningParams.from_params(params, where),
                   task=TaskParams.from_params(params, where), fingertips=fingertips,
                   fingertip_geoms=tip_geoms, object_geoms=object_geoms, env_geoms=env_geoms,
+                  support_geoms=support_geoms, held_joints=held_joints,
                   object_joint=declared, **info)
     if sim_mjcf is not None:
         _check_sim_placement(scene, model, sim_model, f"{where}: sim_mjcf {sim_mjcf.name}")
@@ -533,6 +554,27 @@ def _inspect(model: mujoco.MjModel, where: str, tip_geoms, object_geoms, env_geo
     )
 
 
+def _check_supports(model: mujoco.MjModel, where: str, object_geoms: tuple[str, ...],
+                    support_geoms: tuple[str, ...], env_geoms: tuple[str, ...]) -> None:
+    """Support points: spheres on the object's bodies, against environment geometries the
+    closed-form kernel evaluates (a sphere, box, capsule or cylinder)."""
+    field = f"{where}: object.support_geoms"
+    if not env_geoms:
+        raise UserError(f"{field}: the scene has no env_geoms for them to touch")
+    bodies = _object_bodies(model, [_geom_id(model, g, where) for g in object_geoms])
+    for g in support_geoms:
+        gid = _geom_id(model, g, field)
+        if model.geom_type[gid] != _SPHERE:
+            raise UserError(f"{field}: {g!r} must be a sphere (a support point)")
+        if int(model.geom_bodyid[gid]) not in bodies:
+            raise UserError(f"{field}: {g!r} is not on the object's bodies")
+    supported = {_SPHERE: "sphere", _BOX: "box", _CAPSULE: "capsule", _CYLINDER: "cylinder"}
+    for g in env_geoms:
+        if int(model.geom_type[_geom_id(model, g, where)]) not in supported:
+            raise UserError(f"{where}: env_geoms: {g!r} cannot carry support points (the "
+                            f"contact model takes a {', '.join(supported.values())})")
+
+
 def _sim_index(model: mujoco.MjModel, sim: mujoco.MjModel, where: str) -> dict:
     """``sim_qpos_index`` (model.nq,) and ``sim_qvel_index`` (model.nv,): where each qpos and
     qvel coordinate of the planning ``model`` is in the simulated model ``sim``, by joint
@@ -570,7 +612,7 @@ def _check_sim_placement(scene: Scene, model: mujoco.MjModel, sim: mujoco.MjMode
         ds.qpos[scene.sim_qpos_index] = d.qpos
         mujoco.mj_kinematics(model, d)
         mujoco.mj_kinematics(sim, ds)
-        for g in scene.fingertip_geoms + scene.object_geoms + scene.env_geoms:
+        for g in scene.fingertip_geoms + scene.contact_geoms:
             a, b = d.geom(g), ds.geom(g)
             off = max(float(np.abs(a.xpos - b.xpos).max()),
                       float(np.abs(a.xmat - b.xmat).max()))

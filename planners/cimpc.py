@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from inhand.core import so3
-from inhand.core.goal import CONSTANT_VELOCITY, FIXED_TARGET, Goal
+from inhand.core.goal import CONSTANT_VELOCITY, FIXED_TARGET, Goal, joint_target
 from inhand.core.plan import Plan
 from inhand.planners import costs
 from inhand.planners.ddp import BoxDDP, IterationInfo, ShootingProblem
@@ -102,7 +102,7 @@ class Cimpc:
         elif lay.object_joint == "free":
             target = np.r_[goal.position, goal.quaternion]
         else:
-            target = np.asarray(goal.position, float)[: lay.nq_u]
+            target = joint_target(goal.position, lay.nq_u)
         return costs.object_reference(lay, xu, self.N, self.h, target=target,
                                       max_step=self.ref_step)
 

@@ -1,7 +1,8 @@
 """Candidate point contacts of a scene: signed distances, normals, witness points, Jacobians.
 
 Pairs, in this order: every fingertip sphere against every object geometry and every fixed
-environment geometry, then every object geometry against every environment geometry. For a
+environment geometry, then every support geometry of the object (by default its geometries;
+spheres on its underside for an object on a table) against every environment geometry. For a
 pair (A, B) the normal ``n`` points from B to A (outward from the object, toward the
 fingertip: docs/conventions.md), ``phi`` is the signed distance (negative in penetration), and the
 relative Jacobian ``J = J_pA - J_pB`` (3, nv) maps generalised velocities to the velocity of
@@ -73,16 +74,19 @@ class ContactSet:
 
     def __init__(self, model: pin.Model, gmodel: pin.GeometryModel,
                  fingertip_geoms: tuple[str, ...], object_geoms: tuple[str, ...],
-                 env_geoms: tuple[str, ...]) -> None:
+                 env_geoms: tuple[str, ...],
+                 support_geoms: tuple[str, ...] | None = None) -> None:
         self.nv = model.nv
         tips = [_geom_index(gmodel, g) for g in fingertip_geoms]
         objs = [_geom_index(gmodel, g) for g in object_geoms]
         envs = [_geom_index(gmodel, g) for g in env_geoms]
+        supports = objs if support_geoms is None else [_geom_index(gmodel, g)
+                                                        for g in support_geoms]
         for k, g in zip(tips, fingertip_geoms, strict=True):
             if not isinstance(gmodel.geometryObjects[k].geometry, coal.Sphere):
                 raise UserError(f"fingertip geometry {g!r} must be a sphere")
         pairs = [(a, b, slot) for slot, a in enumerate(tips) for b in objs + envs]
-        pairs += [(a, b, -1) for a in objs for b in envs]
+        pairs += [(a, b, -1) for a in supports for b in envs]
         self.geom_a = np.array([p[0] for p in pairs], dtype=int)
         self.geom_b = np.array([p[1] for p in pairs], dtype=int)
         self.slot = np.array([p[2] for p in pairs], dtype=int)

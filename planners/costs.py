@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 
 from inhand.core import so3
+from inhand.core.errors import UserError
+from inhand.core.goal import joint_target
 from inhand.models import StateSpace
 from inhand.planners.ddp import CostDerivatives
 
@@ -383,7 +385,8 @@ class CostWeights:
 
     Read from ``Scene.params["weights"]`` (same keys). ``finger_reg_last_quarter`` applies on the
     last quarter of the running knots; ``*_terminal`` on knot N. Euclidean object joints (hinge,
-    slide) use the ``object_pos*`` weights.
+    slide, planar) use the ``object_pos*`` weights: one number, or one per object coordinate
+    (a planar object's x, y [per m^2], yaw [per rad^2] and height).
     """
 
     finger_reg: float = 0.03
@@ -391,8 +394,8 @@ class CostWeights:
     finger_terminal: float = 3e3
     object_rot: float = 50.0
     object_rot_terminal: float = 1e3
-    object_pos: float = 50.0
-    object_pos_terminal: float = 1e3
+    object_pos: float | tuple[float, ...] = 50.0
+    object_pos_terminal: float | tuple[float, ...] = 1e3
     control: float = 0.04
     joint_limits: float = 0.0
     self_collision: float = 0.0
@@ -405,7 +408,9 @@ class CostWeights:
         unknown = set(w) - known
         if unknown:
             raise ValueError(f"unknown cost weights {sorted(unknown)}; valid: {sorted(known)}")
-        return cls(**{k: float(v) for k, v in w.items()})
+        per_coordinate = ("object_pos", "object_pos_terminal")
+        return cls(**{k: tuple(float(x) for x in v) if k in per_coordinate and
+                      isinstance(v, list | tuple) else float(v) for k, v in w.items()})
 
     def finger_profile(self, horizon: int) -> np.ndarray:
         """Finger regulation weight per knot (N+1,): rises on the last quarter, terminal at N."""
@@ -422,10 +427,22 @@ class CostWeights:
         elif layout.object_joint == "ball":
             run, term = [self.object_rot] * 3, [self.object_rot_terminal] * 3
         else:
-            run, term = [self.object_pos] * layout.nv_u, [self.object_pos_terminal] * layout.nv_u
+            run, term = (_per_coordinate(w, layout.nv_u, name) for w, name in (
+                (self.object_pos, "object_pos"), (self.object_pos_terminal, "object_pos_terminal")))
         w = np.tile(np.asarray(run, float), (horizon + 1, 1))
         w[horizon] = term
         return w
+
+
+def _per_coordinate(weight: float | tuple[float, ...], n: int, name: str) -> np.ndarray:
+    """A weight per object coordinate (n,) from one number or a list of n."""
+    w = np.asarray(weight, float)
+    if w.ndim == 0:
+        return np.full(n, float(w))
+    if w.shape != (n,):
+        raise UserError(f"weights.{name}: one number or {n} (one per object coordinate), "
+                        f"got {len(w)}")
+    return w
 
 
 def object_reference(layout: StateLayout, xu_init: np.ndarray, horizon: int, h: float, *,
@@ -464,7 +481,7 @@ def object_reference(layout: StateLayout, xu_init: np.ndarray, horizon: int, h: 
         if rot:
             ref[:, npos:] = so3.slerp(xu_init[npos:], target[npos:], s)
         return ref
-    vel = np.zeros(npos) if velocity is None else np.asarray(velocity, float)[:npos]
+    vel = np.zeros(npos) if velocity is None else joint_target(velocity, npos)
     ref[:, :npos] = xu_init[:npos] + t[:, None] * vel
     if rot:
         w = np.zeros(3) if angular_velocity is None else np.asarray(angular_velocity, float)

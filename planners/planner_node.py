@@ -24,7 +24,7 @@ import numpy as np
 
 from inhand.core import messages, so3
 from inhand.core.errors import UserError
-from inhand.core.goal import FIXED_TARGET, Goal, read_goal, write_goal
+from inhand.core.goal import FIXED_TARGET, Goal, joint_position, read_goal, write_goal
 from inhand.core.plan import Plan, write_plan
 from inhand.core.topics import (
     GOAL,
@@ -195,7 +195,7 @@ class PlannerNode(Node):
         xu = x[: lay.nq_u]
         position = np.zeros(3)
         if self.euclidean:
-            position[: lay.nq_u] = xu
+            position = joint_position(xu)
         elif lay.nq_u == 7:
             position = xu[:3]
         return Goal(FIXED_TARGET, position=position,

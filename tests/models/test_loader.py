@@ -521,3 +521,55 @@ def test_a_fixture_rotation_refuses_what_it_cannot_turn(tmp_path: Path, element:
     with pytest.raises(UserError, match=message) as info:
         _write_fixture(path, "door", rotation, load_scene("leap_open_door").fingertip_geoms)
     assert "\n" not in str(info.value)
+
+
+def _card(tmp_path: Path, body: str, mjcf: str | None = None) -> Path:
+    """A scene extending the rotate-card scene by ``body`` (YAML), with ``mjcf`` (its MJCF's
+    text) when given."""
+    path = tmp_path / "card.yaml"
+    head = f"extends: {(SCENE_DIR / 'leap_rotate_card.yaml').as_posix()}\n"
+    if mjcf is not None:
+        (tmp_path / "card.xml").write_text(mjcf.replace(
+            'file="leap_right.xml"', f'file="{(SCENE_DIR.parent / "mjcf").as_posix()}/'
+            'leap_right.xml"'))
+        head += "mjcf: card.xml\n"
+    path.write_text(head + body)
+    return path
+
+
+def test_support_points_carry_the_object_on_the_table() -> None:
+    """The card's support spheres are in the contact model (each against the table), apart
+    from its fingertip geometry; the table holds its height joint."""
+    scene = load_scene("leap_rotate_card")
+    assert scene.support_geoms == ("card_s0", "card_s1", "card_s2", "card_s3")
+    assert scene.object_joint_names == ("card_x", "card_y", "card_yaw", "card_z")
+    assert scene.held_joints == ("card_z",)
+    _, gm = scene.pin_model()
+    names = {o.name for o in gm.geometryObjects}
+    assert set(scene.support_geoms) | {"card", "table"} <= names
+    plain = load_scene("leap_open_box")
+    assert plain.support_geoms == plain.object_geoms and plain.held_joints == ()
+
+
+@pytest.mark.parametrize("body, match", [
+    ("object: {support_geoms: [card]}\n", r"object.support_geoms: 'card' must be a sphere"),
+    ("object: {support_geoms: [if_tip]}\n", r"'if_tip' is not on the object's bodies"),
+    ("object: {support_geoms: [nowhere]}\n", r"geom 'nowhere' not found"),
+    ("env_geoms: []\n", r"object.support_geoms: the scene has no env_geoms"),
+    ("object: {held_joints: [card_w]}\n",
+     r"object.held_joints: card_w not among the object's joints \(card_x, card_y"),
+    ("params: {mu_env: -0.1}\n", r"params.mu_env"),
+    ("params: {kappa_env: 0}\n", r"params.kappa_env"),
+])
+def test_bad_table_contacts_are_one_line_errors(tmp_path: Path, body: str, match: str) -> None:
+    with pytest.raises(UserError, match=match) as info:
+        load_scene(str(_card(tmp_path, body)))
+    assert "card.yaml" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_support_points_need_a_table_the_kernel_evaluates(tmp_path: Path) -> None:
+    mjcf = (SCENE_DIR.parent / "mjcf" / "leap_rotate_card.xml").read_text()
+    assert '<geom name="table" type="box"' in mjcf
+    bumpy = mjcf.replace('<geom name="table" type="box"', '<geom name="table" type="ellipsoid"')
+    with pytest.raises(UserError, match=r"env_geoms: 'table' cannot carry support points"):
+        load_scene(str(_card(tmp_path, "", bumpy)))
