@@ -45,6 +45,7 @@ EVALS: dict[str, str] = {
     "in-grasp": "inhand.evals.in_grasp",
     "open-box": "inhand.evals.open_box",
     "open-door": "inhand.evals.open_door",
+    "rotate-card": "inhand.evals.rotate_card",
     "rotate-sphere": "inhand.evals.rotate_sphere",
     "rotate-valve": "inhand.evals.rotate_valve",
 }

@@ -13,10 +13,12 @@ build the trials, score them and make their tables.
 - ``planning``: the CIMPC alone in this process, the first planned state becoming the next
   (no MuJoCo, no pushes), as the paper's studies of Figs. 10 and 11 (App. G.2).
 
-A trial's raw record: times ``t`` [s] (T,), the hinge ``angle`` [rad] (T,), the planner's
-``solve_time`` [s] and ``iterations`` per tick, the nodes' last heartbeats and ``door``: None,
-or the simulated door's ``t`` [s, same origin] (D,), ``angle`` [rad] (D,) and ``latched``
-(D,) bool. A task's ``score(spec, record)`` turns it into the task's figures.
+A trial's raw record: times ``t`` [s] (T,), the object's joint states ``q`` (T, nq_u) and
+``angle`` [rad] (T,) (its ``angle_index`` coordinate: the hinge), the planner's
+``solve_time`` [s] and ``iterations`` per tick, the nodes' last heartbeats, ``log`` (the
+trial's MCAP path; None for ``planning``) and ``door``: None, or the simulated door's ``t``
+[s, same origin] (D,), ``angle`` [rad] (D,) and ``latched`` (D,) bool. A task's
+``score(spec, record)`` turns it into the task's figures.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from inhand.core.errors import UserError
-from inhand.core.goal import CONSTANT_VELOCITY, FIXED_TARGET, Goal
+from inhand.core.goal import CONSTANT_VELOCITY, FIXED_TARGET, Goal, joint_position
 from inhand.core.topics import DOOR_STATE_TRUE, OBJECT_STATE_TRUE, PLAN
 from inhand.evals.trials import flow_yaml, latency_label, node_status, run_pool, seed_role
 
@@ -45,26 +47,29 @@ MIN_DURATION = 0.5    # s: the shortest trial (5 planning steps)
 
 @dataclass(frozen=True)
 class HingeTask:
-    """A hinged-object task: its scene, its launch file ("": the planner alone only) and its
-    goal: the scene's ``task.target`` angle [rad] (``fixed_target``), else its constant rate
-    ``task.step`` / h."""
+    """A task of an object on joints: its scene, its launch file ("": the planner alone only),
+    its goal: the scene's ``task.target`` (``fixed_target``), else its constant rate
+    ``task.step`` / h, and ``angle_index``: the coordinate of the object's joint state that is
+    the angle the curves show (a hinge's 0; a card's yaw, 2)."""
 
     name: str
     scene: str
     launch_file: str
     fixed_target: bool = False
+    angle_index: int = 0
 
     def target(self, scene: str | None = None) -> float | None:
         """The target angle [rad] of a fixed-target task (its ``scene``'s, default the
         task's), else None."""
         from inhand.models import load_scene
 
-        return float(load_scene(scene or self.scene).task.target) if self.fixed_target \
-            else None
+        if not self.fixed_target:
+            return None
+        return float(np.atleast_1d(load_scene(scene or self.scene).task.target)[self.angle_index])
 
     def goal(self, scene: Any) -> Goal:
         if self.fixed_target:
-            return Goal(FIXED_TARGET, position=np.r_[scene.task.target, 0.0, 0.0])
+            return Goal(FIXED_TARGET, position=joint_position(np.atleast_1d(scene.task.target)))
         return Goal(CONSTANT_VELOCITY,
                     velocity=np.r_[scene.task.step / scene.planning.h, 0.0, 0.0])
 
@@ -76,6 +81,8 @@ TASKS = {
     # planner alone)
     "open_door_sphere": HingeTask("open_door_sphere", "leap_door_sphere", ""),
     "open_box": HingeTask("open_box", "leap_open_box", "sim_open_box.yaml", True),
+    # a card free on a table (x, y, yaw, z): its yaw is the angle (inhand.evals.rotate_card)
+    "rotate_card": HingeTask("rotate_card", "leap_rotate_card", "sim_rotate_card.yaml", True, 2),
 }
 
 
@@ -84,7 +91,8 @@ class TrialSpec:
     """One trial (picklable: it goes to a worker process). ``scene_params``: entries of the
     scene's params for the planner and the tracker (``horizon``, ``kappa``: the studies);
     ``wrenches``: the MuJoCo driver's pulses on the object (pushes); ``start_hand``: the
-    hand's start joints (nq_a,) [rad], None: the scene's."""
+    hand's start joints (nq_a,) [rad], None: the scene's; ``start_object``: the object's
+    start joint state (nq_u,), None: the scene's with ``start_angle`` in its first coordinate."""
 
     index: int
     task: str
@@ -101,6 +109,7 @@ class TrialSpec:
     overrides: list[str] = field(default_factory=list)
     start_hand: list[float] | None = None
     scene: str | None = None     # the trial's scene YAML (:func:`variant_scene`); None: the task's
+    start_object: list[float] | None = None
 
 
 def trial_scene(spec: TrialSpec) -> str:
@@ -113,7 +122,10 @@ def start_state(spec: TrialSpec) -> np.ndarray:
     from inhand.models import load_scene
 
     x = load_scene(trial_scene(spec)).x_init()
-    x[0] = spec.start_angle
+    if spec.start_object is not None:
+        x[:len(spec.start_object)] = spec.start_object
+    else:
+        x[0] = spec.start_angle
     if spec.start_hand is not None:
         x[len(x) - len(spec.start_hand):] = spec.start_hand
     return x
@@ -175,10 +187,11 @@ def run_ours(spec: TrialSpec) -> dict:
         door_stamps, doors, _ = reader.decode(DOOR_STATE_TRUE)
         door = {"t": (door_stamps - stamps[0]) * 1e-9, "angle": np.array(doors["angle"]),
                 "latched": np.array(doors["latched"]).astype(bool)}
-    return {"t": (stamps - stamps[0]) * 1e-9, "angle": np.array(states["q"])[:, 0],
-            "solve_time": np.array(plans["solve_time"]),
+    q = np.array(states["q"])
+    return {"t": (stamps - stamps[0]) * 1e-9, "angle": q[:, TASKS[spec.task].angle_index],
+            "q": q, "solve_time": np.array(plans["solve_time"]),
             "iterations": np.array(plans["iterations"]),
-            "nodes": node_status(reader, ignore=("task",)), "door": door}
+            "nodes": node_status(reader, ignore=("task",)), "door": door, "log": str(log_path)}
 
 
 def run_planning(spec: TrialSpec) -> dict:
@@ -192,16 +205,17 @@ def run_planning(spec: TrialSpec) -> dict:
     goal = task.goal(scene)
     x = start_state(spec)
     steps = round(spec.duration / cimpc.h)
-    angle, solve, iters, plan = [x[0]], [], [], None
+    states, solve, iters, plan = [x[:scene.nq_u]], [], [], None
     for k in range(steps):
         plan = cimpc.plan(PlannerState(round(k * cimpc.h * 1e9), x), goal, plan)
         solve.append(plan.solve_time)
         iters.append(plan.iterations)
         x = np.asarray(plan.x[1], float)
-        angle.append(x[0])
-    return {"t": np.arange(steps + 1) * cimpc.h, "angle": np.array(angle),
+        states.append(x[:scene.nq_u])
+    q = np.array(states)
+    return {"t": np.arange(steps + 1) * cimpc.h, "angle": q[:, task.angle_index], "q": q,
             "solve_time": np.array(solve), "iterations": np.array(iters), "nodes": {},
-            "door": None}
+            "door": None, "log": None}
 
 
 RUNNERS = {"ours": run_ours, "planning": run_planning}
@@ -248,6 +262,44 @@ def start_angles(task: str, trials: int, seed: int, spread: float) -> np.ndarray
 
     centre = float(load_scene(TASKS[task].scene).x_init()[0])
     return centre + np.random.default_rng(seed).uniform(-spread, spread, trials)
+
+
+START_PENETRATION = 5e-4   # m: a drawn hand start may touch the object, not sink into it
+START_DRAWS = 100           # draws per trial before a spread is refused
+
+
+def hand_starts(trials: int, seed: int, spread: float, scene_name: str, fingers: int = 3
+                ) -> np.ndarray:
+    """Seeded start joints (trials, nq_a) [rad]: the scene's, the first ``fingers`` fingers'
+    joints (4 each: index, middle, ring) offset by N(0, spread^2), within the joint limits,
+    redrawn while a fingertip would start more than ``START_PENETRATION`` inside the object or
+    anything else the simulation has (its contacts at the start, on the simulated model)."""
+    import mujoco
+
+    from inhand.models import load_scene
+
+    scene = load_scene(scene_name)
+    m = scene.sim_mj_model()
+    d = mujoco.MjData(m)
+    tips = {m.geom(g).id for g in scene.fingertip_geoms}
+    rng = np.random.default_rng(seed)
+    x0 = scene.x_init()
+    out = np.empty((trials, scene.nq_a))
+    for i in range(trials):
+        for _ in range(START_DRAWS):
+            q = x0[scene.nq_u:].copy()
+            q[: 4 * fingers] += rng.normal(0.0, spread, 4 * fingers)
+            q = np.clip(q, scene.q_lower, scene.q_upper)
+            d.qpos[:] = scene.x_to_sim(m, np.r_[x0[:scene.nq_u], q], d.qpos)
+            mujoco.mj_forward(m, d)
+            depth = [-c.dist for c in d.contact[:d.ncon] if {c.geom1, c.geom2} & tips]
+            if max(depth, default=0.0) <= START_PENETRATION:
+                break
+        else:
+            raise UserError(f"--hand-spread {spread:g}: no start of {START_DRAWS} draws keeps "
+                            f"the fingertips out of the object ({scene.name})")
+        out[i] = q
+    return out
 
 
 TILT_AXIS = (1.0, 0.0, 0.0)   # the hand's x, along its stretched fingers: the paper's vertical

@@ -27,8 +27,6 @@ import math
 import time
 from pathlib import Path
 
-import numpy as np
-
 from inhand.core.errors import UserError
 from inhand.evals import hinge
 from inhand.evals.open_door import group_row, score, table_cell
@@ -36,7 +34,6 @@ from inhand.evals.trials import flow_yaml, latency_label, parse_latency
 from inhand.tasks import metrics
 
 TASK = hinge.TASKS["open_box"]
-FINGERS = 3           # index, middle, ring: the fingers whose start is varied (4 joints each)
 # the paper's four boxes (Fig. 19), one scene each (models/scenes/leap_open_box*.yaml)
 BOXES = {"A": "leap_open_box", "B": "leap_open_box_b", "C": "leap_open_box_c",
          "D": "leap_open_box_d"}
@@ -48,44 +45,6 @@ def boxes(text: str) -> list[str]:
     if not all(b in BOXES for b in out):
         raise UserError(f"--box wants letters of {', '.join(BOXES)} separated by commas, "
                         f"got {text!r}")
-    return out
-
-
-START_PENETRATION = 5e-4   # m: a drawn hand start may touch the box and lid, not sink into them
-START_DRAWS = 100           # draws per trial before a spread is refused
-
-
-def hand_starts(trials: int, seed: int, spread: float, scene_name: str = TASK.scene
-                ) -> np.ndarray:
-    """Seeded start joints (trials, nq_a) [rad]: the scene's, the three fingers' joints offset
-    by N(0, spread^2), within the joint limits, redrawn while a fingertip would start more
-    than ``START_PENETRATION`` inside the box, the lid or anything else the simulation has
-    (its contacts at the start, on the simulated model)."""
-    import mujoco
-
-    from inhand.models import load_scene
-
-    scene = load_scene(scene_name)
-    m = scene.sim_mj_model()
-    d = mujoco.MjData(m)
-    tips = {m.geom(g).id for g in scene.fingertip_geoms}
-    rng = np.random.default_rng(seed)
-    x0 = scene.x_init()
-    out = np.empty((trials, scene.nq_a))
-    for i in range(trials):
-        for _ in range(START_DRAWS):
-            q = x0[scene.nq_u:].copy()
-            q[: 4 * FINGERS] += rng.normal(0.0, spread, 4 * FINGERS)
-            q = np.clip(q, scene.q_lower, scene.q_upper)
-            d.qpos[:] = scene.x_to_sim(m, np.r_[x0[:scene.nq_u], q], d.qpos)
-            mujoco.mj_forward(m, d)
-            depth = [-c.dist for c in d.contact[:d.ncon] if {c.geom1, c.geom2} & tips]
-            if max(depth, default=0.0) <= START_PENETRATION:
-                break
-        else:
-            raise UserError(f"--hand-spread {spread:g}: no start of {START_DRAWS} draws keeps "
-                            f"the fingertips out of the box ({scene.name})")
-        out[i] = q
     return out
 
 
@@ -141,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     for b, m in configs:
         label = f"box {b}" + ("" if m is None else f", lid {m:g} kg")
         targets[label] = TASK.target(BOXES[b])
-        hands = hand_starts(args.trials, args.seed, args.hand_spread, BOXES[b])
+        hands = hinge.hand_starts(args.trials, args.seed, args.hand_spread, BOXES[b])
         specs += [hinge.TrialSpec(i, TASK.name, args.method, 0.0, args.duration,
                                   args.seed * 1000 + i,
                                   str((out / label.replace(" ", "_").replace(",", "")).absolute()),

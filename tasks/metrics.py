@@ -82,6 +82,30 @@ def reach(t: np.ndarray, error: np.ndarray, threshold: float) -> dict:
             "time_to_success": hit, "duration": float(t[-1])}
 
 
+def planar_reach(t: np.ndarray, q: np.ndarray, target: np.ndarray, threshold: float,
+                 max_drift: float) -> dict:
+    """How a planar object (a card on a table) approached a target pose, from its joint states
+    q (T, >= 3) = (x [m], y [m], yaw [rad], ...) at times t (T,) [s], T >= 1, and the target
+    (3,) = (x, y, yaw): the yaw error (wrapped to [0, pi]) and the drift of the centre from the
+    target position [m]. ``success``: both within bounds at one instant (yaw error below
+    ``threshold`` [rad], drift at most ``max_drift`` [m]); ``time_to_success`` [s] (None if
+    never), ``min_error``, ``final_error``, ``mean_error_after`` [rad] of the yaw (None if
+    never), ``final_drift``, ``max_drift`` [m], ``final_within`` (both bounds at the end) and
+    ``duration`` [s]."""
+    t, q = np.asarray(t, float), np.asarray(q, float)
+    d = q[:, 2] - float(target[2])
+    error = np.abs(np.arctan2(np.sin(d), np.cos(d)))
+    drift = np.linalg.norm(q[:, :2] - np.asarray(target[:2], float), axis=1)
+    within = (error < threshold) & (drift <= max_drift)
+    hit = np.flatnonzero(within)
+    start = float(t[hit[0]]) if hit.size else None
+    return {"success": start is not None, "time_to_success": start,
+            "min_error": float(error.min()), "final_error": float(error[-1]),
+            "mean_error_after": None if start is None else float(error[t >= start].mean()),
+            "final_drift": float(drift[-1]), "max_drift": float(drift.max()),
+            "final_within": bool(within[-1]), "duration": float(t[-1])}
+
+
 def door_opening(t: np.ndarray, angle: np.ndarray, latched: np.ndarray,
                  open_angle: float) -> dict:
     """How far a door opened, from its angle (T,) [rad, 0 closed] and latch flags (T,) at

@@ -109,3 +109,17 @@ def test_tilts_and_finger_sets_parse() -> None:
     assert hinge.finger_sets("index+middle+thumb,thumb+ring+middle,middle+ring+thumb",
                              "open_door") == [("index", "middle", "thumb"),
                                               ("middle", "ring", "thumb")]   # hand order
+
+
+def test_hand_starts_vary_the_three_fingers_by_seed() -> None:
+    scene = load_scene("leap_open_box")
+    q0 = scene.x_init()[scene.nq_u:]
+    a, b = (hinge.hand_starts(5, 1, 0.02, "leap_open_box") for _ in range(2))
+    np.testing.assert_array_equal(a, b)                                # seeded
+    assert not np.allclose(a, hinge.hand_starts(5, 2, 0.02, "leap_open_box"))   # other starts
+    np.testing.assert_array_equal(a[:, 12:], np.tile(q0[12:], (5, 1)))    # the thumb stays
+    offsets = a[:, :12] - q0[:12]
+    assert 0.005 < offsets.std() < 0.04 and np.all(a >= scene.q_lower) and \
+        np.all(a <= scene.q_upper)
+    np.testing.assert_array_equal(hinge.hand_starts(3, 1, 0.0, "leap_open_box"),
+                                  np.tile(q0, (3, 1)))

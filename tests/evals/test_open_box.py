@@ -29,19 +29,6 @@ def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_
     assert err.startswith("inhand: error: ") and len(err.strip().splitlines()) == 1
 
 
-def test_hand_starts_vary_the_three_fingers_by_seed() -> None:
-    scene = load_scene("leap_open_box")
-    q0 = scene.x_init()[scene.nq_u:]
-    a, b = ob.hand_starts(5, 1, 0.02), ob.hand_starts(5, 1, 0.02)
-    np.testing.assert_array_equal(a, b)                        # seeded
-    assert not np.allclose(a, ob.hand_starts(5, 2, 0.02))      # another seed, other starts
-    np.testing.assert_array_equal(a[:, 12:], np.tile(q0[12:], (5, 1)))    # the thumb stays
-    offsets = a[:, :12] - q0[:12]
-    assert 0.005 < offsets.std() < 0.04 and np.all(a >= scene.q_lower) and \
-        np.all(a <= scene.q_upper)
-    np.testing.assert_array_equal(ob.hand_starts(3, 1, 0.0), np.tile(q0, (3, 1)))
-
-
 @pytest.mark.parametrize("box", ["A", "B"])
 def test_no_hand_start_sinks_into_the_box(box: str) -> None:
     """Plain draws of S.D. 0.02 rad put fingertips millimetres into the box's front wall (and
@@ -64,13 +51,13 @@ def test_no_hand_start_sinks_into_the_box(box: str) -> None:
     plain = [np.clip(q0 + np.r_[rng.normal(0, 0.02, 12), np.zeros(4)], scene.q_lower,
                      scene.q_upper) for _ in range(20)]
     assert max(depth(q) for q in plain) > 2e-3
-    starts = ob.hand_starts(20, 1000, 0.02, ob.BOXES[box])
-    assert max(depth(q) for q in starts) <= ob.START_PENETRATION
+    starts = hinge.hand_starts(20, 1000, 0.02, ob.BOXES[box])
+    assert max(depth(q) for q in starts) <= hinge.START_PENETRATION
     assert len({tuple(q) for q in starts}) == 20
 
 
 def test_a_trial_starts_where_its_spec_says() -> None:
-    hand = ob.hand_starts(1, 4, 0.02)[0].tolist()
+    hand = hinge.hand_starts(1, 4, 0.02, "leap_open_box")[0].tolist()
     spec = hinge.TrialSpec(0, "open_box", "ours", 0.0, 5.0, 0, "unused", start_hand=hand)
     x = hinge.start_state(spec)
     assert x[0] == 0.0 and x[1:].tolist() == hand
