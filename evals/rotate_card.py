@@ -108,7 +108,7 @@ def push_effects(t: np.ndarray, q: np.ndarray, target: np.ndarray, pulses: list[
     out = []
     for p in pulses:
         begin, end = p["t"], p["t"] + p["duration"]
-        k0 = min(int(np.searchsorted(t, begin)), len(t) - 1)
+        k0 = max(int(np.searchsorted(t, begin)) - 1, 0)     # the last sample before it
         window = (t >= begin) & (t <= end + PUSH_WINDOW)
         yaw = np.unwrap(q[:, 2])
         deviation = float(np.max(np.abs(yaw[window] - yaw[k0]))) if window.any() else 0.0

@@ -409,8 +409,16 @@ class CostWeights:
         if unknown:
             raise ValueError(f"unknown cost weights {sorted(unknown)}; valid: {sorted(known)}")
         per_coordinate = ("object_pos", "object_pos_terminal")
-        return cls(**{k: tuple(float(x) for x in v) if k in per_coordinate and
-                      isinstance(v, list | tuple) else float(v) for k, v in w.items()})
+        out = {}
+        for k, v in w.items():
+            many = k in per_coordinate and isinstance(v, list | tuple)
+            values = list(v) if many else [v]
+            if not values or not all(isinstance(x, int | float) and not isinstance(x, bool)
+                                     and np.isfinite(x) and x >= 0 for x in values):
+                what = "a number >= 0" + (" or a list of them" if k in per_coordinate else "")
+                raise UserError(f"weights.{k}: {what}, got {v!r}")
+            out[k] = tuple(float(x) for x in values) if many else float(v)
+        return cls(**out)
 
     def finger_profile(self, horizon: int) -> np.ndarray:
         """Finger regulation weight per knot (N+1,): rises on the last quarter, terminal at N."""

@@ -232,3 +232,32 @@ def test_config_from_scene_params(scene):
         Tracker.from_scene(scene, lead=1.0)
     with pytest.raises(UserError, match="a mapping"):
         TrackerConfig.from_scene_params({"tracker": 5})
+
+
+def test_held_joints_leave_the_force_model_and_pressing_builds_force():
+    """The card's height is held by the table (scene object.held_joints): the tracker's object
+    motion basis has x, y and yaw only, so a fingertip pressing down on the card builds normal
+    force in the coupled stiffness (eq. 5); with the height free the card would give way."""
+    import dataclasses
+
+    from inhand.controllers import force_motion
+    from inhand.controllers.tracker import HandKinematics
+
+    card = load_scene("leap_rotate_card")
+    free = dataclasses.replace(card, held_joints=())
+    x0 = card.x_init()
+    q, xu = x0[card.nq_u:], x0[:card.nq_u]
+    held_kin = HandKinematics(card).update(q, xu)
+    free_kin = HandKinematics(free).update(q, xu)
+    assert held_kin.motion_basis.shape == (6, 3) and free_kin.motion_basis.shape == (6, 4)
+    np.testing.assert_allclose(held_kin.motion_basis[2], 0.0)      # no vertical translation
+    assert np.abs(free_kin.motion_basis[2]).max() == pytest.approx(1.0)
+    points = held_kin.p_tip - [0.0, 0.0, 0.012]                    # the fingertips' bottoms
+    G = force_motion.grasp_matrix(points, held_kin.center)
+    Kbar = np.eye(9) * 2000.0                                      # 3 contacts x 3
+    down = np.zeros(9)
+    down[2::3] = -1.0                                              # every fingertip pushes down
+    for kin, builds in ((held_kin, True), (free_kin, False)):
+        K = force_motion.coupled_stiffness(Kbar, G, kin.motion_basis)
+        pressed = (K @ down)[2::3]
+        assert (np.abs(pressed) > 100.0).all() if builds else np.abs(pressed).max() < 1e-6

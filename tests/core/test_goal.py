@@ -49,3 +49,15 @@ def test_a_joint_rate_goes_through_velocity() -> None:
     rec = messages.goal().zeros()
     write_goal(rec, Goal(CONSTANT_VELOCITY, velocity=np.array([0.785, 0.0, 0.0])))
     np.testing.assert_array_equal(read_goal(rec).velocity, [0.785, 0.0, 0.0])
+
+
+def test_joint_targets_of_euclidean_objects() -> None:
+    """A hinge takes position[0], a planar card (x, y, yaw, z) the three entries and height 0;
+    joint_position is the inverse for an object at height 0."""
+    from inhand.core.goal import joint_position, joint_target
+
+    position = np.array([0.01, -0.02, 3.0])
+    np.testing.assert_array_equal(joint_target(position, 1), [0.01])
+    np.testing.assert_array_equal(joint_target(position, 4), [0.01, -0.02, 3.0, 0.0])
+    np.testing.assert_array_equal(joint_position(np.array([0.5])), [0.5, 0.0, 0.0])
+    np.testing.assert_array_equal(joint_position(joint_target(position, 4)), position)

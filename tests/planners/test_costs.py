@@ -7,6 +7,7 @@ import pinocchio as pin
 import pytest
 
 from inhand.core import so3
+from inhand.core.errors import UserError
 from inhand.planners.costs import (
     ControlRegulation,
     CostSum,
@@ -243,3 +244,20 @@ def test_reference_step_cap_for_far_targets():
     far = so3.exp(np.array([0.0, 2.0, 0.0]))
     ref = object_reference(ball, q0, 10, 0.1, target=far, max_step=0.05)
     np.testing.assert_allclose(so3.log(ref[-1]), [0.0, 0.5, 0.0], atol=1e-12)
+
+
+def test_per_coordinate_object_weights_of_a_planar_object():
+    """A card's x, y, yaw and height take their own weights (one number still fills all);
+    a wrong count or a bad value is a one-line error naming the key."""
+    lay = StateLayout("planar", 4, 4, 16)
+    w = CostWeights.from_params({"weights": {"object_pos": [1e4, 1e4, 10.0, 0.0],
+                                             "object_pos_terminal": 5.0}})
+    prof = w.object_profile(lay, 10)
+    np.testing.assert_array_equal(prof[3], [1e4, 1e4, 10.0, 0.0])
+    np.testing.assert_array_equal(prof[10], [5.0] * 4)
+    with pytest.raises(UserError, match=r"weights.object_pos: one number or 4"):
+        CostWeights.from_params({"weights": {"object_pos": [1.0, 2.0]}}).object_profile(lay, 10)
+    for bad in ({"object_pos": [1.0, "x"]}, {"finger_reg": [1.0]}, {"control": -1.0},
+                {"object_pos_terminal": []}):
+        with pytest.raises(UserError, match=f"weights.{next(iter(bad))}: a number >= 0"):
+            CostWeights.from_params({"weights": bad})

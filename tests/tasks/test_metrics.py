@@ -158,3 +158,27 @@ def test_reach_reports_the_mean_error_from_the_first_success_on() -> None:
     assert r["mean_error_after"] == pytest.approx((0.05 + 0.1 + 0.03) / 3)
     assert r["min_error"] == 0.03 and r["final_error"] == 0.03
     assert metrics.reach(t, np.full(5, 0.5), 0.14)["mean_error_after"] is None
+
+
+def test_planar_reach_needs_the_yaw_and_the_centre_at_once() -> None:
+    """Success is the yaw within the threshold while the centre is within its bound; the yaw
+    error wraps (-179 deg is 1 deg from 180), drifts are from the target position."""
+    from inhand.tasks.metrics import planar_reach
+
+    t = np.arange(5.0)
+    target = np.array([0.0, 0.0, np.pi])
+    deg = np.deg2rad
+    q = np.array([[0.0, 0.0, 0.0, 0.0],
+                  [0.02, 0.0, deg(178.0), 0.0],       # near in yaw, 2 cm off: not yet
+                  [0.005, 0.0, deg(-179.0), 0.0],     # 1 deg (wrapped), 5 mm: success
+                  [0.004, 0.003, deg(170.0), 0.0],
+                  [0.0, 0.012, deg(179.0), 0.0]])     # ends 1.2 cm off
+    r = planar_reach(t, q, target, deg(8.0), 0.01)
+    assert r["success"] and r["time_to_success"] == 2.0
+    assert r["min_error"] == pytest.approx(deg(1.0)) and r["final_error"] == pytest.approx(deg(1.0))
+    assert r["mean_error_after"] == pytest.approx(np.mean(deg([1.0, 10.0, 1.0])))
+    assert r["final_drift"] == pytest.approx(0.012) and r["max_drift"] == pytest.approx(0.02)
+    assert not r["final_within"] and r["duration"] == 4.0
+    never = planar_reach(t, q * [5.0, 5.0, 1.0, 1.0], target, deg(8.0), 0.01)
+    assert not never["success"] and never["time_to_success"] is None
+    assert never["mean_error_after"] is None
