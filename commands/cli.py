@@ -48,6 +48,7 @@ EVALS: dict[str, str] = {
     "rotate-card": "inhand.evals.rotate_card",
     "rotate-sphere": "inhand.evals.rotate_sphere",
     "rotate-valve": "inhand.evals.rotate_valve",
+    "slide-board": "inhand.evals.slide_board",
 }
 
 

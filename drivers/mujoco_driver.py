@@ -71,6 +71,8 @@ class MujocoDriver(Driver):
         "timestep": None,             # s, physics step (None: the MJCF's)
         "kp": None,                   # N m/rad, hand servo stiffness (None: the MJCF's)
         "kd": None,                   # N m s/rad, hand servo damping (None: the MJCF's)
+        "torque_limit": None,         # N m, hand servo torque limit (None: the MJCF's; the LEAP
+                                      # servos' current limit: mujoco_sim.LEAP_TORQUE_LIMIT)
         "x_init": None,               # initial [x_u; x_a] (None: the scene's)
         "joint_state": {},            # {rate: 60, latency, noise, bias}
         "tactile": {},                # {rate: 30, latency, noise, bias}
@@ -107,7 +109,7 @@ class MujocoDriver(Driver):
         wrenches = tuple(WrenchPulse.from_params(i, w) for i, w in enumerate(p["wrenches"]))
         door = None if p["door"] is None else DoorConfig.from_params(p["door"])
         self.sim = MujocoSim(scene, kp=p["kp"], kd=p["kd"], timestep=p["timestep"],
-                             wrenches=wrenches, door=door)
+                             wrenches=wrenches, door=door, torque_limit=p["torque_limit"])
         if p["x_init"] is not None:
             x = np.asarray(p["x_init"], dtype=float)
             if x.shape != (scene.nq,) or not np.all(np.isfinite(x)):

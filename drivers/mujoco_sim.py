@@ -150,6 +150,11 @@ def corrupt(name: str, values: dict, channel: SensorChannel) -> dict:
 # physics
 
 
+# N m: the LEAP Hand's XC330-M288-T servos at the goal current the driver sets (350 mA), with
+# the data sheet's stall figure at 5 V (0.93 N m at 1.8 A: about 0.52 N m/A)
+LEAP_TORQUE_LIMIT = 0.18
+
+
 @dataclass(frozen=True)
 class WrenchPulse:
     """An external wrench on the object during [t, t + duration) of sim time, hand frame,
@@ -185,6 +190,8 @@ class MujocoSim:
 
     ``scene``: a Scene (the simulated one, possibly a variant of the planning model).
     ``kp`` [N m/rad], ``kd`` [N m s/rad]: servo gains for every hand joint (None: the MJCF's).
+    ``torque_limit`` [N m]: the servos' largest torque on every hand joint (None: the MJCF's;
+    the LEAP servos' goal current of 350 mA gives about 0.18 N m, ``LEAP_TORQUE_LIMIT``).
     ``timestep`` [s]: physics step (None: the MJCF's). ``wrenches``: WrenchPulse list.
     ``door``: the door's latch and pull (None: none; the scene's simulation model must have
     the door, and its task a target angle).
@@ -192,7 +199,7 @@ class MujocoSim:
 
     def __init__(self, scene: Scene, kp: float | None = None, kd: float | None = None,
                  timestep: float | None = None, wrenches: tuple[WrenchPulse, ...] = (),
-                 door: DoorConfig | None = None) -> None:
+                 door: DoorConfig | None = None, torque_limit: float | None = None) -> None:
         self.scene = scene
         self.model = m = scene.sim_mj_model()
         if timestep is not None:
@@ -204,6 +211,8 @@ class MujocoSim:
         self.actuators = self._hand_actuators()
         if kp is not None or kd is not None:
             self.set_gains(kp, kd)
+        if torque_limit is not None:
+            self.set_torque_limit(torque_limit)
         self.tip_geoms = np.array([m.geom(g).id for g in scene.fingertip_geoms])
         self.contact_geoms = np.array([m.geom(g).id for g in scene.object_geoms +
                                        scene.env_geoms])
@@ -242,6 +251,16 @@ class MujocoSim:
             v = kd if kd is not None else -m.actuator_biasprm[a, 2]
             m.actuator_gainprm[a, 0] = p
             m.actuator_biasprm[a, 1:3] = -p, -v
+
+    def set_torque_limit(self, limit: float) -> None:
+        """Clip every hand servo's torque to +-limit [N m] (the servo's current limit)."""
+        if isinstance(limit, bool) or not isinstance(limit, int | float) or \
+                not (np.isfinite(limit) and limit > 0):
+            raise UserError(f"torque_limit must be a number > 0 (N m), got {limit!r}")
+        m = self.model
+        for a in self.actuators:
+            m.actuator_forcelimited[a] = 1
+            m.actuator_forcerange[a] = (-limit, limit)
 
     def reset(self, x: np.ndarray | None = None) -> None:
         """Configuration x = [x_u; x_a] (Pinocchio conventions; default: the scene's x_init),

@@ -81,8 +81,9 @@ TASKS = {
     # planner alone)
     "open_door_sphere": HingeTask("open_door_sphere", "leap_door_sphere", ""),
     "open_box": HingeTask("open_box", "leap_open_box", "sim_open_box.yaml", True),
-    # a card free on a table (x, y, yaw, z): its yaw is the angle (inhand.evals.rotate_card)
+    # objects free on a table (x, y, yaw, z): their yaw is the angle (inhand.evals.planar)
     "rotate_card": HingeTask("rotate_card", "leap_rotate_card", "sim_rotate_card.yaml", True, 2),
+    "slide_board": HingeTask("slide_board", "leap_slide_board", "sim_slide_board.yaml", True, 2),
 }
 
 

@@ -16,7 +16,7 @@ order: [task, sim, planner, tracker, recorder]
 startup_timeout: 300  # a fresh checkout compiles the planner and tracker kernels at start-up
 nodes:
   task:
-    class: inhand.tasks.card_node:RotateCardTask
+    class: inhand.tasks.table_node:RotateCardTask
     rate: 10
     params:
       scene: leap_rotate_card

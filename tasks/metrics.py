@@ -90,8 +90,8 @@ def planar_reach(t: np.ndarray, q: np.ndarray, target: np.ndarray, threshold: fl
     target position [m]. ``success``: both within bounds at one instant (yaw error below
     ``threshold`` [rad], drift at most ``max_drift`` [m]); ``time_to_success`` [s] (None if
     never), ``min_error``, ``final_error``, ``mean_error_after`` [rad] of the yaw (None if
-    never), ``final_drift``, ``max_drift`` [m], ``final_within`` (both bounds at the end) and
-    ``duration`` [s]."""
+    never), ``final_drift``, ``min_drift``, ``max_drift`` [m], ``final_within`` (both bounds
+    at the end) and ``duration`` [s]."""
     t, q = np.asarray(t, float), np.asarray(q, float)
     d = q[:, 2] - float(target[2])
     error = np.abs(np.arctan2(np.sin(d), np.cos(d)))
@@ -102,7 +102,8 @@ def planar_reach(t: np.ndarray, q: np.ndarray, target: np.ndarray, threshold: fl
     return {"success": start is not None, "time_to_success": start,
             "min_error": float(error.min()), "final_error": float(error[-1]),
             "mean_error_after": None if start is None else float(error[t >= start].mean()),
-            "final_drift": float(drift[-1]), "max_drift": float(drift.max()),
+            "final_drift": float(drift[-1]), "min_drift": float(drift.min()),
+            "max_drift": float(drift.max()),
             "final_within": bool(within[-1]), "duration": float(t[-1])}
 
 

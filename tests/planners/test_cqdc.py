@@ -503,11 +503,22 @@ def test_leap_open_door_scene_hinge_with_environment():
     assert np.abs(B[0]).max() > 1e-3  # the fingers can turn the handle
 
 
-def test_pairs_the_joints_constrain_stay_inactive():
-    """A planar board resting on a table: the board-table pair (phi = 0) cannot change its
-    distance under the planar joint, so it must not enter the problem (it would be
-    infeasible); the fingertips still push the board."""
-    scene = load_scene("leap_slide_board")
+def test_pairs_the_joints_constrain_stay_inactive(tmp_path):
+    """The card on its table without its height joint (x, y, yaw only): its support pairs
+    (phi = 0) cannot change their distance, so they must not enter the problem (they would be
+    infeasible); the fingertips still push the card."""
+    from inhand.models.loader import SCENE_DIR
+
+    mjcf = (SCENE_DIR.parent / "mjcf" / "leap_rotate_card.xml").read_text()
+    height = '<joint name="card_z" type="slide" axis="0 0 1" damping="0.001"/>'
+    assert height in mjcf
+    (tmp_path / "flat.xml").write_text(mjcf.replace(height, "").replace(
+        'file="leap_right.xml"', f'file="{(SCENE_DIR.parent / "mjcf").as_posix()}/leap_right.xml"'))
+    (tmp_path / "flat.yaml").write_text(
+        f"extends: {(SCENE_DIR / 'leap_rotate_card.yaml').as_posix()}\nmjcf: flat.xml\n"
+        "object: {held_joints: []}\nparams: {x_u_init: [0.0, 0.0, 0.0]}\n")
+    scene = load_scene(str(tmp_path / "flat.yaml"))
+    assert scene.nq_u == 3
     m = CqdcModel(scene)
     data = m.make_data()
     x = scene.x_init()

@@ -13,7 +13,7 @@ from inhand.core import messages
 from inhand.core.errors import UserError
 from inhand.core.goal import FIXED_TARGET, read_goal
 from inhand.runtime.loopback import LoopbackBus
-from inhand.tasks.card_node import RotateCardTask
+from inhand.tasks.table_node import RotateCardTask
 
 
 def publish_card(bus, states) -> None:
@@ -43,7 +43,7 @@ def test_goal_is_the_target_pose_and_success_needs_the_centre(tmp_path: Path, ca
     node.close()
     assert json.loads(report.read_text())["success"] is True
     err = capsys.readouterr().err
-    assert "rotate card summary:" in err and "centre drift final 0.22 cm" in err
+    assert "rotate card summary:" in err and "position error final 0.22 cm" in err
 
 
 def test_bad_targets_and_scenes_are_one_line_errors() -> None:

@@ -1,4 +1,5 @@
-"""``inhand eval rotate-card``: pushes, starts, push effects, the planner alone, bad options."""
+"""The table tasks' evaluations (``inhand eval rotate-card``, ``slide-board``): pushes, starts,
+push effects, the planner alone, bad options."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ import pytest
 
 from inhand.commands.cli import main
 from inhand.evals import hinge
-from inhand.evals import rotate_card as rc
+from inhand.evals import planar as rc
+from inhand.evals.rotate_card import EXPERIMENT
+
+CARD = EXPERIMENT.pushes
 
 
 @pytest.mark.parametrize("argv", [
@@ -31,14 +35,14 @@ def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_
 def test_pushes_and_starts() -> None:
     """Default pushes: against the turn and sideways, those after the trial dropped; starts
     seeded, offsets of the stated sizes, the card at rest on the table."""
-    both = rc.pushes([], "ours", 90.0)
+    both = rc.pushes([], "ours", 90.0, CARD)
     assert [p["t"] for p in both] == [10.0, 30.0]
     assert both[0]["torque"][2] < 0 and both[1]["force"][1] > 0
-    assert [p["t"] for p in rc.pushes([], "ours", 20.0)] == [10.0]
+    assert [p["t"] for p in rc.pushes([], "ours", 20.0, CARD)] == [10.0]
     assert rc.pushes(["none"], "ours", 90.0) == [] == rc.pushes([], "planning", 90.0)
-    a = rc.card_starts(200, 3, 0.003, 0.05)
-    np.testing.assert_array_equal(a, rc.card_starts(200, 3, 0.003, 0.05))
-    assert not np.allclose(a, rc.card_starts(200, 4, 0.003, 0.05))
+    a = rc.object_starts(200, 3, 0.003, 0.05)
+    np.testing.assert_array_equal(a, rc.object_starts(200, 3, 0.003, 0.05))
+    assert not np.allclose(a, rc.object_starts(200, 4, 0.003, 0.05))
     assert 0.002 < a[:, :2].std() < 0.004 and np.abs(a[:, 2]).max() <= 0.05
     np.testing.assert_array_equal(a[:, 3], 0.0)
     spec = hinge.TrialSpec(0, "rotate_card", "ours", float(a[0, 2]), 5.0, 0, "unused",

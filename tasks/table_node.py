@@ -1,13 +1,15 @@
-"""The rotate-card task node (paper App. G.1, Fig. 17): :class:`RotateCardTask` asks for the
-card turned to a target yaw (180 deg) with its centre where it started, and judges the run.
+"""The task nodes of an object free on a table (paper App. G.1): :class:`RotateCardTask`
+(Fig. 17: the card turned to 180 deg with its centre where it started) and
+:class:`SlideBoardTask` (Fig. 18: the board slid 27 cm along y with its yaw kept), both a
+:class:`PlanarTargetTask`.
 
-It publishes a fixed-target ``goal`` (``position`` = the card's x, y [m] and yaw [rad] in the
+It publishes a fixed-target ``goal`` (``position`` = the object's x, y [m] and yaw [rad] in the
 hand frame; the planner moves its reference toward it by the scene's ``task.step`` per knot,
-and the card's height targets 0, its rest on the table), watches ``object_state`` (x, y, yaw,
-z) and the nodes' heartbeats, and when the run ends prints and writes its summary
+and the object's height targets 0, its rest on the table), watches ``object_state`` (x, y,
+yaw, z) and the nodes' heartbeats, and when the run ends prints and writes its summary
 (``tasks.metrics.planar_reach``): success (the yaw within ``threshold_deg`` of the target
-while the centre is within ``max_drift`` of it), the time to success, the minimum and final
-yaw error, the final and largest drift, whether it ended within both bounds.
+while the position is within ``max_drift`` of it), the time to success, the minimum and final
+yaw error, the final, smallest and largest position error, whether it ended within both.
 """
 
 from __future__ import annotations
@@ -24,18 +26,16 @@ from inhand.runtime.node import NodeContext
 from inhand.tasks import metrics
 from inhand.tasks.monitor import TaskMonitor, is_number, positive, reach_line
 
-MAX_DRIFT = 0.01   # m: the issue's bound on the card centre's drift
+MAX_DRIFT = 0.01   # m: the issue's bound on the position error (the card's drift, the board's)
 
 
-class RotateCardTask(TaskMonitor):
-    """Fixed target (x, y, yaw) of a planar object; reach and drift summary. Params: scene (a
-    planar object), target ([x, y, yaw]; null: the scene's task.target), threshold_deg,
+class PlanarTargetTask(TaskMonitor):
+    """Fixed target (x, y, yaw) of a planar object; reach and position summary. Params: scene
+    (a planar object), target ([x, y, yaw]; null: the scene's task.target), threshold_deg,
     max_drift [m], nodes, report."""
 
-    title = "rotate card summary:"
-    defaults: ClassVar[dict] = {"scene": "leap_rotate_card", "target": None,
-                                "threshold_deg": metrics.SUCCESS_DEG, "max_drift": MAX_DRIFT,
-                                "nodes": [], "report": ""}
+    abstract: ClassVar[bool] = True     # a base: not a node of its own (inhand graph)
+    task: ClassVar[str] = "this task"
     inputs: ClassVar[dict[str, str]] = {OBJECT_STATE: "object_state(nq_u, nv_u)",
                                         "status/*": "status()"}
     outputs: ClassVar[dict[str, str]] = {GOAL: "goal()"}
@@ -48,7 +48,7 @@ class RotateCardTask(TaskMonitor):
         self.scene = scene = load_scene(str(p["scene"]))
         if scene.object_joint != "planar" or scene.nq_u < 3:
             raise UserError(f"task: scene {scene.name!r} has a {scene.object_joint} object; "
-                            "the rotate-card task moves a planar one (x, y, yaw)")
+                            f"{self.task} moves a planar one (x, y, yaw)")
         target = scene.task.target if p["target"] is None else p["target"]
         if not (isinstance(target, list | tuple) and len(target) == 3
                 and all(is_number(v) for v in target)):
@@ -84,7 +84,28 @@ class RotateCardTask(TaskMonitor):
 
     def describe(self, summary: dict) -> list[str]:
         if "min_error" not in summary:
-            return ["  no card state received"]
+            return ["  no object state received"]
         return [reach_line(summary, self.threshold),
-                f"  centre drift final {summary['final_drift'] * 100:.2f} cm, largest "
-                f"{summary['max_drift'] * 100:.2f} cm (bound {self.max_drift * 100:g} cm)"]
+                f"  position error final {summary['final_drift'] * 100:.2f} cm, smallest "
+                f"{summary['min_drift'] * 100:.2f} cm, largest {summary['max_drift'] * 100:.2f}"
+                f" cm (bound {self.max_drift * 100:g} cm)"]
+
+
+class RotateCardTask(PlanarTargetTask):
+    """The card turned 180 deg, its centre within 1 cm of where it started (8 deg)."""
+
+    title = "rotate card summary:"
+    task = "the rotate-card task"
+    defaults: ClassVar[dict] = {"scene": "leap_rotate_card", "target": None,
+                                "threshold_deg": metrics.SUCCESS_DEG, "max_drift": MAX_DRIFT,
+                                "nodes": [], "report": ""}
+
+
+class SlideBoardTask(PlanarTargetTask):
+    """The board slid to its target, within 1 cm of it with its yaw within 5 deg."""
+
+    title = "slide board summary:"
+    task = "the slide-board task"
+    defaults: ClassVar[dict] = {"scene": "leap_slide_board", "target": None,
+                                "threshold_deg": 5.0, "max_drift": MAX_DRIFT,
+                                "nodes": [], "report": ""}
