@@ -97,28 +97,35 @@ def tangent_bases(normals: np.ndarray) -> np.ndarray:
     return T
 
 
+# Table III: hybrid force-motion control, joint-space control, and joint-space motion alone
+TRACKER_MODES = ("hfmc", "jsc", "joints")
+
+
 def table3_weights(
     normals: np.ndarray, ref_force: np.ndarray, nq: int, params: MpcParams, mode: str = "hfmc"
 ) -> Weights:
     """Weights of Table III / eq. (22) for every contact.
 
     normals (nc, 3) contact normals; ref_force (nc,) reference force magnitudes [N]; mode
-    "hfmc" (W_q = 0) or "jsc" (W_q = I, W_p = 0, force terms off). A contact whose reference is
-    at least ``force_threshold`` gets W_Lambda = n n^T, W_p = [T T^T, 0; 0, w_ori I],
-    K_e = k_e n n^T (+ k_t T T^T, see MpcParams.k_t); below it W_Lambda = 0, W_p = I, K_e = 0
-    (position tracking only).
+    "hfmc" (W_q = 0), "jsc" (W_q = I, W_p = 0: joint-space motion, normal forces tracked as in
+    HFMC) or "joints" (W_q = I, no force terms: the fallback without a usable tactile reading).
+    A contact whose reference is at least ``force_threshold`` gets W_Lambda = n n^T,
+    K_e = k_e n n^T (+ k_t T T^T, see MpcParams.k_t) and, in HFMC, W_p = [T T^T, 0; 0, w_ori I];
+    below it W_Lambda = 0, K_e = 0 and, in HFMC, W_p = I (position tracking only).
     """
-    if mode not in ("hfmc", "jsc"):
-        raise ValueError(f"unknown tracker mode {mode!r}; valid: hfmc, jsc")
+    if mode not in TRACKER_MODES:
+        raise ValueError(f"unknown tracker mode {mode!r}; valid: {', '.join(TRACKER_MODES)}")
     unit, has_normal = _unit_normals(np.ascontiguousarray(normals, dtype=float))
     nc = unit.shape[0]
-    if mode == "jsc":
+    if mode == "joints":
         zero = np.zeros((nc, 3, 3))
         return Weights(params.Q_q * np.eye(nq), np.zeros((nc, 6, 6)), zero, zero.copy(),
                        np.zeros(nc, bool), unit)  # fmt: skip
     active = (np.asarray(ref_force, float) >= params.force_threshold) & has_normal
     W_p, W_f, K_e = _hfmc_weights(unit, active, params.Q_f, params.Q_p, params.Q_p_ori,
                                   params.k_e, params.k_t)  # fmt: skip
+    if mode == "jsc":
+        return Weights(params.Q_q * np.eye(nq), np.zeros((nc, 6, 6)), W_f, K_e, active, unit)
     return Weights(np.zeros((nq, nq)), W_p, W_f, K_e, active, unit)
 
 

@@ -6,8 +6,8 @@ to log and count):
 
 - no plan yet, or the plan is older than ``plan_max_age``: hold the pose held at the start of
   the hold (the last command, else the measured joints);
-- tactile reading missing, older than ``tactile_max_age`` or not finite: joint-space control
-  (JSC) only, forces ignored;
+- tactile reading missing, older than ``tactile_max_age`` or not finite: joint-space motion
+  alone ("joints"), forces ignored;
 - joint state not finite: hold the last command (no command before the first one).
 """
 
@@ -264,9 +264,9 @@ class Tracker:
             return self._degrade("plan_stale", self._hold_pose(q))
         mode, f = self.cfg.mode, None
         if tactile is None or (now - tactile.stamp) * 1e-9 > self.cfg.tactile_max_age:
-            mode, event = "jsc", "tactile_stale"
+            mode, event = "joints", "tactile_stale"
         elif not np.isfinite(np.sum(tactile.force)):
-            mode, event = "jsc", "tactile_nonfinite"
+            mode, event = "joints", "tactile_nonfinite"
         else:
             f, event = np.asarray(tactile.force, float), ""
         N, dt = self.mpc.N, self.cfg.mpc.dt
@@ -285,12 +285,13 @@ class Tracker:
                 f_ref: np.ndarray, normals: np.ndarray, mode: str) -> np.ndarray:
         """One MPC solve (eq. 6) and the command ``q_d(t0) + u*(t0) dt``.
 
-        q (nq,) measured joints; f (nc, 3) measured forces (None: no tactile, JSC); q_ref
-        (N, nq) and f_ref (N, nc) [N] references on the grid; normals (nc, 3); mode hfmc|jsc.
+        q (nq,) measured joints; f (nc, 3) measured forces (None: no tactile, joints only);
+        q_ref (N, nq) and f_ref (N, nc) [N] references on the grid; normals (nc, 3); mode
+        hfmc|jsc|joints (``mpc.TRACKER_MODES``).
         """
         p = self.cfg.mpc
         if f is None:
-            f, mode = np.zeros((self.nc, 3)), "jsc"
+            f, mode = np.zeros((self.nc, 3)), "joints"
         q_d0 = self.last_command if self.last_command is not None else q
         q_d0 = np.minimum(np.maximum(q_d0, self.q_lower), self.q_upper)
         active = f_ref[0] >= p.force_threshold

@@ -26,8 +26,8 @@ from inhand.runtime.node import Node, NodeContext
 
 NONFINITE = ("joint_state_nonfinite", "tactile_nonfinite")
 SOLVED = ("", "tactile_stale", "tactile_nonfinite")  # events of a tick that ran the MPC
-JSC_FALLBACK = ("tactile_stale", "tactile_nonfinite")  # ... in JSC, forces ignored
-MODE_CODE = {"hfmc": 0, "jsc": 1}
+JOINTS_FALLBACK = ("tactile_stale", "tactile_nonfinite")  # ... joints only, forces ignored
+MODE_CODE = {"hfmc": 0, "jsc": 1, "joints": 2}
 # OSQP status codes of the usable results (controllers.mpc); 0: any other (failed solve)
 OSQP_CODE = {"solved": 1, "solved inaccurate": 2, "maximum iterations reached": 7}
 
@@ -108,10 +108,10 @@ class TrackerNode(Node):
         rec["force_ref"] = tracker.last_force_ref
         rec["normal"] = W.normals
         rec["active"] = W.active
-        jsc = event in JSC_FALLBACK
-        # the normal force the MPC started from (0 in the JSC fallback: no usable reading)
-        rec["force_measured"] = 0.0 if jsc else np.sum(W.normals * tactile.force, axis=1)
-        rec["mode"] = MODE_CODE["jsc" if jsc else tracker.cfg.mode]
+        blind = event in JOINTS_FALLBACK
+        # the normal force the MPC started from (0 in the joints fallback: no usable reading)
+        rec["force_measured"] = 0.0 if blind else np.sum(W.normals * tactile.force, axis=1)
+        rec["mode"] = MODE_CODE["joints" if blind else tracker.cfg.mode]
         rec["iterations"] = tracker.mpc.last_iterations
         rec["status"] = OSQP_CODE.get(tracker.mpc.last_status, 0)
         self.ref_pub.publish(stamp=now)

@@ -174,9 +174,10 @@ def tracker_reference(n_contacts: int) -> MessageType:
     """The force reference a tracker solve used, per contact: force_ref (nc,) [N] the eq. (24)
     reference normal-force magnitude at the MPC's first knot (tick start + lead + dt), normal (nc,3)
     the unit normals it is tracked along (hand frame), active (nc,) u1 force-tracked (Table III
-    threshold), force_measured (nc,) [N] the measured normal force, mode u1 (0 HFMC, 1 JSC),
-    iterations i4 and status u1 of the QP solve (OSQP's code: 1 solved, 2 solved inaccurate,
-    7 iteration limit; 0 any other, a failed solve)."""
+    threshold), force_measured (nc,) [N] the measured normal force, mode u1 (0 HFMC, 1 JSC,
+    2 joints only: the fallback without a usable tactile reading), iterations i4 and status u1
+    of the QP solve (OSQP's code: 1 solved, 2 solved inaccurate, 7 iteration limit; 0 any other,
+    a failed solve)."""
     nc = _count("n_contacts", n_contacts)
     return define("tracker_reference", [
         ("force_ref", _F8, (nc,)), ("normal", _F8, (nc, 3)), ("active", "u1", (nc,)),

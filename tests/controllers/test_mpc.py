@@ -129,10 +129,16 @@ def test_table3_weights_above_and_below_the_threshold():
     np.testing.assert_allclose(W.W_f[1], 0.0)
     np.testing.assert_allclose(W.K_e[1], 0.0)
     np.testing.assert_allclose(W.W_p[1, :3, :3], p.Q_p * np.eye(3))
-    # JSC: joints only
+    # JSC (Table III): joint-space motion, the normal forces above the threshold tracked
     J = table3_weights(normals, np.array([1.0, 0.2, 0.5]), 16, p, "jsc")
     np.testing.assert_allclose(J.W_q, p.Q_q * np.eye(16))
-    assert not J.active.any() and not J.W_p.any() and not J.W_f.any() and not J.K_e.any()
+    assert not J.W_p.any() and J.active.tolist() == W.active.tolist()
+    np.testing.assert_allclose(J.W_f, W.W_f)
+    np.testing.assert_allclose(J.K_e, W.K_e)
+    # joints only (no usable tactile reading): no force terms at all
+    B = table3_weights(normals, np.array([1.0, 0.2, 0.5]), 16, p, "joints")
+    np.testing.assert_allclose(B.W_q, p.Q_q * np.eye(16))
+    assert not B.active.any() and not B.W_p.any() and not B.W_f.any() and not B.K_e.any()
 
 
 def test_contact_below_threshold_gets_position_tracking_only():

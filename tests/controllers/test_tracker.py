@@ -162,7 +162,7 @@ def test_stale_plan_holds(tracker, scene):
 
 
 @pytest.mark.parametrize("kind", ["missing", "stale", "nan"])
-def test_bad_tactile_falls_back_to_jsc(tracker, scene, kind):
+def test_bad_tactile_falls_back_to_joint_motion_alone(tracker, scene, kind):
     q, normals, kin = _plan(tracker, scene, 0, offset=0.1)
     now = S // 2
     tactile = {"missing": None,

@@ -94,9 +94,9 @@ def test_tracker_node_commands_and_counts_degradations():
     rec["q"], rec["dq"], rec["effort"] = q, 0.0, 0.0
     js.publish(stamp=clock.now())
     clock.advance(clock.now() + S // 2)
-    node.step(clock.now())  # tactile 0.5 s old: JSC, forces ignored, nothing force-tracked
+    node.step(clock.now())  # tactile 0.5 s old: joints only, forces ignored, nothing tracked
     (ref,) = ref_sub.take()
-    assert node.tracker.last_event == "tactile_stale" and ref["mode"] == 1
+    assert node.tracker.last_event == "tactile_stale" and ref["mode"] == 2
     assert ref["active"].tolist() == [0] * nc and ref["force_measured"].tolist() == [0.0] * nc
     np.testing.assert_allclose(ref["force_ref"], expected, rtol=1e-9)
 
