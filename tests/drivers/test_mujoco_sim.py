@@ -12,6 +12,7 @@ import pytest
 from inhand.core import so3
 from inhand.core.errors import UserError
 from inhand.drivers.mujoco_sim import (
+    LEAP_TORQUE_LIMIT,
     MujocoSim,
     SensorChannel,
     SensorConfig,
@@ -307,3 +308,23 @@ def test_the_driver_publishes_the_door_only_with_its_script() -> None:
     with pytest.raises(UserError, match=r"door\.pull_rate"):
         MujocoDriver(node_context(LoopbackBus(), MujocoDriver, "sim", scene="leap_open_door",
                                   door={"pull_rate": 0}))
+
+
+def test_the_servos_torque_limit_caps_their_torque() -> None:
+    """The LEAP servos' current limit: a 0.3 rad step of every finger joint asks kp x 0.3 =
+    1.2 N m of the servos at once; with torque_limit they give at most the limit (and the
+    fingers still move toward the command); a non-positive limit is a one-line error."""
+    scene = load_scene("leap_slide_board")
+    first = {}
+    for limit in (None, LEAP_TORQUE_LIMIT):
+        sim = MujocoSim(scene, kd=1.0, torque_limit=limit)
+        q0 = scene.x_init()[scene.nq_u:].copy()
+        sim.command(q0 + 0.3 * (np.arange(scene.nq_a) < 12))
+        sim.step(1)
+        first[limit] = float(np.abs(sim.data.actuator_force[sim.actuators]).max())
+        sim.step(200)
+        assert (sim.data.qpos[sim.hand_qadr][:12] - q0[:12]).mean() > 0.05
+    assert first[None] > 1.0 and first[LEAP_TORQUE_LIMIT] <= LEAP_TORQUE_LIMIT + 1e-9
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(UserError, match="torque_limit must be a number > 0"):
+            MujocoSim(scene, torque_limit=bad)

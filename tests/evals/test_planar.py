@@ -81,3 +81,16 @@ def test_the_planner_alone_turns_the_card(tmp_path) -> None:
         assert trial["max_drift"] < 0.01
     for name in ("table.md", "rotation_vs_time.png", "translation_vs_time.png"):
         assert (out / name).stat().st_size > 0
+
+
+def test_the_planner_alone_slides_the_board(tmp_path) -> None:
+    """One short planner-alone trial of the board: it moves toward its target along y while
+    its yaw stays small; the table says what success means for the board."""
+    out = tmp_path / "ev"
+    assert main(["eval", "slide-board", "--method", "planning", "--trials", "1", "--duration",
+                 "3", "--out", str(out)]) == 0
+    (group,) = json.loads((out / "results.json").read_text())["groups"]
+    (trial,) = group["trials"]
+    assert trial["min_drift"] < 0.27 - 0.03                # moved 3 cm or more toward it
+    assert trial["min_error"] < np.deg2rad(5.0)
+    assert "board within 1 cm" in (out / "table.md").read_text()

@@ -53,3 +53,19 @@ def test_bad_targets_and_scenes_are_one_line_errors() -> None:
                           ({"scene": "leap_open_box"}, "has a hinge object")):
         with pytest.raises(UserError, match=match):
             RotateCardTask(node_context(bus, RotateCardTask, "task", **params))
+
+
+def test_the_board_task_wants_five_degrees_and_one_centimetre() -> None:
+    """The slide-board task: the board's target 27 cm along y, success within 1 cm and 5 deg
+    (6 deg off the target yaw is not yet there)."""
+    from inhand.tasks.table_node import SlideBoardTask
+
+    bus = LoopbackBus()
+    node = SlideBoardTask(node_context(bus, SlideBoardTask, "task"))
+    np.testing.assert_allclose(node.target, [0.0, 0.27, 0.0])
+    yaw6, yaw4 = np.deg2rad(6.0), np.deg2rad(4.0)
+    publish_card(bus, [[0.0, 0.0, 0.0, 0.0], [0.0, 0.265, yaw6, 0.0], [0.0, 0.268, yaw4, 0.0]])
+    node.step(0)
+    s = node.summary()
+    assert s["success"] and s["time_to_success"] == pytest.approx(2.0)
+    assert s["max_drift"] == pytest.approx(0.27) and s["min_drift"] == pytest.approx(0.002)
