@@ -16,7 +16,8 @@ build the trials, score them and make their tables.
 A trial's raw record: times ``t`` [s] (T,), the object's joint states ``q`` (T, nq_u) and
 ``angle`` [rad] (T,) (its ``angle_index`` coordinate: the hinge), the planner's
 ``solve_time`` [s] and ``iterations`` per tick, the nodes' last heartbeats, ``log`` (the
-trial's MCAP path; None for ``planning``) and ``door``: None, or the simulated door's ``t``
+trial's MCAP path; None for ``planning``), ``t0`` (``ours``: the log time [ns] of t = 0) and
+``door``: None, or the simulated door's ``t``
 [s, same origin] (D,), ``angle`` [rad] (D,) and ``latched`` (D,) bool. A task's
 ``score(spec, record)`` turns it into the task's figures.
 """
@@ -192,7 +193,8 @@ def run_ours(spec: TrialSpec) -> dict:
     return {"t": (stamps - stamps[0]) * 1e-9, "angle": q[:, TASKS[spec.task].angle_index],
             "q": q, "solve_time": np.array(plans["solve_time"]),
             "iterations": np.array(plans["iterations"]),
-            "nodes": node_status(reader, ignore=("task",)), "door": door, "log": str(log_path)}
+            "nodes": node_status(reader, ignore=("task",)), "door": door, "log": str(log_path),
+            "t0": int(stamps[0])}
 
 
 def run_planning(spec: TrialSpec) -> dict:

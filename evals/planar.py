@@ -143,14 +143,18 @@ def push_effects(t: np.ndarray, q: np.ndarray, target: np.ndarray, pulses: list[
     return out
 
 
-def normal_forces(log: str, rate: float = hinge.CURVE_RATE) -> dict:
+def normal_forces(log: str, origin: int, rate: float = hinge.CURVE_RATE) -> dict:
     """The tracker's planned (reference) and measured normal force per finger [N] at ``rate``
-    from a trial's log: ``curve_force_t`` [s], ``curve_force_ref`` and ``curve_force_measured``
-    (T, nc)."""
+    from a trial's log: ``curve_force_t`` [s from ``origin``, the log time (ns) of the trial's
+    t = 0, as the other curves], ``curve_force_ref`` and ``curve_force_measured`` (T, nc);
+    empty without tracker references (a trial that never tracked)."""
     from inhand.runtime.logread import open_log
 
-    stamps, recs, _ = open_log(log).decode(TRACKER_REFERENCE)
-    t = (stamps - stamps[0]) * 1e-9
+    log = open_log(log)
+    if TRACKER_REFERENCE not in log.topics():
+        return {}
+    stamps, recs, _ = log.decode(TRACKER_REFERENCE)
+    t = (stamps - origin) * 1e-9
     grid = np.arange(0.0, float(t[-1]) + 1e-9, 1.0 / rate)
     ref, meas = np.array(recs["force_ref"]), np.array(recs["force_measured"])
 
@@ -177,7 +181,7 @@ def score(spec: hinge.TrialSpec, record: dict, threshold: float, max_drift: floa
     drift = np.linalg.norm(q[:, :2] - target[:2], axis=1)
     out["curve_drift"] = np.interp(grid, t, drift).round(5).tolist()
     if spec.index == 0 and record["log"] is not None:
-        out.update(normal_forces(record["log"]))
+        out.update(normal_forces(record["log"], record["t0"]))
     return out
 
 
@@ -326,8 +330,8 @@ def run(args: argparse.Namespace, exp: PlanarExperiment) -> int:
                              ("--max-drift", args.max_drift, 0.1)):
         if not (math.isfinite(value) and 0 <= value <= top) or \
                 (name == "--max-drift" and value == 0):
-            raise UserError(f"{name} must be within {'0' if name != '--max-drift' else '(0'}.."
-                            f"{top:g}, got {value}")
+            low = "(0" if name == "--max-drift" else "[0"
+            raise UserError(f"{name} must be within {low}, {top:g}], got {value}")
     versions = trackers(args.tracker)
     if args.method == "planning" and versions != ["hfmc"]:
         raise UserError("--tracker applies to --method ours only (the planner alone has no "

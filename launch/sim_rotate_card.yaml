@@ -6,7 +6,7 @@
 # is within 1 cm of it; minimum and final yaw error, centre drift, time to success) and writes
 # runs/sim_rotate_card-summary.json. The sim driver publishes the card's (x, y, yaw, z) on
 # object_state (the planner's x_u) and the truth on object_state_true.
-#   inhand launch rotate_card                          # real time, 30 s
+#   inhand launch rotate_card                          # real time, 90 s
 #   inhand launch rotate_card --clock lockstep         # as fast as the CPU allows
 #   inhand launch rotate_card --set tracker.mode=jsc   # the joint-space tracker (Table III)
 name: sim_rotate_card

@@ -98,7 +98,8 @@ class Scene(StateSpace):
     object_geoms: tuple[str, ...]
     env_geoms: tuple[str, ...]
     # the object's geometries that touch the environment (object.support_geoms; default: its
-    # geoms): spheres on its underside carry it on a table with lever arms (docs/scenes.md)
+    # geoms): spheres on its underside carry it on a table with lever arms (an example:
+    # models/mjcf/leap_rotate_card.xml)
     support_geoms: tuple[str, ...] = ()
     # object joints the environment holds against the fingers' pushes (object.held_joints: a
     # card's height, which the table carries): the tracker's force model keeps them still
@@ -559,6 +560,12 @@ def _check_supports(model: mujoco.MjModel, where: str, object_geoms: tuple[str, 
     """Support points: spheres on the object's bodies, against environment geometries the
     closed-form kernel evaluates (a sphere, box, capsule or cylinder)."""
     field = f"{where}: object.support_geoms"
+    if not support_geoms:
+        raise UserError(f"{field}: name at least one sphere (leave the key out for the "
+                        "object's geoms)")
+    twice = sorted({g for g in support_geoms if support_geoms.count(g) > 1})
+    if twice:
+        raise UserError(f"{field}: {', '.join(twice)} listed more than once")
     if not env_geoms:
         raise UserError(f"{field}: the scene has no env_geoms for them to touch")
     bodies = _object_bodies(model, [_geom_id(model, g, where) for g in object_geoms])
@@ -568,6 +575,9 @@ def _check_supports(model: mujoco.MjModel, where: str, object_geoms: tuple[str, 
             raise UserError(f"{field}: {g!r} must be a sphere (a support point)")
         if int(model.geom_bodyid[gid]) not in bodies:
             raise UserError(f"{field}: {g!r} is not on the object's bodies")
+        if model.geom_group[gid] >= DECOR_GROUP:
+            raise UserError(f"{field}: {g!r} is in group {int(model.geom_group[gid])}, "
+                            f"decoration (the contact model takes groups < {DECOR_GROUP})")
     supported = {_SPHERE: "sphere", _BOX: "box", _CAPSULE: "capsule", _CYLINDER: "cylinder"}
     for g in env_geoms:
         if int(model.geom_type[_geom_id(model, g, where)]) not in supported:

@@ -68,6 +68,7 @@ class Cimpc:
         self.u_bound = planning.u_bound
         self.ref_step = tuned.task.step   # max reference move per knot
         self.weights = costs.CostWeights.from_params(tuned.params)
+        self.weights.object_profile(self.layout, self.N)   # one-line errors now, not per plan
         self.x_ref_a = np.asarray(planning.x_ref_a, float)
         self.hold_deg = planning.hold_deg
         self.hold_gap = planning.hold_gap

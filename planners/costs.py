@@ -386,7 +386,8 @@ class CostWeights:
     Read from ``Scene.params["weights"]`` (same keys). ``finger_reg_last_quarter`` applies on the
     last quarter of the running knots; ``*_terminal`` on knot N. Euclidean object joints (hinge,
     slide, planar) use the ``object_pos*`` weights: one number, or one per object coordinate
-    (a planar object's x, y [per m^2], yaw [per rad^2] and height).
+    (a planar object's x, y [per m^2], yaw [per rad^2] and height); a free object's position
+    takes one or three.
     """
 
     finger_reg: float = 0.03
@@ -413,11 +414,11 @@ class CostWeights:
         for k, v in w.items():
             many = k in per_coordinate and isinstance(v, list | tuple)
             values = list(v) if many else [v]
-            if not values or not all(isinstance(x, int | float) and not isinstance(x, bool)
-                                     and np.isfinite(x) and x >= 0 for x in values):
+            numbers = [_weight(x) for x in values]   # (PyYAML reads 1e3, no dot, as text)
+            if not numbers or any(x is None for x in numbers):
                 what = "a number >= 0" + (" or a list of them" if k in per_coordinate else "")
                 raise UserError(f"weights.{k}: {what}, got {v!r}")
-            out[k] = tuple(float(x) for x in values) if many else float(v)
+            out[k] = tuple(numbers) if many else numbers[0]
         return cls(**out)
 
     def finger_profile(self, horizon: int) -> np.ndarray:
@@ -429,9 +430,11 @@ class CostWeights:
 
     def object_profile(self, layout: StateLayout, horizon: int) -> np.ndarray:
         """Object regulation weight per knot and tangent direction (N+1, nv_u)."""
-        if layout.object_joint == "free":
-            run = [self.object_pos] * 3 + [self.object_rot] * 3
-            term = [self.object_pos_terminal] * 3 + [self.object_rot_terminal] * 3
+        if layout.object_joint == "free":   # per-coordinate position weights: x, y, z
+            run = np.r_[_per_coordinate(self.object_pos, 3, "object_pos"),
+                        [self.object_rot] * 3]
+            term = np.r_[_per_coordinate(self.object_pos_terminal, 3, "object_pos_terminal"),
+                         [self.object_rot_terminal] * 3]
         elif layout.object_joint == "ball":
             run, term = [self.object_rot] * 3, [self.object_rot_terminal] * 3
         else:
@@ -440,6 +443,17 @@ class CostWeights:
         w = np.tile(np.asarray(run, float), (horizon + 1, 1))
         w[horizon] = term
         return w
+
+
+def _weight(value: Any) -> float | None:
+    """A weight >= 0 from a number or a numeric text, else None."""
+    if isinstance(value, bool):
+        return None
+    try:
+        w = float(value)
+    except (TypeError, ValueError):
+        return None
+    return w if np.isfinite(w) and w >= 0 else None
 
 
 def _per_coordinate(weight: float | tuple[float, ...], n: int, name: str) -> np.ndarray:
@@ -464,8 +478,8 @@ def object_reference(layout: StateLayout, xu_init: np.ndarray, horizon: int, h: 
     orientation, linear for positions; ``max_step`` (rad or m per knot, of the largest of the
     rotation angle and the position distance) caps how fast the reference moves toward a far
     target (the door task's ``task.step``). Continuous motion (``angular_velocity`` (3,) rad/s
-    in the hand frame, ``velocity`` (3,) or (nq_u,) for positions): x_init_u advanced at
-    constant velocity.
+    in the hand frame, ``velocity`` (3,) for positions: its first nq_u entries, 0 past the
+    third, :func:`inhand.core.goal.joint_target`): x_init_u advanced at constant velocity.
     """
     xu_init = np.asarray(xu_init, float)
     s = np.arange(horizon + 1) / horizon

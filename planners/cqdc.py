@@ -21,9 +21,10 @@ Forces are the cone duals divided by h: the force the object (or the environment
 the fingertip, in the hand frame, positive along the outward normal when pressing
 (docs/conventions.md). Gradients (eq. 9) by the implicit function theorem on the stationarity
 condition ``F(v, x, u) = Q v + c - sum_i J_i^T lambda_i = 0``: ``dv = -H^-1 dF``, with
-``dF/dx`` by numerical differences of the contact terms (eq. 10) that perturb several dofs at
-once when they move disjoint sets of contacts (the hand's tree structure: one joint of every
-finger per evaluation), and ``dF/du`` in closed form.
+``dF/dx`` from numerical differences of the contact geometry (J, n, phi; eq. 10) that perturb
+several dofs at once when they move disjoint sets of contacts (the hand's tree structure: one
+joint of every finger per evaluation), the duals' response to it linearised in closed form
+(``_contact_differences``), and ``dF/du`` in closed form.
 """
 
 from __future__ import annotations

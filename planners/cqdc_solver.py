@@ -48,7 +48,8 @@ INFEASIBLE = 3
 
 @njit(cache=True, error_model="numpy")
 def _cone_terms(Jz, cols, ncol, n, g, mu, wt, active, z, w, ww):
-    """w_i = J_i z + g_i n_i and W_i w_i for active contacts; returns (feasible, sum log alpha).
+    """w_i = J_i z + g_i n_i and W_i w_i for active contacts; returns (feasible,
+    sum_i wt_i log alpha_i).
 
     Jz: (P, 3, m) Jacobians, nonzero only in the columns cols[i, :ncol[i]] (the dofs that move
     pair i: the object's and its finger's); w, ww: (P, 3) outputs; inactive rows untouched.
@@ -116,7 +117,7 @@ def _max_step(Jz, cols, ncol, n, mu, active, w, dz):
 
 @njit(cache=True, error_model="numpy")
 def _objective(Q, c, Jz, cols, ncol, n, g, mu, wt, active, kappa, z, w, ww):
-    """kappa (1/2 z^T Q z + c^T z) - sum_i log(alpha_i); inf outside the cones."""
+    """kappa (1/2 z^T Q z + c^T z) - sum_i wt_i log(alpha_i); inf outside the cones."""
     ok, logsum = _cone_terms(Jz, cols, ncol, n, g, mu, wt, active, z, w, ww)
     if not ok:
         return np.inf

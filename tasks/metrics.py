@@ -83,12 +83,12 @@ def reach(t: np.ndarray, error: np.ndarray, threshold: float) -> dict:
 
 
 def planar_reach(t: np.ndarray, q: np.ndarray, target: np.ndarray, threshold: float,
-                 max_drift: float) -> dict:
+                 drift_bound: float) -> dict:
     """How a planar object (a card on a table) approached a target pose, from its joint states
     q (T, >= 3) = (x [m], y [m], yaw [rad], ...) at times t (T,) [s], T >= 1, and the target
     (3,) = (x, y, yaw): the yaw error (wrapped to [0, pi]) and the drift of the centre from the
     target position [m]. ``success``: both within bounds at one instant (yaw error below
-    ``threshold`` [rad], drift at most ``max_drift`` [m]); ``time_to_success`` [s] (None if
+    ``threshold`` [rad], drift at most ``drift_bound`` [m]); ``time_to_success`` [s] (None if
     never), ``min_error``, ``final_error``, ``mean_error_after`` [rad] of the yaw (None if
     never), ``final_drift``, ``min_drift``, ``max_drift`` [m], ``final_within`` (both bounds
     at the end) and ``duration`` [s]."""
@@ -96,7 +96,7 @@ def planar_reach(t: np.ndarray, q: np.ndarray, target: np.ndarray, threshold: fl
     d = q[:, 2] - float(target[2])
     error = np.abs(np.arctan2(np.sin(d), np.cos(d)))
     drift = np.linalg.norm(q[:, :2] - np.asarray(target[:2], float), axis=1)
-    within = (error < threshold) & (drift <= max_drift)
+    within = (error < threshold) & (drift <= drift_bound)
     hit = np.flatnonzero(within)
     start = float(t[hit[0]]) if hit.size else None
     return {"success": start is not None, "time_to_success": start,

@@ -24,7 +24,7 @@ from inhand.core.goal import FIXED_TARGET, Goal, write_goal
 from inhand.core.topics import GOAL, OBJECT_STATE
 from inhand.runtime.node import NodeContext
 from inhand.tasks import metrics
-from inhand.tasks.monitor import TaskMonitor, is_number, positive, reach_line
+from inhand.tasks.monitor import TaskMonitor, is_number, positive
 
 MAX_DRIFT = 0.01   # m: the bound on the position error (the card's drift, the board's)
 
@@ -85,7 +85,12 @@ class PlanarTargetTask(TaskMonitor):
     def describe(self, summary: dict) -> list[str]:
         if "min_error" not in summary:
             return ["  no object state received"]
-        return [reach_line(summary, self.threshold),
+        s, hit = summary, summary["time_to_success"]
+        at = f" at {hit:.2f} s" if hit is not None else ""
+        return [f"  success {'yes' if s['success'] else 'no'} (yaw within {self.threshold:g} "
+                f"deg with the position within {self.max_drift * 100:g} cm){at}; min yaw error "
+                f"{np.rad2deg(s['min_error']):.2f} deg, final {np.rad2deg(s['final_error']):.2f}"
+                f" deg over {s['duration']:.1f} s",
                 f"  position error final {summary['final_drift'] * 100:.2f} cm, smallest "
                 f"{summary['min_drift'] * 100:.2f} cm, largest {summary['max_drift'] * 100:.2f}"
                 f" cm (bound {self.max_drift * 100:g} cm)"]

@@ -1,9 +1,9 @@
 <!--
   Rotate-card task (paper App. G.1, Fig. 17): LEAP right hand, palm facing down (-z), fingers
-  along +x. A thin card (0.06 x 0.11 x 0.002 m, 10 g) lies free on a table, its centre under the
+  along +x. A thin card (0.10 x 0.12 x 0.002 m, 10 g) lies free on a table, its centre under the
   middle fingertip and its long side along y, so the index and ring fingertips sit near its
-  ends. The thumb is unused (folded away). The card slides on the table (x, y), may lift off it
-  turns about the vertical (yaw) and may lift off it (z): qpos = [x_u (4: x, y, yaw, z); x_a (16)].
+  ends. The thumb is unused (folded away). The card slides on the table (x, y), turns about the
+  vertical (yaw) and may lift off it (z): qpos = [x_u (4: x, y, yaw, z); x_a (16)].
 
   Contact: MuJoCo simulates the card's box on the table's box (friction 0.3: the table's
   priority wins over the card's 1, which is what the fingertips see). The planning model

@@ -555,6 +555,8 @@ def test_support_points_carry_the_object_on_the_table() -> None:
     ("object: {support_geoms: [card]}\n", r"object.support_geoms: 'card' must be a sphere"),
     ("object: {support_geoms: [if_tip]}\n", r"'if_tip' is not on the object's bodies"),
     ("object: {support_geoms: [nowhere]}\n", r"geom 'nowhere' not found"),
+    ("object: {support_geoms: []}\n", r"object.support_geoms: name at least one sphere"),
+    ("object: {support_geoms: [card_s0, card_s0]}\n", r"card_s0 listed more than once"),
     ("env_geoms: []\n", r"object.support_geoms: the scene has no env_geoms"),
     ("object: {held_joints: [card_w]}\n",
      r"object.held_joints: card_w not among the object's joints \(card_x, card_y"),

@@ -261,3 +261,17 @@ def test_per_coordinate_object_weights_of_a_planar_object():
                 {"object_pos_terminal": []}):
         with pytest.raises(UserError, match=f"weights.{next(iter(bad))}: a number >= 0"):
             CostWeights.from_params({"weights": bad})
+
+
+def test_a_free_object_takes_per_coordinate_position_weights() -> None:
+    """object_pos: one number or three for a free object's position; the rotation keeps
+    object_rot; numeric text (PyYAML reads 1e3 without a dot as text) is a number."""
+    w = CostWeights.from_params({"weights": {"object_pos": [1.0, 2.0, 3.0],
+                                             "object_rot": "5e0"}})
+    prof = w.object_profile(StateLayout("free", 7, 6, 16), 4)
+    np.testing.assert_array_equal(prof[0], [1.0, 2.0, 3.0, 5.0, 5.0, 5.0])
+    with pytest.raises(UserError, match=r"weights.object_pos: one number or 3"):
+        CostWeights.from_params({"weights": {"object_pos": [1.0, 2.0]}}).object_profile(
+            StateLayout("free", 7, 6, 16), 4)
+    with pytest.raises(UserError, match=r"weights.object_pos: a number >= 0 or a list"):
+        CostWeights.from_params({"weights": {"object_pos": [[1.0], 2.0, 3.0]}})
