@@ -537,6 +537,20 @@ def run_trials(specs: list[TrialSpec], args: Any, score, name: str) -> tuple[lis
     return results, time.perf_counter() - start
 
 
+def group_table(header: str, columns: int, rows: dict[str, dict], cells) -> str:
+    """A markdown table of groups: ``header`` (the ``columns`` column titles after "group",
+    joined by " | "), one line per group label of ``rows`` with ``cells(row)`` (its cells
+    after the label, each ending in "|"), and for a group without a scored trial its 0/n and
+    dashes."""
+    lines = [f"| group | {header} |", "|---" * (columns + 1) + "|"]
+    for label, r in rows.items():
+        if "min_error_mean" not in r:
+            lines.append(f"| {label} | 0/{r['trials']} |" + " - |" * (columns - 1))
+        else:
+            lines.append(f"| {label} | {cells(r)}")
+    return "\n".join(lines) + "\n"
+
+
 def report(args: Any, results: list[dict], wall: float, document: dict, table: str) -> int:
     """Write ``results.json`` (settings, wall time and ``document``) and ``table.md``, print
     the table, its provenance and the first failures; the exit code (1 if every trial

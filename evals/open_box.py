@@ -49,25 +49,21 @@ def boxes(text: str) -> list[str]:
 
 
 def markdown_table(rows: dict[str, dict]) -> str:
-    lines = ["| group | success (lid within 8 deg of the target) | ended within 8 deg | min "
-             "error | final error mean / max | mean error after success | time to success | "
-             "solve / iteration |",
-             "|---|---|---|---|---|---|---|---|"]
     deg = 180 / math.pi
-    for label, r in rows.items():
-        n = r["trials"]
-        if "min_error_mean" not in r:
-            lines.append(f"| {label} | 0/{n} |" + " - |" * 6)
-            continue
-        tts = r["time_to_success_mean"]
-        lines.append(
-            f"| {label} | {r['successes']}/{n} | {r['final_within']}/{n} | "
-            f"{r['min_error_mean'] * deg:.2f} deg | {r['final_error_mean'] * deg:.2f} / "
-            f"{r['final_error_max'] * deg:.2f} deg | "
-            f"{table_cell(r['mean_error_after_mean'], '.2f', deg)} deg | "
-            f"{'-' if tts is None else f'{tts:.2f} s'} | "
-            f"{r['solve_ms_per_iteration']:.1f} ms |")
-    return "\n".join(lines) + "\n"
+
+    def cells(r: dict) -> str:
+        n, tts = r["trials"], r["time_to_success_mean"]
+        return (f"{r['successes']}/{n} | {r['final_within']}/{n} | "
+                f"{r['min_error_mean'] * deg:.2f} deg | {r['final_error_mean'] * deg:.2f} / "
+                f"{r['final_error_max'] * deg:.2f} deg | "
+                f"{table_cell(r['mean_error_after_mean'], '.2f', deg)} deg | "
+                f"{'-' if tts is None else f'{tts:.2f} s'} | "
+                f"{r['solve_ms_per_iteration']:.1f} ms |")
+
+    return hinge.group_table(
+        "success (lid within 8 deg of the target) | ended within 8 deg | min error | final "
+        "error mean / max | mean error after success | time to success | solve / iteration",
+        7, rows, cells)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -183,29 +183,26 @@ def _door_cells(r: dict, deg: float) -> str:
 
 
 def markdown_table(rows: dict[str, dict], open_deg: float = OPEN_DEG) -> str:
-    lines = [f"| group | success (handle below 8 deg, door past {open_deg:g} deg) | ended "
-             "within 8 deg | min error | final error mean / max | mean error after success | "
-             f"time to success | door past {open_deg:g} deg | door max / final | time to open | "
-             "pushes back within 8 deg | push deviation | recovery time | solve / iteration |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     deg = 180 / math.pi
-    for label, r in rows.items():
+
+    def cells(r: dict) -> str:
         n = r["trials"]
-        if "min_error_mean" not in r:
-            lines.append(f"| {label} | 0/{n} |" + " - |" * 12)
-            continue
-        lines.append(
-            f"| {label} | {r['successes']}/{n} | {r['final_within']}/{n} | "
-            f"{table_cell(r['min_error_mean'], '.2f', deg)} deg | "
-            f"{table_cell(r['final_error_mean'], '.2f', deg)} / "
-            f"{table_cell(r['final_error_max'], '.2f', deg)} deg | "
-            f"{table_cell(r['mean_error_after_mean'], '.2f', deg)} deg | "
-            f"{table_cell(r['time_to_success_mean'], '.2f')} s | {_door_cells(r, deg)} "
-            f"{r['pushes_back']}/{r['pushes']} | "
-            f"{table_cell(r['push_deviation_mean'], '.1f', deg)} deg | "
-            f"{table_cell(r['recovery_time_mean'], '.2f')} s | "
-            f"{r['solve_ms_per_iteration']:.1f} ms |")
-    return "\n".join(lines) + "\n"
+        return (f"{r['successes']}/{n} | {r['final_within']}/{n} | "
+                f"{table_cell(r['min_error_mean'], '.2f', deg)} deg | "
+                f"{table_cell(r['final_error_mean'], '.2f', deg)} / "
+                f"{table_cell(r['final_error_max'], '.2f', deg)} deg | "
+                f"{table_cell(r['mean_error_after_mean'], '.2f', deg)} deg | "
+                f"{table_cell(r['time_to_success_mean'], '.2f')} s | {_door_cells(r, deg)} "
+                f"{r['pushes_back']}/{r['pushes']} | "
+                f"{table_cell(r['push_deviation_mean'], '.1f', deg)} deg | "
+                f"{table_cell(r['recovery_time_mean'], '.2f')} s | "
+                f"{r['solve_ms_per_iteration']:.1f} ms |")
+
+    return hinge.group_table(
+        f"success (handle below 8 deg, door past {open_deg:g} deg) | ended within 8 deg | min "
+        f"error | final error mean / max | mean error after success | time to success | door "
+        f"past {open_deg:g} deg | door max / final | time to open | pushes back within 8 deg | "
+        "push deviation | recovery time | solve / iteration", 13, rows, cells)
 
 
 def plot_kappa_study(groups: dict[str, list[dict]], path: Path, title: str) -> None:

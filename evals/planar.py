@@ -220,32 +220,28 @@ def group_row(results: list[dict]) -> dict:
 
 
 def markdown_table(rows: dict[str, dict], exp: PlanarExperiment) -> str:
-    lines = [f"| group | success (yaw within {exp.threshold_deg:g} deg, {exp.position} within "
-             f"{exp.max_drift * 100:g} cm) | ended within both | time to success | min / final "
-             "yaw error (max) | mean yaw error after success | position error final / smallest "
-             "/ largest (max) | pushes: deviation, displacement, back (recovery) | solve / "
-             "iteration, p95 |",
-             "|---|---|---|---|---|---|---|---|---|"]
     deg = 180 / math.pi
-    for label, r in rows.items():
-        n = r["trials"]
-        if "min_error_mean" not in r:
-            lines.append(f"| {label} | 0/{n} |" + " - |" * 7)
-            continue
-        tts = r["time_to_success_mean"]
+
+    def cells(r: dict) -> str:
+        n, tts = r["trials"], r["time_to_success_mean"]
         push = "-" if not r["pushes"] else (
             f"{r['push_deviation_mean'] * deg:.1f} deg, "
             f"{r['push_displacement_mean'] * 100:.2f} cm, {r['pushes_recovered']}/"
             f"{r['pushes']} ({table_cell(r['recovery_time_mean'], '.2f')} s)")
-        lines.append(
-            f"| {label} | {r['successes']}/{n} | {r['final_within']}/{n} | "
-            f"{'-' if tts is None else f'{tts:.1f} s'} | {r['min_error_mean'] * deg:.2f} / "
-            f"{r['final_error_mean'] * deg:.2f} ({r['final_error_max'] * deg:.1f}) deg | "
-            f"{table_cell(r['mean_error_after_mean'], '.2f', deg)} deg | "
-            f"{r['final_drift_mean'] * 100:.2f} / {r['min_drift_mean'] * 100:.2f} / "
-            f"{r['max_drift_mean'] * 100:.2f} ({r['max_drift_max'] * 100:.2f}) cm | {push} | "
-            f"{r['solve_ms_per_iteration']:.1f}, {r['solve_ms_p95']:.1f} ms |")
-    return "\n".join(lines) + "\n"
+        return (f"{r['successes']}/{n} | {r['final_within']}/{n} | "
+                f"{'-' if tts is None else f'{tts:.1f} s'} | {r['min_error_mean'] * deg:.2f} / "
+                f"{r['final_error_mean'] * deg:.2f} ({r['final_error_max'] * deg:.1f}) deg | "
+                f"{table_cell(r['mean_error_after_mean'], '.2f', deg)} deg | "
+                f"{r['final_drift_mean'] * 100:.2f} / {r['min_drift_mean'] * 100:.2f} / "
+                f"{r['max_drift_mean'] * 100:.2f} ({r['max_drift_max'] * 100:.2f}) cm | {push} | "
+                f"{r['solve_ms_per_iteration']:.1f}, {r['solve_ms_p95']:.1f} ms |")
+
+    return hinge.group_table(
+        f"success (yaw within {exp.threshold_deg:g} deg, {exp.position} within "
+        f"{exp.max_drift * 100:g} cm) | ended within both | time to success | min / final yaw "
+        "error (max) | mean yaw error after success | position error final / smallest / "
+        "largest (max) | pushes: deviation, displacement, back (recovery) | solve / iteration, "
+        "p95", 8, rows, cells)
 
 
 def plot_translation(groups: dict[str, list[dict]], path: Path, title: str,
