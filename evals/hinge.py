@@ -537,6 +537,45 @@ def run_trials(specs: list[TrialSpec], args: Any, score, name: str) -> tuple[lis
     return results, time.perf_counter() - start
 
 
+def parse_pushes(values: list[str], method: str, duration: float, default: tuple[str, ...],
+                 form: str, build) -> list[dict]:
+    """The MuJoCo driver wrenches of ``--push`` texts ``values`` (else ``default``): each the
+    comma-separated numbers of ``form`` ("t,duration,..." with its units), made a wrench by
+    ``build(t, duration, *rest)``; 'none' or ``--method planning``: none. A default that starts
+    after ``duration`` is left out, a given one is an error."""
+    if values == ["none"] or method == "planning":
+        if method == "planning" and values not in ([], ["none"]):
+            raise UserError("--push applies to --method ours only (the planner alone has no "
+                            "simulation to push)")
+        return []
+    count = form.split(" ")[0].count(",") + 1
+    out = []
+    for text in values or default:
+        try:
+            numbers = [float(v) for v in text.split(",")]
+        except ValueError:
+            numbers = []
+        if not (len(numbers) == count and all(math.isfinite(v) for v in numbers)
+                and numbers[0] >= 0 and numbers[1] > 0):
+            raise UserError(f"--push wants {form}, or none; got {text!r}")
+        if numbers[0] >= duration:
+            if values:
+                raise UserError(f"--push at {numbers[0]:g} s starts after the trial "
+                                f"({duration:g} s)")
+            continue
+        out.append(build(*numbers))
+    return out
+
+
+def choices(text: str, option: str, valid) -> list[str]:
+    """A comma-separated list of names out of ``valid`` (duplicates dropped), else a one-line
+    error naming ``option`` and the valid names."""
+    out = list(dict.fromkeys(text.split(",")))
+    if not all(v in valid for v in out):
+        raise UserError(f"{option} wants {', '.join(valid)} separated by commas, got {text!r}")
+    return out
+
+
 def group_table(header: str, columns: int, rows: dict[str, dict], cells) -> str:
     """A markdown table of groups: ``header`` (the ``columns`` column titles after "group",
     joined by " | "), one line per group label of ``rows`` with ``cells(row)`` (its cells

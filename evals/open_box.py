@@ -41,11 +41,7 @@ BOXES = {"A": "leap_open_box", "B": "leap_open_box_b", "C": "leap_open_box_c",
 
 def boxes(text: str) -> list[str]:
     """``--box``: comma-separated letters of ``BOXES``."""
-    out = list(dict.fromkeys(text.split(",")))
-    if not all(b in BOXES for b in out):
-        raise UserError(f"--box wants letters of {', '.join(BOXES)} separated by commas, "
-                        f"got {text!r}")
-    return out
+    return hinge.choices(text, "--box", tuple(BOXES))
 
 
 def markdown_table(rows: dict[str, dict]) -> str:

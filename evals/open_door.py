@@ -251,29 +251,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def pushes(values: list[str], method: str, duration: float) -> list[dict]:
     """The torque pulses about the hinge (z; :func:`about_hinge` turns them onto a tilted one)
-    of ``--push`` (MuJoCo driver wrenches); the default ones that start after ``duration``
-    are left out, a given one is an error."""
-    if values == ["none"] or method == "planning":
-        if method == "planning" and values not in ([], ["none"]):
-            raise UserError("--push applies to --method ours only (the planner alone has no "
-                            "simulation to push)")
-        return []
-    out = []
-    for text in values or DEFAULT_PUSHES:
-        try:
-            t, length, torque = (float(v) for v in text.split(","))
-        except ValueError:
-            t = length = torque = math.nan
-        if not (math.isfinite(t) and t >= 0 and math.isfinite(length) and length > 0
-                and math.isfinite(torque)):
-            raise UserError(f"--push wants t,duration,torque (s >= 0, s > 0, N m), or none; "
-                            f"got {text!r}")
-        if t >= duration:
-            if values:
-                raise UserError(f"--push at {t:g} s starts after the trial ({duration:g} s)")
-            continue
-        out.append({"t": t, "duration": length, "torque": [0.0, 0.0, torque]})
-    return out
+    of ``--push`` (MuJoCo driver wrenches; :func:`inhand.evals.hinge.parse_pushes`)."""
+    return hinge.parse_pushes(
+        values, method, duration, DEFAULT_PUSHES, "t,duration,torque (s >= 0, s > 0, N m)",
+        lambda t, length, torque: {"t": t, "duration": length, "torque": [0.0, 0.0, torque]})
 
 
 def about_hinge(wrenches: list[dict], axis: np.ndarray) -> list[dict]:

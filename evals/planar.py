@@ -72,38 +72,17 @@ class PlanarExperiment:
 
 def pushes(values: list[str], method: str, duration: float,
            default: tuple[str, ...] = ()) -> list[dict]:
-    """The MuJoCo driver wrenches of ``--push`` (else ``default``; the defaults that start
-    after ``duration`` left out, a given one that does is an error)."""
-    if values == ["none"] or method == "planning":
-        if method == "planning" and values not in ([], ["none"]):
-            raise UserError("--push applies to --method ours only (the planner alone has no "
-                            "simulation to push)")
-        return []
-    out = []
-    for text in values or default:
-        try:
-            t, length, fx, fy, tz = (float(v) for v in text.split(","))
-        except ValueError:
-            t = length = fx = fy = tz = math.nan
-        if not (all(math.isfinite(v) for v in (t, length, fx, fy, tz)) and t >= 0
-                and length > 0):
-            raise UserError(f"--push wants t,duration,fx,fy,tz (s >= 0, s > 0, N, N, N m), or "
-                            f"none; got {text!r}")
-        if t >= duration:
-            if values:
-                raise UserError(f"--push at {t:g} s starts after the trial ({duration:g} s)")
-            continue
-        out.append({"t": t, "duration": length, "force": [fx, fy, 0.0], "torque": [0.0, 0.0, tz]})
-    return out
+    """The force and torque pulses on the object of ``--push`` (else ``default``; MuJoCo
+    driver wrenches, :func:`inhand.evals.hinge.parse_pushes`)."""
+    return hinge.parse_pushes(
+        values, method, duration, default, "t,duration,fx,fy,tz (s >= 0, s > 0, N, N, N m)",
+        lambda t, length, fx, fy, tz: {"t": t, "duration": length, "force": [fx, fy, 0.0],
+                                       "torque": [0.0, 0.0, tz]})
 
 
 def trackers(text: str) -> list[str]:
     """``--tracker``: comma-separated tracker versions of ``TRACKERS``."""
-    out = list(dict.fromkeys(text.split(",")))
-    if not all(t in TRACKERS for t in out):
-        raise UserError(f"--tracker wants {' or '.join(TRACKERS)} separated by commas, got "
-                        f"{text!r}")
-    return out
+    return hinge.choices(text, "--tracker", TRACKERS)
 
 
 def object_starts(trials: int, seed: int, place_spread: float, yaw_spread: float
