@@ -27,6 +27,9 @@ from inhand.tasks import metrics
 from inhand.tasks.monitor import TaskMonitor, is_number, positive
 
 MAX_DRIFT = 0.01   # m: the bound on the position error (the card's drift, the board's)
+# the topics of a table task node (each declares them, as every node does)
+TABLE_TASK_INPUTS = {OBJECT_STATE: "object_state(nq_u, nv_u)", "status/*": "status()"}
+TABLE_TASK_OUTPUTS = {GOAL: "goal()"}
 
 
 class PlanarTargetTask(TaskMonitor):
@@ -36,9 +39,8 @@ class PlanarTargetTask(TaskMonitor):
 
     abstract: ClassVar[bool] = True     # a base: not a node of its own (inhand graph)
     task: ClassVar[str] = "this task"
-    inputs: ClassVar[dict[str, str]] = {OBJECT_STATE: "object_state(nq_u, nv_u)",
-                                        "status/*": "status()"}
-    outputs: ClassVar[dict[str, str]] = {GOAL: "goal()"}
+    inputs: ClassVar[dict[str, str]] = TABLE_TASK_INPUTS
+    outputs: ClassVar[dict[str, str]] = TABLE_TASK_OUTPUTS
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
@@ -104,6 +106,8 @@ class RotateCardTask(PlanarTargetTask):
     defaults: ClassVar[dict] = {"scene": "leap_rotate_card", "target": None,
                                 "threshold_deg": metrics.SUCCESS_DEG, "max_drift": MAX_DRIFT,
                                 "nodes": [], "report": ""}
+    inputs: ClassVar[dict[str, str]] = TABLE_TASK_INPUTS
+    outputs: ClassVar[dict[str, str]] = TABLE_TASK_OUTPUTS
 
 
 class SlideBoardTask(PlanarTargetTask):
@@ -114,3 +118,5 @@ class SlideBoardTask(PlanarTargetTask):
     defaults: ClassVar[dict] = {"scene": "leap_slide_board", "target": None,
                                 "threshold_deg": 5.0, "max_drift": MAX_DRIFT,
                                 "nodes": [], "report": ""}
+    inputs: ClassVar[dict[str, str]] = TABLE_TASK_INPUTS
+    outputs: ClassVar[dict[str, str]] = TABLE_TASK_OUTPUTS
