@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-# their object angle (handle, lid) needs a sensor driver not written yet
-AWAITING = ("leap_open_door", "leap_open_box")
+# their object state (handle, lid, card, board) needs a sensor driver not written yet
+AWAITING = ("leap_open_door", "leap_open_box", "leap_rotate_card", "leap_slide_board")
 LAUNCH_FILES = sorted(p for p in (REPO / "launch").glob("*.yaml") if p.stem not in AWAITING)
 
 
