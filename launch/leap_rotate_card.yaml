@@ -1,10 +1,11 @@
 # The rotate-card task (paper App. G.1, Fig. 17) on the real LEAP Hand: the graph of
 # sim_rotate_card.yaml with the leap driver (joint_state, joint_command; see leap_hardware.yaml
 # and README "LEAP Hand hardware") in place of the simulation. Same task, planner, tracker and
-# recorder. Lay the card on a table under the fingertips as models/mjcf/leap_rotate_card.xml places it in the hand frame.
-# NOT RUNNABLE YET: the card's pose (object_state: x, y, yaw, z, the planner's x_u) and the fingertip forces (tactile) come from sensor drivers that do
-# not exist yet (a camera with an AprilTag on the card, fingertip tactile sensors: the
-# sensor issue). Until then `inhand graph leap_rotate_card` reports object_state as read by the
+# recorder. Lay the card on a table under the fingertips as models/mjcf/leap_rotate_card.xml
+# places it in the hand frame.
+# NOT RUNNABLE YET: the card's pose (object_state: x, y, yaw, z, the planner's x_u) and the
+# fingertip forces (tactile) come from sensor drivers that do not exist yet (a camera with an
+# AprilTag on the card, fingertip tactile sensors: the sensor issue). Until then `inhand graph leap_rotate_card` reports object_state as read by the
 # planner and the task but produced by no node (exit 2).
 #   inhand graph leap_rotate_card
 #   inhand launch leap_rotate_card --set leap.port=/dev/ttyUSB0 --duration 120   # once they exist

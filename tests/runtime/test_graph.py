@@ -61,10 +61,12 @@ def toy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
 
 
 # shipped launch files that wait for a driver not written yet: their problems, as their headers
-# say (the handle's or the lid's angle comes from a sensor driver that does not exist yet)
-AWAITING = {f"launch/leap_open_{task}.yaml": [
+# say (the handle's or the lid's angle, the card's or the board's pose, comes from a sensor
+# driver that does not exist yet)
+AWAITING = {f"launch/leap_{task}.yaml": [
     f"node {node!r} reads 'object_state' (object_state(nq_u, nv_u)), which no node produces"
-    for node in ("task", "planner")] for task in ("door", "box")}
+    for node in ("task", "planner")]
+    for task in ("open_door", "open_box", "rotate_card", "slide_board")}
 
 
 def test_shipped_launch_files_are_clean() -> None:
