@@ -5,8 +5,9 @@
 # places it in the hand frame.
 # NOT RUNNABLE YET: the board's pose (object_state: x, y, yaw, z, the planner's x_u) and the
 # fingertip forces (tactile) come from sensor drivers that do not exist yet (a camera with an
-# AprilTag on the board, fingertip tactile sensors: the sensor issue). Until then `inhand graph leap_slide_board` reports object_state as read by the
-# planner and the task but produced by no node (exit 2).
+# AprilTag on the board, fingertip tactile sensors: the sensor issue).
+# Until then `inhand graph leap_slide_board` reports object_state as read by the planner and the
+# task but produced by no node (exit 2).
 #   inhand graph leap_slide_board
 #   inhand launch leap_slide_board --set leap.port=/dev/ttyUSB0 --duration 120   # once they exist
 name: leap_slide_board
