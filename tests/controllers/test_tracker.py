@@ -222,8 +222,9 @@ def test_config_from_scene_params(scene):
     with pytest.raises(UserError, match=r"unknown K_x; valid: K_P, .*force_ref_cap, lead$"):
         TrackerConfig.from_scene_params({"tracker": {"K_x": 1.0}})
     assert TrackerConfig.from_scene_params({"tracker": {"lead": 0.1}}).lead == 0.1
-    cfg = TrackerConfig.from_scene_params({"tracker": {"Qu": 0.1, "du_max": 0.5}})
+    cfg = TrackerConfig.from_scene_params({"tracker": {"Qu": 0.1, "du_max": 0.5, "Qq": 20.0}})
     assert (cfg.mpc.Q_u, cfg.mpc.du_max) == (0.1, 0.5)   # eq. (6) control weight, rate limit
+    assert cfg.mpc.Q_q == 20.0                           # JSC's joint weight
     assert TrackerConfig.from_scene_params({}).mpc.Q_u == MpcParams().Q_u
     for bad in (-0.1, float("nan"), "abc", None, True):
         with pytest.raises(UserError, match=r"lead|numbers expected"):
