@@ -159,7 +159,8 @@ class TrackerConfig:
             t.setdefault("K_t", t["K_e"])
         names = {"K_P": "K_P", "K_D": "K_D", "K_e": "k_e", "K_t": "k_t", "T": "horizon",
                  "dt": "dt", "force_threshold": "force_threshold", "Qf": "Q_f", "Qp": "Q_p",
-                 "Qp_orientation": "Q_p_ori", "Qq": "Q_q", "Qu": "Q_u", "du_max": "du_max"}  # fmt: skip
+                 "Qp_orientation": "Q_p_ori", "Qq": "Q_q", "Qu": "Q_u",
+                 "du_max": "du_max"}  # fmt: skip
         unknown = sorted(set(t) - set(names) - set(FORCE_REFERENCE_KEYS) - {"lead"})
         if unknown:
             valid = ", ".join([*names, *FORCE_REFERENCE_KEYS, "lead"])
