@@ -2,7 +2,8 @@
 slides a light board lying free on a table 27 cm along y with the index, middle and ring
 fingers, its servos limited to their current limit in the simulation, under a push against the
 slide (1 N for 0.3 s at 6 s, while it slides) and a turning one (0.05 N m at 10 s). Success:
-the board within 1 cm of its target with its yaw within 5 deg. Options, figures and plots: :mod:`inhand.evals.planar`.
+the board within 1 cm of its target with its yaw within 5 deg. Options, figures and plots:
+:mod:`inhand.evals.planar`.
 """
 
 from __future__ import annotations
