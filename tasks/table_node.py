@@ -1,5 +1,6 @@
 """The task nodes of an object free on a table (paper App. G.1): :class:`RotateCardTask`
-(Fig. 17: the card turned to 180 deg with its centre where it started) and
+(Fig. 17: the card turned to 180 deg with its centre at the target's x, y, where the scene
+puts it) and
 :class:`SlideBoardTask` (Fig. 18: the board slid 27 cm along y with its yaw kept), both a
 :class:`PlanarTargetTask`.
 
