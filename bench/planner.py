@@ -132,8 +132,8 @@ def crocoddyl_tick(mpc: Any, state: Any, goal: Any, warm: Any) -> dict:
     running = []
     for t in range(N):
         am = _croc_action(cstate, model, mpc.data, costs.window(t), 0)
-        am.u_lb = np.full(model.nu, -mpc.u_bound)
-        am.u_ub = np.full(model.nu, mpc.u_bound)
+        am.u_lb = -mpc.u_bound
+        am.u_ub = mpc.u_bound.copy()
         running.append(am)
     terminal = _croc_action(cstate, model, mpc.data, costs.window(N - 1), 1)
     problem = crocoddyl.ShootingProblem(x0, running, terminal)

@@ -27,6 +27,7 @@ import scipy.sparse as sp
 from numba import njit
 
 from inhand.controllers import force_motion
+from inhand.core.scene_params import per_joint
 
 
 @dataclass(frozen=True)
@@ -35,8 +36,10 @@ class MpcParams:
 
     horizon: float = 0.3  # T [s]
     dt: float = 0.03  # grid step [s]
-    K_P: float = 4.0  # joint stiffness of the hand's PD [N m/rad]
-    K_D: float = 1.0  # joint damping [N m s/rad]
+    # the hand's PD, scalar or per joint: stiffness [N m/rad; N/m for a slide] and damping
+    # [N m s/rad; N s/m]
+    K_P: float | tuple[float, ...] = 4.0
+    K_D: float | tuple[float, ...] = 1.0
     k_e: float = 200.0  # environment stiffness along the normal [N/m]
     # tangential contact stiffness (sticking friction) in the coupling through the object
     # [N/m]; 0 gives Table III's K_e = k_e n n^T, with which a free object held by fewer
@@ -483,7 +486,8 @@ def linear_model(
     nq = J_c.shape[2]
     return _linear_model(np.ascontiguousarray(J_c, dtype=float),
                          np.ascontiguousarray(f, dtype=float).reshape(-1), weights.K_e,
-                         weights.normals, np.full(nq, params.K_P), np.full(nq, params.K_D),
+                         weights.normals, per_joint(params.K_P, nq, "tracker.K_P"),
+                         per_joint(params.K_D, nq, "tracker.K_D"),
                          force_motion.free_rows(G, motion_basis), params.dt)  # fmt: skip
 
 

@@ -24,6 +24,7 @@ from inhand.controllers.mpc import MpcParams, TrackerMPC, linear_model, state_we
 from inhand.controllers.references import FORCE_SOFT_K, FORCE_SOFT_L, PlanReference
 from inhand.core.errors import UserError
 from inhand.core.plan import BETA2
+from inhand.core.scene_params import per_joint
 from inhand.core.tactile import Tactile
 
 
@@ -126,6 +127,7 @@ def _point_jacobians(J_tip: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 FORCE_REFERENCE_KEYS = ("force_soft_k", "force_soft_L", "force_ref_cap")   # eq. (24)
+PER_JOINT = ("K_P", "K_D")   # tracker settings that may be one number per hand joint
 
 
 def _is_number(value) -> bool:
@@ -165,11 +167,13 @@ class TrackerConfig:
         if unknown:
             valid = ", ".join([*names, *FORCE_REFERENCE_KEYS, "lead"])
             raise UserError(f"tracker settings: unknown {', '.join(unknown)}; valid: {valid}")
-        bad = [k for k, v in t.items() if not _is_number(v)]
+        bad = [k for k, v in t.items() if not (_is_number(v) or (
+            k in PER_JOINT and isinstance(v, list | tuple) and v and all(map(_is_number, v))))]
         if bad or not _is_number(params.get("beta2", BETA2)):
             raise UserError(f"tracker settings: numbers expected, got "
                             f"{ {k: t[k] for k in bad} or {'beta2': params.get('beta2')} }")
-        mpc = replace(MpcParams(), **{names[k]: float(v) for k, v in t.items() if k in names})
+        mpc = replace(MpcParams(), **{names[k]: tuple(map(float, v)) if isinstance(
+            v, list | tuple) else float(v) for k, v in t.items() if k in names})
         cfg = cls(mpc=mpc, beta2=float(params.get("beta2", BETA2)),
                   force_soft_k=float(t.get("force_soft_k", FORCE_SOFT_K)),
                   force_soft_cap=min(float(t.get("force_soft_L", FORCE_SOFT_L)),
@@ -196,6 +200,8 @@ class Tracker:
         self.kin = kinematics
         self.nq, self.nc = kinematics.nq, kinematics.nc
         self.q_lower, self.q_upper = np.asarray(q_lower, float), np.asarray(q_upper, float)
+        for key in PER_JOINT:       # a list of another length: a one-line error now
+            per_joint(getattr(self.cfg.mpc, key), self.nq, f"tracker.{key}")
         self.mpc = TrackerMPC(self.nq, self.nc, self.q_lower, self.q_upper, self.cfg.mpc,
                               kinematics.J_mask)
         self.plan: PlanReference | None = None
@@ -212,6 +218,13 @@ class Tracker:
     @classmethod
     def from_scene(cls, scene, **overrides) -> Tracker:
         cfg = TrackerConfig.from_scene_params(scene.params, **overrides)
+        if scene.wrist:   # the arm's servos, as the scene's wrist gives them (N/m, N s/m)
+            K_P = per_joint(cfg.mpc.K_P, scene.nq_a, "tracker.K_P")
+            K_D = per_joint(cfg.mpc.K_D, scene.nq_a, "tracker.K_D")
+            for joint in scene.wrist:
+                i = scene.hand_joint_names.index(joint["name"])
+                K_P[i], K_D[i] = joint["kp"], joint["kv"]
+            cfg = replace(cfg, mpc=replace(cfg.mpc, K_P=tuple(K_P), K_D=tuple(K_D)))
         plan_length = scene.planning.horizon * scene.planning.h
         if cfg.lead + cfg.mpc.horizon >= plan_length:
             raise UserError(f"tracker lead {cfg.lead:g} s: the lead plus the MPC horizon "

@@ -29,10 +29,13 @@ class PlanningParams:
     h: float = 0.1                 # s, planning time step
     horizon: int = 10              # N knots
     ddp_iterations: int = 2        # Box-DDP iterations per tick
-    u_bound: float = 0.05          # rad, |u| per planning step (control bounds)
+    # |u| per planning step (control bounds): rad for a hinge, m for a slide (the wrist's);
+    # scalar or per hand joint
+    u_bound: float | tuple[float, ...] = 0.05
     beta1: float = BETA1           # warm-start shift (x tau)
     kappa: float = 100.0           # log-barrier weight of eq. (8)
-    K_a: float | tuple[float, ...] = 200.0   # N m/rad, joint stiffness (scalar or per joint)
+    # joint stiffness (scalar or per hand joint): N m/rad for a hinge, N/m for a slide
+    K_a: float | tuple[float, ...] = 200.0
     mass_scale: float = 5.0        # "unactuated mass scale" of M_u (<= 0: unscaled)
     mu: float | tuple[float, ...] = 1.0      # friction coefficient (scalar or per fingertip)
     mu_env: float = 1.0            # friction coefficient of object-environment contacts
@@ -70,7 +73,7 @@ class PlanningParams:
         return cls(
             h=p.number("h", d.h, "> 0"), horizon=p.integer("horizon", d.horizon),
             ddp_iterations=p.integer("ddp_iterations", d.ddp_iterations),
-            u_bound=p.number("u_bound", d.u_bound, "> 0"), beta1=p.number("beta1", d.beta1),
+            u_bound=p.numbers("u_bound", d.u_bound, "> 0"), beta1=p.number("beta1", d.beta1),
             kappa=p.number("kappa", d.kappa, "> 0"), K_a=p.numbers("K_a", d.K_a, "> 0"),
             mass_scale=p.number("mass_scale", d.mass_scale, "any"), mu=p.numbers("mu", d.mu),
             mu_env=p.number("mu_env", d.mu_env),
@@ -85,6 +88,16 @@ class PlanningParams:
             compensate_penetration=p.flag("compensate_penetration",
                                           d.compensate_penetration),
             compensate_gap=p.number("compensate_gap", d.compensate_gap, "> 0"))
+
+
+def per_joint(value: float | tuple[float, ...], n: int, key: str) -> np.ndarray:
+    """A scalar or per-joint parameter as (n,) floats; a list of another length is a one-line
+    error naming ``key``."""
+    v = np.asarray(value, float)
+    if v.ndim > 1 or (v.ndim == 1 and v.size != n):
+        raise UserError(f"params.{key} must be a number or a list of {n} (one per hand joint), "
+                        f"got {v.size} values")
+    return np.broadcast_to(v, (n,)).copy()
 
 
 def _hold(values: tuple[float, ...] | None, where: str) -> tuple[float, ...] | None:

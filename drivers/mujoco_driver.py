@@ -69,9 +69,10 @@ class MujocoDriver(Driver):
         "scene": "rotate_sphere",     # scene name or YAML path
         "variant": None,              # {object_radius, object_mass, object_friction}: model error
         "timestep": None,             # s, physics step (None: the MJCF's)
-        "kp": None,                   # N m/rad, hand servo stiffness (None: the MJCF's)
-        "kd": None,                   # N m s/rad, hand servo damping (None: the MJCF's)
-        "torque_limit": None,         # N m, hand servo torque limit (None: the MJCF's; the LEAP
+        "kp": None,                   # N m/rad, finger servo stiffness (None: the MJCF's; a
+                                      # wrist's servos are the scene's)
+        "kd": None,                   # N m s/rad, finger servo damping (None: the MJCF's)
+        "torque_limit": None,         # N m, finger servo torque limit (None: the MJCF's; the LEAP
                                       # servos' current limit: mujoco_sim.LEAP_TORQUE_LIMIT)
         "x_init": None,               # initial [x_u; x_a] (None: the scene's)
         "joint_state": {},            # {rate: 60, latency, noise, bias}

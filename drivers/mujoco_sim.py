@@ -189,8 +189,9 @@ class MujocoSim:
     """A scene on MuJoCo: servoed hand joints, tactile fingertips, object pose (plain object).
 
     ``scene``: a Scene (the simulated one, possibly a variant of the planning model).
-    ``kp`` [N m/rad], ``kd`` [N m s/rad]: servo gains for every hand joint (None: the MJCF's).
-    ``torque_limit`` [N m]: the servos' largest torque on every hand joint (None: the MJCF's;
+    ``kp`` [N m/rad], ``kd`` [N m s/rad]: servo gains for every finger joint (None: the MJCF's;
+    a wrist keeps its own, the scene's). ``torque_limit`` [N m]: the servos' largest torque on
+    every finger joint (None: the MJCF's;
     the LEAP servos' goal current of 350 mA gives about 0.18 N m, ``LEAP_TORQUE_LIMIT``).
     ``timestep`` [s]: physics step (None: the MJCF's). ``wrenches``: WrenchPulse list.
     ``door``: the door's latch and pull (None: none; the scene's simulation model must have
@@ -209,6 +210,8 @@ class MujocoSim:
         self.hand_qadr = np.array([m.joint(n).qposadr[0] for n in scene.hand_joint_names])
         self.hand_vadr = np.array([m.joint(n).dofadr[0] for n in scene.hand_joint_names])
         self.actuators = self._hand_actuators()
+        fingers = set(scene.finger_joint_names)   # the hand's own servos (not a wrist's)
+        self.finger_actuators = self.actuators[[n in fingers for n in scene.hand_joint_names]]
         if kp is not None or kd is not None:
             self.set_gains(kp, kd)
         if torque_limit is not None:
@@ -244,21 +247,21 @@ class MujocoSim:
         return np.array(ids)
 
     def set_gains(self, kp: float | None, kd: float | None) -> None:
-        """Position-servo gains: force = kp (q_d - q) - kd dq on every hand joint."""
+        """Position-servo gains: force = kp (q_d - q) - kd dq on every finger joint."""
         m = self.model
-        for a in self.actuators:
+        for a in self.finger_actuators:
             p = kp if kp is not None else m.actuator_gainprm[a, 0]
             v = kd if kd is not None else -m.actuator_biasprm[a, 2]
             m.actuator_gainprm[a, 0] = p
             m.actuator_biasprm[a, 1:3] = -p, -v
 
     def set_torque_limit(self, limit: float) -> None:
-        """Clip every hand servo's torque to +-limit [N m] (the servo's current limit)."""
+        """Clip every finger servo's torque to +-limit [N m] (the servo's current limit)."""
         if isinstance(limit, bool) or not isinstance(limit, int | float) or \
                 not (np.isfinite(limit) and limit > 0):
             raise UserError(f"torque_limit must be a number > 0 (N m), got {limit!r}")
         m = self.model
-        for a in self.actuators:
+        for a in self.finger_actuators:
             m.actuator_forcelimited[a] = 1
             m.actuator_forcerange[a] = (-limit, limit)
 

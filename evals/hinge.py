@@ -78,6 +78,9 @@ class HingeTask:
 TASKS = {
     "rotate_valve": HingeTask("rotate_valve", "allegro_valve", "sim_rotate_valve.yaml"),
     "open_door": HingeTask("open_door", "leap_open_door", "sim_open_door.yaml", True),
+    # the same with the hand on a wrist (three slides and a roll, planned with the fingers)
+    "open_door_wrist": HingeTask("open_door_wrist", "leap_open_door_wrist",
+                                 "sim_open_door_wrist.yaml", True),
     # Fig. 11's door: the handle replaced by a 0.06 m sphere, turned continuously (the
     # planner alone)
     "open_door_sphere": HingeTask("open_door_sphere", "leap_door_sphere", ""),

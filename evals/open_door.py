@@ -7,7 +7,9 @@ smoothing study of Fig. 11 (``--kappa``).
 ``--start-spread`` rad of the scene's (seeded by ``--seed``), ``--jobs`` at a time in worker
 processes, by ``--method ours`` (the closed loop of ``sim_open_door.yaml`` in MuJoCo, scored on
 the true handle angle) or ``planning`` (the CIMPC alone, as the paper's Fig. 11; no pushes);
-see :mod:`inhand.evals.hinge`.
+see :mod:`inhand.evals.hinge`. ``--wrist``: the task with wrist movement (App. G.1): the hand
+on three slides and a roll about the handle's x axis, planned with the fingers
+(``sim_open_door_wrist.yaml``); with ``--tilt`` the wrist's axes turn with the door.
 
 Pushes (``ours``): torque pulses about the hinge, ``--push t,duration,torque`` [s, s, N m]
 (repeatable); without one, :data:`DEFAULT_PUSHES`, one against the turn while it turns and one
@@ -241,6 +243,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "planning only)")
     parser.add_argument("--kappa", default=None, metavar="K[,K...]",
                         help="CQDC smoothing (default: the scene's, 100); a list sweeps (Fig. 11)")
+    parser.add_argument("--wrist", action="store_true",
+                        help="the hand on a wrist that translates and rolls about the handle's "
+                        "x axis, planned with the fingers (App. G.1; sim_open_door_wrist.yaml)")
     parser.add_argument("--tilt", default=None, metavar="DEG[,DEG...]",
                         help="the door turned about the hand's x axis through the handle "
                         "(Fig. 16: -30,30); a list: one group each")
@@ -280,9 +285,10 @@ def run(args: argparse.Namespace) -> int:
     latency = parse_latency(args.latency)
     args.out = args.out or f"runs/eval-open-door-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = Path(args.out)
-    task = TASK.name if args.handle == "cylinder" else "open_door_sphere"
-    if args.handle == "sphere" and (args.tilt or args.fingers):
-        raise UserError("--tilt and --fingers apply to the cylinder handle")
+    task = "open_door_sphere" if args.handle == "sphere" else \
+        "open_door_wrist" if args.wrist else TASK.name
+    if args.handle == "sphere" and (args.tilt or args.fingers or args.wrist):
+        raise UserError("--tilt, --fingers and --wrist apply to the cylinder handle")
     configs = [(k, t, f) for k in ks for t in hinge.tilts(args.tilt)
                for f in hinge.finger_sets(args.fingers, task)]
     starts = hinge.start_angles(task, args.trials, args.seed, args.start_spread)
@@ -310,7 +316,8 @@ def run(args: argparse.Namespace) -> int:
     target = hinge.TASKS[task].target()
     study = target is None
     rows = {} if study else {label: group_row(g) for label, g in groups.items()}
-    title = f"open door ({args.handle} handle), {args.method}, {latency_label(args)}"
+    title = f"open door ({args.handle} handle{', wrist' if args.wrist else ''}), " \
+            f"{args.method}, {latency_label(args)}"
     hinge.plot_angles(groups, out / "angle_vs_time.png", title, relative=study,
                       target=target, pulses=wrenches, door_open=np.deg2rad(open_deg))
     if len(ks) > 1:

@@ -104,6 +104,15 @@ class Scene(StateSpace):
     # object joints the environment holds against the fingers' pushes (object.held_joints: a
     # card's height, which the table carries): the tracker's force model keeps them still
     held_joints: tuple[str, ...] = ()
+    # the hand's root body on joints (the scene's ``wrist``: an arm's flange), each a mapping
+    # of name, type, axis, pos, range and its servo's kp, kv; their coordinates lead x_a
+    wrist: tuple[dict, ...] = ()
+
+    @property
+    def finger_joint_names(self) -> tuple[str, ...]:
+        """The hand joints that are not the wrist's (the fingers' servos)."""
+        wrist = {j["name"] for j in self.wrist}
+        return tuple(n for n in self.hand_joint_names if n not in wrist)
 
     def mj_model(self) -> mujoco.MjModel:
         """A freshly compiled MuJoCo model of the scene, the planning model (callers may
@@ -166,19 +175,27 @@ class Scene(StateSpace):
         return lower, upper
 
     def finger_joints(self, finger: str) -> np.ndarray:
-        """The indices into x_a (nq_a,) of the joints that move a fingertip (one of
-        ``fingertips``), from the body tree of the planning model."""
+        """The indices into x_a (nq_a,) of a finger's own joints: those that move its fingertip
+        (one of ``fingertips``) and no other (not a wrist's), from the body tree of the
+        planning model."""
         if finger not in self.fingertips:
             raise UserError(f"scene {self.name}: no finger {finger!r}; valid: "
                             f"{', '.join(self.fingertips)}")
         m = self.mj_model()
-        body = m.geom_bodyid[m.geom(self.fingertip_geoms[self.fingertips.index(finger)]).id]
-        qpos = []
-        while body > 0:
-            adr, num = m.body_jntadr[body], m.body_jntnum[body]
-            qpos += [m.jnt_qposadr[j] for j in range(adr, adr + num)]
-            body = m.body_parentid[body]
-        return np.array(sorted(q - self.nq_u for q in qpos if q >= self.nq_u), dtype=int)
+
+        def chain(geom: str) -> set[int]:
+            body, qpos = m.geom_bodyid[m.geom(geom).id], set()
+            while body > 0:
+                adr, num = m.body_jntadr[body], m.body_jntnum[body]
+                qpos |= {int(m.jnt_qposadr[j]) - self.nq_u for j in range(adr, adr + num)}
+                body = m.body_parentid[body]
+            return {q for q in qpos if q >= 0}
+
+        own = chain(self.fingertip_geoms[self.fingertips.index(finger)])
+        for geom in self.fingertip_geoms:
+            if geom != self.fingertip_geoms[self.fingertips.index(finger)]:
+                own -= chain(geom)
+        return np.array(sorted(own), dtype=int)
 
     def x_init(self) -> np.ndarray:
         """Initial configuration ``[x_u_init; q_init]`` (nq,), Pinocchio conventions."""
@@ -332,8 +349,16 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
     if unknown:
         raise UserError(f"unknown scene variant keys {sorted(unknown)}; valid: {VARIANT_KEYS}")
     params.update(variant.pop("params", None) or {})
-    if "fixture_rotation" in doc:
-        rotation = fixture_rotation(doc["fixture_rotation"], where)
+    rotation = fixture_rotation(doc["fixture_rotation"], where) \
+        if "fixture_rotation" in doc else None
+    joints = wrist_joints(doc["wrist"], where) if "wrist" in doc else []
+    if joints:
+        if rotation is not None:    # its axes and points are the fixture's: turned with it
+            joints = [_turned_joint(j, rotation) for j in joints]
+        mjcf = _write_wrist(mjcf, name, joints, tip_geoms)
+        if sim_mjcf is not None:
+            sim_mjcf = _write_wrist(sim_mjcf, f"{name}-sim", joints, tip_geoms)
+    if rotation is not None:
         mjcf = _write_fixture(mjcf, name, rotation, tip_geoms)
         if sim_mjcf is not None:
             sim_mjcf = _write_fixture(sim_mjcf, f"{name}-sim", rotation, tip_geoms)
@@ -364,7 +389,7 @@ def load_scene(name_or_path: str, variant: dict | None = None) -> Scene:
                   planning=PlanningParams.from_params(params, where),
                   task=TaskParams.from_params(params, where), fingertips=fingertips,
                   fingertip_geoms=tip_geoms, object_geoms=object_geoms, env_geoms=env_geoms,
-                  support_geoms=support_geoms, held_joints=held_joints,
+                  support_geoms=support_geoms, held_joints=held_joints, wrist=tuple(joints),
                   object_joint=declared, **info)
     if sim_mjcf is not None:
         _check_sim_placement(scene, model, sim_model, f"{where}: sim_mjcf {sim_mjcf.name}")
@@ -424,6 +449,99 @@ def fixture_rotation(doc: Any, where: str) -> tuple[np.ndarray, np.ndarray]:
     return np.r_[np.cos(half), np.sin(half) * axis / np.linalg.norm(axis)], point
 
 
+WRIST_KEYS = ("name", "type", "axis", "pos", "range", "kp", "kv")
+
+
+def wrist_joints(doc: Any, where: str) -> list[dict]:
+    """The scene's ``wrist``: a list of joints ({name, type: slide | hinge, axis: [3], pos: [3]
+    m (optional, hinge only), range: [lo, hi] (m or rad, containing 0), kp, kv: the position
+    servo's gains (N/m, N s/m for a slide; N m/rad, N m s/rad for a hinge)}), each checked; a
+    one-line error naming the field."""
+    field = f"{where}: wrist"
+    if not isinstance(doc, list) or not doc:
+        raise UserError(f"{field} must be a non-empty list of joints, got {doc!r}")
+    out, seen = [], set()
+    for i, joint in enumerate(doc):
+        at = f"{field}[{i}]"
+        if not isinstance(joint, dict):
+            raise UserError(f"{at} must be a mapping of {', '.join(WRIST_KEYS)}")
+        unknown = sorted(set(joint) - set(WRIST_KEYS))
+        missing = [k for k in ("name", "type", "axis", "range", "kp", "kv") if k not in joint]
+        if unknown or missing:
+            raise UserError(f"{at}: unknown keys {unknown}, missing {missing}; valid: "
+                            f"{', '.join(WRIST_KEYS)}")
+        name = joint["name"]
+        if not isinstance(name, str) or not name or name in seen:
+            raise UserError(f"{at}: name must be a new non-empty string, got {name!r}")
+        seen.add(name)
+        if joint["type"] not in ("slide", "hinge"):
+            raise UserError(f"{at}: type must be slide or hinge, got {joint['type']!r}")
+        try:
+            axis = np.array(joint["axis"], float).reshape(3)
+            pos = np.array(joint.get("pos", [0.0, 0.0, 0.0]), float).reshape(3)
+            lo, hi = (float(v) for v in joint["range"])
+            kp, kv = float(joint["kp"]), float(joint["kv"])
+        except (TypeError, ValueError):
+            raise UserError(f"{at}: axis and pos must be 3 numbers, range 2 numbers, kp and kv "
+                            "numbers") from None
+        if not (np.all(np.isfinite(axis)) and np.linalg.norm(axis) > 0):
+            raise UserError(f"{at}: axis must be finite and non-zero")
+        if "pos" in joint and joint["type"] == "slide":
+            raise UserError(f"{at}: a slide has no pos (its axis is a direction)")
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < 0.0 < hi):
+            raise UserError(f"{at}: range must be finite with lo < 0 < hi, got {[lo, hi]}")
+        if not (np.isfinite(kp) and kp > 0 and np.isfinite(kv) and kv > 0):
+            raise UserError(f"{at}: kp and kv must be > 0, got {kp}, {kv}")
+        out.append(dict(name=name, type=joint["type"], axis=axis / np.linalg.norm(axis),
+                        pos=pos, range=(lo, hi), kp=kp, kv=kv))
+    return out
+
+
+def _turned_joint(joint: dict, rotation: tuple[np.ndarray, np.ndarray]) -> dict:
+    """A wrist joint with its axis and point turned as ``fixture_rotation`` turns the fixture."""
+    quat, point = rotation
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, quat)
+    R = R.reshape(3, 3)
+    return {**joint, "axis": R @ joint["axis"], "pos": point + R @ (joint["pos"] - point)}
+
+
+def _hand_root(spec: mujoco.MjSpec, mjcf: Path, name: str, tip_geoms: tuple[str, ...]):
+    """The world body's child that holds the fingertips (the hand's root body)."""
+    tip = spec.geom(tip_geoms[0])
+    if tip is None:
+        raise UserError(f"scene {name}: fingertip geom {tip_geoms[0]!r} not in {mjcf}")
+    hand = tip.parent
+    while hand.parent is not None and hand.parent.name != "world":
+        hand = hand.parent
+    return hand
+
+
+def _write_wrist(mjcf: Path, name: str, joints: list[dict], tip_geoms: tuple[str, ...]) -> Path:
+    """The hand's root body on the wrist's joints, each with its position servo: the hand on
+    an arm's flange. The joints come before the fingers' in x_a (they are their parents)."""
+    kinds = {"slide": mujoco.mjtJoint.mjJNT_SLIDE, "hinge": mujoco.mjtJoint.mjJNT_HINGE}
+
+    def edit(spec: mujoco.MjSpec) -> None:
+        hand = _hand_root(spec, mjcf, name, tip_geoms)
+        if hand.first_joint() is not None:
+            raise UserError(f"wrist: the hand's root body {hand.name!r} in {mjcf.name} has "
+                            "joints already")
+        for j in joints:
+            if spec.joint(j["name"]) is not None:
+                raise UserError(f"wrist: {mjcf.name} has a joint {j['name']!r} already")
+            hand.add_joint(name=j["name"], type=kinds[j["type"]], axis=j["axis"],
+                           pos=j["pos"], range=j["range"],
+                           limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+            servo = spec.add_actuator(name=j["name"], target=j["name"],
+                                      trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            servo.set_to_position(kp=j["kp"], kv=j["kv"])
+            servo.ctrlrange = j["range"]
+            servo.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+
+    return _rewrite(mjcf, name, edit, "wrist")
+
+
 def _write_fixture(mjcf: Path, name: str, rotation: tuple[np.ndarray, np.ndarray],
                    tip_geoms: tuple[str, ...]) -> Path:
     """Turn everything in the MJCF's world body but the hand (the body that holds the
@@ -435,12 +553,7 @@ def _write_fixture(mjcf: Path, name: str, rotation: tuple[np.ndarray, np.ndarray
     R = R.reshape(3, 3)
 
     def edit(spec: mujoco.MjSpec) -> None:
-        tip = spec.geom(tip_geoms[0])
-        if tip is None:
-            raise UserError(f"scene {name}: fingertip geom {tip_geoms[0]!r} not in {mjcf}")
-        hand = tip.parent
-        while hand.parent is not None and hand.parent.name != "world":
-            hand = hand.parent
+        hand = _hand_root(spec, mjcf, name, tip_geoms)
         fixture = [b for b in spec.worldbody.bodies if b.name != hand.name]
         for joint in (j for b in fixture for j in b.find_all(mujoco.mjtObj.mjOBJ_JOINT)):
             if joint.type == mujoco.mjtJoint.mjJNT_FREE:   # its qpos (x_u_init) is absolute
@@ -649,6 +762,12 @@ def _check_params(params: dict, info: dict, where: str) -> None:
                 not all(isinstance(v, int | float) for v in value):
             raise UserError(f"{where}: params.{key} must be a list of {size} numbers")
         params[key] = [float(v) for v in value]
+    for key in ("K_a", "u_bound"):      # per hand joint when a list
+        value = params.get(key)
+        if isinstance(value, list) and len(value) != info["nq_a"]:
+            raise UserError(f"{where}: params.{key} must be a number or a list of "
+                            f"{info['nq_a']} (one per hand joint: "
+                            f"{', '.join(info['hand_joint_names'])})")
     if "q_init" in params:
         q = np.asarray(params["q_init"])
         bad = np.flatnonzero((q < info["q_lower"]) | (q > info["q_upper"]))

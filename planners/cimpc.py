@@ -18,6 +18,7 @@ import numpy as np
 from inhand.core import so3
 from inhand.core.goal import CONSTANT_VELOCITY, FIXED_TARGET, Goal, joint_target
 from inhand.core.plan import Plan
+from inhand.core.scene_params import per_joint
 from inhand.planners import costs
 from inhand.planners.ddp import BoxDDP, IterationInfo, ShootingProblem
 from inhand.planners.warmstart import warm_start
@@ -65,18 +66,22 @@ class Cimpc:
         self.h = planning.h
         self.iterations = planning.ddp_iterations
         self.beta1 = planning.beta1
-        self.u_bound = planning.u_bound
+        # (nq_a,) |u| per planning step of each hand joint [rad or m]
+        self.u_bound = per_joint(planning.u_bound, self.layout.nq_a, "u_bound")
         self.ref_step = tuned.task.step   # max reference move per knot
         self.weights = costs.CostWeights.from_params(tuned.params)
         self.weights.object_profile(self.layout, self.N)   # one-line errors now, not per plan
+        self.weights.joint_scales(self.layout.nq_a)
         self.x_ref_a = np.asarray(planning.x_ref_a, float)
         self.hold_deg = planning.hold_deg
         self.hold_gap = planning.hold_gap
         self.compensate_penetration = planning.compensate_penetration
         self.compensate_gap = planning.compensate_gap
         self.hold_ref: np.ndarray | None = None   # the fingers' reference while holding
-        # (nc, nq_a) bool: each fingertip's finger joints (the hold puts lifted fingers back)
-        self.finger_joints = model.contacts.slot_dofs()[:, self.layout.nv_u:]
+        # (nc, nq_a) bool: each fingertip's own finger joints (the hold puts lifted fingers
+        # back); a wrist's joints move every fingertip and are no finger's
+        joints = model.contacts.slot_dofs()[:, self.layout.nv_u:]
+        self.finger_joints = joints & (joints.sum(axis=0) == 1)
         self.q_lower, self.q_upper = np.asarray(scene.q_lower), np.asarray(scene.q_upper)
         self.kinematics: costs.LinkKinematics | None = None
         pairs = planning.self_collision_pairs
@@ -145,8 +150,8 @@ class Cimpc:
         terms = [
             costs.ObjectRegulation(lay, self.references(x0, goal), w.object_profile(lay, N)),
             costs.FingerRegulation(lay, self.x_ref_a if x_ref_a is None else x_ref_a,
-                                   w.finger_profile(N), N),
-            costs.ControlRegulation(w.control, N, self.model.nu),
+                                   w.finger_profile(N, lay.nq_a), N),
+            costs.ControlRegulation(w.control_weight(lay.nq_a), N, self.model.nu),
         ]
         if w.joint_limits > 0:
             terms.append(costs.JointLimits(lay, self.q_lower, self.q_upper,

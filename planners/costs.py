@@ -401,6 +401,10 @@ class CostWeights:
     joint_limits: float = 0.0
     self_collision: float = 0.0
     self_collision_gamma: float = 0.03   # m: distance threshold gamma (eq. 14)
+    # per hand joint (or one number): the motion that costs what one radian of a finger joint
+    # costs in the finger and control regulation (eq. 11): 1 for a hinge, a lever [m] for a
+    # slide (a wrist's), whose metres would otherwise cost next to nothing
+    joint_scale: float | tuple[float, ...] = 1.0
 
     @classmethod
     def from_params(cls, params: dict) -> CostWeights:
@@ -409,24 +413,39 @@ class CostWeights:
         unknown = set(w) - known
         if unknown:
             raise ValueError(f"unknown cost weights {sorted(unknown)}; valid: {sorted(known)}")
-        per_coordinate = ("object_pos", "object_pos_terminal")
+        per_coordinate = ("object_pos", "object_pos_terminal", "joint_scale")
         out = {}
         for k, v in w.items():
             many = k in per_coordinate and isinstance(v, list | tuple)
             values = list(v) if many else [v]
             numbers = [_weight(x) for x in values]   # (PyYAML reads 1e3, no dot, as text)
-            if not numbers or any(x is None for x in numbers):
-                what = "a number >= 0" + (" or a list of them" if k in per_coordinate else "")
+            if not numbers or any(x is None for x in numbers) or (
+                    k == "joint_scale" and min(numbers) <= 0):
+                what = ("a number > 0" if k == "joint_scale" else "a number >= 0") + (
+                    " or a list of them" if k in per_coordinate else "")
                 raise UserError(f"weights.{k}: {what}, got {v!r}")
             out[k] = tuple(numbers) if many else numbers[0]
         return cls(**out)
 
-    def finger_profile(self, horizon: int) -> np.ndarray:
-        """Finger regulation weight per knot (N+1,): rises on the last quarter, terminal at N."""
+    def finger_profile(self, horizon: int, nq_a: int) -> np.ndarray:
+        """Finger regulation weight per knot and hand joint (N+1, nq_a): rises on the last
+        quarter, terminal at N; per joint over ``joint_scale``^2."""
         w = np.full(horizon + 1, self.finger_reg)
         w[horizon - max(1, horizon // 4): horizon] = self.finger_reg_last_quarter
         w[horizon] = self.finger_terminal
-        return w
+        return w[:, None] / self.joint_scales(nq_a) ** 2
+
+    def control_weight(self, nq_a: int) -> np.ndarray:
+        """Control regulation weight per hand joint (nq_a,): ``control`` / joint_scale^2."""
+        return self.control / self.joint_scales(nq_a) ** 2
+
+    def joint_scales(self, nq_a: int) -> np.ndarray:
+        """``joint_scale`` per hand joint (nq_a,); a list of another length: a one-line error."""
+        scale = np.asarray(self.joint_scale, float)
+        if scale.ndim and scale.shape != (nq_a,):
+            raise UserError(f"weights.joint_scale: one number or {nq_a} (one per hand joint), "
+                            f"got {scale.size}")
+        return np.broadcast_to(scale, (nq_a,)).astype(float)
 
     def object_profile(self, layout: StateLayout, horizon: int) -> np.ndarray:
         """Object regulation weight per knot and tangent direction (N+1, nv_u)."""

@@ -36,6 +36,7 @@ import numpy as np
 import pinocchio as pin
 
 from inhand.core.errors import UserError
+from inhand.core.scene_params import per_joint
 from inhand.planners import cqdc_solver
 from inhand.planners.contacts import Contacts, ContactSet, slot_summary
 
@@ -111,7 +112,7 @@ class CqdcModel:
         self.phi_active = p.phi_active
         self.newton_tol = p.newton_tol
         self.fd_eps = p.fd_eps
-        self.K_a = np.broadcast_to(np.asarray(p.K_a, dtype=float), (self.nu,)).copy()
+        self.K_a = per_joint(p.K_a, self.nu, "K_a")
         self.contacts = ContactSet(self.model, gmodel, tuple(scene.fingertip_geoms),
                                    tuple(scene.object_geoms), tuple(scene.env_geoms),
                                    tuple(scene.support_geoms) or None)

@@ -3,6 +3,8 @@
 One file is the whole graph::
 
     name: demo                 # str, default: the file's stem
+    extends: sim_open_door.yaml  # optional: that file (relative to this one, or installed)
+                               # with this file's fields merged over it, mappings key by key
     description: free text     # optional, ignored
     clock: wall                # wall | lockstep                        (default wall)
     duration: 10               # s > 0, or null = until Ctrl-C           (default null)
@@ -55,6 +57,8 @@ OVERRUN_POLICIES = ("count", "warn", "skip", "restart", "stop")
 CRASH_ACTIONS = ("restart", "stop")
 ROLES = ("node", "actuator", "recorder")
 RUN_KEYS = ("name", "description", "clock", "duration", "order", "startup_timeout", "nodes")
+# ``extends: FILE`` (a path relative to the file, or an installed name): FILE with this file's
+# fields merged over it, mappings key by key (so a node's params one by one)
 NODE_KEYS = ("class", "driver", "rate", "period", "budget", "params", "on_overrun", "on_crash",
              "role", "warmup", "realtime", "remap", "latency")
 LATENCY_WORDS = ("budget",)
@@ -423,10 +427,55 @@ def validate(data: Any, doc: _Doc, default_name: str, text: str = "") -> LaunchS
                       nodes=tuple(ordered), source=doc.source, text=text)
 
 
+def _extended(data: Any, doc: _Doc, seen: tuple[str, ...]) -> tuple[Any, _Doc, bool]:
+    """A file that ``extends`` another (a path relative to it, or an installed name): that
+    file's data (itself perhaps extended) with this one's merged over it (mappings key by key:
+    a node's params one by one; anything else replaced), and where each value came from; and
+    whether it extended anything."""
+    if not isinstance(data, dict) or "extends" not in data:
+        return data, doc, False
+    base_name = data.pop("extends")
+    if not isinstance(base_name, str) or not base_name:
+        raise doc.fail(("extends",), f"must be a launch file name or path, got {base_name!r}")
+    here = Path(doc.source).parent if Path(doc.source).is_file() else Path.cwd()
+    path = here / base_name if (here / base_name).is_file() else resolve(base_name)
+    key = str(path.resolve())
+    if key in seen:
+        raise doc.fail(("extends",), f"extends itself ({' -> '.join((*seen, key))})")
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise doc.fail(("extends",), f"cannot read {str(path)!r}: {exc.strerror}") from None
+    base, base_doc, _ = _extended(*parse_yaml(text, str(path)), (*seen, key))
+    if not isinstance(base, dict):
+        raise base_doc.fail((), "a launch file is a mapping with a nodes: section")
+    if "name" not in data:          # a file's name is its own (default: its stem)
+        base.pop("name", None)
+    merged = _merge(base, data)
+    base_doc.where.update({p: w for p, w in doc.where.items() if p[:1] != ("extends",)})
+    base_doc.source = doc.source
+    return merged, base_doc, True
+
+
+def _merge(base: dict, over: dict) -> dict:
+    """``over`` merged into a copy of ``base``: nested mappings key by key, the rest replaced."""
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(
+            out.get(key), dict) else value
+    return out
+
+
 def load_text(text: str, source: str = "<string>", overrides: list[str] | None = None,
               default_name: str = "run") -> LaunchSpec:
-    """Parse, override and validate launch-file text (UserError on any problem)."""
+    """Parse, override and validate launch-file text (UserError on any problem). A file that
+    ``extends`` another is that file with its own fields merged over it; its ``text`` is the
+    merged result."""
     data, doc = parse_yaml(text, source)
+    data, doc, extended = _extended(data, doc, (str(Path(source).resolve()),))
+    if extended:
+        text = f"# {source}, merged over the launch file it extends\n" + yaml.safe_dump(
+            data, sort_keys=False)
     if overrides:
         apply_overrides(data, doc, overrides)
         text = "".join(f"# --set {o}\n" for o in overrides) + yaml.safe_dump(data, sort_keys=False)

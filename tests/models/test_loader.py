@@ -294,7 +294,10 @@ def test_coal_signed_distances_equal_mujoco(name: str) -> None:
     rng = np.random.default_rng(3)
     for _ in range(10):
         x = random_x(scene, rng)
-        x[scene.nq_u:] = np.clip(scene.x_init()[scene.nq_u:] + rng.normal(0, 0.05, scene.nq_a),
+        # 0.05 rad a finger joint, less a joint of a small range (a wrist's slides: 2.5 mm),
+        # so that no fingertip sinks deep into the object
+        spread = 0.05 * np.minimum(1.0, (scene.q_upper - scene.q_lower) / 2)
+        x[scene.nq_u:] = np.clip(scene.x_init()[scene.nq_u:] + rng.normal(0, spread),
                                  scene.q_lower, scene.q_upper)
         d.qpos[:] = x_to_mj_qpos(m, x)
         mujoco.mj_forward(m, d)

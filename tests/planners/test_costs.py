@@ -175,11 +175,24 @@ def test_references_fixed_target_and_constant_velocity():
 
 def test_weights_profile_and_params():
     w = CostWeights()
-    prof = w.finger_profile(10)
+    prof = w.finger_profile(10, 1)[:, 0]
     np.testing.assert_allclose(prof[:8], 0.03)   # last quarter of 10 running knots: 8, 9
     np.testing.assert_allclose(prof[8:10], 3.0)
     assert prof[10] == 3e3
     assert CostWeights.from_params({"weights": {"control": 0.1}}).control == 0.1
+
+
+def test_joint_scale_weighs_a_slide_like_a_finger_joint():
+    w = CostWeights.from_params({"weights": {"joint_scale": [0.08, 1.0]}})
+    prof = w.finger_profile(10, 2)
+    np.testing.assert_allclose(prof[:, 0] * 0.08 ** 2, prof[:, 1])   # 8 cm = one radian
+    np.testing.assert_allclose(w.control_weight(2), [0.04 / 0.08 ** 2, 0.04])
+    np.testing.assert_allclose(CostWeights().control_weight(3), 0.04)
+    with pytest.raises(UserError, match="joint_scale: one number or 3"):
+        w.joint_scales(3)
+    for bad in (0.0, [1.0, -1.0], "x"):
+        with pytest.raises(UserError, match=r"weights\.joint_scale: a number > 0"):
+            CostWeights.from_params({"weights": {"joint_scale": bad}})
 
 
 def test_scene_file_weights_are_understood():
