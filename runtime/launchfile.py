@@ -438,7 +438,10 @@ def _extended(data: Any, doc: _Doc, seen: tuple[str, ...]) -> tuple[Any, _Doc, b
     if not isinstance(base_name, str) or not base_name:
         raise doc.fail(("extends",), f"must be a launch file name or path, got {base_name!r}")
     here = Path(doc.source).parent if Path(doc.source).is_file() else Path.cwd()
-    path = here / base_name if (here / base_name).is_file() else resolve(base_name)
+    try:
+        path = here / base_name if (here / base_name).is_file() else resolve(base_name)
+    except UserError as exc:
+        raise doc.fail(("extends",), str(exc)) from None
     key = str(path.resolve())
     if key in seen:
         raise doc.fail(("extends",), f"extends itself ({' -> '.join((*seen, key))})")

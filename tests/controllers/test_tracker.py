@@ -262,3 +262,23 @@ def test_held_joints_leave_the_force_model_and_pressing_builds_force():
         K = force_motion.coupled_stiffness(Kbar, G, kin.motion_basis)
         pressed = (K @ down)[2::3]
         assert (np.abs(pressed) > 100.0).all() if builds else np.abs(pressed).max() < 1e-6
+
+
+def test_a_wrist_is_modelled_with_its_own_servo_gains():
+    """The tracker's eq. (5) PD: the fingers' K_P, K_D from the tracker settings, the wrist's
+    from the scene's servos (N/m and N s/m for its slides)."""
+    wrist = load_scene("leap_open_door_wrist")
+    tr = Tracker.from_scene(wrist)
+    K_P, K_D = np.asarray(tr.cfg.mpc.K_P), np.asarray(tr.cfg.mpc.K_D)
+    np.testing.assert_allclose(K_P[:4], [j["kp"] for j in wrist.wrist])
+    np.testing.assert_allclose(K_D[:4], [j["kv"] for j in wrist.wrist])
+    np.testing.assert_allclose(K_P[4:], 4.0)
+    np.testing.assert_allclose(K_D[4:], 1.0)
+    door = load_scene("leap_open_door")
+    assert Tracker.from_scene(door).cfg.mpc.K_P == 4.0
+    per_joint = door.with_params(tracker={**door.params["tracker"], "K_P": [5.0] * 16})
+    assert Tracker.from_scene(per_joint).cfg.mpc.K_P == (5.0,) * 16
+    for bad in ([5.0] * 3, [5.0, "x"]):
+        wrong = door.with_params(tracker={**door.params["tracker"], "K_P": bad})
+        with pytest.raises(UserError, match="K_P"):
+            Tracker.from_scene(wrong)

@@ -328,3 +328,23 @@ def test_the_servos_torque_limit_caps_their_torque() -> None:
     for bad in (0.0, -1.0, float("nan"), True):
         with pytest.raises(UserError, match="torque_limit must be a number > 0"):
             MujocoSim(scene, torque_limit=bad)
+
+
+def test_finger_gains_and_torque_limit_leave_a_wrist_its_own_servos() -> None:
+    wrist = load_scene("leap_open_door_wrist")
+    sim = MujocoSim(wrist, kp=3.0, kd=1.5, torque_limit=0.18)
+    m = sim.model
+    arm, fingers = sim.actuators[:4], sim.actuators[4:]
+    np.testing.assert_array_equal(sim.finger_actuators, fingers)
+    np.testing.assert_allclose(m.actuator_gainprm[fingers, 0], 3.0)
+    np.testing.assert_allclose(-m.actuator_biasprm[fingers, 2], 1.5)
+    assert np.all(m.actuator_forcelimited[fingers]) and np.all(m.actuator_forcerange[fingers, 1]
+                                                               == 0.18)
+    np.testing.assert_allclose(m.actuator_gainprm[arm, 0], [j["kp"] for j in wrist.wrist])
+    np.testing.assert_allclose(-m.actuator_biasprm[arm, 2], [j["kv"] for j in wrist.wrist])
+    assert not np.any(m.actuator_forcelimited[arm])
+    # the wrist's servo holds the hand: it sags under its weight by about a millimetre
+    sim.reset()
+    assert sim.command(wrist.x_init()[wrist.nq_u:]) is None
+    sim.step(500)
+    assert np.all(np.abs(sim.data.qpos[sim.hand_qadr[:3]]) < 2e-3)

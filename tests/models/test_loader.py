@@ -578,3 +578,83 @@ def test_support_points_need_a_table_the_kernel_evaluates(tmp_path: Path) -> Non
     bumpy = mjcf.replace('<geom name="table" type="box"', '<geom name="table" type="ellipsoid"')
     with pytest.raises(UserError, match=r"env_geoms: 'table' cannot carry support points"):
         load_scene(str(_card(tmp_path, "", bumpy)))
+
+
+def test_a_wrist_puts_the_hand_on_servoed_joints_that_lead_x_a() -> None:
+    """leap_open_door_wrist: three slides and a roll about the handle's x axis before the 16
+    hand joints, each with the scene's servo, in the planning and the simulation model; the
+    fingers' own joints exclude the wrist's (they move every fingertip)."""
+    door, wrist = load_scene("leap_open_door"), load_scene("leap_open_door_wrist")
+    names = ("wrist_x", "wrist_y", "wrist_z", "wrist_roll")
+    assert wrist.hand_joint_names == names + door.hand_joint_names
+    assert wrist.finger_joint_names == door.hand_joint_names
+    assert [j["name"] for j in wrist.wrist] == list(names) and door.wrist == ()
+    assert wrist.nq_a == 20 and wrist.nq == 21
+    assert wrist.finger_joints("index").tolist() == [4, 5, 6, 7]
+    np.testing.assert_allclose(wrist.q_upper[:4], [0.05, 0.05, 0.05, 0.5236])
+    for model in (wrist.mj_model(), wrist.sim_mj_model()):
+        for joint in wrist.wrist:
+            j = model.joint(joint["name"])
+            servo = next(a for a in range(model.nu) if model.actuator_trnid[a, 0] == j.id)
+            assert model.actuator_gainprm[servo, 0] == joint["kp"]
+            assert -model.actuator_biasprm[servo, 2] == joint["kv"]
+            assert model.jnt_bodyid[j.id] == model.body("palm").id
+    # the roll turns the hand about the handle's x axis: the handle's centre does not move
+    m = wrist.mj_model()
+    d = mujoco.MjData(m)
+    x = wrist.x_init()
+    centre = np.array([-0.027, -0.036, -0.1])
+    for roll in (0.0, 0.4):
+        x[4] = roll
+        d.qpos[:] = x_to_mj_qpos(m, x)
+        mujoco.mj_kinematics(m, d)
+        tip = d.geom("if_tip").xpos.copy()
+        if roll == 0.0:
+            before = tip
+    c, s = np.cos(0.4), np.sin(0.4)
+    R = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    np.testing.assert_allclose(tip, centre + R @ (before - centre), atol=1e-9)
+
+
+def test_a_tilted_door_turns_the_wrist_axes_with_it(tmp_path: Path) -> None:
+    path = tmp_path / "tilted.yaml"
+    path.write_text(f"extends: {(SCENE_DIR / 'leap_open_door_wrist.yaml').as_posix()}\n"
+                    "name: tilted\nfixture_rotation: {axis: [0, 1, 0], angle_deg: 30, "
+                    "point: [-0.027, -0.036, -0.1]}\n")
+    m = load_scene(str(path)).mj_model()
+    c, s = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    np.testing.assert_allclose(m.jnt_axis[m.joint("wrist_roll").id], [c, 0, -s], atol=1e-6)
+    np.testing.assert_allclose(m.jnt_axis[m.joint("wrist_x").id], [c, 0, -s], atol=1e-6)
+    np.testing.assert_allclose(m.jnt_pos[m.joint("wrist_roll").id], [-0.027, -0.036, -0.1],
+                               atol=1e-6)
+
+
+GOOD_WRIST = "{name: w, type: slide, axis: [1, 0, 0], range: [-0.05, 0.05], kp: 1, kv: 1}"
+
+
+@pytest.mark.parametrize(("wrist", "match"), [
+    ("[]", "non-empty list"),
+    ("{name: w}", "non-empty list"),
+    ("[3]", r"wrist\[0\] must be a mapping"),
+    ("[{name: w, type: slide}]", "missing"),
+    (f"[{GOOD_WRIST[:-1]}, colour: red}}]", r"unknown keys \['colour'\]"),
+    (f"[{GOOD_WRIST}, {GOOD_WRIST}]", "must be a new non-empty string"),
+    (f"[{GOOD_WRIST.replace('slide', 'ball')}]", "type must be slide or hinge"),
+    (f"[{GOOD_WRIST.replace('[1, 0, 0]', '[0, 0, 0]')}]", "axis must be finite and non-zero"),
+    (f"[{GOOD_WRIST.replace('[1, 0, 0]', '[1, 0]')}]", "axis and pos must be 3 numbers"),
+    (f"[{GOOD_WRIST.replace('-0.05', '0.01')}]", "lo < 0 < hi"),
+    (f"[{GOOD_WRIST.replace('kv: 1', 'kv: 0')}]", "kp and kv must be > 0"),
+    (f"[{GOOD_WRIST[:-1]}, pos: [0, 0, 0]}}]", "a slide has no pos"),
+    (f"[{GOOD_WRIST.replace('name: w', 'name: if_flex')}]", "has a joint 'if_flex' already"),
+])
+def test_a_bad_wrist_is_a_one_line_error(tmp_path: Path, wrist: str, match: str) -> None:
+    with pytest.raises(UserError, match=match) as info:
+        load_scene(str(_extending(tmp_path, f"name: bad\nwrist: {wrist}\n")))
+    assert "\n" not in str(info.value)
+
+
+def test_per_joint_planning_values_need_one_per_hand_joint(tmp_path: Path) -> None:
+    for key in ("K_a", "u_bound"):
+        with pytest.raises(UserError, match=rf"params\.{key} must be a number or a list of 16 "
+                           r"\(one per hand joint: if_flex"):
+            load_scene(str(_extending(tmp_path, f"name: bad\nparams: {{{key}: [1.0, 2.0]}}\n")))

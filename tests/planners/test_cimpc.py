@@ -234,3 +234,23 @@ def test_gap_compensation_closes_a_touched_fingertip_s_gap_only() -> None:
     f_plain = np.linalg.norm(Cimpc(scene).plan(PlannerState(0, x), goal).forces[0, 0])
     f_gap = np.linalg.norm(mpc.plan(PlannerState(0, x, touched), goal).forces[0, 0])
     assert f_gap > f_plain + 0.1, (f_gap, f_plain)
+
+
+def test_the_wrist_door_plans_the_wrist_within_its_own_bounds():
+    """Per-joint control bounds (m per step for a slide): the wrist moves, within 4 mm a
+    step, the handle turns; the wrist joints are no finger's (a lifted finger leaves them)."""
+    scene = models.load_scene("leap_open_door_wrist")
+    mpc = Cimpc(scene)
+    np.testing.assert_allclose(mpc.u_bound[:4], [0.004, 0.004, 0.004, 0.03])
+    np.testing.assert_allclose(mpc.u_bound[4:], 0.08)
+    assert not mpc.finger_joints[:, :4].any() and mpc.finger_joints[:, 4:].sum() == 16
+    x = scene.x_init()
+    goal = Goal(0, position=np.r_[np.pi, 0.0, 0.0])
+    warm, moved = None, 0.0
+    for k in range(15):
+        plan = mpc.plan(PlannerState(int(k * 1e8), x), goal, warm)
+        assert np.all(np.abs(plan.u) <= mpc.u_bound + 1e-12)
+        moved = max(moved, float(np.abs(plan.u[:, :3]).max()))
+        x, warm = plan.x[1].copy(), plan
+    assert moved > 1e-4, "the wrist's slides never moved"
+    assert x[0] > 0.3, f"handle angle {x[0]:.2f} rad after 1.5 s"

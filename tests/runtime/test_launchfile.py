@@ -190,3 +190,56 @@ def test_cli_rejects_bad_file_with_exit_2_and_starts_nothing(inhand_cmd: list[st
     result = subprocess.run([*inhand_cmd, "launch", str(bad), "--duration", "-1"],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "--duration must be a positive" in result.stderr
+
+
+def test_a_file_extends_another_key_by_key(tmp_path: Path) -> None:
+    """The base's nodes and fields, this file's merged over them (a node's params one by one);
+    the name is the file's own (its stem without one); errors name the file that has the
+    field; the text is the merged file, which loads to the same launch."""
+    (tmp_path / "base.yaml").write_text(GOOD)
+    child = tmp_path / "child.yaml"
+    child.write_text("extends: base.yaml\nduration: 5\nnodes:\n  sensor:\n"
+                     "    params: {n_joints: 6}\n    rate: 30\n")
+    spec = launchfile.load(child)
+    assert spec.name == "child" and spec.duration == 5.0 and spec.clock == "lockstep"
+    sensor, sink = spec.node("sensor"), spec.node("sink")
+    assert sensor.params["n_joints"] == 6 and sensor.period == pytest.approx(1 / 30)
+    assert sink.on_overrun == "skip" and sink.budget == 0.01        # the base's, untouched
+    again = launchfile.load_text(spec.text, str(tmp_path / "again.yaml"))
+    assert again.node("sensor").params == sensor.params and again.duration == 5.0
+    named = tmp_path / "named.yaml"
+    named.write_text("extends: base.yaml\nname: mine\n")
+    assert launchfile.load(named).name == "mine"
+    child.write_text("extends: base.yaml\nnodes:\n  sensor:\n    rate: -3\n")
+    with pytest.raises(UserError, match=r"child\.yaml:4: nodes\.sensor\.rate"):
+        launchfile.load(child)
+    (tmp_path / "bad_base.yaml").write_text(GOOD.replace("rate: 60", "rate: -60"))
+    child.write_text("extends: bad_base.yaml\n")
+    with pytest.raises(UserError, match=r"bad_base\.yaml:7: nodes\.sensor\.rate"):
+        launchfile.load(child)
+
+
+def test_bad_extends_are_one_line_errors(tmp_path: Path) -> None:
+    loop = tmp_path / "loop.yaml"
+    loop.write_text("extends: loop.yaml\n")
+    with pytest.raises(UserError, match="extends itself") as info:
+        launchfile.load(loop)
+    assert "\n" not in str(info.value)
+    orphan = tmp_path / "orphan.yaml"
+    orphan.write_text("extends: nowhere.yaml\n")
+    with pytest.raises(UserError, match=r"orphan\.yaml:1: extends: no launch file 'nowhere\.yaml'"):
+        launchfile.load(orphan)
+    orphan.write_text("extends: [1]\n")
+    with pytest.raises(UserError, match="extends: must be a launch file name or path"):
+        launchfile.load(orphan)
+
+
+def test_the_wrist_door_extends_the_door_by_its_installed_name() -> None:
+    door = launchfile.load(launchfile.resolve("open_door"))
+    wrist = launchfile.load(launchfile.resolve("open_door_wrist"))
+    assert wrist.name == "sim_open_door_wrist"
+    for node in ("task", "sim", "planner", "tracker"):
+        assert wrist.node(node).params["scene"] == "leap_open_door_wrist"
+    assert wrist.node("sim").params["door"] == door.node("sim").params["door"]
+    assert wrist.node("tracker").params["scene_params"] == door.node("tracker").params[
+        "scene_params"]
