@@ -31,6 +31,7 @@ import numpy as np
 import yaml
 
 from inhand.core.errors import UserError
+from inhand.core.merge import merged
 from inhand.core.scene_params import PlanningParams, TaskParams
 
 SCENE_DIR = Path(__file__).resolve().parent / "scenes"
@@ -273,16 +274,7 @@ def _read_scene(name_or_path: str, seen: tuple[Path, ...] = ()) -> tuple[Path, d
         if isinstance(base.get(key), str):
             base[key] = str((base_path.parent / base[key]).resolve())
     own = {k: v for k, v in doc.items() if k != "extends"}
-    return path, _merge(base, own)
-
-
-def _merge(base: dict, over: dict) -> dict:
-    """``over`` merged into a copy of ``base``: nested mappings key by key, the rest replaced."""
-    out = dict(base)
-    for key, value in over.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(
-            out.get(key), dict) else value
-    return out
+    return path, merged(base, own)
 
 
 def _read_yaml(path: Path) -> dict:

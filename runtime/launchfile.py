@@ -50,6 +50,7 @@ from typing import Any
 import yaml
 
 from inhand.core.errors import UserError
+from inhand.core.merge import merged
 from inhand.runtime.plugins import load_class, load_driver
 
 CLOCKS = ("wall", "lockstep")
@@ -454,19 +455,9 @@ def _extended(data: Any, doc: _Doc, seen: tuple[str, ...]) -> tuple[Any, _Doc, b
         raise base_doc.fail((), "a launch file is a mapping with a nodes: section")
     if "name" not in data:          # a file's name is its own (default: its stem)
         base.pop("name", None)
-    merged = _merge(base, data)
     base_doc.where.update({p: w for p, w in doc.where.items() if p[:1] != ("extends",)})
     base_doc.source = doc.source
-    return merged, base_doc, True
-
-
-def _merge(base: dict, over: dict) -> dict:
-    """``over`` merged into a copy of ``base``: nested mappings key by key, the rest replaced."""
-    out = dict(base)
-    for key, value in over.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(
-            out.get(key), dict) else value
-    return out
+    return merged(base, data), base_doc, True
 
 
 def load_text(text: str, source: str = "<string>", overrides: list[str] | None = None,
