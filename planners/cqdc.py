@@ -126,14 +126,21 @@ class CqdcModel:
         kappa_env = p.kappa if p.kappa_env is None else p.kappa_env
         self.barrier_weight = np.where(slot >= 0, 1.0, p.kappa / kappa_env)
         self._mass_scale = p.mass_scale
-        object_joints = [j for j in range(1, self.model.njoints)
-                         if self.model.joints[j].idx_v < self.nv_u]
-        self._mass_varies = len(object_joints) > 1
         data = self.model.createData()
-        self._object_gravity = self.nv_u > 0 and any(
-            np.abs(pin.computeGeneralizedGravity(self.model, data, pin.randomConfiguration(
-                self.model, -np.ones(self.nq), np.ones(self.nq)))[:self.nv_u]).max() > 1e-12
-            for _ in range(8))
+        # the object's mass matrix and gravity at random configurations: what does not change
+        # with the configuration (a card on slides and a vertical hinge through its centre of
+        # mass) is computed once, not per state
+        samples = [pin.randomConfiguration(self.model, -np.ones(self.nq), np.ones(self.nq))
+                   for _ in range(8)]
+        masses = [self._object_mass(data, x) for x in samples]
+        self._mass_varies = any(not np.allclose(M, masses[0], rtol=1e-12, atol=1e-15)
+                                for M in masses)
+        gravity = [self.h * pin.computeGeneralizedGravity(self.model, data, x)[:self.nv_u]
+                   for x in samples]
+        self._object_gravity = self.nv_u > 0 and any(np.abs(g).max() > 1e-12 for g in gravity)
+        self._gravity_varies = any(not np.allclose(g, gravity[0], rtol=1e-12, atol=1e-15)
+                                   for g in gravity)
+        self._c_gravity = gravity[0] if self.nv_u else np.zeros(0)   # when constant
         self._Q = np.zeros((self.nv, self.nv))
         self._Q[self.nv_u:, self.nv_u:] = np.diag(self.K_a * self.h**2)
         self._Q[:self.nv_u, :self.nv_u] = self._object_mass(data, pin.neutral(self.model))
@@ -179,10 +186,12 @@ class CqdcModel:
         B = X.shape[0]
         Q = np.repeat(self._Q[None], B, axis=0)
         c = np.zeros((B, self.nv))
-        for b in range(B):
+        if self._object_gravity and not self._gravity_varies:   # c_u = -h tau_u = h g_u
+            c[:, :self.nv_u] = self._c_gravity
+        for b in range(B) if self._mass_varies or self._gravity_varies else ():
             if self._mass_varies:
                 Q[b, :self.nv_u, :self.nv_u] = self._object_mass(data, X[b])
-            if self._object_gravity:  # c_u = -h tau_u = h g_u(x)
+            if self._object_gravity:
                 c[b, :self.nv_u] = self.h * pin.computeGeneralizedGravity(
                     self.model, data, X[b])[:self.nv_u]
         if U is not None:
