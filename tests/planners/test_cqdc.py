@@ -669,3 +669,26 @@ def test_bench_cli_reports_figures(inhand_cmd):
     figures = json.loads(out.stdout)
     for key in ("step_p50_us", "step_grad_p50_us", "batch10_per_step_us", "batch10_speedup"):
         assert figures[key] > 0
+
+
+@pytest.mark.parametrize("name", ["leap_rotate_card", "leap_open_box", "rotate_sphere"])
+def test_the_object_terms_are_those_of_each_state(name: str) -> None:
+    """Q's object block (the scaled mass matrix) and c's gravity, computed once when the
+    configuration does not change them (the card on its slides and vertical hinge), equal
+    the per-state CRBA and gravity (the box's lid: its gravity turns with it)."""
+    scene = load_scene(name)
+    model = CqdcModel(scene)
+    data = model.make_data()
+    rng = np.random.default_rng(5)
+    X = np.array([model.integrate(scene.x_init(), rng.normal(0, 0.3, model.nv))
+                  for _ in range(4)])
+    problem = model.problem(data, X, np.zeros((4, model.nu)))
+    pd = model.model.createData()
+    nv_u = model.nv_u
+    for b, x in enumerate(X):
+        M = pin.crba(model.model, pd, x)[:nv_u, :nv_u]
+        M = np.triu(M) + np.triu(M, 1).T
+        scale = model.K_a.min() * model.h ** 2 / M.diagonal().max() / scene.planning.mass_scale
+        np.testing.assert_allclose(problem.Q[b, :nv_u, :nv_u], M * scale, rtol=1e-9, atol=1e-15)
+        g = model.h * pin.computeGeneralizedGravity(model.model, pd, x)[:nv_u]
+        np.testing.assert_allclose(problem.c[b, :nv_u], g, rtol=1e-9, atol=1e-12)
