@@ -38,7 +38,7 @@ import numpy as np
 
 from inhand.core.errors import UserError
 from inhand.core.goal import CONSTANT_VELOCITY, FIXED_TARGET, Goal, joint_position
-from inhand.core.topics import DOOR_STATE_TRUE, OBJECT_STATE_TRUE, PLAN
+from inhand.core.topics import DOOR_STATE_TRUE, OBJECT_STATE_TRUE, PLAN, TRACKER_REFERENCE
 from inhand.evals.trials import flow_yaml, latency_label, node_status, run_pool, seed_role
 
 CURVE_RATE = 10.0     # Hz of the angle curves kept in the JSON and plotted
@@ -227,10 +227,68 @@ def run_planning(spec: TrialSpec) -> dict:
 RUNNERS = {"ours": run_ours, "planning": run_planning}
 
 
+def normal_forces(log: str, origin: int, fingers: tuple[str, ...],
+                  rate: float = CURVE_RATE) -> dict:
+    """The tracker's planned (reference) and measured normal force per finger [N] at ``rate``
+    from a trial's log, the paper's planned and real contact intervals and forces (Figs. 3c-e,
+    17d, 18d): ``curve_force_t`` [s from ``origin``, the log time (ns) of the trial's t = 0, as
+    the other curves], ``curve_force_ref`` and ``curve_force_measured`` (T, nc), and
+    ``force_fingers`` (nc names); empty without tracker references (a trial that never
+    tracked)."""
+    from inhand.runtime.logread import open_log
+
+    log = open_log(log)
+    if TRACKER_REFERENCE not in log.topics():
+        return {}
+    stamps, recs, _ = log.decode(TRACKER_REFERENCE)
+    t = (stamps - origin) * 1e-9
+    grid = np.arange(0.0, float(t[-1]) + 1e-9, 1.0 / rate)
+    ref, meas = np.array(recs["force_ref"]), np.array(recs["force_measured"])
+
+    def resample(values: np.ndarray) -> list:
+        return np.column_stack([np.interp(grid, t, v) for v in values.T]).round(3).tolist()
+
+    return {"curve_force_t": grid.round(3).tolist(), "curve_force_ref": resample(ref),
+            "curve_force_measured": resample(meas), "force_fingers": list(fingers)}
+
+
+def plot_forces(groups: dict[str, list[dict]], path: Path, title: str) -> None:
+    """Planned (reference) and measured normal force per finger of each group's first trial
+    against time (Figs. 3c-e, 17d, 18d): one row per finger, one column per group."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    firsts = {label: next((r for r in results if "curve_force_t" in r), None)
+              for label, results in groups.items()}
+    rows = max([len(r["force_fingers"]) for r in firsts.values() if r is not None] or [1])
+    fig, axes = plt.subplots(rows, len(groups), figsize=(5.5 * len(groups), 1.8 * rows + 0.8),
+                             squeeze=False, sharex=True)
+    for col, (label, r) in enumerate(firsts.items()):
+        for row, finger in enumerate(r["force_fingers"] if r is not None else []):
+            ax = axes[row][col]
+            ax.plot(r["curve_force_t"], np.array(r["curve_force_ref"])[:, row], lw=0.9,
+                    label="planned")
+            ax.plot(r["curve_force_t"], np.array(r["curve_force_measured"])[:, row], lw=0.9,
+                    label="measured")
+            ax.set_ylabel(f"{finger} [N]")
+        for row in range(rows):
+            axes[row][col].grid(alpha=0.3)
+        axes[0][col].set_title(f"{label}: trial 0" if r is not None else f"{label}: no forces")
+        axes[-1][col].set_xlabel("time [s]")
+    axes[0][0].legend(loc="upper right", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def run_trial(spec: TrialSpec, score) -> dict:
     """One trial: ``score(spec, record)`` (a dict of the task's figures from the raw record),
     the planner's solve times, the angle curve (and the door's, ``curve_door``, when the
-    record has the door); never raises (a failed trial carries its ``error``)."""
+    record has the door), for the first trial of a group with a log its normal forces
+    (:func:`normal_forces`); never raises (a failed trial carries its ``error``)."""
     start = time.perf_counter()
     head = {"index": spec.index, "group": spec.group, "start_angle": spec.start_angle}
     try:
@@ -249,6 +307,10 @@ def run_trial(spec: TrialSpec, score) -> dict:
         if r["door"] is not None:
             door = r["door"]
             out["curve_door"] = np.interp(grid, door["t"], door["angle"]).round(5).tolist()
+        if spec.index == 0 and r["log"] is not None:   # a group's first trial: its forces
+            from inhand.models import load_scene
+
+            out.update(normal_forces(r["log"], r["t0"], load_scene(trial_scene(spec)).fingertips))
     except Exception as exc:   # a failed trial is reported, the others go on
         return {**head, "error": f"{type(exc).__name__}: {exc}",
                 "wall_s": time.perf_counter() - start}

@@ -17,7 +17,9 @@ the paper's heavier boxes as model error.
 Figures per trial, as for the door's handle: success (the lid's error to the target went
 below 8 deg), whether it ended within 8 deg (a lid that falls back is not open), the minimum
 and final error and the time to success. Output (``--out``): ``results.json``, ``table.md``
-and ``angle_vs_time.png`` (every trial's lid angle, the target dashed; per group).
+``angle_vs_time.png`` (every trial's lid angle, the target dashed; per group) and, with
+``ours``, ``forces.png`` (planned and measured normal force per finger, each group's first
+trial).
 """
 
 from __future__ import annotations
@@ -109,6 +111,8 @@ def run(args: argparse.Namespace) -> int:
     title = f"open box, {args.method}, {latency_label(args)}"
     hinge.plot_angles(groups, out / "angle_vs_time.png", title, relative=False,
                       target=targets)
+    if args.method == "ours":
+        hinge.plot_forces(groups, out / "forces.png", title)
     document = {"threshold_deg": metrics.SUCCESS_DEG, "hand_spread": args.hand_spread,
                 "groups": [{"label": label, "row": rows[label], "trials": g}
                            for label, g in groups.items()]}

@@ -28,7 +28,8 @@ the angle at its start), its peak error to the target and the time from its end 
 error is below 8 deg again. Output (``--out``): ``results.json``, ``table.md``,
 ``angle_vs_time.png`` (every trial's handle angle, the target dashed, pushes shaded, and below
 it the door angle, 30 deg dashed; per kappa) and, when sweeping kappa, ``kappa_study.png``
-(the mean angle against time per kappa).
+(the mean angle against time per kappa); with ``ours``, ``forces.png`` (planned and measured
+normal force per finger of each group's first trial: the contact intervals of Fig. 3c-e).
 """
 
 from __future__ import annotations
@@ -322,6 +323,8 @@ def run(args: argparse.Namespace) -> int:
                       target=target, pulses=wrenches, door_open=np.deg2rad(open_deg))
     if len(ks) > 1:
         plot_kappa_study(groups, out / "kappa_study.png", f"{title} (Fig. 11)")
+    if args.method == "ours":
+        hinge.plot_forces(groups, out / "forces.png", title)
     pushed = {s.group: s.wrenches for s in specs}     # about each group's own hinge axis
     document = {"pushes": wrenches, "threshold_deg": metrics.SUCCESS_DEG, "open_deg": open_deg,
                 "groups": [{"label": label, "row": rows.get(label), "pushes": pushed[label],

@@ -40,7 +40,6 @@ from pathlib import Path
 import numpy as np
 
 from inhand.core.errors import UserError
-from inhand.core.topics import TRACKER_REFERENCE
 from inhand.evals import hinge
 from inhand.evals.open_door import table_cell
 from inhand.evals.trials import latency_label, parse_latency
@@ -122,33 +121,10 @@ def push_effects(t: np.ndarray, q: np.ndarray, target: np.ndarray, pulses: list[
     return out
 
 
-def normal_forces(log: str, origin: int, rate: float = hinge.CURVE_RATE) -> dict:
-    """The tracker's planned (reference) and measured normal force per finger [N] at ``rate``
-    from a trial's log: ``curve_force_t`` [s from ``origin``, the log time (ns) of the trial's
-    t = 0, as the other curves], ``curve_force_ref`` and ``curve_force_measured`` (T, nc);
-    empty without tracker references (a trial that never tracked)."""
-    from inhand.runtime.logread import open_log
-
-    log = open_log(log)
-    if TRACKER_REFERENCE not in log.topics():
-        return {}
-    stamps, recs, _ = log.decode(TRACKER_REFERENCE)
-    t = (stamps - origin) * 1e-9
-    grid = np.arange(0.0, float(t[-1]) + 1e-9, 1.0 / rate)
-    ref, meas = np.array(recs["force_ref"]), np.array(recs["force_measured"])
-
-    def resample(values: np.ndarray) -> list:
-        return np.column_stack([np.interp(grid, t, v) for v in values.T]).round(3).tolist()
-
-    return {"curve_force_t": grid.round(3).tolist(), "curve_force_ref": resample(ref),
-            "curve_force_measured": resample(meas)}
-
-
 def score(spec: hinge.TrialSpec, record: dict, threshold: float, max_drift: float) -> dict:
     """A trial's figures from its raw record (:mod:`inhand.evals.hinge`): the planar reach
     toward the scene's target (yaw ``threshold`` [rad], position bound ``max_drift`` [m]), the
-    pushes' effects, the position-error curve and, for the first trial of a group, its normal
-    forces."""
+    pushes' effects and the position-error curve."""
     from inhand.models import load_scene
 
     t, q = record["t"], record["q"]
@@ -159,8 +135,6 @@ def score(spec: hinge.TrialSpec, record: dict, threshold: float, max_drift: floa
     grid = np.arange(0.0, float(t[-1]) + 1e-9, 1.0 / hinge.CURVE_RATE)
     drift = np.linalg.norm(q[:, :2] - target[:2], axis=1)
     out["curve_drift"] = np.interp(grid, t, drift).round(5).tolist()
-    if spec.index == 0 and record["log"] is not None:
-        out.update(normal_forces(record["log"], record["t0"]))
     return out
 
 
@@ -250,38 +224,6 @@ def plot_translation(groups: dict[str, list[dict]], path: Path, title: str,
     plt.close(fig)
 
 
-def plot_forces(groups: dict[str, list[dict]], path: Path, title: str,
-                fingers: tuple[str, ...]) -> None:
-    """Planned (reference) and measured normal force per finger of each group's first trial
-    against time (Fig. 17d): one row per finger, one column per group."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    firsts = {label: next((r for r in results if "curve_force_t" in r), None)
-              for label, results in groups.items()}
-    fig, axes = plt.subplots(len(fingers), len(groups), figsize=(5.5 * len(groups),
-                             1.8 * len(fingers) + 0.8), squeeze=False, sharex=True)
-    for col, (label, r) in enumerate(firsts.items()):
-        for row, finger in enumerate(fingers):
-            ax = axes[row][col]
-            if r is not None:
-                ax.plot(r["curve_force_t"], np.array(r["curve_force_ref"])[:, row], lw=0.9,
-                        label="planned")
-                ax.plot(r["curve_force_t"], np.array(r["curve_force_measured"])[:, row],
-                        lw=0.9, label="measured")
-            ax.set_ylabel(f"{finger} [N]")
-            ax.grid(alpha=0.3)
-        axes[0][col].set_title(f"{label}: trial 0")
-        axes[-1][col].set_xlabel("time [s]")
-    axes[0][0].legend(loc="upper right", fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def add_arguments(parser: argparse.ArgumentParser, exp: PlanarExperiment) -> None:
     hinge.add_trial_arguments(parser, exp.name, duration=exp.duration, spread=0.05)
     parser.add_argument("--place-spread", type=float, default=0.003, metavar="M",
@@ -340,9 +282,7 @@ def run(args: argparse.Namespace, exp: PlanarExperiment) -> int:
                       target=task.target(), pulses=wrenches)
     plot_translation(groups, out / "translation_vs_time.png", title, wrenches, args.max_drift)
     if args.method == "ours":
-        from inhand.models import load_scene
-
-        plot_forces(groups, out / "forces.png", title, load_scene(task.scene).fingertips)
+        hinge.plot_forces(groups, out / "forces.png", title)
     document = {"pushes": wrenches, "threshold_deg": exp.threshold_deg,
                 "max_drift": args.max_drift, "place_spread": args.place_spread,
                 "hand_spread": args.hand_spread,

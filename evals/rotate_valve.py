@@ -13,7 +13,8 @@ in each; the paper: 2, 4, ..., 14). The figures per trial: rotation [rad], the a
 over the run [rad/s] (the paper's), the speed over its last 10 s, and the planner's solve time
 per DDP iteration [ms]. Output (``--out``): ``results.json``, ``table.md``,
 ``angle_vs_time.png`` (every trial's angle, per N) and, when sweeping, ``horizon_study.png``
-(Fig. 10: speed mean and S.D. and solve time per iteration against N).
+(Fig. 10: speed mean and S.D. and solve time per iteration against N); with ``ours``,
+``forces.png`` (planned and measured normal force per finger, each N's first trial).
 """
 
 from __future__ import annotations
@@ -122,6 +123,8 @@ def run(args: argparse.Namespace) -> int:
                       label, relative=True)
     if len(ns) > 1:
         plot_horizon_study(rows, out / "horizon_study.png", f"{label} (Fig. 10)")
+    if args.method == "ours":
+        hinge.plot_forces({f"N = {n}": g for n, g in groups.items()}, out / "forces.png", label)
     document = {"horizons": ns, "final_window_s": FINAL_WINDOW,
                 "groups": [{"horizon": n, "row": rows[n], "trials": groups[n]} for n in ns]}
     return hinge.report(args, results, wall, document, markdown_table(rows))

@@ -25,6 +25,7 @@ from inhand.evals import open_door as od
     ["--duration", "10", "--push", "12,0.3,0.1"], ["--tilt", "50"], ["--tilt", "30,"],
     ["--fingers", "index+pinky"], ["--fingers", "thumb+thumb"],
     ["--method", "planning", "--handle", "sphere", "--tilt", "30"],
+    ["--method", "planning", "--handle", "sphere", "--wrist"],
 ])
 def test_bad_options_exit_2(argv: list[str], capsys: pytest.CaptureFixture, tmp_path) -> None:
     out = tmp_path / "out"
@@ -179,6 +180,13 @@ def test_one_closed_loop_trial_reaches_the_latch_despite_a_push(tmp_path, inhand
     assert len(trial["curve_door"]) == len(trial["curve_t"])
     assert trial["pushes"][0]["deviation"] > np.deg2rad(10)      # the push did push
     assert (out / "angle_vs_time.png").stat().st_size > 1000
+    # planned and measured normal forces per finger (Fig. 3c-e): the grasp pressed the handle
+    assert trial["force_fingers"] == ["index", "middle", "ring", "thumb"]
+    measured = np.array(trial["curve_force_measured"])
+    assert measured.shape == (len(trial["curve_force_t"]), 4)
+    assert np.array(trial["curve_force_ref"]).shape == measured.shape
+    assert measured.max() > 0.5
+    assert (out / "forces.png").stat().st_size > 1000
 
 
 @pytest.mark.slow
@@ -198,3 +206,5 @@ def test_the_door_turned_30_deg_opens_with_three_fingers(tmp_path, inhand_cmd) -
     assert trial["handle_success"] and trial["door_opened"] and trial["success"], trial
     assert (out / "tilt=-30_index+ring+thumb" / "scene.yaml").is_file()
     assert group["pushes"] == []
+    assert trial["force_fingers"] == ["index", "ring", "thumb"]       # the group's own fingers
+    assert np.array(trial["curve_force_measured"]).shape[1] == 3
