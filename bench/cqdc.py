@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from inhand.core.errors import UserError
+from inhand.core.scene_params import per_joint
 from inhand.models import load_scene
 from inhand.planners.cqdc import CqdcModel
 
@@ -40,7 +41,7 @@ def run(args: argparse.Namespace) -> dict:
     data = model.make_data()
     rng = np.random.default_rng(args.seed)
     x0 = scene.x_init()
-    bound = scene.planning.u_bound
+    bound = per_joint(scene.planning.u_bound, model.nu, "u_bound")
     n = args.repeats
     X = np.array([model.integrate(x0, np.r_[rng.normal(size=model.nv_u) * 0.3,
                                             rng.normal(size=model.nu) * 0.02])

@@ -199,7 +199,7 @@ def plot_joints(data: _Data, out: Path, _args: argparse.Namespace) -> tuple[str,
         if j == 0:
             ax.legend(fontsize=7)
     fig.supxlabel("time [s]")
-    fig.supylabel("angle [rad]")
+    fig.supylabel("joint position [rad; m for a slide, e.g. a wrist]")
     metrics: dict = {"rms_error_rad": np.sqrt(np.nanmean(err**2, axis=0)).tolist()
                      if ok.any() else None}
     if len(t) > 2:  # Table II's figure: q resampled at ACC_RATE (10 Hz), as in inhand eval

@@ -200,8 +200,9 @@ class Tracker:
         self.kin = kinematics
         self.nq, self.nc = kinematics.nq, kinematics.nc
         self.q_lower, self.q_upper = np.asarray(q_lower, float), np.asarray(q_upper, float)
-        for key in PER_JOINT:       # a list of another length: a one-line error now
-            per_joint(getattr(self.cfg.mpc, key), self.nq, f"tracker.{key}")
+        for key in PER_JOINT:       # a list of another length, or a gain <= 0: an error now
+            if not np.all(per_joint(getattr(self.cfg.mpc, key), self.nq, f"tracker.{key}") > 0):
+                raise UserError(f"tracker settings: {key} must be > 0 on every joint")
         self.mpc = TrackerMPC(self.nq, self.nc, self.q_lower, self.q_upper, self.cfg.mpc,
                               kinematics.J_mask)
         self.plan: PlanReference | None = None
@@ -218,7 +219,8 @@ class Tracker:
     @classmethod
     def from_scene(cls, scene, **overrides) -> Tracker:
         cfg = TrackerConfig.from_scene_params(scene.params, **overrides)
-        if scene.wrist:   # the arm's servos, as the scene's wrist gives them (N/m, N s/m)
+        if scene.wrist:   # the arm's servos, as the scene's wrist gives them (N/m, N s/m):
+            # these replace any wrist entries of per-joint tracker K_P, K_D
             K_P = per_joint(cfg.mpc.K_P, scene.nq_a, "tracker.K_P")
             K_D = per_joint(cfg.mpc.K_D, scene.nq_a, "tracker.K_D")
             for joint in scene.wrist:

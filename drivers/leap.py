@@ -409,6 +409,10 @@ def hand_model(model: str = "leap_right", scene: str = "") -> HandModel:
         from inhand.models import load_scene
 
         s = load_scene(scene)
+        if s.wrist:
+            raise UserError(f"scene {s.name}: the hand is on a wrist ("
+                            f"{', '.join(j['name'] for j in s.wrist)}), an arm's joints; the "
+                            "LEAP driver drives the hand's own 16 (no arm driver yet)")
         names = tuple(s.hand_joint_names)
         lower, upper = np.asarray(s.q_lower, float), np.asarray(s.q_upper, float)
         ids = s.params.get("motor_ids")

@@ -339,7 +339,8 @@ START_DRAWS = 100           # draws per trial before a spread is refused
 def hand_starts(trials: int, seed: int, spread: float, scene_name: str, fingers: int = 3
                 ) -> np.ndarray:
     """Seeded start joints (trials, nq_a) [rad]: the scene's, the first ``fingers`` fingers'
-    joints (4 each: index, middle, ring) offset by N(0, spread^2), within the joint limits,
+    joints (4 each: index, middle, ring; a wrist's never) offset by N(0, spread^2), within the
+    joint limits,
     redrawn while a fingertip would start more than ``START_PENETRATION`` inside the object or
     anything else the simulation has (its contacts at the start, on the simulated model)."""
     import mujoco
@@ -352,11 +353,12 @@ def hand_starts(trials: int, seed: int, spread: float, scene_name: str, fingers:
     tips = {m.geom(g).id for g in scene.fingertip_geoms}
     rng = np.random.default_rng(seed)
     x0 = scene.x_init()
+    moved = [scene.hand_joint_names.index(n) for n in scene.finger_joint_names[:4 * fingers]]
     out = np.empty((trials, scene.nq_a))
     for i in range(trials):
         for _ in range(START_DRAWS):
             q = x0[scene.nq_u:].copy()
-            q[: 4 * fingers] += rng.normal(0.0, spread, 4 * fingers)
+            q[moved] += rng.normal(0.0, spread, len(moved))
             q = np.clip(q, scene.q_lower, scene.q_upper)
             d.qpos[:] = scene.x_to_sim(m, np.r_[x0[:scene.nq_u], q], d.qpos)
             mujoco.mj_forward(m, d)

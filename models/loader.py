@@ -196,6 +196,7 @@ class Scene(StateSpace):
         for geom in self.fingertip_geoms:
             if geom != self.fingertip_geoms[self.fingertips.index(finger)]:
                 own -= chain(geom)
+        own -= {self.hand_joint_names.index(j["name"]) for j in self.wrist}
         return np.array(sorted(own), dtype=int)
 
     def x_init(self) -> np.ndarray:
@@ -468,16 +469,22 @@ def wrist_joints(doc: Any, where: str) -> list[dict]:
         seen.add(name)
         if joint["type"] not in ("slide", "hinge"):
             raise UserError(f"{at}: type must be slide or hinge, got {joint['type']!r}")
+        values = [joint["axis"], joint.get("pos", [0.0, 0.0, 0.0]), joint["range"],
+                  joint["kp"], joint["kv"]]
         try:
-            axis = np.array(joint["axis"], float).reshape(3)
-            pos = np.array(joint.get("pos", [0.0, 0.0, 0.0]), float).reshape(3)
-            lo, hi = (float(v) for v in joint["range"])
-            kp, kv = float(joint["kp"]), float(joint["kv"])
+            if any(isinstance(v, bool) for v in values[3:]):
+                raise TypeError
+            axis = np.array(values[0], float).reshape(3)
+            pos = np.array(values[1], float).reshape(3)
+            lo, hi = (float(v) for v in values[2])
+            kp, kv = float(values[3]), float(values[4])
         except (TypeError, ValueError):
             raise UserError(f"{at}: axis and pos must be 3 numbers, range 2 numbers, kp and kv "
                             "numbers") from None
         if not (np.all(np.isfinite(axis)) and np.linalg.norm(axis) > 0):
             raise UserError(f"{at}: axis must be finite and non-zero")
+        if not np.all(np.isfinite(pos)):
+            raise UserError(f"{at}: pos must be finite")
         if "pos" in joint and joint["type"] == "slide":
             raise UserError(f"{at}: a slide has no pos (its axis is a direction)")
         if not (np.isfinite(lo) and np.isfinite(hi) and lo < 0.0 < hi):
@@ -511,19 +518,30 @@ def _hand_root(spec: mujoco.MjSpec, mjcf: Path, name: str, tip_geoms: tuple[str,
 
 def _write_wrist(mjcf: Path, name: str, joints: list[dict], tip_geoms: tuple[str, ...]) -> Path:
     """The hand's root body on the wrist's joints, each with its position servo: the hand on
-    an arm's flange. The joints come before the fingers' in x_a (they are their parents)."""
+    an arm's flange. The joints' axes and points are given in the hand frame (the MJCF world)
+    and written in the root body's frame; they come before the fingers' in x_a (they are
+    their parents)."""
     kinds = {"slide": mujoco.mjtJoint.mjJNT_SLIDE, "hinge": mujoco.mjtJoint.mjJNT_HINGE}
+    where = f"scene {name}: wrist"
 
     def edit(spec: mujoco.MjSpec) -> None:
         hand = _hand_root(spec, mjcf, name, tip_geoms)
         if hand.first_joint() is not None:
-            raise UserError(f"wrist: the hand's root body {hand.name!r} in {mjcf.name} has "
+            raise UserError(f"{where}: the hand's root body {hand.name!r} in {mjcf.name} has "
                             "joints already")
+        if spec.compiler.degree:
+            raise UserError(f"{where}: {mjcf.name} gives angles in degrees (its <compiler>); "
+                            'a wrist needs angle="radian"')
+        compiled = spec.compile()          # the root body's pose in the world (hand) frame
+        body = compiled.body(hand.name)
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, body.quat)
+        R, p = R.reshape(3, 3), np.array(body.pos)
         for j in joints:
             if spec.joint(j["name"]) is not None:
-                raise UserError(f"wrist: {mjcf.name} has a joint {j['name']!r} already")
-            hand.add_joint(name=j["name"], type=kinds[j["type"]], axis=j["axis"],
-                           pos=j["pos"], range=j["range"],
+                raise UserError(f"{where}: {mjcf.name} has a joint {j['name']!r} already")
+            hand.add_joint(name=j["name"], type=kinds[j["type"]], axis=R.T @ j["axis"],
+                           pos=R.T @ (j["pos"] - p), range=j["range"],
                            limited=mujoco.mjtLimited.mjLIMITED_TRUE)
             servo = spec.add_actuator(name=j["name"], target=j["name"],
                                       trntype=mujoco.mjtTrn.mjTRN_JOINT)

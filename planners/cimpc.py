@@ -80,8 +80,9 @@ class Cimpc:
         self.hold_ref: np.ndarray | None = None   # the fingers' reference while holding
         # (nc, nq_a) bool: each fingertip's own finger joints (the hold puts lifted fingers
         # back); a wrist's joints move every fingertip and are no finger's
-        joints = model.contacts.slot_dofs()[:, self.layout.nv_u:]
-        self.finger_joints = joints & (joints.sum(axis=0) == 1)
+        self.finger_joints = model.contacts.slot_dofs()[:, self.layout.nv_u:].copy()
+        self.finger_joints[:, [scene.hand_joint_names.index(j["name"]) for j in scene.wrist]] \
+            = False
         self.q_lower, self.q_upper = np.asarray(scene.q_lower), np.asarray(scene.q_upper)
         self.kinematics: costs.LinkKinematics | None = None
         pairs = planning.self_collision_pairs

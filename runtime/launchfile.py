@@ -3,8 +3,10 @@
 One file is the whole graph::
 
     name: demo                 # str, default: the file's stem
-    extends: sim_open_door.yaml  # optional: that file (relative to this one, or installed)
-                               # with this file's fields merged over it, mappings key by key
+    extends: sim_open_door.yaml  # optional: that file (next to this one, else an installed
+                               # one) with this file's fields merged over it, mappings key by
+                               # key (a node's rate replaces the base's period, a class its
+                               # driver, and vice versa)
     description: free text     # optional, ignored
     clock: wall                # wall | lockstep                        (default wall)
     duration: 10               # s > 0, or null = until Ctrl-C           (default null)
@@ -438,11 +440,16 @@ def _extended(data: Any, doc: _Doc, seen: tuple[str, ...]) -> tuple[Any, _Doc, b
     base_name = data.pop("extends")
     if not isinstance(base_name, str) or not base_name:
         raise doc.fail(("extends",), f"must be a launch file name or path, got {base_name!r}")
-    here = Path(doc.source).parent if Path(doc.source).is_file() else Path.cwd()
-    try:
-        path = here / base_name if (here / base_name).is_file() else resolve(base_name)
-    except UserError as exc:
-        raise doc.fail(("extends",), str(exc)) from None
+    own = Path(doc.source).resolve() if Path(doc.source).is_file() else None
+    local = (own.parent if own else Path.cwd()) / base_name
+    shipped = installed()
+    if local.is_file() and local.resolve() != own:
+        path = local
+    elif "/" not in base_name and any(n in shipped for n in (base_name, f"{base_name}.yaml")):
+        path = shipped.get(base_name) or shipped[f"{base_name}.yaml"]   # a shipped file
+    else:
+        raise doc.fail(("extends",), f"no launch file {base_name!r} next to it or installed "
+                       f"(installed: {', '.join(shipped) or 'none'})")
     key = str(path.resolve())
     if key in seen:
         raise doc.fail(("extends",), f"extends itself ({' -> '.join((*seen, key))})")
@@ -455,6 +462,13 @@ def _extended(data: Any, doc: _Doc, seen: tuple[str, ...]) -> tuple[Any, _Doc, b
         raise base_doc.fail((), "a launch file is a mapping with a nodes: section")
     if "name" not in data:          # a file's name is its own (default: its stem)
         base.pop("name", None)
+    for node, over in (data.get("nodes") or {}).items():   # the override's way of giving a
+        below = (base.get("nodes") or {}).get(node)          # rate or a class wins, as --set's
+        if isinstance(over, dict) and isinstance(below, dict):
+            for a, b in (("rate", "period"), ("period", "rate"), ("class", "driver"),
+                         ("driver", "class")):
+                if a in over:
+                    below.pop(b, None)
     base_doc.where.update({p: w for p, w in doc.where.items() if p[:1] != ("extends",)})
     base_doc.source = doc.source
     return merged(base, data), base_doc, True
@@ -468,6 +482,8 @@ def load_text(text: str, source: str = "<string>", overrides: list[str] | None =
     data, doc = parse_yaml(text, source)
     data, doc, extended = _extended(data, doc, (str(Path(source).resolve()),))
     if extended:
+        if isinstance(data, dict):
+            data.setdefault("name", default_name)   # the merged text keeps the file's name
         text = f"# {source}, merged over the launch file it extends\n" + yaml.safe_dump(
             data, sort_keys=False)
     if overrides:

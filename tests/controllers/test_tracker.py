@@ -278,7 +278,7 @@ def test_a_wrist_is_modelled_with_its_own_servo_gains():
     assert Tracker.from_scene(door).cfg.mpc.K_P == 4.0
     per_joint = door.with_params(tracker={**door.params["tracker"], "K_P": [5.0] * 16})
     assert Tracker.from_scene(per_joint).cfg.mpc.K_P == (5.0,) * 16
-    for bad in ([5.0] * 3, [5.0, "x"]):
+    for bad in ([5.0] * 3, [5.0, "x"], [5.0] * 15 + [0.0]):
         wrong = door.with_params(tracker={**door.params["tracker"], "K_P": bad})
         with pytest.raises(UserError, match="K_P"):
             Tracker.from_scene(wrong)

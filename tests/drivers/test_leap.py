@@ -103,6 +103,11 @@ def test_model_joints_map_onto_all_motors() -> None:
     assert motor_of_joint("if_side") == 0 and motor_of_joint("if_flex") == 1
     assert motor_of_joint("th_ipl") == 15
     assert np.all(LOWER < UPPER)
+    from inhand.core.errors import UserError
+
+    with pytest.raises(UserError, match=r"on a wrist .*no arm driver") as info:
+        hand_model(scene="leap_open_door_wrist")      # an arm's joints: not the LEAP's
+    assert "\n" not in str(info.value)
 
 
 def test_connect_configures_every_servo(emu, hand) -> None:

@@ -646,6 +646,8 @@ GOOD_WRIST = "{name: w, type: slide, axis: [1, 0, 0], range: [-0.05, 0.05], kp: 
     (f"[{GOOD_WRIST.replace('kv: 1', 'kv: 0')}]", "kp and kv must be > 0"),
     (f"[{GOOD_WRIST[:-1]}, pos: [0, 0, 0]}}]", "a slide has no pos"),
     (f"[{GOOD_WRIST.replace('name: w', 'name: if_flex')}]", "has a joint 'if_flex' already"),
+    (f"[{GOOD_WRIST.replace('slide', 'hinge')[:-1]}, pos: [0, .nan, 0]}}]", "pos must be finite"),
+    (f"[{GOOD_WRIST.replace('kp: 1', 'kp: true')}]", "kp and kv numbers"),
 ])
 def test_a_bad_wrist_is_a_one_line_error(tmp_path: Path, wrist: str, match: str) -> None:
     with pytest.raises(UserError, match=match) as info:
@@ -658,3 +660,25 @@ def test_per_joint_planning_values_need_one_per_hand_joint(tmp_path: Path) -> No
         with pytest.raises(UserError, match=rf"params\.{key} must be a number or a list of 16 "
                            r"\(one per hand joint: if_flex"):
             load_scene(str(_extending(tmp_path, f"name: bad\nparams: {{{key}: [1.0, 2.0]}}\n")))
+
+
+def test_a_wrist_is_given_in_the_hand_frame_whatever_the_root_bodys_pose(tmp_path: Path) -> None:
+    """The Allegro palm sits rotated in its MJCF: a wrist slide along the hand frame's x moves
+    every fingertip along x, and a single grasping finger does not own the wrist."""
+    base = load_scene("allegro_valve")
+    q = [0.0, *base.params["q_init"]]
+    path = tmp_path / "valve_wrist.yaml"
+    path.write_text(f"extends: {(SCENE_DIR / 'allegro_valve.yaml').as_posix()}\nname: vw\n"
+                    f"wrist: [{GOOD_WRIST}]\nhand: {{fingertips: [index], "
+                    f"fingertip_geoms: [ff_tip]}}\nparams: {{q_init: {q}, x_ref_a: {q}}}\n")
+    scene = load_scene(str(path))
+    m = scene.mj_model()
+    d = mujoco.MjData(m)
+    tips = []
+    for shift in (0.0, 0.02):
+        x = np.r_[base.x_init()[:base.nq_u], shift, base.x_init()[base.nq_u:]]
+        d.qpos[:] = x_to_mj_qpos(m, x)
+        mujoco.mj_kinematics(m, d)
+        tips.append(d.geom("ff_tip").xpos.copy())
+    np.testing.assert_allclose(tips[1] - tips[0], [0.02, 0.0, 0.0], atol=1e-9)
+    assert 0 not in scene.finger_joints("index")

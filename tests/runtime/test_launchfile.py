@@ -220,14 +220,19 @@ def test_a_file_extends_another_key_by_key(tmp_path: Path) -> None:
 
 
 def test_bad_extends_are_one_line_errors(tmp_path: Path) -> None:
-    loop = tmp_path / "loop.yaml"
-    loop.write_text("extends: loop.yaml\n")
+    (tmp_path / "a.yaml").write_text("extends: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("extends: a.yaml\n")
     with pytest.raises(UserError, match="extends itself") as info:
-        launchfile.load(loop)
+        launchfile.load(tmp_path / "a.yaml")
     assert "\n" not in str(info.value)
+    loop = tmp_path / "loop.yaml"
+    loop.write_text("extends: loop.yaml\n")      # itself: not a file next to it, not shipped
+    with pytest.raises(UserError, match=r"no launch file 'loop\.yaml' next to it or installed"):
+        launchfile.load(loop)
     orphan = tmp_path / "orphan.yaml"
     orphan.write_text("extends: nowhere.yaml\n")
-    with pytest.raises(UserError, match=r"orphan\.yaml:1: extends: no launch file 'nowhere\.yaml'"):
+    with pytest.raises(UserError, match=r"orphan\.yaml:1: extends: no launch file "
+                       r"'nowhere\.yaml'"):
         launchfile.load(orphan)
     orphan.write_text("extends: [1]\n")
     with pytest.raises(UserError, match="extends: must be a launch file name or path"):
@@ -243,3 +248,23 @@ def test_the_wrist_door_extends_the_door_by_its_installed_name() -> None:
     assert wrist.node("sim").params["door"] == door.node("sim").params["door"]
     assert wrist.node("tracker").params["scene_params"] == door.node("tracker").params[
         "scene_params"]
+
+
+def test_an_extending_file_gives_a_rate_or_a_class_its_own_way(tmp_path: Path, monkeypatch
+                                                                ) -> None:
+    """A node's period over the base's rate (and a class over a driver) replaces it, as with
+    --set; a file named like a shipped one extends the shipped one, never a file of the
+    current directory; the merged text keeps the file's name."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sim_open_door.yaml").write_text(GOOD)          # in the cwd: not a base
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    mine = sub / "sim_open_door.yaml"                           # the shipped one, customised
+    mine.write_text("extends: sim_open_door.yaml\nnodes:\n  planner:\n    period: 0.2\n"
+                    "  sim:\n    class: inhand.drivers.mujoco_driver:MujocoDriver\n")
+    spec = launchfile.load(mine)
+    assert spec.node("planner").period == pytest.approx(0.2)
+    assert spec.node("sim").params["scene"] == "leap_open_door"   # the shipped file's
+    assert spec.name == "sim_open_door"
+    again = launchfile.load_text(spec.text, str(tmp_path / "elsewhere.yaml"))
+    assert again.name == "sim_open_door" and again.node("planner").period == pytest.approx(0.2)
