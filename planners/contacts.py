@@ -66,10 +66,17 @@ def _geom_index(gmodel: pin.GeometryModel, name: str) -> int:
     raise UserError(f"geometry {name!r} is not in the model (has: {names})")
 
 
+INERT_SAMPLES = 16   # random configurations at which an object-environment pair is tested
+
+
 class ContactSet:
     """The candidate pairs of a scene and their evaluation (constant; share read-only).
 
-    slot (P,): fingertip slot of each pair, -1 for object-environment pairs.
+    slot (P,): fingertip slot of each pair, -1 for object-environment pairs. An
+    object-environment pair that no dof can bring closer or farther (|n^T J| = 0 at
+    ``INERT_SAMPLES`` random configurations over the joint ranges, unlimited joints within
+    +-pi: a door handle turning about its axis over the door plate) is left out: it could never
+    enter a problem (``CqdcModel.problem`` leaves out, per state, pairs inert there).
     """
 
     def __init__(self, model: pin.Model, gmodel: pin.GeometryModel,
@@ -87,12 +94,28 @@ class ContactSet:
                 raise UserError(f"fingertip geometry {g!r} must be a sphere")
         pairs = [(a, b, slot) for slot, a in enumerate(tips) for b in objs + envs]
         pairs += [(a, b, -1) for a in supports for b in envs]
+        self.n_slots = len(tips)
+        self._setup(model, gmodel, pairs, objs)
+        if self.slot.min(initial=0) < 0:
+            rng = np.random.default_rng(0)
+            lo = np.clip(model.lowerPositionLimit, -np.pi, np.pi)
+            hi = np.clip(model.upperPositionLimit, -np.pi, np.pi)
+            X = np.array([pin.normalize(model, rng.uniform(lo, hi))     # unit quaternions
+                          for _ in range(INERT_SAMPLES)])
+            c = self.evaluate(self.kinematics(X))
+            rate = np.abs(np.einsum("bpk,bpkn->bpn", c.normal, c.J)).max(axis=(0, 2))
+            kept = [p for p, r in zip(pairs, rate, strict=True) if p[2] >= 0 or r > 1e-9]
+            if len(kept) < len(pairs):
+                self._setup(model, gmodel, kept, objs)
+
+    def _setup(self, model: pin.Model, gmodel: pin.GeometryModel,
+               pairs: list[tuple[int, int, int]], objs: list[int]) -> None:
+        """The tables of the pairs (geometry a, geometry b, slot)."""
         self.geom_a = np.array([p[0] for p in pairs], dtype=int)
         self.geom_b = np.array([p[1] for p in pairs], dtype=int)
         self.slot = np.array([p[2] for p in pairs], dtype=int)
         self.tip_object = np.array([p[2] >= 0 and p[1] in objs for p in pairs])   # (P,) bool
         self.n_pairs = len(pairs)
-        self.n_slots = len(tips)
         geoms = sorted({*self.geom_a.tolist(), *self.geom_b.tolist()})
         objects = [gmodel.geometryObjects[g] for g in geoms]
         self.geometry = {g: o.geometry for g, o in zip(geoms, objects, strict=True)}

@@ -6,6 +6,7 @@ import coal
 import numpy as np
 import pytest
 
+from inhand.models import load_scene
 from inhand.planners.contacts import _shape_dims, _shape_kind, _sphere_shape_pairs
 
 SHAPES = {
@@ -109,3 +110,19 @@ def test_degenerate_centres_have_a_consistent_normal_and_witness(name, local, de
     d = coal.distance(coal.Sphere(1e-6), coal.Transform3s(np.eye(3), probe), shape,
                       coal.Transform3s(), req, res)
     assert d == pytest.approx(1e-4 - 1e-6, abs=1e-9)   # point_b is on B's surface
+
+
+@pytest.mark.parametrize(("name", "env_pairs"), [
+    ("leap_open_door", 0),       # the handle turns about its axis over the plate: inert
+    ("leap_open_box", 1),        # the lid against the box: kept
+    ("leap_rotate_card", 4),     # the card's supports on the table: kept
+])
+def test_an_object_environment_pair_no_dof_can_move_is_left_out(name: str,
+                                                                env_pairs: int) -> None:
+    from inhand.planners.cqdc import CqdcModel
+
+    scene = load_scene(name)
+    contacts = CqdcModel(scene).contacts
+    assert int((contacts.slot < 0).sum()) == env_pairs
+    assert int((contacts.slot >= 0).sum()) == len(scene.fingertip_geoms) * len(
+        scene.object_geoms + scene.env_geoms)      # every fingertip pair stays

@@ -482,12 +482,13 @@ def test_gradients_match_central_differences_door_and_gravity(scene_dir):
 
 
 def test_leap_open_door_scene_hinge_with_environment():
-    """The shipped door scene: cylinder handle on a hinge, the door plate as environment (all
-    pairs through coal), fingertip and handle-door pairs; gradients as well."""
+    """The shipped door scene: cylinder handle on a hinge, the door plate as environment;
+    fingertip pairs (the handle-door pair is left out: turning the handle about its axis
+    never changes its distance to the plate); gradients as well."""
     scene = load_scene("leap_open_door")
     m = CqdcModel(scene)
     data = m.make_data()
-    assert m.nv_u == 1 and (m.contacts.slot == -1).sum() == 1  # the handle-door pair
+    assert m.nv_u == 1 and (m.contacts.slot == -1).sum() == 0
     rng = np.random.default_rng(4)
     x = m.integrate(scene.x_init(), np.r_[0.3, rng.normal(size=m.nu) * 0.01])
     u = rng.uniform(-0.03, 0.03, size=m.nu)
@@ -505,8 +506,9 @@ def test_leap_open_door_scene_hinge_with_environment():
 
 def test_pairs_the_joints_constrain_stay_inactive(tmp_path):
     """The card on its table without its height joint (x, y, yaw only): its support pairs
-    (phi = 0) cannot change their distance, so they must not enter the problem (they would be
-    infeasible); the fingertips still push the card."""
+    (phi = 0) cannot change their distance on the table, so they must not enter the problem
+    (they would be infeasible); the contact set keeps them (off the table's edge a support
+    meets its side, which x and y do move); the fingertips still push the card."""
     from inhand.models.loader import SCENE_DIR
 
     mjcf = (SCENE_DIR.parent / "mjcf" / "leap_rotate_card.xml").read_text()
