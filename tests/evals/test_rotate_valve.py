@@ -39,7 +39,9 @@ def test_horizon_study_on_the_planner_alone(tmp_path, inhand_cmd) -> None:
     rows = {g["horizon"]: g["row"] for g in res["groups"]}
     assert rows[2]["failed"] == rows[10]["failed"] == 0
     assert rows[10]["speed_mean"] > 0.3 and rows[2]["speed_mean"] < 0.5 * rows[10]["speed_mean"]
-    assert rows[10]["solve_ms_per_iteration"] > rows[2]["solve_ms_per_iteration"]
+    # solve times are reported, not compared: a shared machine's load decides them (the
+    # trend is the benchmark's, README)
+    assert all(rows[n]["solve_ms_per_iteration"] > 0 for n in (2, 10))
     trial = res["groups"][1]["trials"][0]
     assert len(trial["curve_t"]) == 31 and trial["curve_angle"][0] == pytest.approx(
         trial["start_angle"], abs=1e-5)
