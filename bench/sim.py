@@ -63,7 +63,7 @@ def _launch_rtf(scene: str, duration: float) -> float:
 
 def _squeezing(scene) -> tuple[MujocoSim, np.ndarray]:
     sim = MujocoSim(scene)
-    fingers = [scene.hand_joint_names.index(n) for n in scene.finger_joint_names]
+    fingers = scene.finger_indices
     q = np.array(scene.params["q_init"])
     q[fingers] += 0.1 * (np.arange(len(fingers)) % 4 == 2)   # each finger's PIP (not a wrist)
     q = np.clip(q, scene.q_lower, scene.q_upper)

@@ -223,8 +223,7 @@ class Tracker:
             # these replace any wrist entries of per-joint tracker K_P, K_D
             K_P = per_joint(cfg.mpc.K_P, scene.nq_a, "tracker.K_P")
             K_D = per_joint(cfg.mpc.K_D, scene.nq_a, "tracker.K_D")
-            for joint in scene.wrist:
-                i = scene.hand_joint_names.index(joint["name"])
+            for i, joint in zip(scene.wrist_indices, scene.wrist, strict=True):
                 K_P[i], K_D[i] = joint["kp"], joint["kv"]
             cfg = replace(cfg, mpc=replace(cfg.mpc, K_P=tuple(K_P), K_D=tuple(K_D)))
         plan_length = scene.planning.horizon * scene.planning.h

@@ -210,8 +210,7 @@ class MujocoSim:
         self.hand_qadr = np.array([m.joint(n).qposadr[0] for n in scene.hand_joint_names])
         self.hand_vadr = np.array([m.joint(n).dofadr[0] for n in scene.hand_joint_names])
         self.actuators = self._hand_actuators()
-        fingers = set(scene.finger_joint_names)   # the hand's own servos (not a wrist's)
-        self.finger_actuators = self.actuators[[n in fingers for n in scene.hand_joint_names]]
+        self.finger_actuators = self.actuators[scene.finger_indices]   # not a wrist's servos
         if kp is not None or kd is not None:
             self.set_gains(kp, kd)
         if torque_limit is not None:

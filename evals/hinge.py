@@ -353,7 +353,7 @@ def hand_starts(trials: int, seed: int, spread: float, scene_name: str, fingers:
     tips = {m.geom(g).id for g in scene.fingertip_geoms}
     rng = np.random.default_rng(seed)
     x0 = scene.x_init()
-    moved = [scene.hand_joint_names.index(n) for n in scene.finger_joint_names[:4 * fingers]]
+    moved = scene.finger_indices[:4 * fingers]
     out = np.empty((trials, scene.nq_a))
     for i in range(trials):
         for _ in range(START_DRAWS):

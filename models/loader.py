@@ -110,10 +110,20 @@ class Scene(StateSpace):
     wrist: tuple[dict, ...] = ()
 
     @property
+    def wrist_indices(self) -> list[int]:
+        """The indices into x_a (nq_a,) of the wrist's joints."""
+        return [self.hand_joint_names.index(j["name"]) for j in self.wrist]
+
+    @property
+    def finger_indices(self) -> list[int]:
+        """The indices into x_a (nq_a,) of the hand joints that are not the wrist's."""
+        wrist = set(self.wrist_indices)
+        return [i for i in range(self.nq_a) if i not in wrist]
+
+    @property
     def finger_joint_names(self) -> tuple[str, ...]:
         """The hand joints that are not the wrist's (the fingers' servos)."""
-        wrist = {j["name"] for j in self.wrist}
-        return tuple(n for n in self.hand_joint_names if n not in wrist)
+        return tuple(self.hand_joint_names[i] for i in self.finger_indices)
 
     def mj_model(self) -> mujoco.MjModel:
         """A freshly compiled MuJoCo model of the scene, the planning model (callers may
@@ -196,7 +206,7 @@ class Scene(StateSpace):
         for geom in self.fingertip_geoms:
             if geom != self.fingertip_geoms[self.fingertips.index(finger)]:
                 own -= chain(geom)
-        own -= {self.hand_joint_names.index(j["name"]) for j in self.wrist}
+        own -= set(self.wrist_indices)
         return np.array(sorted(own), dtype=int)
 
     def x_init(self) -> np.ndarray:

@@ -81,8 +81,7 @@ class Cimpc:
         # (nc, nq_a) bool: each fingertip's own finger joints (the hold puts lifted fingers
         # back); a wrist's joints move every fingertip and are no finger's
         self.finger_joints = model.contacts.slot_dofs()[:, self.layout.nv_u:].copy()
-        self.finger_joints[:, [scene.hand_joint_names.index(j["name"]) for j in scene.wrist]] \
-            = False
+        self.finger_joints[:, scene.wrist_indices] = False
         self.q_lower, self.q_upper = np.asarray(scene.q_lower), np.asarray(scene.q_upper)
         self.kinematics: costs.LinkKinematics | None = None
         pairs = planning.self_collision_pairs
