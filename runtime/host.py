@@ -10,9 +10,10 @@ with ``--secret-file`` and ``--tls-root-ca`` (and ``--tls-certificate``/``--tls-
 hub asks for client certificates); it has no supervisor on its host, so it runs on when the
 shell that started it exits and stops on SIGTERM/SIGINT only; docs/security.md.
 
-Exit codes: 0 clean stop, 1 the node raised (a DeviceLostError in one line, anything else with its
-traceback), 2 bad input (a UserError while building the node: the supervisor does not restart
-it).
+Exit codes: 0 clean stop (also on a SIGTERM/SIGINT while the node is still being built: a
+driver waiting for its device gives up at once), 1 the node raised (a DeviceLostError in one
+line, anything else with its traceback), 2 bad input (a UserError while building the node: the
+supervisor does not restart it).
 """
 
 from __future__ import annotations
@@ -53,13 +54,20 @@ def apply_realtime(priority: int) -> str | None:
     return None
 
 
+class StartInterrupted(BaseException):
+    """A SIGTERM/SIGINT that came while the node was being built (the constructor of a driver
+    that waits for its device: a serial port, a camera, the first Tac3D frames)."""
+
+
 def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
           stop: threading.Event, shm: bool = True, wait_start: bool = False,
-          access: BusAccess | None = None) -> None:
+          access: BusAccess | None = None, building: threading.Event | None = None) -> None:
     """Build the node of ``spec_json`` (a NodeSpec) and run it until ``stop`` is set.
     ``wait_start``: under the wall clock, step only after the supervisor's START; ``access``:
-    the run's (default: the Bus's, unauthenticated). The node stops when its parent (the
-    supervisor) exits, unless it is a node on another host (``access.remote``)."""
+    the run's (default: the Bus's, unauthenticated); ``building``: cleared once the node is
+    built (:func:`main`'s signal handler cancels a start while it is set). The node stops when
+    its parent (the supervisor) exits, unless it is a node on another host
+    (``access.remote``)."""
     from inhand.runtime.bus import Bus
     from inhand.runtime.clock import make_clock
     from inhand.runtime.launchfile import NodeSpec
@@ -79,6 +87,8 @@ def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
                           bus=node_bus, clock=clock, log=_logger(spec.name),
                           period=spec.period, budget=spec.budget)
         node = cls(ctx)
+        if building is not None:
+            building.clear()
         if spec.realtime:
             warning = apply_realtime(spec.realtime)
             if warning:
@@ -134,9 +144,14 @@ def main(argv: list[str] | None = None) -> int:
     remote.add_argument("--tls-key", type=Path, help="this node's private key (mTLS)")
     args = parser.parse_args(argv)
     stop = threading.Event()
+    building = threading.Event()
+    building.set()
 
     def _on_signal(signum: int, _frame: object) -> None:
         stop.set()
+        if building.is_set():        # a driver still waiting for its device: give up now
+            building.clear()
+            raise StartInterrupted(signal.Signals(signum).name)
 
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
@@ -147,7 +162,11 @@ def main(argv: list[str] | None = None) -> int:
         # a remote node's wake-up sockets are not in the run's directory: the network path only
         remote = args.secret_file is not None
         serve(args.run_id, args.connect, args.clock, args.spec, stop,
-              shm=not (args.no_shm or remote), wait_start=args.wait_start, access=_access(args))
+              shm=not (args.no_shm or remote), wait_start=args.wait_start, access=_access(args),
+              building=building)
+    except StartInterrupted as exc:
+        print(f"[{name}] stopped by {exc} while starting", file=sys.stderr)
+        return 0
     except UserError as exc:
         print(f"[{name}] error: {exc}", file=sys.stderr)
         return 2
