@@ -19,6 +19,7 @@ supervisor does not restart it).
 from __future__ import annotations
 
 import argparse
+import atexit
 import logging
 import os
 import signal
@@ -179,5 +180,20 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _leave(code: list[int]) -> None:
+    """The host's last atexit handler (registered before any module of the node's): flush the
+    logs and the standard streams, then end the process with ``code[0]``, skipping the
+    interpreter's own teardown. A process that has just compiled its numba kernels (a fresh
+    checkout's first run) spends seconds in that teardown, with no Python frame left, past the
+    supervisor's grace period after SIGTERM; it would be killed instead of exiting."""
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    os._exit(code[0])
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_code = [1]
+    atexit.register(_leave, exit_code)   # first registered, so it runs after all the others
+    exit_code[0] = main()
+    sys.exit(exit_code[0])
