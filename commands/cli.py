@@ -18,6 +18,7 @@ from inhand.core.errors import UserError
 # verb -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "launch": ("inhand.commands.launch", "run a launch file under the supervisor"),
+    "agent": ("inhand.commands.agent", "run the nodes a launch file places on this host"),
     "info": ("inhand.commands.info", "summarise (or repair) an MCAP log"),
     "play": ("inhand.commands.play", "republish an MCAP log on the bus, or re-simulate it"),
     "report": ("inhand.commands.report", "plots and metrics of an MCAP log"),

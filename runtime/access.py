@@ -237,6 +237,21 @@ def _write_private(path: Path, text: str) -> None:
         out.write(text)
 
 
+LINK_LEASE = 1000        # ms: a link between hosts silent this long is closed (zenoh's lease)
+LINK_RETRY = 300         # ms between two attempts to reconnect a closed link
+
+
+def link_timing(conf: Any) -> None:
+    """zenoh's lease and reconnection settings for links between hosts (a cut link is closed
+    after LINK_LEASE ms and retried every LINK_RETRY ms, so it comes back soon after the
+    network does)."""
+    conf.insert_json5("transport/link/tx/lease", str(LINK_LEASE))
+    conf.insert_json5("transport/link/tx/keep_alive", "4")
+    conf.insert_json5("connect/retry", json.dumps({"period_init_ms": LINK_RETRY,
+                                                   "period_max_ms": LINK_RETRY,
+                                                   "period_increase_factor": 1.0}))
+
+
 @dataclass(frozen=True)
 class TlsFiles:
     """The hub's TLS material for endpoints other hosts connect to: its certificate chain and
@@ -277,13 +292,26 @@ class BusAccess:
                  listen: tuple[str, ...] = (), owned: bool = False) -> None:
         self.dir, self.prefix, self.secret, self.user = directory, prefix, secret, user
         self.tls, self.listen, self.owned = tls, listen, owned
+        self.presents: str | None = None    # the secret a hub presents to the agents it joins
+        self.between_hosts = False          # a hub linked to other hosts (link_timing)
+
+    def join_hosts(self, secret: str, root_ca: Path | None) -> None:
+        """This hub also connects to the agents of other hosts (the launch file's ``hosts:``):
+        it presents user ``remote`` with their secret (its own processes keep the run's), checks
+        their certificates against ``root_ca`` (tls/quic endpoints), and notices a lost link
+        within LINK_LEASE ms (reconnecting every LINK_RETRY ms)."""
+        self.presents, self.between_hosts = secret, True
+        if root_ca is not None:
+            self.tls = (self.tls or {}) | {"root_ca_certificate": str(root_ca),
+                                           "verify_name_on_connect": True}
 
     @classmethod
-    def create(cls, remote: RemoteAccess | None = None) -> BusAccess:
+    def create(cls, remote: RemoteAccess | None = None, admits: str | None = None) -> BusAccess:
         """A new run's access: a fresh private directory (removed by :meth:`remove`) holding
         this process's pid, a random secret, and the zenoh dictionary of the users that may
         join (``remote`` adds its endpoints, TLS files and the ``remote`` user with its secret
-        file's secret). Run directories of dead supervisors are swept first."""
+        file's secret; ``admits``, the ``remote`` user with that secret: an agent's hub, which
+        supervisors on other hosts join). Run directories of dead supervisors are swept first."""
         base = _runtime_base("inhand-XXXXXXXX", _SOCK_NAME)
         _sweep_runs(base)
         try:
@@ -297,6 +325,9 @@ class BusAccess:
             if remote is not None:
                 users += f"{REMOTE_USER}:{read_secret(remote.secret_file)}\n"
                 access.tls, access.listen = remote.tls.listen_config(), remote.listen
+            elif admits is not None:
+                users += f"{REMOTE_USER}:{admits}\n"
+                access.between_hosts = True
             for name, text in ((PID_FILE, f"{os.getpid()}\n"), (USERS_FILE, users)):
                 try:
                     _write_private(directory / name, text)
@@ -375,9 +406,13 @@ class BusAccess:
             auth = {"user": self.user, "password": self.secret}
             if router:
                 auth["dictionary_file"] = str(self.dir / USERS_FILE)
+                if self.presents is not None:
+                    auth |= {"user": REMOTE_USER, "password": self.presents}
             conf.insert_json5("transport/auth/usrpwd", json.dumps(auth))
         if self.tls:
             conf.insert_json5("transport/link/tls", json.dumps(self.tls))
+        if router and self.between_hosts:
+            link_timing(conf)
 
     def dictionary_read(self) -> None:
         """The hub's zenoh session is open: zenoh has read ``users`` (it checks every later

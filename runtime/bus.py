@@ -123,6 +123,12 @@ class TypeMismatch(UserError):  # noqa: N818 (name fixed by the interface contra
 
 
 def _host_id() -> str:
+    """This host's id in keys: ``INHAND_HOST_ID`` when an agent set it for its processes
+    (:mod:`inhand.runtime.agent`: hosts that share a kernel, e.g. network namespaces), else the
+    boot id."""
+    given = os.environ.get("INHAND_HOST_ID", "")
+    if _WHERE_RE.fullmatch(given):
+        return given
     try:
         return Path("/proc/sys/kernel/random/boot_id").read_text().strip().replace("-", "")[:16]
     except OSError:

@@ -22,6 +22,12 @@ One file is the whole graph::
       secret_file: bus.secret  # yours, mode 600: one line, >= 32 printable characters, no ':'
                                # (remote nodes present it as user "remote"; default: none, the
                                # run is reachable only from this host, by its own processes)
+    hosts:                     # optional: other machines, each running `inhand agent`
+      workstation:             # host name: a letter, then letters, digits, _
+        endpoint: tcp/10.0.0.2:7448   # where its agent listens: tcp/, tls/ or quic/HOST:PORT
+        secret_file: hosts.secret     # yours, mode 600, >= 32 characters: the agent's secret
+                               # (one secret for every host of a run)
+        root_ca: ca.pem        # tls/quic: the CA of the agent's certificate
     nodes:
       sensor:                  # node name: a letter, then letters, digits, _
         class: inhand.runtime.demo:Sensor   # module:Class of a Node subclass, or
@@ -44,6 +50,8 @@ One file is the whole graph::
                                # nodes from their first tick at or after t + latency (the
                                # recorder logs it at once); the wall clock ignores it: there
                                # the computation's real duration is the latency (default 0)
+        host: workstation      # a name of hosts: where the node runs (default: the
+                               # supervisor's host)
 
 Errors are one line that names the file, the line and the field, e.g.
 ``launch/x.yaml:7: nodes.planner.rate: must be a positive number, got -10`` (``inhand launch``
@@ -79,13 +87,15 @@ OVERRUN_POLICIES = ("count", "warn", "skip", "restart", "stop")
 CRASH_ACTIONS = ("restart", "stop")
 ROLES = ("node", "actuator", "recorder")
 RUN_KEYS = ("name", "description", "clock", "duration", "order", "startup_timeout", "bus",
-            "nodes")
+            "hosts", "nodes")
+HOST_KEYS = ("endpoint", "secret_file", "root_ca")
+HOST_ENDPOINT_RE = re.compile(r"^(tcp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}$")
 BUS_KEYS = ("listen", "tls", "secret_file")
 TLS_KEYS = ("certificate", "private_key", "root_ca")
 # ``extends: FILE`` (a path relative to the file, or an installed name): FILE with this file's
 # fields merged over it, mappings key by key (so a node's params one by one)
 NODE_KEYS = ("class", "driver", "rate", "period", "budget", "params", "on_overrun", "on_crash",
-             "role", "warmup", "realtime", "remap", "latency")
+             "role", "warmup", "realtime", "remap", "latency", "host")
 LATENCY_WORDS = ("budget",)
 CRASH_KEYS = ("action", "max_restarts", "backoff")
 DEFAULT_RT_PRIORITY = 10
@@ -122,6 +132,7 @@ class NodeSpec:
     remap: dict = field(default_factory=dict)   # declared topic -> bus topic
     latency: float = 0.0        # s: lockstep delay of what this node publishes
     delayed: tuple[str, ...] = ()   # lockstep: the run's bus topics whose producer has latency
+    host: str = ""              # the ``hosts:`` entry it runs on ("": the supervisor's)
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -138,6 +149,18 @@ class NodeSpec:
 
 
 @dataclass(frozen=True)
+class HostSpec:
+    """A ``hosts:`` entry: a machine whose ``inhand agent`` listens at ``endpoint`` and admits
+    the run with ``secret_file``'s secret (``root_ca``: the CA of its certificate, for
+    ``tls/`` and ``quic/`` endpoints)."""
+
+    name: str
+    endpoint: str
+    secret_file: Path
+    root_ca: Path | None = None
+
+
+@dataclass(frozen=True)
 class LaunchSpec:
     """A validated launch file; ``nodes`` are in lockstep tick order."""
 
@@ -149,6 +172,7 @@ class LaunchSpec:
     source: str                  # the file (or "<string>") it came from
     text: str = ""               # the launch file as run (with its --set overrides), for the log
     bus: RemoteAccess | None = None   # endpoints for other hosts (the ``bus:`` section)
+    hosts: tuple[HostSpec, ...] = ()  # machines whose agents run some of the nodes
 
     def node(self, name: str) -> NodeSpec:
         return next(n for n in self.nodes if n.name == name)
@@ -406,6 +430,47 @@ def _bus(doc: _Doc, value: Any) -> RemoteAccess | None:
                         tls=TlsFiles(files["certificate"], files["private_key"], files["root_ca"]))
 
 
+def _hosts(doc: _Doc, value: Any) -> tuple[HostSpec, ...]:
+    """The ``hosts:`` section: name -> the endpoint of its agent, the secret, the CA."""
+    if value is None:
+        return ()
+    if not isinstance(value, dict) or not value:
+        raise doc.fail(("hosts",), "must be a mapping host name -> {endpoint, secret_file}")
+    out: list[HostSpec] = []
+    for name, raw in value.items():
+        path = ("hosts", str(name))
+        if not isinstance(name, str) or not NAME_RE.match(name):
+            raise doc.fail(path, "a host name is a letter followed by letters, digits or _")
+        if not isinstance(raw, dict):
+            raise doc.fail(path, f"must be a mapping with endpoint and secret_file, got {raw!r}")
+        _check_keys(doc, path, raw, HOST_KEYS)
+        endpoint = raw.get("endpoint")
+        if not (isinstance(endpoint, str) and HOST_ENDPOINT_RE.match(endpoint)
+                and int(endpoint.rsplit(":", 1)[1]) <= 65535):
+            raise doc.fail((*path, "endpoint"), "must be tcp/HOST:PORT, tls/HOST:PORT or "
+                           f"quic/HOST:PORT (where its `inhand agent` listens), got {endpoint!r}")
+        secret = _launch_file(doc, (*path, "secret_file"), raw.get("secret_file"))
+        try:
+            text = read_secret(secret)
+        except UserError as exc:
+            raise doc.fail((*path, "secret_file"), str(exc)) from None
+        root_ca = None
+        if raw.get("root_ca") is not None:
+            root_ca = _launch_file(doc, (*path, "root_ca"), raw["root_ca"])
+        elif not endpoint.startswith("tcp/"):
+            raise doc.fail((*path, "root_ca"), f"{endpoint.split('/')[0]} needs root_ca: the CA "
+                           "of the agent's certificate")
+        for other in out:
+            if read_secret(other.secret_file) != text:
+                raise doc.fail((*path, "secret_file"), f"every host of a run presents one "
+                               f"secret; host {other.name!r} has another")
+            if root_ca and other.root_ca and root_ca.resolve() != other.root_ca.resolve():
+                raise doc.fail((*path, "root_ca"), f"every host of a run has one CA; host "
+                               f"{other.name!r} has another")
+        out.append(HostSpec(name, endpoint, secret, root_ca))
+    return tuple(out)
+
+
 def delayed_topics(nodes: tuple[NodeSpec, ...] | list[NodeSpec]) -> tuple[str, ...]:
     """The bus topics (sorted) published by a node with a latency: their subscribers see
     records only once the supervisor makes them visible (lockstep)."""
@@ -440,7 +505,7 @@ def _remap(doc: _Doc, path: Path_, value: Any, cls: type) -> dict[str, str]:
     return dict(value)
 
 
-def _node_spec(doc: _Doc, name: str, raw: Any) -> NodeSpec:
+def _node_spec(doc: _Doc, name: str, raw: Any, hosts: tuple[HostSpec, ...] = ()) -> NodeSpec:
     path = ("nodes", name)
     if not NAME_RE.match(name):
         raise doc.fail(path, "a node name is a letter followed by letters, digits or _")
@@ -491,7 +556,19 @@ def _node_spec(doc: _Doc, name: str, raw: Any) -> NodeSpec:
         warmup=warmup, realtime=realtime,
         remap=_remap(doc, (*path, "remap"), raw.get("remap"), cls),
         latency=_latency(doc, (*path, "latency"), raw.get("latency", 0.0), budget),
+        host=_host(doc, (*path, "host"), raw.get("host", ""), hosts),
     )
+
+
+def _host(doc: _Doc, path: Path_, value: Any, hosts: tuple[HostSpec, ...]) -> str:
+    """A node's ``host``: a name of the ``hosts:`` section ("" = the supervisor's)."""
+    names = [h.name for h in hosts]
+    if value == "" or value is None:
+        return ""
+    if not isinstance(value, str) or value not in names:
+        raise doc.fail(path, f"unknown host {value!r} for node {path[1]!r} (hosts: "
+                       f"{', '.join(names) or 'none: add a hosts: section'})")
+    return value
 
 
 def validate(data: Any, doc: _Doc, default_name: str, text: str = "") -> LaunchSpec:
@@ -509,7 +586,8 @@ def validate(data: Any, doc: _Doc, default_name: str, text: str = "") -> LaunchS
     nodes = data.get("nodes")
     if not isinstance(nodes, dict) or not nodes:
         raise doc.fail(("nodes",), "needs at least one node (a mapping name -> node)")
-    specs = {name_: _node_spec(doc, str(name_), raw) for name_, raw in nodes.items()}
+    hosts = _hosts(doc, data.get("hosts"))
+    specs = {name_: _node_spec(doc, str(name_), raw, hosts) for name_, raw in nodes.items()}
     order = data.get("order") or []
     if not isinstance(order, list):
         raise doc.fail(("order",), f"must be a list of node names, got {order!r}")
@@ -523,7 +601,7 @@ def validate(data: Any, doc: _Doc, default_name: str, text: str = "") -> LaunchS
     ordered = [dataclasses.replace(s, delayed=delayed) for s in ordered]
     return LaunchSpec(name=name, clock=clock, duration=duration, startup_timeout=startup,
                       nodes=tuple(ordered), source=doc.source, text=text,
-                      bus=_bus(doc, data.get("bus")))
+                      bus=_bus(doc, data.get("bus")), hosts=hosts)
 
 
 def _is_file(path: Path) -> bool:

@@ -2,7 +2,8 @@
 
 :func:`open_session` is the one place that makes a run's private directory and secret
 (:meth:`inhand.runtime.access.BusAccess.create`), opens its hub Bus on the unix socket in that
-directory (plus the launch file's ``bus.listen`` endpoints for other hosts), builds its
+directory (plus the launch file's ``bus.listen`` endpoints for other hosts, and connected to
+the agents of its ``hosts:``, which it checks before anything starts), builds its
 :class:`inhand.runtime.supervisor.Supervisor` with a ``ProcessSpawner``, and cleans up on every
 way out (the bus closed, the run's shared-memory segments and directory removed, signal
 handlers and redirected output restored); :func:`run_session` runs the spec to its end in it.
@@ -58,8 +59,9 @@ def open_session(spec: LaunchSpec, *, run_id: str | None = None, shm: bool = Tru
     happens: the bus is closed, the run's /dev/shm segments and directory removed, the
     output restored.
     """
-    from inhand.runtime.access import BusAccess
+    from inhand.runtime.access import BusAccess, read_secret
     from inhand.runtime.bus import Bus
+    from inhand.runtime.hosts import Hosts
     from inhand.runtime.shm import remove_segments
     from inhand.runtime.status import StatusPrinter
     from inhand.runtime.supervisor import ProcessSpawner, Supervisor
@@ -69,14 +71,25 @@ def open_session(spec: LaunchSpec, *, run_id: str | None = None, shm: bool = Tru
         if printer is None and stream is not None:
             printer = StatusPrinter(stream=stream, tty=False)
         access = BusAccess.create(spec.bus)
+        text = spec.text if launch_text is None else launch_text
+        if spec.hosts:
+            access.join_hosts(read_secret(spec.hosts[0].secret_file),
+                              next((h.root_ca for h in spec.hosts if h.root_ca), None))
         try:
-            bus = Bus(run_id, listen=[access.endpoint, *access.listen], shm=shm, access=access)
+            bus = Bus(run_id, listen=[access.endpoint, *access.listen], shm=shm, access=access,
+                      connect=[h.endpoint for h in spec.hosts] or None)
+            hosts = None
             try:
                 spawner = ProcessSpawner(run_id, access.endpoint, spec.clock, shm=shm,
-                                         launch_text=spec.text if launch_text is None
-                                         else launch_text, access=access)
-                yield Supervisor(spec, bus, run_id, spawner, printer=printer)
+                                         launch_text=text, access=access)
+                if spec.hosts:
+                    hosts = Hosts(spec, bus, run_id, text, shm=shm)
+                    hosts.check()
+                    spawner = hosts.spawner(spawner)
+                yield Supervisor(spec, bus, run_id, spawner, printer=printer, hosts=hosts)
             finally:
+                if hosts is not None:
+                    hosts.close()
                 bus.close()
                 remove_segments(run_id)
         finally:

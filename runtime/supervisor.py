@@ -28,6 +28,12 @@ Bad bus input the supervisor's own bus drops (:attr:`inhand.runtime.bus.Bus.reje
 event ``bus_rejected`` with the count so far, at most every 2 s; the nodes' counts are in their
 heartbeats (``bus_rejected``, ``bad N`` on the status line).
 
+Nodes placed on other hosts (the launch file's ``hosts:``) run through their agents
+(:mod:`inhand.runtime.hosts`): the same watching and policies; a host silent for two periods
+of its fastest node is lost (its nodes count as exited: ``link to host ... lost``), and at
+the end the supervisor waits a little for lost hosts to come back, so that their agents'
+journals are in the log too (events ``link_lost``, ``link_back``, ``agent``, ``clock``).
+
 Every decision is published on ``events`` (``messages.event()``) and printed. The object
 takes its spawner, bus and monotonic clock as arguments; the CLI (:mod:`inhand.commands.launch`)
 is thin.
@@ -70,6 +76,11 @@ RECORDER_GRACE = 0.3  # s the recorders get to receive the stop event before SIG
 _SIGNALS = {int(s) for s in signal.Signals}
 STATUS_FIELDS = ("ticks", "period", "budget", "exec_p50", "exec_p99", "late_p50", "late_p99",
                  "overruns", "skipped", "nonfinite", "rejected", "state", "rate", "bus_rejected")
+
+
+def _local(proc: Any) -> bool:
+    """Whether a child process runs on this host (its segments are this host's to remove)."""
+    return getattr(proc, "local", True)
 
 
 class ProcessSpawner:
@@ -143,8 +154,10 @@ class Supervisor:
     def __init__(self, launch: LaunchSpec, bus: Any, run_id: str,
                  spawn: Callable[[NodeSpec], Any], printer: StatusPrinter | None = None,
                  monotonic: Callable[[], float] = time.monotonic,
-                 poll_interval: float | None = None, status_interval: float = 0.5) -> None:
+                 poll_interval: float | None = None, status_interval: float = 0.5,
+                 hosts: Any = None) -> None:
         self.launch, self.bus, self.run_id, self.spawn = launch, bus, run_id, spawn
+        self.hosts = hosts                     # other hosts' agents (runtime.hosts.Hosts)
         self.printer = printer or StatusPrinter()
         self.monotonic = monotonic
         if poll_interval is None:          # a crash is seen within half the shortest period
@@ -215,13 +228,15 @@ class Supervisor:
         self.event("spawn", child.name, f"pid {child.proc.pid}", show=False)
 
     def _on_exit(self, child: Child, rc: int, now: float) -> None:
-        pid = child.proc.pid
+        pid, proc = child.proc.pid, child.proc
         child.proc, child.ready = None, False
-        removed = shm.remove_segments(self.run_id, pid)
+        removed = shm.remove_segments(self.run_id, pid) if _local(proc) else []
         if self.stopping:
             return
         if child.restart_requested:
             how = "stopped for its overruns"
+        elif getattr(proc, "how", None):
+            how = proc.how                     # a node on a host that was lost
         elif rc < 0:
             how = f"killed by {signal.Signals(-rc).name if -rc in _SIGNALS else f'signal {-rc}'}"
         else:
@@ -313,6 +328,9 @@ class Supervisor:
     def poll(self) -> None:
         """One round of watching: exits, heartbeats, due restarts, timeouts, status line."""
         now = self.monotonic()
+        if self.hosts is not None:
+            for kind, text in self.hosts.news(now):
+                self.event(kind, "", text)
         for child in self.children.values():
             if child.proc is not None:
                 rc = child.proc.poll()
@@ -353,6 +371,8 @@ class Supervisor:
         self.t_start = self.monotonic()
         mode = "lockstep" if self.lockstep() else "wall"
         self.event("start", "", f"run {self.run_id}: {len(self.children)} nodes, {mode} clock")
+        for text in self.hosts.clock_offsets() if self.hosts is not None else ():
+            self.event("clock", "", text)
         try:
             self.start()
             if self.lockstep():
@@ -480,7 +500,8 @@ class Supervisor:
                 self.event("kill", child.name, f"no exit {TERM_TIMEOUT:g} s after SIGTERM")
                 child.proc.kill()
                 child.proc.wait()
-            shm.remove_segments(self.run_id, child.proc.pid)
+            if _local(child.proc):
+                shm.remove_segments(self.run_id, child.proc.pid)
             child.proc = None
 
     def kill_all(self) -> None:
@@ -504,6 +525,8 @@ class Supervisor:
             self.printer.finish()
             self._report_bus_rejected(float("inf"))
             self.event("stop", "", reason)
+            if self.hosts is not None:     # what lost hosts saw, once they are back
+                self.hosts.settle(lambda kind, text: self.event(kind, "", text))
             # Recorders last, so the final heartbeats and the stop event are in the log.
             recorders = [c for c in children if c.spec.role == "recorder"]
             if any(c.proc is not None for c in recorders):

@@ -1,0 +1,286 @@
+"""The supervisor's side of other hosts: their agents, and the nodes it runs through them.
+
+A launch file's ``hosts:`` names machines whose ``inhand agent`` (:mod:`inhand.runtime.agent`)
+listens at an endpoint; the run's hub connects to each (presenting the hosts' secret), and
+:class:`Hosts` then
+
+* checks every agent before anything starts (:meth:`Hosts.check`): reachable, admitting the
+  credentials, the same code version, every node placed there loadable there (its class or
+  driver plugin); any failure is one UserError naming the host and its nodes,
+* measures each host's clock offset (:meth:`Hosts.clock_offsets`: the round trip of the
+  fastest of CLOCK_SAMPLES ``clock`` queries), which the supervisor logs,
+* spawns the nodes placed on a host through its agent (:meth:`Hosts.spawner`), as
+  :class:`RemoteProc` objects the supervisor watches like its own processes (``poll``,
+  ``send_signal``, ``kill``, ``wait``): the same policies, heartbeats, safe stop and ordered
+  shutdown,
+* beats to each agent from a thread of its own (every quarter of the shortest period of the
+  host's nodes) and takes the agent's beats (its nodes' exit codes): a host silent for two
+  periods of its fastest node is lost, its nodes count as exited (``LINK_LOST``), and the
+  supervisor applies their ``on_crash`` policies; once the host is back, its agent's journal
+  (what it saw meanwhile) goes into the run's events, and stray processes of nodes the
+  supervisor gave up are stopped.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import signal
+import socket
+import subprocess
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from inhand.core.errors import UserError
+from inhand.runtime.agent import beat_key, beat_period, code_version, rpc_key, sup_key
+from inhand.runtime.launchfile import HostSpec, LaunchSpec, NodeSpec
+
+LINK_LOST = 255          # the exit code of a node whose host was lost
+RPC_TIMEOUT = 2.0        # s for an agent to answer
+HELLO_TIMEOUT = 5.0      # s for an agent to answer first (the hub connects meanwhile)
+CLOCK_SAMPLES = 8
+SETTLE_TIMEOUT = 5.0     # s the supervisor waits, at the end, for a lost host to come back
+
+
+class RemoteHost:
+    """One host of the run: its agent's endpoint, its nodes, what its beats say."""
+
+    def __init__(self, spec: HostSpec, session: Any, run_id: str, nodes: list[NodeSpec]) -> None:
+        self.spec, self.session, self.run_id, self.nodes = spec, session, run_id, nodes
+        self.period = min(n.period for n in nodes)
+        self.last_beat = time.monotonic()
+        self.exits: dict[int, int] = {}
+        self.pids: set[int] = set()
+        self.journal_len = 0
+        self.journal_seen = 0
+        self.lost_at: float | None = None
+        self.mine: set[int] = set()          # pids of the RemoteProcs that still count
+        self._sub = session.declare_subscriber(beat_key(spec.name), self._on_beat)
+        self._sup = session.declare_publisher(sup_key(spec.name))
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def where(self) -> str:
+        names = ", ".join(n.name for n in self.nodes)
+        return f"host {self.name!r} ({self.spec.endpoint}; nodes {names})"
+
+    def _on_beat(self, sample: Any) -> None:
+        with contextlib.suppress(ValueError, TypeError, AttributeError, KeyError):
+            beat = json.loads(sample.payload.to_bytes())
+            if beat["run"] != self.run_id:
+                return
+            self.exits = {int(k): int(v) for k, v in beat["exits"].items()}
+            self.pids = {int(p) for p in beat["pids"]}
+            self.journal_len = int(beat["journal"])
+            self.last_beat = time.monotonic()
+
+    def lost(self, now: float) -> bool:
+        """Whether the host has been silent for two periods of its fastest node."""
+        return now - self.last_beat > 2 * self.period
+
+    def beat(self) -> None:
+        self._sup.put(self.run_id)
+
+    def rpc(self, op: str, timeout: float = RPC_TIMEOUT, **fields: Any) -> dict | None:
+        """The agent's answer to ``op`` (None: no answer within ``timeout``)."""
+        payload = json.dumps({"op": op, "run_id": self.run_id, **fields})
+        for reply in self.session.get(rpc_key(self.name), payload=payload, timeout=timeout):
+            if reply.ok is not None:
+                with contextlib.suppress(ValueError):
+                    answer = json.loads(reply.ok.payload.to_bytes())
+                    if isinstance(answer, dict):
+                        return answer
+        return None
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self._sub.undeclare()
+            self._sup.undeclare()
+
+
+class RemoteProc:
+    """A node process on another host, as the supervisor sees it (Popen's interface)."""
+
+    local = False
+
+    def __init__(self, host: RemoteHost, pid: int) -> None:
+        self.host, self.pid = host, pid
+        self.how: str | None = None          # why it ended, when not an exit code
+        self.returncode: int | None = None
+        if pid > 0:
+            host.mine.add(pid)
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            if self.pid in self.host.exits:
+                self.returncode = self.host.exits[self.pid]
+            elif self.pid <= 0 or self.host.lost(time.monotonic()):
+                silent = time.monotonic() - self.host.last_beat
+                self.how = f"link to host {self.host.name!r} lost (no beat for {silent:.2f} s)"
+                self.returncode = LINK_LOST
+            if self.returncode is not None:
+                self.host.mine.discard(self.pid)
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            self.host.rpc("signal", pid=self.pid, signal=int(sig))
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(f"{self.host.name}:{self.pid}", timeout or 0)
+            time.sleep(0.005)
+        return self.returncode
+
+
+class Hosts:
+    """The other hosts of a run (the launch file's ``hosts:``), over the hub ``bus``."""
+
+    def __init__(self, launch: LaunchSpec, bus: Any, run_id: str, launch_text: str,
+                 shm: bool = True) -> None:
+        self.launch, self.run_id, self.launch_text, self.shm = launch, run_id, launch_text, shm
+        placed = {h.name: [n for n in launch.nodes if n.host == h.name] for h in launch.hosts}
+        self.hosts = {h.name: RemoteHost(h, bus.session, run_id, placed[h.name])
+                      for h in launch.hosts if placed[h.name]}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, name="inhand-host-beat", daemon=True)
+        self._thread.start()
+
+    def _beat(self) -> None:
+        period = beat_period([h.period for h in self.hosts.values()])
+        while not self._stop.wait(period):
+            for host in self.hosts.values():
+                with contextlib.suppress(Exception):
+                    host.beat()
+
+    # --- before the start --------------------------------------------------------------------
+    def check(self) -> None:
+        """Every agent answers, admits the run, runs this code version and can load every
+        node placed on it; else UserError naming the host and its nodes (nothing started)."""
+        version = code_version()
+        for host in self.hosts.values():
+            deadline = time.monotonic() + HELLO_TIMEOUT
+            hello = None
+            while hello is None and time.monotonic() < deadline:
+                hello = host.rpc("hello", timeout=0.5)
+            if hello is None:
+                raise UserError(f"{host.where()}: {_unreachable(host.spec.endpoint)}")
+            if hello.get("version") != version:
+                raise UserError(f"{host.where()}: version mismatch: the agent runs inhand "
+                                f"{hello.get('version')}, this supervisor {version}")
+            answer = host.rpc("prepare", version=version, clock=self.launch.clock,
+                              shm=self.shm, launch_text=self.launch_text,
+                              nodes=[n.to_json() for n in host.nodes])
+            if answer is None or "error" in answer:
+                why = "no answer" if answer is None else answer["error"]
+                raise UserError(f"{host.where()}: {why}")
+
+    def clock_offsets(self) -> list[str]:
+        """Each host's clock offset [ms] against this one's (the fastest of CLOCK_SAMPLES
+        queries: the offset at its mid-point, +- half its round trip), as event texts."""
+        texts = []
+        for host in self.hosts.values():
+            best: tuple[float, float] | None = None
+            for _ in range(CLOCK_SAMPLES):
+                t0 = time.time_ns()
+                answer = host.rpc("clock")
+                t1 = time.time_ns()
+                if answer is None:
+                    continue
+                rtt, offset = (t1 - t0) * 1e-6, (int(answer["now"]) - (t0 + t1) / 2) * 1e-6
+                if best is None or rtt < best[0]:
+                    best = (rtt, offset)
+            if best is not None:
+                texts.append(f"host {host.name}: clock offset {best[1]:+.3f} ms (round trip "
+                             f"{best[0]:.3f} ms)")
+        return texts
+
+    # --- during the run ----------------------------------------------------------------------
+    def spawner(self, local: Callable[[NodeSpec], Any]) -> Callable[[NodeSpec], Any]:
+        """A spawner that runs the nodes placed on a host through its agent, others with
+        ``local``."""
+        def spawn(spec: NodeSpec) -> Any:
+            host = self.hosts.get(spec.host)
+            if host is None:
+                return local(spec)
+            answer = None if host.lost(time.monotonic()) else host.rpc("spawn", name=spec.name)
+            pid = int(answer["pid"]) if answer and "pid" in answer else 0
+            return RemoteProc(host, pid)
+        return spawn
+
+    def news(self, now: float) -> list[tuple[str, str]]:
+        """(kind, text) events since the last call: links lost and back, the agents' journals
+        once they are back; stray processes of a host that is back are stopped."""
+        out = []
+        for host in self.hosts.values():
+            if host.lost(now):
+                if host.lost_at is None:
+                    host.lost_at = host.last_beat
+                    out.append(("link_lost", f"host {host.name}: no beat for "
+                                f"{now - host.last_beat:.2f} s"))
+                continue
+            if host.lost_at is not None:
+                out.append(("link_back", f"host {host.name}: back after "
+                            f"{now - host.lost_at:.2f} s"))
+                host.lost_at = None
+                for pid in host.pids - host.mine:
+                    host.rpc("signal", pid=pid, signal=int(signal.SIGTERM))
+            if host.journal_len > host.journal_seen:
+                answer = host.rpc("journal", since=host.journal_seen)
+                if answer is not None:
+                    for stamp, text in answer.get("journal", []):
+                        when = time.strftime("%H:%M:%S", time.localtime(stamp * 1e-9))
+                        out.append(("agent", f"host {host.name} at {when}."
+                                    f"{stamp // 1_000_000 % 1000:03d}: {text}"))
+                        host.journal_seen += 1
+        return out
+
+    def settle(self, publish: Callable[[str, str], None]) -> None:
+        """At the end of the run: wait (at most SETTLE_TIMEOUT) for lost hosts to come back,
+        publishing what comes in, so both sides are in the log."""
+        deadline = time.monotonic() + SETTLE_TIMEOUT
+        while True:
+            now = time.monotonic()
+            for kind, text in self.news(now):
+                publish(kind, text)
+            pending = [h for h in self.hosts.values()
+                       if h.lost(now) or h.journal_len > h.journal_seen]
+            if not pending or now >= deadline:
+                return
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        """End the run on every agent (it stops what still runs) and stop beating."""
+        for host in self.hosts.values():
+            if not host.lost(time.monotonic()):
+                host.rpc("end")
+        self._stop.set()
+        self._thread.join()
+        for host in self.hosts.values():
+            host.close()
+
+
+def _unreachable(endpoint: str) -> str:
+    """Why an agent at ``endpoint`` did not answer: no connection at all, or one that the
+    agent closed (refused credentials, or no inhand agent there)."""
+    if endpoint.startswith("quic/"):
+        return ("the agent did not answer: unreachable, or it refused this run's credentials "
+                "(check hosts.secret_file against the agent's --secret-file)")
+    address = endpoint.split("/", 1)[1]
+    hostname, _, port = address.rpartition(":")
+    try:
+        with socket.create_connection((hostname.strip("[]"), int(port)), timeout=1.0):
+            pass
+    except OSError as exc:
+        return f"agent unreachable ({exc.strerror or exc}): is `inhand agent` running there?"
+    return ("the agent refused this run's credentials (check hosts.secret_file against the "
+            "agent's --secret-file) or is no inhand agent")
