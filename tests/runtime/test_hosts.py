@@ -1,0 +1,288 @@
+"""Two hosts, one launch file (runtime/hosts.py, runtime/agent.py): the ``hosts:`` section,
+and real runs between two network namespaces joined by a veth pair (root only): the default
+rotate-sphere run with its planner on the other host, a link cut mid-run, and the bad input
+that starts nothing anywhere (an unreachable agent, refused credentials, a node whose driver
+plugin the agent lacks, another code version).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from inhand.core.errors import UserError
+from inhand.runtime import launchfile, netns
+from inhand.runtime.agent import code_version, rpc_key
+from inhand.runtime.logread import LogReader
+
+SECRET = "a-secret-of-the-hosts-0123456789abcdefghij"
+PORT = 7448
+CLI = [sys.executable, "-P", "-m", "inhand.commands.cli"]
+DEMO_NODES = """
+  sensor: {class: "inhand.runtime.demo:Sensor", rate: 60, params: {n_joints: 16}}
+  controller: {class: "inhand.runtime.demo:Controller", rate: 30, budget: 0.02,
+               params: {n_joints: 16, gain: 0.2}}
+  sink: {class: "inhand.runtime.demo:Sink", rate: 30, role: actuator,
+         params: {n_joints: 16}, on_crash: stop, host: arm}
+"""
+
+
+def _secret(path: Path, text: str = SECRET) -> Path:
+    path.write_text(text + "\n")
+    path.chmod(0o600)
+    return path
+
+
+def _split(tmp: Path, endpoint: str, secret: Path, nodes: str = DEMO_NODES, extra: str = "",
+           name: str = "split.yaml") -> Path:
+    file = tmp / name
+    file.write_text(f"name: split\nclock: wall\n{extra}hosts:\n  arm: {{endpoint: \"{endpoint}\", "
+                    f"secret_file: {secret}}}\nnodes:{nodes}")
+    return file
+
+
+# --- the launch file -----------------------------------------------------------------------
+def test_hosts_place_nodes_and_default_to_the_supervisor(tmp_path: Path) -> None:
+    spec = launchfile.load(_split(tmp_path, "tcp/10.0.0.2:7448", _secret(tmp_path / "s")))
+    assert [h.name for h in spec.hosts] == ["arm"]
+    assert spec.hosts[0].endpoint == "tcp/10.0.0.2:7448" and spec.hosts[0].root_ca is None
+    assert {n.name: n.host for n in spec.nodes} == {"sensor": "", "controller": "", "sink": "arm"}
+    sink = spec.node("sink")
+    assert launchfile.NodeSpec.from_json(sink.to_json()) == sink    # what travels to the agent
+
+
+@pytest.mark.parametrize(("hosts", "node_host", "expected"), [
+    ("{arm: {endpoint: 'tcp/h:1', secret_file: S}}", "leg",
+     "nodes.sink.host: unknown host 'leg' for node 'sink' (hosts: arm)"),
+    ("{arm: {endpoint: 'udp/h:1', secret_file: S}}", "arm",
+     "hosts.arm.endpoint: must be tcp/HOST:PORT, tls/HOST:PORT or quic/HOST:PORT"),
+    ("{arm: {endpoint: 'tls/h:1', secret_file: S}}", "arm", "hosts.arm.root_ca: tls needs root_ca"),
+    ("{arm: {endpoint: 'tcp/h:1', secret_file: SHORT}}", "arm",
+     "hosts.arm.secret_file: secret file"),
+    ("{arm: {endpoint: 'tcp/h:1', secret_file: S}, leg: {endpoint: 'tcp/h:2', secret_file: "
+     "OTHER}}", "arm", "hosts.leg.secret_file: every host of a run presents one secret"),
+    ("{arm: {endpoint: 'tcp/h:1', secret_file: S, user: x}}", "arm", "hosts.arm"),
+])
+def test_bad_hosts_are_one_line_errors_naming_host_and_node(tmp_path: Path, hosts: str,
+                                                             node_host: str, expected: str) -> None:
+    files = {"S": _secret(tmp_path / "s"), "SHORT": _secret(tmp_path / "short", "short"),
+             "OTHER": _secret(tmp_path / "other", SECRET + "x")}
+    for key, path in files.items():
+        hosts = hosts.replace(f": {key}}}", f": {path}}}").replace(f": {key},", f": {path},")
+    text = (f"hosts: {hosts}\nnodes:\n  sink: {{class: 'inhand.runtime.demo:Sink', "
+            f"host: {node_host}}}\n")
+    with pytest.raises(UserError) as info:
+        launchfile.load_text(text, str(tmp_path / "x.yaml"))
+    assert expected in str(info.value) and "\n" not in str(info.value)
+
+
+def test_the_code_version_names_the_package_and_its_source() -> None:
+    version = code_version()
+    assert version == code_version()
+    assert version.startswith("0.") and len(version.split("(")[1]) == 13
+
+
+# --- two network namespaces ----------------------------------------------------------------
+UNAVAILABLE = netns.unavailable()
+needs_netns = pytest.mark.skipif(UNAVAILABLE is not None, reason=str(UNAVAILABLE))
+
+
+class _Agent:
+    """``inhand agent arm`` in namespace ``a``, its output collected."""
+
+    def __init__(self, pair: netns.VethPair, secret: Path, env: dict | None = None) -> None:
+        self.endpoint = f"tcp/{pair.addr_a}:{PORT}"
+        self.proc = subprocess.Popen(
+            pair.run(pair.a, [*CLI, "agent", "arm", "--listen", self.endpoint, "--secret-file",
+                              str(secret)]),
+            stderr=subprocess.PIPE, text=True, env=env)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+        deadline = time.monotonic() + 30
+        while not any("ready" in line for line in self.lines):
+            assert self.proc.poll() is None, "".join(self.lines)
+            assert time.monotonic() < deadline, "the agent did not start"
+            time.sleep(0.05)
+
+    def _read(self) -> None:
+        for line in self.proc.stderr:
+            self.lines.append(line)
+
+    def text(self) -> str:
+        return "".join(self.lines)
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+@pytest.fixture(scope="module")
+def two_hosts(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple]:
+    """Namespaces a (an agent ``arm``) and b (for supervisors), removed however it ends."""
+    if UNAVAILABLE is not None:
+        pytest.skip(UNAVAILABLE)
+    tmp = tmp_path_factory.mktemp("hosts")
+    secret = _secret(tmp / "hosts.secret")
+    with netns.veth_pair() as pair:
+        agent = _Agent(pair, secret)
+        try:
+            yield pair, agent, secret
+        finally:
+            agent.stop()
+
+
+def _launch(pair: netns.VethPair, file: Path, cwd: Path, env: dict | None = None,
+            timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run(pair.run(pair.b, [*CLI, "launch", str(file)]), capture_output=True,
+                          text=True, timeout=timeout, cwd=cwd, env=env)
+
+
+def _events(log: Path) -> list[tuple[str, str]]:
+    _, recs, _ = LogReader(log).decode("events")
+    return [(bytes(r["kind"]).rstrip(b"\0").decode(), bytes(r["text"]).rstrip(b"\0").decode())
+            for r in recs]
+
+
+@needs_netns
+@pytest.mark.slow
+def test_the_default_run_with_its_planner_on_another_host(two_hosts, tmp_path: Path) -> None:
+    pair, agent, secret = two_hosts
+    file = tmp_path / "split.yaml"
+    file.write_text(f"extends: sim_rotate_sphere\nname: sim_rotate_sphere_split\nduration: 12\n"
+                    f"hosts:\n  arm: {{endpoint: \"{agent.endpoint}\", secret_file: {secret}}}\n"
+                    "nodes:\n  planner: {host: arm}\n")
+    done = _launch(pair, file, tmp_path, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads((tmp_path / "runs" / "sim_rotate_sphere-summary.json").read_text())
+    assert summary["success"], summary
+    for node, rate in (("sim", 60.0), ("planner", 10.0), ("tracker", 30.0)):
+        assert summary["nodes"][node]["rate"] == pytest.approx(rate, rel=0.05), summary["nodes"]
+    assert "run sim_rotate_sphere_split" in agent.text() and "planner placed here" in agent.text()
+    log = next((tmp_path / "runs").glob("sim_rotate_sphere_split-*.mcap"))
+    events = _events(log)
+    assert any(k == "clock" and "host arm: clock offset" in t for k, t in events)
+    reader = LogReader(log)
+    _, plans, _ = reader.decode("plan")
+    ticks = reader.channels[next(c for c, ch in reader.channels.items()
+                                 if ch.topic == "tracker/reference")].log_times
+    t0 = np.sort(plans["t0"].astype(np.int64))
+    newest = np.searchsorted(t0, ticks, side="right") - 1
+    ages = (ticks[newest >= 0] - t0[newest[newest >= 0]]) * 1e-9
+    print(f"split default run: plan age at the tracker p50 {np.percentile(ages, 50) * 1e3:.1f} "
+          f"ms, p99 {np.percentile(ages, 99) * 1e3:.1f} ms; rates "
+          f"{ {n: summary['nodes'][n]['rate'] for n in ('planner', 'tracker')} }, overruns "
+          f"{ {n: summary['nodes'][n]['overruns'] for n in ('planner', 'tracker')} }")
+    assert len(ages) > 100 and np.all(ages >= 0)
+
+
+@needs_netns
+@pytest.mark.slow
+def test_a_cut_link_is_a_lost_host_and_both_sides_are_in_the_log(two_hosts,
+                                                                  tmp_path: Path) -> None:
+    pair, agent, secret = two_hosts
+    nodes = DEMO_NODES + (f"  recorder: {{class: 'inhand.runtime.recorder:RecorderNode', "
+                          f"rate: 2, params: {{dir: {tmp_path / 'runs'}}}}}\n")
+    file = _split(tmp_path, agent.endpoint, secret, nodes, extra="duration: 30\n")
+    sup = subprocess.Popen(pair.run(pair.b, [*CLI, "launch", str(file)]), cwd=tmp_path,
+                           stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(sup.stderr), daemon=True)
+    reader.start()
+    try:
+        deadline = time.monotonic() + 60
+        while not any("sink 2" in line or "sink 3" in line for line in lines):  # "sink 29.9Hz"
+            assert sup.poll() is None and time.monotonic() < deadline, "".join(lines)
+            time.sleep(0.05)
+        pair.link(False)
+        time.sleep(1.5)
+    finally:
+        pair.link(True)
+    assert sup.wait(60) == 1
+    reader.join(5)
+    out = "".join(lines)
+    assert "link_lost: host arm" in out and "crash: sink: link to host 'arm' lost" in out, out
+    events = _events(next((tmp_path / "runs").glob("split-*.mcap")))
+    kinds = [k for k, _ in events]
+    assert kinds.index("link_lost") < kinds.index("stop") < kinds.index("link_back")
+    agent_side = [t for k, t in events if k == "agent"]
+    assert any("link to the supervisor lost" in t and "1 nodes run on" in t for t in agent_side)
+    assert any("link to the supervisor back" in t for t in agent_side)
+    assert "stopping sink: the run ended" in agent.text()
+
+
+def _one_line_exit_2(done: subprocess.CompletedProcess, *words: str) -> None:
+    assert done.returncode == 2, done.stderr[-2000:]
+    errors = [line for line in done.stderr.splitlines() if line.startswith("inhand: error:")]
+    assert len(errors) == 1 and all(w in errors[0] for w in words), done.stderr
+    assert "Traceback" not in done.stderr and "inhand: start:" not in done.stderr
+
+
+@needs_netns
+@pytest.mark.slow
+def test_bad_hosts_at_start_are_one_line_errors_and_start_nothing(two_hosts,
+                                                                   tmp_path: Path) -> None:
+    pair, agent, secret = two_hosts
+    before = agent.text().count("placed here")
+    unreachable = _split(tmp_path, f"tcp/{pair.addr_a}:{PORT + 1}", secret, name="u.yaml")
+    _one_line_exit_2(_launch(pair, unreachable, tmp_path), "host 'arm'", "sink",
+                     "agent unreachable")
+    refused = _split(tmp_path, agent.endpoint, _secret(tmp_path / "other", SECRET + "x"),
+                     name="r.yaml")
+    _one_line_exit_2(_launch(pair, refused, tmp_path), "host 'arm'", "sink",
+                     "refused this run's credentials")
+    # a driver plugin only the supervisor's host has (an entry point on its PYTHONPATH)
+    plugin = tmp_path / "plugin"
+    (plugin / "hostonly-0.dist-info").mkdir(parents=True)
+    (plugin / "hostonly-0.dist-info" / "METADATA").write_text("Name: hostonly\nVersion: 0\n")
+    (plugin / "hostonly-0.dist-info" / "entry_points.txt").write_text(
+        "[inhand.drivers]\nhostonly = inhand.runtime.demo:Sink\n")
+    nodes = DEMO_NODES.replace('class: "inhand.runtime.demo:Sink"', "driver: hostonly")
+    env = os.environ | {"PYTHONPATH": str(plugin)}
+    missing = _split(tmp_path, agent.endpoint, secret, nodes, name="p.yaml")
+    _one_line_exit_2(_launch(pair, missing, tmp_path, env=env), "host 'arm'", "node 'sink'",
+                     "unknown driver 'hostonly'")
+    assert agent.text().count("placed here") == before      # the agent started nothing
+    assert agent.proc.poll() is None
+
+
+QUERY = """
+import json, sys, zenoh
+endpoint, secret, key, request = sys.argv[1:5]
+conf = zenoh.Config()
+conf.insert_json5("mode", '"client"')
+conf.insert_json5("scouting/multicast/enabled", "false")
+conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+conf.insert_json5("transport/auth/usrpwd", json.dumps({"user": "remote", "password": secret}))
+with zenoh.open(conf) as session:
+    for reply in session.get(key, payload=request, timeout=5):
+        if reply.ok is not None:
+            print(reply.ok.payload.to_bytes().decode())
+"""
+
+
+@needs_netns
+@pytest.mark.slow
+def test_an_agent_of_another_code_version_refuses_the_run(two_hosts) -> None:
+    pair, agent, _ = two_hosts
+    request = {"op": "prepare", "run_id": "r1", "version": "0.0.0 (000000000000)",
+               "clock": "wall", "shm": True, "launch_text": "", "nodes": []}
+    done = subprocess.run(pair.run(pair.b, [sys.executable, "-c", QUERY, agent.endpoint, SECRET,
+                                            rpc_key("arm"), json.dumps(request)]),
+                          capture_output=True, text=True, timeout=60)
+    replies = [json.loads(line) for line in done.stdout.splitlines()]
+    assert replies and "version mismatch" in replies[0]["error"], done
+    assert code_version() in replies[0]["error"]
