@@ -19,6 +19,14 @@ TCP: bytes, subscriber callback in zenoh's thread), ``zenoh_shm`` (zenoh-python'
 the subscriber copies the buffer to get numpy data), and iceoryx2 when its Python binding is
 installed. The 30 Hz node jitter figures of :mod:`inhand.bench.node` are merged in when that
 module is present.
+
+``--hosts`` (root): the hop between two hosts instead, over a veth pair between two network
+namespaces (:mod:`inhand.runtime.netns`), default sizes 1 KB and 1 MB: ``inhand_hosts`` (a
+run's hub, authenticated and with the link settings of ``hosts:``, publishing to a subscriber
+in another host's hub, which is how records cross between the supervisor's and an agent's
+hubs) beside ``zenoh_hosts`` (plain zenoh-python peers over TCP on the same link), one after
+the other in the same run. Both namespaces share the kernel, so CLOCK_MONOTONIC stamps still
+compare.
 """
 
 from __future__ import annotations
@@ -40,6 +48,10 @@ from inhand.core.errors import UserError
 
 SIZES = {"1kb": 1 << 10, "64kb": 64 << 10, "1mb": 1 << 20, "8mb": 8 << 20}
 TRANSPORTS = ("inhand", "inhand_net", "zenoh_tcp", "zenoh_shm")
+HOST_TRANSPORTS = ("inhand_hosts", "zenoh_hosts")
+HOST_SIZES = "1kb,1mb"
+_HOSTS_PORT = 7449
+_SECRET_ENV = "INHAND_BENCH_SECRET"     # the hosts' secret, handed to the other side
 _HEAD = 24                      # stamp i8, seq i8, phase i8 at the start of a zenoh payload
 _WARM, _LAT, _THR, _END = 0, 1, 2, 3
 _STARTUP = 30.0                 # s: longest wait for a child to get ready
@@ -58,8 +70,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="60 samples per size and no jitter run (a few seconds)")
     parser.add_argument("--transports", default=",".join(TRANSPORTS),
                         help=f"comma-separated subset of {','.join(TRANSPORTS)}")
-    parser.add_argument("--sizes", default=",".join(SIZES),
-                        help=f"comma-separated subset of {','.join(SIZES)}")
+    parser.add_argument("--sizes", default=None,
+                        help=f"comma-separated subset of {','.join(SIZES)} (default: all; "
+                             f"with --hosts {HOST_SIZES})")
+    parser.add_argument("--hosts", action="store_true",
+                        help="the hop between two hosts: two network namespaces joined by a "
+                             "veth pair (root), inhand against plain zenoh")
     parser.add_argument("--jitter-seconds", type=float, default=5.0,
                         help="duration of the 30 Hz node jitter run (0: skip)")
 
@@ -68,9 +84,13 @@ def run(args: argparse.Namespace) -> dict:
     samples = 60 if args.quick else int(args.samples)
     if samples < 10:
         raise UserError("--samples must be at least 10")
-    transports = _choose(args.transports, TRANSPORTS, "transport")
-    sizes = {k: SIZES[k] for k in _choose(args.sizes, tuple(SIZES), "size")}
+    default_sizes = HOST_SIZES if args.hosts else ",".join(SIZES)
+    sizes = {k: SIZES[k] for k in _choose(args.sizes or default_sizes, tuple(SIZES), "size")}
     figures: dict[str, Any] = {"samples": samples, "load_avg_1m": round(os.getloadavg()[0], 2)}
+    if args.hosts:
+        return figures | _bench_hosts(sizes, samples, 0.5 if args.quick else 1.5,
+                                      0.1 if args.quick else 0.25)
+    transports = _choose(args.transports, TRANSPORTS, "transport")
     for transport in transports:
         figures.update(_bench_transport(transport, sizes, samples, 0.5 if args.quick else 1.5,
                                         0.1 if args.quick else 0.25))
@@ -98,6 +118,40 @@ def _ratios(f: dict, sizes: dict[str, int]) -> dict:
                 out[f"speedup_vs_{other}_{name}_p50_x"] = round(theirs / ours, 2)
     if f.get("inhand_8mb_p50_us") and f.get("inhand_1kb_p50_us"):
         out["inhand_8mb_over_1kb_p50_x"] = round(f["inhand_8mb_p50_us"] / f["inhand_1kb_p50_us"], 2)
+    return out
+
+
+def _bench_hosts(sizes: dict[str, int], samples: int, budget: float, burst: float) -> dict:
+    """``--hosts``: each of HOST_TRANSPORTS measured from namespace b (the publisher) to
+    namespace a (the subscriber) over one veth pair; the ratios inhand / zenoh per size."""
+    import secrets
+
+    from inhand.runtime import netns
+
+    reason = netns.unavailable()
+    if reason is not None:
+        raise UserError(f"bench bus --hosts: {reason}")
+    out: dict[str, Any] = {}
+    with netns.veth_pair() as pair:
+        for transport in HOST_TRANSPORTS:
+            cfg = {"role": "hosts", "transport": transport, "sizes": sizes, "samples": samples,
+                   "budget": budget, "burst": burst, "ns_sub": pair.a,
+                   "endpoint": (f"tcp/{pair.addr_a}:{_HOSTS_PORT}" if transport == "inhand_hosts"
+                                else f"tcp/{pair.addr_b}:{_HOSTS_PORT}")}
+            env = os.environ | {_SECRET_ENV: secrets.token_urlsafe(32), "INHAND_HOST_ID": "hostb"}
+            done = subprocess.run(pair.run(pair.b, [sys.executable, "-P", "-m", "inhand.bench.bus",
+                                                    json.dumps(cfg)]),
+                                  capture_output=True, text=True, env=env, timeout=600)
+            if done.returncode != 0:
+                raise UserError(f"bench bus --hosts: {transport} failed: "
+                                f"{done.stderr.strip().splitlines()[-1:]}")
+            out |= json.loads(done.stdout.strip().splitlines()[-1])
+    for name in sizes:
+        for q in ("p50", "p99"):
+            ours = out.get(f"inhand_hosts_{name}_{q}_us")
+            theirs = out.get(f"zenoh_hosts_{name}_{q}_us")
+            if ours and theirs:
+                out[f"hosts_{name}_{q}_inhand_over_zenoh_x"] = round(ours / theirs, 2)
     return out
 
 
@@ -136,17 +190,22 @@ def _bench_transport(transport: str, sizes: dict[str, int], samples: int, budget
 
 
 def _measure(transport: str, sizes: dict[str, int], samples: int, budget: float, burst: float,
-             access: Any) -> dict:
-    """:func:`_bench_transport` with the run's access (None: not an inhand transport)."""
+             access: Any, endpoint: str | None = None, prefix: tuple[str, ...] = (),
+             env: dict | None = None) -> dict:
+    """:func:`_bench_transport` with the run's access (None: not an inhand transport); the
+    subscriber at ``endpoint`` (default: the publisher's), started with ``prefix`` (another
+    namespace) and ``env`` added to its environment."""
     from inhand.runtime.bus import free_endpoint
 
-    endpoint = access.endpoint if access is not None else free_endpoint()
+    if endpoint is None:
+        endpoint = access.endpoint if access is not None else free_endpoint()
     run_id = f"bench{os.getpid()}{transport.replace('_', '')}"
-    side = _Side(transport, endpoint, run_id, access)
     cfg = {"transport": transport, "endpoint": endpoint, "run_id": run_id, "sizes": sizes}
-    child = subprocess.Popen([sys.executable, "-P", "-m", "inhand.bench.bus", json.dumps(cfg)],
-                             stdout=subprocess.PIPE, text=True,
-                             env=os.environ | (access.environ() if access is not None else {}))
+    side = _Side(transport, endpoint, run_id, access)
+    child = subprocess.Popen([*prefix, sys.executable, "-P", "-m", "inhand.bench.bus",
+                              json.dumps(cfg)], stdout=subprocess.PIPE, text=True,
+                             env=os.environ | (env or {}) |
+                             (access.environ() if access is not None and not prefix else {}))
     lines = _Lines(child)
     out: dict[str, Any] = {}
     first = True
@@ -241,10 +300,16 @@ class _Side:
 
     def __init__(self, transport: str, endpoint: str, run_id: str, access: Any) -> None:
         self.transport = transport
-        if transport.startswith("inhand"):
+        if transport == "inhand_hosts":     # a hub joining another host's hub
+            from inhand.runtime.bus import Bus
+
+            self.bus = Bus(run_id, listen=access.endpoint, connect=endpoint, access=access)
+        elif transport.startswith("inhand"):
             from inhand.runtime.bus import Bus
 
             self.bus = Bus(run_id, listen=endpoint, shm=transport == "inhand", access=access)
+        elif transport == "zenoh_hosts":
+            self.session = _zenoh_session(listen=endpoint)
         else:
             self.session = _zenoh_session(listen=endpoint, shm=transport == "zenoh_shm")
 
@@ -368,8 +433,13 @@ def _child(cfg: dict) -> None:
         from inhand.runtime.access import BusAccess
         from inhand.runtime.bus import Bus
 
-        bus = Bus(cfg["run_id"], connect=cfg["endpoint"], shm=transport == "inhand",
-                  access=BusAccess.from_environ(os.environ))
+        if transport == "inhand_hosts":     # the other host's hub (an agent's), on the link
+            access = BusAccess.create(admits=os.environ[_SECRET_ENV])
+            bus = Bus(cfg["run_id"], listen=[access.endpoint, cfg["endpoint"]], access=access)
+        else:
+            access = None
+            bus = Bus(cfg["run_id"], connect=cfg["endpoint"], shm=transport == "inhand",
+                      access=BusAccess.from_environ(os.environ))
         for name, size in sizes.items():
             sub = bus.subscriber(f"bench/{name}", _bench_type(size))
             print(json.dumps({"ready": name}), flush=True)
@@ -383,10 +453,14 @@ def _child(cfg: dict) -> None:
             sub.close()
             tally.report()
         bus.close()
+        if access is not None:
+            access.remove()
         return
     import zenoh
 
     session = _zenoh_session(connect=cfg["endpoint"], shm=transport == "zenoh_shm")
+    if transport == "zenoh_hosts":
+        time.sleep(0.5)     # (the subscriber's declaration reaches the publisher's peer)
     for name in sizes:
         tally = _Tally()
         finished = threading.Event()
@@ -408,5 +482,29 @@ def _child(cfg: dict) -> None:
     session.close()
 
 
+def _hosts_side(cfg: dict) -> None:
+    """``--hosts``, in the publisher's namespace: measure one transport to a subscriber in the
+    other namespace; print its figures as one JSON line."""
+    from inhand.runtime.access import BusAccess
+
+    access = None
+    if cfg["transport"] == "inhand_hosts":
+        access = BusAccess.create()
+        access.join_hosts(os.environ[_SECRET_ENV], None)
+    try:
+        figures = _measure(cfg["transport"], cfg["sizes"], cfg["samples"], cfg["budget"],
+                           cfg["burst"], access, endpoint=cfg["endpoint"],
+                           prefix=("ip", "netns", "exec", cfg["ns_sub"]),
+                           env={"INHAND_HOST_ID": "hosta"})
+    finally:
+        if access is not None:
+            access.remove()
+    print(json.dumps(figures), flush=True)
+
+
 if __name__ == "__main__":
-    _child(json.loads(sys.argv[1]))
+    config = json.loads(sys.argv[1])
+    if config.get("role") == "hosts":
+        _hosts_side(config)
+    else:
+        _child(config)
