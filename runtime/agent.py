@@ -174,11 +174,12 @@ class Agent:
                 run.last_sup = now
         if run is None:
             return
-        for pid, (_name, proc) in list(run.procs.items()):
+        for pid, (name, proc) in list(run.procs.items()):
             rc = proc.poll()
             if rc is not None:
                 run.exits[pid] = rc
                 del run.procs[pid]
+                self.note(f"{name} (pid {pid}) exited with code {rc}")
         silent = now - run.last_sup
         if run.lost_at is None and silent > 2 * run.period:
             run.lost_at = now - silent

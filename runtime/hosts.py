@@ -39,8 +39,9 @@ from inhand.runtime.launchfile import HostSpec, LaunchSpec, NodeSpec
 
 LINK_LOST = 255          # the exit code of a node whose host was lost
 RPC_TIMEOUT = 2.0        # s for an agent to answer
-HELLO_TIMEOUT = 5.0      # s for an agent to answer first (the hub connects meanwhile)
+HELLO_TIMEOUT = 3.0      # s for an agent to answer first (the hub connects meanwhile)
 CLOCK_SAMPLES = 8
+END_TIMEOUT = 12.0       # s for an agent to stop what still runs (3 groups, SIGKILL after 3 s)
 SETTLE_TIMEOUT = 5.0     # s the supervisor waits, at the end, for a lost host to come back
 
 
@@ -261,8 +262,8 @@ class Hosts:
     def close(self) -> None:
         """End the run on every agent (it stops what still runs) and stop beating."""
         for host in self.hosts.values():
-            if not host.lost(time.monotonic()):
-                host.rpc("end")
+            if not host.lost(time.monotonic()):     # (the agent stops what still runs)
+                host.rpc("end", timeout=END_TIMEOUT)
         self._stop.set()
         self._thread.join()
         for host in self.hosts.values():

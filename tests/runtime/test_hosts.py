@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -18,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from waiting import until
 
 from inhand.core.errors import UserError
 from inhand.runtime import launchfile, netns
@@ -221,7 +223,8 @@ def test_a_cut_link_is_a_lost_host_and_both_sides_are_in_the_log(two_hosts,
     agent_side = [t for k, t in events if k == "agent"]
     assert any("link to the supervisor lost" in t and "1 nodes run on" in t for t in agent_side)
     assert any("link to the supervisor back" in t for t in agent_side)
-    assert "stopping sink: the run ended" in agent.text()
+    # the supervisor stops what it gave up once the link is back
+    until(lambda: re.search(r"sink \(pid \d+\) exited with code", agent.text()) is not None)
 
 
 def _one_line_exit_2(done: subprocess.CompletedProcess, *words: str) -> None:
