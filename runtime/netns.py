@@ -19,7 +19,9 @@ import contextlib
 import os
 import secrets
 import shutil
+import signal
 import subprocess
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -64,9 +66,14 @@ class VethPair:
             raise OSError(f"ip link set {self.veth_a}: {done.stderr.strip()}")
 
 
+def _raise_exit(signum: int, _frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
 @contextlib.contextmanager
 def veth_pair(prefix: str | None = None) -> Iterator[VethPair]:
-    """Make the two namespaces and their link; remove them on exit (even on failure)."""
+    """Make the two namespaces and their link; remove them on exit (even on failure, and on
+    SIGTERM, e.g. a CI time-out: in the main thread it raises SystemExit meanwhile)."""
     tag = prefix or f"inh{secrets.token_hex(3)}"
     subnet = 64 + secrets.randbelow(128)
     pair = VethPair(a=f"{tag}a", b=f"{tag}b", addr_a=f"10.{subnet}.0.1",
@@ -79,6 +86,8 @@ def veth_pair(prefix: str | None = None) -> Iterator[VethPair]:
              ("-n", pair.a, "link", "set", "lo", "up"), ("-n", pair.b, "link", "set", "lo", "up"),
              ("-n", pair.a, "link", "set", pair.veth_a, "up"),
              ("-n", pair.b, "link", "set", f"{tag}vb", "up")]
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_exit) if main else None
     try:
         for step in steps:
             done = _ip(*step)
@@ -88,3 +97,5 @@ def veth_pair(prefix: str | None = None) -> Iterator[VethPair]:
     finally:
         for ns in (pair.a, pair.b):
             _ip("netns", "delete", ns)
+        if main:
+            signal.signal(signal.SIGTERM, previous)
