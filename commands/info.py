@@ -70,6 +70,16 @@ def _print(info: dict) -> None:
                   f"{n['nonfinite']:>7}  {bus:>7}{restarts}")
     else:
         print("nodes:     no status heartbeats in the log")
+    hosts = info["cross_host_latency"]
+    if hosts:
+        width = max(len(t) for t in hosts)
+        print("latency by host (publisher's stamp to the recorder, clock offsets taken out):")
+        print(f"  {'topic':<{width}}  {'from host':<12}  {'p50 ms':>8}  {'p99 ms':>8}")
+        for topic, row in hosts.items():
+            where = (row["host"] or "supervisor") + (" *" if row["cross_host"] else "")
+            print(f"  {topic:<{width}}  {where:<12}  {row['latency_p50_ms']:>8.3f}  "
+                  f"{row['latency_p99_ms']:>8.3f}")
+        print("  (* crosses hosts)")
     events = info["events"]
     counts = ", ".join(f"{k} {v}" for k, v in info["event_counts"].items()) or "none"
     print(f"events:    {counts}")

@@ -6,6 +6,7 @@ or damaged file into a complete, indexed one.
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -118,6 +119,59 @@ def _topic_row(chans: list[Channel]) -> dict:
             "view_of": view, "decodable": mtype is not None or view is not None}
 
 
+_CLOCK_RE = re.compile(r"^host ([A-Za-z][A-Za-z0-9_]*): clock offset ([-+][0-9.]+) ms")
+
+
+def _placement(reader: LogReader) -> tuple[dict[str, str], str] | None:
+    """Of a run over several hosts (its attached launch file has ``hosts:``): the host of
+    each topic's producer ("" = the supervisor's) and the recorder's host; None otherwise, or
+    when the launch file no longer loads here."""
+    import yaml
+
+    from inhand.runtime import graph, launchfile
+
+    text = next((d for n, _, d in reader.attachments if n.startswith("launch")), None)
+    try:
+        data = yaml.safe_load(text.decode("utf-8")) if text else None
+        if not isinstance(data, dict) or not data.get("hosts"):
+            return None
+        for key in ("hosts", "bus", "extends"):     # files of the run's machines
+            data.pop(key, None)
+        placed = {name: (node.pop("host", "") or "") for name, node in data["nodes"].items()
+                  if isinstance(node, dict)}
+        spec = launchfile.load_text(yaml.safe_dump(data))
+    except (UserError, yaml.YAMLError, UnicodeDecodeError, AttributeError, TypeError):
+        return None
+    producers = {p.topic: placed.get(p.node, "") for p in graph.build(spec).producers()}
+    recorder = next((placed.get(n.name, "") for n in spec.nodes if n.role == "recorder"), "")
+    return producers, recorder
+
+
+def _cross_host(reader: LogReader, events: list[dict]) -> dict[str, dict]:
+    """Per topic of a run over several hosts (wall clock): its producer's host and the latency
+    from its stamp (the producer's clock) to its receipt by the recorder (the recorder's
+    clock), p50/p99 [ms], with each host's clock offset (the ``clock`` events) taken out."""
+    placement = _placement(reader)
+    if placement is None or reader.metadata.get("run", {}).get("clock") == "lockstep":
+        return {}
+    producers, recorder = placement
+    offsets = {m.group(1): float(m.group(2)) for e in events if e["kind"] == "clock"
+               and (m := _CLOCK_RE.match(e["text"]))}
+    out = {}
+    for topic, chans in sorted(reader.topics().items()):
+        host = producers.get(topic, producers.get("events", "") if topic == "events" else None)
+        chans = [c for c in chans if c.view_of is None and c.count]
+        if host is None or not chans:
+            continue
+        lat = np.concatenate([(c.publish_times.astype(np.int64) - c.log_times.astype(np.int64))
+                              for c in chans]) * 1e-6
+        lat = lat + offsets.get(host, 0.0) - offsets.get(recorder, 0.0)
+        out[topic] = {"host": host, "cross_host": host != recorder,
+                      "latency_p50_ms": float(np.percentile(lat, 50)),
+                      "latency_p99_ms": float(np.percentile(lat, 99))}
+    return out
+
+
 def summarize(reader: LogReader) -> dict:
     """Everything ``inhand info`` prints, as one JSON-able dict."""
     rec = reader.recovery
@@ -151,6 +205,7 @@ def summarize(reader: LogReader) -> dict:
         "nodes": nodes,
         "undecodable_heartbeats": bad_heartbeats,
         "events": events,
+        "cross_host_latency": _cross_host(reader, events),
         "event_counts": dict(Counter(e["kind"] for e in events)),
         "drops": {
             # final counts (metadata, written on a clean close) or the recorder's heartbeat

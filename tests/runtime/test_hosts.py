@@ -217,12 +217,19 @@ def test_a_cut_link_is_a_lost_host_and_both_sides_are_in_the_log(two_hosts,
     reader.join(5)
     out = "".join(lines)
     assert "link_lost: host arm" in out and "crash: sink: link to host 'arm' lost" in out, out
-    events = _events(next((tmp_path / "runs").glob("split-*.mcap")))
+    log = next((tmp_path / "runs").glob("split-*.mcap"))
+    events = _events(log)
     kinds = [k for k, _ in events]
     assert kinds.index("link_lost") < kinds.index("stop") < kinds.index("link_back")
     agent_side = [t for k, t in events if k == "agent"]
     assert any("link to the supervisor lost" in t and "1 nodes run on" in t for t in agent_side)
     assert any("link to the supervisor back" in t for t in agent_side)
+    info = json.loads(subprocess.run([*CLI, "info", "--json", str(log)], capture_output=True,
+                                     text=True, timeout=60, check=True).stdout)
+    latency = info["cross_host_latency"]
+    assert latency["status/sink"]["host"] == "arm" and latency["status/sink"]["cross_host"]
+    assert latency["joint_command"]["host"] == "" and not latency["joint_command"]["cross_host"]
+    assert latency["status/sink"]["latency_p99_ms"] >= latency["status/sink"]["latency_p50_ms"]
     # the supervisor stops what it gave up once the link is back
     until(lambda: re.search(r"sink \(pid \d+\) exited with code", agent.text()) is not None)
 
