@@ -205,6 +205,8 @@ class Agent:
             reply = {"error": str(exc)}
         except (ValueError, TypeError, KeyError) as exc:
             reply = {"error": f"malformed request: {exc}"}
+        except OSError as exc:             # e.g. a node process that cannot be started
+            reply = {"error": f"{op}: {exc}"}
         query.reply(rpc_key(self.name), json.dumps(reply))
 
     def _op_hello(self, request: dict) -> dict:

@@ -108,8 +108,9 @@ class RemoteProc:
 
     local = False
 
-    def __init__(self, host: RemoteHost, pid: int) -> None:
+    def __init__(self, host: RemoteHost, pid: int, error: str | None = None) -> None:
         self.host, self.pid = host, pid
+        self.error = error                   # why the agent did not start it (pid 0)
         self.how: str | None = None          # why it ended, when not an exit code
         self.returncode: int | None = None
         if pid > 0:
@@ -119,6 +120,9 @@ class RemoteProc:
         if self.returncode is None:
             if self.pid in self.host.exits:
                 self.returncode = self.host.exits[self.pid]
+            elif self.error is not None:
+                self.how = f"host {self.host.name!r} did not start it: {self.error}"
+                self.returncode = LINK_LOST
             elif self.pid <= 0 or self.host.lost(time.monotonic()):
                 silent = time.monotonic() - self.host.last_beat
                 self.how = f"link to host {self.host.name!r} lost (no beat for {silent:.2f} s)"
@@ -214,8 +218,9 @@ class Hosts:
             if host is None:
                 return local(spec)
             answer = None if host.lost(time.monotonic()) else host.rpc("spawn", name=spec.name)
-            pid = int(answer["pid"]) if answer and "pid" in answer else 0
-            return RemoteProc(host, pid)
+            if answer is not None and "pid" in answer:
+                return RemoteProc(host, int(answer["pid"]))
+            return RemoteProc(host, 0, answer.get("error", "no pid") if answer else None)
         return spawn
 
     def news(self, now: float) -> list[tuple[str, str]]:

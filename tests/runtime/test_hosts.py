@@ -7,6 +7,7 @@ plugin the agent lacks, another code version).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -101,12 +102,12 @@ needs_netns = pytest.mark.skipif(UNAVAILABLE is not None, reason=str(UNAVAILABLE
 class _Agent:
     """``inhand agent arm`` in namespace ``a``, its output collected."""
 
-    def __init__(self, pair: netns.VethPair, secret: Path, env: dict | None = None) -> None:
-        self.endpoint = f"tcp/{pair.addr_a}:{PORT}"
+    def __init__(self, pair: netns.VethPair, secret: Path, port: int = PORT) -> None:
+        self.endpoint = f"tcp/{pair.addr_a}:{port}"
         self.proc = subprocess.Popen(
             pair.run(pair.a, [*CLI, "agent", "arm", "--listen", self.endpoint, "--secret-file",
                               str(secret)]),
-            stderr=subprocess.PIPE, text=True, env=env)
+            stderr=subprocess.PIPE, text=True)
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -296,3 +297,37 @@ def test_an_agent_of_another_code_version_refuses_the_run(two_hosts) -> None:
     replies = [json.loads(line) for line in done.stdout.splitlines()]
     assert replies and "version mismatch" in replies[0]["error"], done
     assert code_version() in replies[0]["error"]
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError, IndexError, ValueError):
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(stat.parent.name))
+    return out
+
+
+@needs_netns
+@pytest.mark.slow
+def test_an_agent_that_dies_takes_its_nodes_down(two_hosts, tmp_path: Path) -> None:
+    pair, _, secret = two_hosts
+    agent = _Agent(pair, secret, port=PORT + 2)      # an agent of its own, to be killed
+    try:
+        file = _split(tmp_path, agent.endpoint, secret, extra="duration: 30\n")
+        sup = subprocess.Popen(pair.run(pair.b, [*CLI, "launch", str(file)]), cwd=tmp_path,
+                               stderr=subprocess.PIPE, text=True)
+        lines: list[str] = []
+        threading.Thread(target=lambda: lines.extend(sup.stderr), daemon=True).start()
+        deadline = time.monotonic() + 60
+        while not any("sink 2" in line or "sink 3" in line for line in lines):
+            assert sup.poll() is None and time.monotonic() < deadline, "".join(lines)
+            time.sleep(0.05)
+        nodes = _children(agent.proc.pid)
+        assert len(nodes) == 1                    # the sink
+        agent.proc.kill()
+        until(lambda: not Path(f"/proc/{nodes[0]}").exists())   # the parent-death rule
+        assert sup.wait(60) == 1
+        assert any("crash: sink: link to host 'arm' lost" in line for line in lines), lines
+    finally:
+        agent.stop()
