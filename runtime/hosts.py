@@ -41,6 +41,7 @@ LINK_LOST = 255          # the exit code of a node whose host was lost
 RPC_TIMEOUT = 2.0        # s for an agent to answer
 HELLO_TIMEOUT = 3.0      # s for an agent to answer first (the hub connects meanwhile)
 CLOCK_SAMPLES = 8
+PREPARE_TIMEOUT = 120.0  # s for an agent to import the node classes placed on it (heavy ones)
 END_TIMEOUT = 12.0       # s for an agent to stop what still runs (3 groups, SIGKILL after 3 s)
 SETTLE_TIMEOUT = 5.0     # s the supervisor waits, at the end, for a lost host to come back
 
@@ -182,8 +183,9 @@ class Hosts:
             if hello.get("version") != version:
                 raise UserError(f"{host.where()}: version mismatch: the agent runs inhand "
                                 f"{hello.get('version')}, this supervisor {version}")
-            answer = host.rpc("prepare", version=version, clock=self.launch.clock,
-                              shm=self.shm, launch_text=self.launch_text,
+            answer = host.rpc("prepare", timeout=PREPARE_TIMEOUT, version=version,
+                              clock=self.launch.clock, shm=self.shm,
+                              launch_text=self.launch_text,
                               nodes=[n.to_json() for n in host.nodes])
             if answer is None or "error" in answer:
                 why = "no answer" if answer is None else answer["error"]

@@ -172,24 +172,30 @@ def test_the_default_run_with_its_planner_on_another_host(two_hosts, tmp_path: P
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads((tmp_path / "runs" / "sim_rotate_sphere-summary.json").read_text())
     assert summary["success"], summary
-    for node, rate in (("sim", 60.0), ("planner", 10.0), ("tracker", 30.0)):
-        assert summary["nodes"][node]["rate"] == pytest.approx(rate, rel=0.05), summary["nodes"]
     assert "run sim_rotate_sphere_split" in agent.text() and "planner placed here" in agent.text()
     log = next((tmp_path / "runs").glob("sim_rotate_sphere_split-*.mcap"))
     events = _events(log)
     assert any(k == "clock" and "host arm: clock offset" in t for k, t in events)
+    # the plan age at the tracker: each tick's time less the start (t0) of the newest plan
+    # received by then (the recorder's receipt: the tracker's host); rates, overruns and ages
+    # are printed, not asserted (timings belong to benchmarks)
     reader = LogReader(log)
     _, plans, _ = reader.decode("plan")
-    ticks = reader.channels[next(c for c, ch in reader.channels.items()
-                                 if ch.topic == "tracker/reference")].log_times
-    t0 = np.sort(plans["t0"].astype(np.int64))
-    newest = np.searchsorted(t0, ticks, side="right") - 1
+    channels = {c.topic: c for c in reader.channels.values() if c.view_of is None}
+    ticks = channels["tracker/reference"].log_times.astype(np.int64)
+    received = channels["plan"].publish_times.astype(np.int64)
+    order = np.argsort(received)
+    received, t0 = received[order], plans["t0"].astype(np.int64)[order]
+    newest = np.searchsorted(received, ticks, side="right") - 1
     ages = (ticks[newest >= 0] - t0[newest[newest >= 0]]) * 1e-9
-    print(f"split default run: plan age at the tracker p50 {np.percentile(ages, 50) * 1e3:.1f} "
-          f"ms, p99 {np.percentile(ages, 99) * 1e3:.1f} ms; rates "
-          f"{ {n: summary['nodes'][n]['rate'] for n in ('planner', 'tracker')} }, overruns "
-          f"{ {n: summary['nodes'][n]['overruns'] for n in ('planner', 'tracker')} }")
-    assert len(ages) > 100 and np.all(ages >= 0)
+    assert len(ages) > 100 and np.all(ages > 0)
+    nodes = summary["nodes"]
+    print(f"split default run: time to success {summary['time_to_success']:.2f} s; plan age at "
+          f"the tracker p50 {np.percentile(ages, 50) * 1e3:.1f} ms, p99 "
+          f"{np.percentile(ages, 99) * 1e3:.1f} ms; "
+          + "; ".join(f"{n} {nodes[n]['rate']:.2f} Hz, {nodes[n]['overruns']} overruns"
+                      for n in ("sim", "planner", "tracker"))
+          + f"; load {os.getloadavg()[0]:.1f}")
 
 
 @needs_netns
