@@ -57,6 +57,7 @@ class RemoteHost:
         self.pids: set[int] = set()
         self.journal_len = 0
         self.journal_seen = 0
+        self.beats = 0                       # of this run, received
         self.lost_at: float | None = None
         self.mine: set[int] = set()          # pids of the RemoteProcs that still count
         self._sub = session.declare_subscriber(beat_key(spec.name), self._on_beat)
@@ -79,6 +80,7 @@ class RemoteHost:
             self.pids = {int(p) for p in beat["pids"]}
             self.journal_len = int(beat["journal"])
             self.last_beat = time.monotonic()
+            self.beats += 1
 
     def lost(self, now: float) -> bool:
         """Whether the host has been silent for two periods of its fastest node."""
@@ -190,6 +192,11 @@ class Hosts:
             if answer is None or "error" in answer:
                 why = "no answer" if answer is None else answer["error"]
                 raise UserError(f"{host.where()}: {why}")
+            deadline = time.monotonic() + HELLO_TIMEOUT     # its beats run before any spawn
+            while host.beats == 0 and time.monotonic() < deadline:
+                time.sleep(0.005)
+            if host.beats == 0:
+                raise UserError(f"{host.where()}: the agent's beats do not arrive")
 
     def clock_offsets(self) -> list[str]:
         """Each host's clock offset [ms] against this one's (the fastest of CLOCK_SAMPLES

@@ -277,6 +277,10 @@ class Supervisor:
             self.event("ready", child.name, f"pid {key[0]}", show=False)
             if not self.lockstep():
                 self._start_when_all_ready(child)
+        elif self.all_started and not _local(child.proc) and child.status["ticks"] == 0:
+            # a node on another host may have been unknown to the control publisher when its
+            # START went out (no shared-memory ring to catch up from): again, until it ticks
+            self._control(child.name, START)
         overruns = int(child.status["overruns"])
         if overruns > child.overruns_seen:
             child.overruns_seen = overruns
