@@ -20,6 +20,14 @@ the agent saw meanwhile) and ``end``. Both sides beat: the supervisor on
 ``inhand/@agent/<NAME>/sup``, the agent on ``inhand/@agent/<NAME>/beat`` with the exit codes
 of its nodes and their pids, every quarter of the shortest period of its nodes.
 
+Every request, reply and beat is sealed (:func:`seal`: HMAC-SHA256 under the hosts' secret),
+because zenoh routes between the two hubs whatever any session of either network sends: a
+node on another host that joined the supervisor's run with the ``bus:`` secret (not the
+hosts') can reach these keys, and must not start, signal or stop anything here, nor fake a
+beat. A request other than ``hello`` names the session ``hello`` opened (a random challenge)
+and a sequence number above the last of that session's, so a request seen on the way cannot
+be played again; a reply carries its request's nonce; beats carry a counter that only grows.
+
 Faults: the agent's nodes are its children, so the same rule as a supervisor's nodes holds
 (a node whose parent dies stops and cleans up after it): an agent that dies takes its nodes
 down. A link silent for two periods of the fastest node here is lost: the agent writes it in
@@ -35,8 +43,10 @@ other's segments for local ones.
 from __future__ import annotations
 
 import hashlib
+import hmac
 import json
 import os
+import secrets
 import signal
 import subprocess
 import sys
@@ -53,6 +63,7 @@ ORPHAN_TIMEOUT = 10.0    # s without a supervisor before the agent stops the run
 LOOP = 0.002             # s between two rounds of the agent's loop
 BEAT_MIN, BEAT_MAX = 0.005, 0.05   # s: bounds of the beat period (a quarter of a period)
 ROLE_ORDER = ("node", "actuator", "recorder")   # the order nodes stop in
+MAX_SESSIONS = 16        # sessions (hello challenges) an agent keeps; the oldest go first
 _PACKAGES = ("core", "runtime", "models", "planners", "controllers", "drivers", "tasks",
              "evals", "bench", "commands", "launch")
 
@@ -67,6 +78,28 @@ def beat_key(host: str) -> str:
 
 def sup_key(host: str) -> str:
     return f"inhand/@agent/{host}/sup"
+
+
+def seal(secret: str, message: dict) -> str:
+    """``message`` as JSON with its HMAC-SHA256 under the hosts' ``secret``."""
+    body = json.dumps(message, sort_keys=True)
+    mac = hmac.new(secret.encode(), body.encode(), hashlib.sha256).hexdigest()
+    return json.dumps({"body": body, "mac": mac})
+
+
+def unseal(secret: str, data: bytes) -> dict | None:
+    """The message :func:`seal` made of ``data`` with ``secret``; None when ``data`` is not one
+    (malformed, or sealed with another secret)."""
+    try:
+        outer = json.loads(data)
+        body, mac = outer["body"], outer["mac"]
+        expected = hmac.new(secret.encode(), body.encode(), hashlib.sha256).hexdigest()
+        if not (isinstance(mac, str) and hmac.compare_digest(mac, expected)):
+            return None
+        message = json.loads(body)
+    except (ValueError, TypeError, KeyError, AttributeError):
+        return None
+    return message if isinstance(message, dict) else None
 
 
 def beat_period(periods: list[float]) -> float:
@@ -111,6 +144,7 @@ class _Run:
     procs: dict[int, tuple[str, Any]] = field(default_factory=dict)   # pid -> (name, Popen)
     exits: dict[int, int] = field(default_factory=dict)               # pid -> exit code
     last_sup: float = 0.0                  # monotonic s of the supervisor's last beat
+    sup_count: int = 0                     # the counter of the supervisor's last beat
     lost_at: float | None = None           # when the link was found lost
 
 
@@ -122,7 +156,7 @@ class Agent:
         from inhand.runtime.access import BusAccess
         from inhand.runtime.bus import Bus
 
-        self.name, self.version = name, code_version()
+        self.name, self.version, self.secret = name, code_version(), secret
         self.access = BusAccess.create(admits=secret)
         try:
             if tls is not None:
@@ -138,8 +172,10 @@ class Agent:
         self.beat = session.declare_publisher(beat_key(name))
         self.run: _Run | None = None
         self.journal: list[tuple[int, str]] = []   # (time_ns, text) for the supervisor's log
+        self.sessions: dict[str, int] = {}   # hello's challenge -> its last request's seq
         self._stop = False
         self._next_beat = 0.0
+        self._beats = 0
 
     def stop(self) -> None:
         self._stop = True
@@ -167,7 +203,10 @@ class Agent:
             now = time.monotonic()
         run = self.run
         while (sample := self.sup.try_recv()) is not None:
-            if run is not None and sample.payload.to_bytes() == run.run_id.encode():
+            beat = unseal(self.secret, sample.payload.to_bytes())
+            if run is not None and beat is not None and beat.get("run") == run.run_id and \
+                    isinstance(beat.get("n"), int) and beat["n"] > run.sup_count:
+                run.sup_count = beat["n"]
                 if run.lost_at is not None:
                     self.note(f"link to the supervisor back after {now - run.lost_at:.2f} s")
                     run.lost_at = None
@@ -190,16 +229,25 @@ class Agent:
             return
         if now >= self._next_beat:
             self._next_beat = now + beat_period([run.period])
-            self.beat.put(json.dumps({"run": run.run_id, "exits": run.exits,
-                                      "pids": sorted(run.procs), "journal": len(self.journal)}))
+            self._beats += 1
+            self.beat.put(seal(self.secret, {"run": run.run_id, "n": self._beats,
+                                             "exits": run.exits, "pids": sorted(run.procs),
+                                             "journal": len(self.journal)}))
 
     # --- the supervisor's requests -----------------------------------------------------------
     def _answer(self, query: Any) -> None:
+        request = unseal(self.secret, query.payload.to_bytes() if query.payload is not None
+                         else b"")
+        if request is None:                # not a supervisor's: told so, unsealed
+            query.reply(rpc_key(self.name), json.dumps({"error": "request not sealed with "
+                                                        "the hosts' secret: refused"}))
+            return
+        op = request.get("op")
         try:
-            request = json.loads(query.payload.to_bytes()) if query.payload is not None else {}
-            op = request.get("op") if isinstance(request, dict) else None
             if op not in OPS:
                 raise UserError(f"unknown request {op!r}")
+            if op != "hello":
+                self._admit(request)
             reply = getattr(self, f"_op_{op}")(request)
         except UserError as exc:
             reply = {"error": str(exc)}
@@ -207,10 +255,23 @@ class Agent:
             reply = {"error": f"malformed request: {exc}"}
         except OSError as exc:             # e.g. a node process that cannot be started
             reply = {"error": f"{op}: {exc}"}
-        query.reply(rpc_key(self.name), json.dumps(reply))
+        reply["nonce"] = request.get("nonce")
+        query.reply(rpc_key(self.name), seal(self.secret, reply))
+
+    def _admit(self, request: dict) -> None:
+        """A request of a session ``hello`` opened, numbered above its last (no replay)."""
+        session, seq = request.get("session"), request.get("seq")
+        last = self.sessions.get(session) if isinstance(session, str) else None
+        if last is None or not isinstance(seq, int) or seq <= last:
+            raise UserError("request refused: not of an open session, or played again")
+        self.sessions[session] = seq
 
     def _op_hello(self, request: dict) -> dict:
-        return {"version": self.version, "host": self.name}
+        challenge = secrets.token_hex(16)
+        self.sessions[challenge] = 0
+        while len(self.sessions) > MAX_SESSIONS:
+            del self.sessions[next(iter(self.sessions))]
+        return {"version": self.version, "host": self.name, "session": challenge}
 
     def _op_clock(self, request: dict) -> dict:
         return {"now": time.time_ns()}

@@ -19,12 +19,16 @@ listens at an endpoint; the run's hub connects to each (presenting the hosts' se
   supervisor applies their ``on_crash`` policies; once the host is back, its agent's journal
   (what it saw meanwhile) goes into the run's events, and stray processes of nodes the
   supervisor gave up are stopped.
+
+Requests, replies and beats are sealed with the hosts' secret (:func:`inhand.runtime.agent.seal`):
+what is not, or is not the answer to this request, or a beat played again, is ignored.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
+import itertools
+import secrets
 import signal
 import socket
 import subprocess
@@ -34,6 +38,7 @@ from collections.abc import Callable
 from typing import Any
 
 from inhand.core.errors import UserError
+from inhand.runtime import agent
 from inhand.runtime.agent import beat_key, beat_period, code_version, rpc_key, sup_key
 from inhand.runtime.launchfile import HostSpec, LaunchSpec, NodeSpec
 
@@ -49,8 +54,14 @@ SETTLE_TIMEOUT = 5.0     # s the supervisor waits, at the end, for a lost host t
 class RemoteHost:
     """One host of the run: its agent's endpoint, its nodes, what its beats say."""
 
-    def __init__(self, spec: HostSpec, session: Any, run_id: str, nodes: list[NodeSpec]) -> None:
+    def __init__(self, spec: HostSpec, session: Any, run_id: str, nodes: list[NodeSpec],
+                 secret: str) -> None:
         self.spec, self.session, self.run_id, self.nodes = spec, session, run_id, nodes
+        self.secret = secret                 # the hosts' (seals requests, replies and beats)
+        self.agent_session: str | None = None    # the challenge of the agent's hello
+        self._seq = itertools.count(1)       # of the requests in that session
+        self._sup_count = itertools.count(1)  # of this side's beats
+        self._beat_count = 0                 # the counter of the agent's last beat
         self.period = min(n.period for n in nodes)
         self.last_beat = time.monotonic()
         self.exits: dict[int, int] = {}
@@ -73,9 +84,10 @@ class RemoteHost:
 
     def _on_beat(self, sample: Any) -> None:
         with contextlib.suppress(ValueError, TypeError, AttributeError, KeyError):
-            beat = json.loads(sample.payload.to_bytes())
-            if beat["run"] != self.run_id:
+            beat = agent.unseal(self.secret, sample.payload.to_bytes())
+            if beat is None or beat["run"] != self.run_id or int(beat["n"]) <= self._beat_count:
                 return
+            self._beat_count = int(beat["n"])
             self.exits = {int(k): int(v) for k, v in beat["exits"].items()}
             self.pids = {int(p) for p in beat["pids"]}
             self.journal_len = int(beat["journal"])
@@ -87,17 +99,25 @@ class RemoteHost:
         return now - self.last_beat > 2 * self.period
 
     def beat(self) -> None:
-        self._sup.put(self.run_id)
+        self._sup.put(agent.seal(self.secret, {"run": self.run_id, "n": next(self._sup_count)}))
 
     def rpc(self, op: str, timeout: float = RPC_TIMEOUT, **fields: Any) -> dict | None:
-        """The agent's answer to ``op`` (None: no answer within ``timeout``)."""
-        payload = json.dumps({"op": op, "run_id": self.run_id, **fields})
+        """The agent's answer to ``op`` (None: no answer within ``timeout``, or no session:
+        ``hello`` opens one)."""
+        if op != "hello" and self.agent_session is None:
+            return None
+        nonce = secrets.token_hex(8)
+        request = {"op": op, "run_id": self.run_id, "nonce": nonce, **fields}
+        if op != "hello":
+            request |= {"session": self.agent_session, "seq": next(self._seq)}
+        payload = agent.seal(self.secret, request)
         for reply in self.session.get(rpc_key(self.name), payload=payload, timeout=timeout):
             if reply.ok is not None:
-                with contextlib.suppress(ValueError):
-                    answer = json.loads(reply.ok.payload.to_bytes())
-                    if isinstance(answer, dict):
-                        return answer
+                answer = agent.unseal(self.secret, reply.ok.payload.to_bytes())
+                if answer is not None and answer.get("nonce") == nonce:
+                    if op == "hello" and isinstance(answer.get("session"), str):
+                        self.agent_session, self._seq = answer["session"], itertools.count(1)
+                    return answer
         return None
 
     def close(self) -> None:
@@ -154,10 +174,11 @@ class Hosts:
     """The other hosts of a run (the launch file's ``hosts:``), over the hub ``bus``."""
 
     def __init__(self, launch: LaunchSpec, bus: Any, run_id: str, launch_text: str,
-                 shm: bool = True) -> None:
+                 secret: str, shm: bool = True) -> None:
+        """``secret``: the hosts' (``hosts.NAME.secret_file``)."""
         self.launch, self.run_id, self.launch_text, self.shm = launch, run_id, launch_text, shm
         placed = {h.name: [n for n in launch.nodes if n.host == h.name] for h in launch.hosts}
-        self.hosts = {h.name: RemoteHost(h, bus.session, run_id, placed[h.name])
+        self.hosts = {h.name: RemoteHost(h, bus.session, run_id, placed[h.name], secret)
                       for h in launch.hosts if placed[h.name]}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._beat, name="inhand-host-beat", daemon=True)

@@ -72,10 +72,10 @@ def open_session(spec: LaunchSpec, *, run_id: str | None = None, shm: bool = Tru
             printer = StatusPrinter(stream=stream, tty=False)
         access = BusAccess.create(spec.bus)
         text = spec.text if launch_text is None else launch_text
-        if spec.hosts:
-            access.join_hosts(read_secret(spec.hosts[0].secret_file),
-                              next((h.root_ca for h in spec.hosts if h.root_ca), None))
         try:
+            secret = read_secret(spec.hosts[0].secret_file) if spec.hosts else ""
+            if spec.hosts:
+                access.join_hosts(secret, next((h.root_ca for h in spec.hosts if h.root_ca), None))
             bus = Bus(run_id, listen=[access.endpoint, *access.listen], shm=shm, access=access,
                       connect=[h.endpoint for h in spec.hosts] or None)
             hosts = None
@@ -83,7 +83,7 @@ def open_session(spec: LaunchSpec, *, run_id: str | None = None, shm: bool = Tru
                 spawner = ProcessSpawner(run_id, access.endpoint, spec.clock, shm=shm,
                                          launch_text=text, access=access)
                 if spec.hosts:
-                    hosts = Hosts(spec, bus, run_id, text, shm=shm)
+                    hosts = Hosts(spec, bus, run_id, text, secret, shm=shm)
                     hosts.check()
                     spawner = hosts.spawner(spawner)
                 yield Supervisor(spec, bus, run_id, spawner, printer=printer, hosts=hosts)

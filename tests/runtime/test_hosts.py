@@ -276,33 +276,66 @@ def test_bad_hosts_at_start_are_one_line_errors_and_start_nothing(two_hosts,
     assert agent.proc.poll() is None
 
 
-QUERY = """
+ASK = """
 import json, sys, zenoh
-endpoint, secret, key, request = sys.argv[1:5]
+from inhand.runtime.agent import seal, unseal
+endpoint, secret, key, steps = sys.argv[1:5]
 conf = zenoh.Config()
 conf.insert_json5("mode", '"client"')
 conf.insert_json5("scouting/multicast/enabled", "false")
 conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
 conf.insert_json5("transport/auth/usrpwd", json.dumps({"user": "remote", "password": secret}))
-with zenoh.open(conf) as session:
-    for reply in session.get(key, payload=request, timeout=5):
+def ask(payload):
+    for reply in session.get(key, payload=payload, timeout=5):
         if reply.ok is not None:
-            print(reply.ok.payload.to_bytes().decode())
+            data = reply.ok.payload.to_bytes()
+            return unseal(secret, data) or dict(json.loads(data), sealed=False)
+with zenoh.open(conf) as session:
+    hello = ask(seal(secret, {"op": "hello", "nonce": "n0"}))
+    replies, payload = [hello], None
+    for seq, (how, request) in enumerate(json.loads(steps), 1):
+        request = request | {"session": hello["session"], "seq": seq, "nonce": f"n{seq}"}
+        if how != "again":
+            payload = {"sealed": seal(secret, request), "other_secret": seal(secret + "x", request),
+                       "unsealed": json.dumps(request)}[how]
+        replies.append(ask(payload))
+    print(json.dumps(replies))
 """
+
+
+def _ask(pair: netns.VethPair, agent: _Agent, steps: list[tuple[str, dict]]) -> list[dict]:
+    """As a supervisor would (in namespace b, with the hosts' secret): ``hello``, then each
+    request of ``steps`` (``how``: sealed, other_secret, unsealed, or again: the previous
+    payload once more); the agent's replies."""
+    done = subprocess.run(pair.run(pair.b, [sys.executable, "-c", ASK, agent.endpoint, SECRET,
+                                            rpc_key("arm"), json.dumps(steps)]),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)
+
+
+def _prepare(version: str, run_id: str, nodes: list[str]) -> dict:
+    return {"op": "prepare", "run_id": run_id, "version": version, "clock": "wall", "shm": True,
+            "launch_text": "", "nodes": nodes}
 
 
 @needs_netns
 @pytest.mark.slow
-def test_an_agent_of_another_code_version_refuses_the_run(two_hosts) -> None:
+def test_the_agent_refuses_another_code_version_and_requests_not_sealed_or_replayed(
+        two_hosts) -> None:
     pair, agent, _ = two_hosts
-    request = {"op": "prepare", "run_id": "r1", "version": "0.0.0 (000000000000)",
-               "clock": "wall", "shm": True, "launch_text": "", "nodes": []}
-    done = subprocess.run(pair.run(pair.b, [sys.executable, "-c", QUERY, agent.endpoint, SECRET,
-                                            rpc_key("arm"), json.dumps(request)]),
-                          capture_output=True, text=True, timeout=60)
-    replies = [json.loads(line) for line in done.stdout.splitlines()]
-    assert replies and "version mismatch" in replies[0]["error"], done
-    assert code_version() in replies[0]["error"]
+    spawn = {"op": "spawn", "run_id": "r1", "name": "sink"}
+    hello, prepare, again, other_secret, unsealed = _ask(pair, agent, [
+        ("sealed", _prepare("0.0.0 (000000000000)", "r1", [])), ("again", {}),
+        ("other_secret", spawn), ("unsealed", spawn)])
+    assert hello["version"] == code_version() and hello["nonce"] == "n0"
+    assert "version mismatch" in prepare["error"] and code_version() in prepare["error"]
+    assert prepare["nonce"] == "n1"                              # the answer to this request
+    assert "played again" in again["error"]                      # a request seen on the way
+    for refused in (other_secret, unsealed):                     # e.g. a node of bus: joined
+        assert refused["sealed"] is False and "not sealed with the hosts' secret" in \
+            refused["error"]
+    assert "run r1" not in agent.text()                          # nothing prepared
 
 
 def _children(pid: int) -> list[int]:
