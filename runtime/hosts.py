@@ -71,6 +71,7 @@ class RemoteHost:
         self.beats = 0                       # of this run, received
         self.lost_at: float | None = None
         self.mine: set[int] = set()          # pids of the RemoteProcs that still count
+        self.given_up: set[int] = set()      # pids of strays told to stop
         self._sub = session.declare_subscriber(beat_key(spec.name), self._on_beat)
         self._sup = session.declare_publisher(sup_key(spec.name))
 
@@ -255,7 +256,7 @@ class Hosts:
 
     def news(self, now: float) -> list[tuple[str, str]]:
         """(kind, text) events since the last call: links lost and back, the agents' journals
-        once they are back; stray processes of a host that is back are stopped."""
+        once they are back; stray processes of a host that is not lost are stopped."""
         out = []
         for host in self.hosts.values():
             if host.lost(now):
@@ -268,8 +269,10 @@ class Hosts:
                 out.append(("link_back", f"host {host.name}: back after "
                             f"{now - host.lost_at:.2f} s"))
                 host.lost_at = None
-                for pid in host.pids - host.mine:
-                    host.rpc("signal", pid=pid, signal=int(signal.SIGTERM))
+            # strays: nodes the supervisor gave up (a lost link, a spawn whose answer was lost)
+            for pid in host.pids - host.mine - host.given_up:
+                host.given_up.add(pid)
+                host.rpc("signal", pid=pid, signal=int(signal.SIGTERM))
             if host.journal_len > host.journal_seen:
                 answer = host.rpc("journal", since=host.journal_seen)
                 if answer is not None:
