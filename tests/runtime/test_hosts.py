@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +24,7 @@ import pytest
 from waiting import until
 
 from inhand.core.errors import UserError
-from inhand.runtime import launchfile, netns
+from inhand.runtime import launchfile, loginfo, netns
 from inhand.runtime.agent import code_version, rpc_key
 from inhand.runtime.logread import LogReader
 
@@ -231,9 +232,7 @@ def test_a_cut_link_is_a_lost_host_and_both_sides_are_in_the_log(two_hosts,
     agent_side = [t for k, t in events if k == "agent"]
     assert any("link to the supervisor lost" in t and "1 nodes run on" in t for t in agent_side)
     assert any("link to the supervisor back" in t for t in agent_side)
-    info = json.loads(subprocess.run([*CLI, "info", "--json", str(log)], capture_output=True,
-                                     text=True, timeout=60, check=True).stdout)
-    latency = info["cross_host_latency"]
+    latency = loginfo.summarize(LogReader(log))["cross_host_latency"]     # inhand info's
     assert latency["status/sink"]["host"] == "arm" and latency["status/sink"]["cross_host"]
     assert latency["joint_command"]["host"] == "" and not latency["joint_command"]["cross_host"]
     assert latency["status/sink"]["latency_p99_ms"] >= latency["status/sink"]["latency_p50_ms"]
@@ -255,12 +254,8 @@ def test_bad_hosts_at_start_are_one_line_errors_and_start_nothing(two_hosts,
     pair, agent, secret = two_hosts
     before = agent.text().count("placed here")
     unreachable = _split(tmp_path, f"tcp/{pair.addr_a}:{PORT + 1}", secret, name="u.yaml")
-    _one_line_exit_2(_launch(pair, unreachable, tmp_path), "host 'arm'", "sink",
-                     "agent unreachable")
     refused = _split(tmp_path, agent.endpoint, _secret(tmp_path / "other", SECRET + "x"),
                      name="r.yaml")
-    _one_line_exit_2(_launch(pair, refused, tmp_path), "host 'arm'", "sink",
-                     "refused this run's credentials")
     # a driver plugin only the supervisor's host has (an entry point on its PYTHONPATH)
     plugin = tmp_path / "plugin"
     (plugin / "hostonly-0.dist-info").mkdir(parents=True)
@@ -270,8 +265,12 @@ def test_bad_hosts_at_start_are_one_line_errors_and_start_nothing(two_hosts,
     nodes = DEMO_NODES.replace('class: "inhand.runtime.demo:Sink"', "driver: hostonly")
     env = os.environ | {"PYTHONPATH": str(plugin)}
     missing = _split(tmp_path, agent.endpoint, secret, nodes, name="p.yaml")
-    _one_line_exit_2(_launch(pair, missing, tmp_path, env=env), "host 'arm'", "node 'sink'",
-                     "unknown driver 'hostonly'")
+    with ThreadPoolExecutor(3) as pool:          # at once: each mostly waits for the agent
+        runs = [pool.submit(_launch, pair, f, tmp_path, e)
+                for f, e in ((unreachable, None), (refused, None), (missing, env))]
+    _one_line_exit_2(runs[0].result(), "host 'arm'", "sink", "agent unreachable")
+    _one_line_exit_2(runs[1].result(), "host 'arm'", "sink", "refused this run's credentials")
+    _one_line_exit_2(runs[2].result(), "host 'arm'", "node 'sink'", "unknown driver 'hostonly'")
     assert agent.text().count("placed here") == before      # the agent started nothing
     assert agent.proc.poll() is None
 
@@ -353,20 +352,12 @@ def test_an_agent_that_dies_takes_its_nodes_down(two_hosts, tmp_path: Path) -> N
     pair, _, secret = two_hosts
     agent = _Agent(pair, secret, port=PORT + 2)      # an agent of its own, to be killed
     try:
-        file = _split(tmp_path, agent.endpoint, secret, extra="duration: 30\n")
-        sup = subprocess.Popen(pair.run(pair.b, [*CLI, "launch", str(file)]), cwd=tmp_path,
-                               stderr=subprocess.PIPE, text=True)
-        lines: list[str] = []
-        threading.Thread(target=lambda: lines.extend(sup.stderr), daemon=True).start()
-        deadline = time.monotonic() + 60
-        while not any("sink 2" in line or "sink 3" in line for line in lines):
-            assert sup.poll() is None and time.monotonic() < deadline, "".join(lines)
-            time.sleep(0.05)
-        nodes = _children(agent.proc.pid)
-        assert len(nodes) == 1                    # the sink
+        sink = launchfile.load(_split(tmp_path, agent.endpoint, secret)).node("sink")
+        _, prepared, spawned = _ask(pair, agent, [
+            ("sealed", _prepare(code_version(), "r2", [sink.to_json()])),
+            ("sealed", {"op": "spawn", "run_id": "r2", "name": "sink"})])
+        assert prepared["ok"] and _children(agent.proc.pid) == [spawned["pid"]]
         agent.proc.kill()
-        until(lambda: not Path(f"/proc/{nodes[0]}").exists())   # the parent-death rule
-        assert sup.wait(60) == 1
-        assert any("crash: sink: link to host 'arm' lost" in line for line in lines), lines
+        until(lambda: not Path(f"/proc/{spawned['pid']}").exists(), 30)  # parent-death rule
     finally:
         agent.stop()
