@@ -599,9 +599,20 @@ def validate(data: Any, doc: _Doc, default_name: str, text: str = "") -> LaunchS
     ordered = [specs[n] for n in order] + [s for n, s in specs.items() if n not in order]
     delayed = delayed_topics(ordered)
     ordered = [dataclasses.replace(s, delayed=delayed) for s in ordered]
+    bus = _bus(doc, data.get("bus"))
+    _one_ca(doc, bus, hosts)
     return LaunchSpec(name=name, clock=clock, duration=duration, startup_timeout=startup,
-                      nodes=tuple(ordered), source=doc.source, text=text,
-                      bus=_bus(doc, data.get("bus")), hosts=hosts)
+                      nodes=tuple(ordered), source=doc.source, text=text, bus=bus, hosts=hosts)
+
+
+def _one_ca(doc: _Doc, bus: RemoteAccess | None, hosts: tuple[HostSpec, ...]) -> None:
+    """The hub has one TLS CA: the one ``bus.tls.root_ca`` asks clients' certificates of is
+    the one it checks agents' certificates against (else it would take the other's clients)."""
+    host = next((h for h in hosts if h.root_ca is not None), None)
+    if bus is not None and bus.tls.root_ca is not None and host is not None and \
+            bus.tls.root_ca.resolve() != host.root_ca.resolve():
+        raise doc.fail(("hosts", host.name, "root_ca"), "the run's hub has one CA: "
+                       "bus.tls.root_ca is another")
 
 
 def _is_file(path: Path) -> bool:

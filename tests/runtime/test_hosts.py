@@ -89,6 +89,25 @@ def test_bad_hosts_are_one_line_errors_naming_host_and_node(tmp_path: Path, host
     assert expected in str(info.value) and "\n" not in str(info.value)
 
 
+def test_the_hub_has_one_ca_for_agents_and_bus_clients(tmp_path: Path) -> None:
+    files = {n: tmp_path / n for n in ("hub.pem", "hub.key", "bus_ca.pem", "hosts_ca.pem")}
+    for path in files.values():
+        path.write_text("-----BEGIN CERTIFICATE-----\n")
+        path.chmod(0o600)
+    bus = (f"bus: {{listen: [tls/0.0.0.0:7447], secret_file: {_secret(tmp_path / 'b')}, tls: "
+           f"{{certificate: {files['hub.pem']}, private_key: {files['hub.key']}, root_ca: "
+           f"{files['bus_ca.pem']}}}}}\n")
+
+    def hosts(ca: Path) -> str:
+        return (f"hosts: {{arm: {{endpoint: 'tls/h:1', secret_file: {_secret(tmp_path / 's')}, "
+                f"root_ca: {ca}}}}}\nnodes:\n  sink: {{class: 'inhand.runtime.demo:Sink', "
+                "host: arm}\n")
+    spec = launchfile.load_text(bus + hosts(files["bus_ca.pem"]), str(tmp_path / "x.yaml"))
+    assert spec.hosts[0].root_ca == spec.bus.tls.root_ca
+    with pytest.raises(UserError, match=r"hosts\.arm\.root_ca: the run's hub has one CA"):
+        launchfile.load_text(bus + hosts(files["hosts_ca.pem"]), str(tmp_path / "x.yaml"))
+
+
 def test_the_code_version_names_the_package_and_its_source() -> None:
     version = code_version()
     assert version == code_version()
