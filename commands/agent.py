@@ -10,13 +10,10 @@ be opened).
 from __future__ import annotations
 
 import argparse
-import re
 import signal
 from pathlib import Path
 
 from inhand.core.errors import UserError
-
-NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from inhand.runtime.access import TlsFiles, private_file, read_secret
     from inhand.runtime.agent import Agent
-    from inhand.runtime.launchfile import HOST_ENDPOINT_RE
+    from inhand.runtime.launchfile import HOST_ENDPOINT_RE, NAME_RE
 
     if not NAME_RE.match(args.name):
         raise UserError(f"host name {args.name!r}: a letter followed by letters, digits or _")
