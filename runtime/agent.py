@@ -60,7 +60,8 @@ from inhand.core.errors import UserError
 
 OPS = ("hello", "prepare", "spawn", "signal", "clock", "journal", "end")
 ORPHAN_TIMEOUT = 10.0    # s without a supervisor before the agent stops the run's nodes
-LOOP = 0.002             # s between two rounds of the agent's loop
+LOOP = 0.002             # s between two rounds of the agent's loop while it serves a run
+IDLE_LOOP = 0.05         # s between two rounds with no run (a hello waits that long)
 BEAT_MIN, BEAT_MAX = 0.005, 0.05   # s: bounds of the beat period (a quarter of a period)
 ROLE_ORDER = ("node", "actuator", "recorder")   # the order nodes stop in
 MAX_SESSIONS = 16        # sessions (hello challenges) an agent keeps; the oldest go first
@@ -190,7 +191,7 @@ class Agent:
         try:
             while not self._stop:
                 self.step(time.monotonic())
-                time.sleep(LOOP)
+                time.sleep(LOOP if self.run is not None else IDLE_LOOP)
         finally:
             self.end_run("the agent stops")
             self.bus.close()
