@@ -140,7 +140,6 @@ class _Run:
     run_id: str
     specs: dict[str, Any]                  # name -> NodeSpec
     spawner: Any                           # a ProcessSpawner on this host
-    bus: Any
     period: float                          # s: the shortest period of its nodes
     procs: dict[int, tuple[str, Any]] = field(default_factory=dict)   # pid -> (name, Popen)
     exits: dict[int, int] = field(default_factory=dict)               # pid -> exit code
@@ -279,14 +278,17 @@ class Agent:
 
     def _op_prepare(self, request: dict) -> dict:
         """Check a run's nodes here (version, classes, plugins) and make it this agent's."""
-        from inhand.runtime.bus import Bus
-        from inhand.runtime.launchfile import NodeSpec
+        from inhand.runtime.launchfile import CLOCKS, NodeSpec
+        from inhand.runtime.shm import RUN_ID_RE
         from inhand.runtime.supervisor import ProcessSpawner
 
         if request["version"] != self.version:
             raise UserError(f"version mismatch: the agent runs inhand {self.version}, the "
                             f"supervisor {request['version']}")
-        if self.run is not None and self.run.run_id != request["run_id"]:
+        run_id, clock = request["run_id"], request["clock"]
+        if not (isinstance(run_id, str) and RUN_ID_RE.match(run_id)) or clock not in CLOCKS:
+            raise UserError(f"bad run id {run_id!r} or clock {clock!r}")
+        if self.run is not None and self.run.run_id != run_id:
             raise UserError(f"busy with run {self.run.run_id}")
         specs = {}
         for text in request["nodes"]:
@@ -296,14 +298,13 @@ class Agent:
             except UserError as exc:
                 raise UserError(f"node {spec.name!r}: {exc}") from None
             specs[spec.name] = spec
+        if not specs:
+            raise UserError("no nodes placed here")
         self.end_run("a new run")
-        run_id = request["run_id"]
-        shm = bool(request["shm"])
-        spawner = ProcessSpawner(run_id, self.access.endpoint, request["clock"], shm=shm,
-                                 launch_text=request["launch_text"], access=self.access)
+        spawner = ProcessSpawner(run_id, self.access.endpoint, clock, shm=bool(request["shm"]),
+                                 launch_text=str(request["launch_text"]), access=self.access)
         spawner.env["INHAND_HOST_ID"] = os.environ["INHAND_HOST_ID"]
-        bus = Bus(run_id, connect=self.access.endpoint, shm=shm, access=self.access)
-        self.run = _Run(run_id, specs, spawner, bus, min(s.period for s in specs.values()),
+        self.run = _Run(run_id, specs, spawner, min(s.period for s in specs.values()),
                         last_sup=time.monotonic())
         self.journal.clear()
         self.note(f"run {run_id}: {', '.join(specs)} placed here")
@@ -360,4 +361,3 @@ class Agent:
                     proc.kill()
                     proc.wait()
                 remove_segments(run.run_id, proc.pid)
-        run.bus.close()
