@@ -143,8 +143,8 @@ def _bench_hosts(sizes: dict[str, int], samples: int, budget: float, burst: floa
                                                     json.dumps(cfg)]),
                                   capture_output=True, text=True, env=env, timeout=600)
             if done.returncode != 0:
-                raise UserError(f"bench bus --hosts: {transport} failed: "
-                                f"{done.stderr.strip().splitlines()[-1:]}")
+                why = (done.stderr.strip().splitlines() or [f"exit {done.returncode}"])[-1]
+                raise UserError(f"bench bus --hosts: {transport} failed: {why}")
             out |= json.loads(done.stdout.strip().splitlines()[-1])
     for name in sizes:
         for q in ("p50", "p99"):

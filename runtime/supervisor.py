@@ -49,7 +49,7 @@ import sys
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from inhand.core import messages
 from inhand.runtime import shm
@@ -66,6 +66,9 @@ from inhand.runtime.clock import (
 )
 from inhand.runtime.launchfile import LaunchSpec, NodeSpec
 from inhand.runtime.status import StatusPrinter, node_summary, status_line
+
+if TYPE_CHECKING:
+    from inhand.runtime.hosts import Hosts
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 POLL_INTERVAL = 0.01    # s between two looks at the children (less for nodes above 50 Hz)
@@ -155,7 +158,7 @@ class Supervisor:
                  spawn: Callable[[NodeSpec], Any], printer: StatusPrinter | None = None,
                  monotonic: Callable[[], float] = time.monotonic,
                  poll_interval: float | None = None, status_interval: float = 0.5,
-                 hosts: Any = None) -> None:
+                 hosts: Hosts | None = None) -> None:
         self.launch, self.bus, self.run_id, self.spawn = launch, bus, run_id, spawn
         self.hosts = hosts                     # other hosts' agents (runtime.hosts.Hosts)
         self.printer = printer or StatusPrinter()
