@@ -132,10 +132,14 @@ class _Agent:
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
         deadline = time.monotonic() + 30
-        while not any("ready" in line for line in self.lines):
-            assert self.proc.poll() is None, "".join(self.lines)
-            assert time.monotonic() < deadline, "the agent did not start"
-            time.sleep(0.05)
+        try:
+            while not any("ready" in line for line in self.lines):
+                assert self.proc.poll() is None, "".join(self.lines)
+                assert time.monotonic() < deadline, "the agent did not start"
+                time.sleep(0.05)
+        except BaseException:
+            self.stop()
+            raise
 
     def _read(self) -> None:
         for line in self.proc.stderr:
@@ -238,9 +242,13 @@ def test_a_cut_link_is_a_lost_host_and_both_sides_are_in_the_log(two_hosts,
             time.sleep(0.05)
         pair.link(False)
         time.sleep(1.5)
-    finally:
         pair.link(True)
-    assert sup.wait(60) == 1
+        assert sup.wait(60) == 1
+    finally:
+        pair.link(True)                  # (again, if the test failed with the link down)
+        if sup.poll() is None:           # a failed test leaves no supervisor behind
+            sup.kill()
+            sup.wait()
     reader.join(5)
     out = "".join(lines)
     assert "link_lost: host arm" in out and "crash: sink: link to host 'arm' lost" in out, out
