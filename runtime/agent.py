@@ -297,6 +297,9 @@ class Agent:
                 spec.node_class()
             except UserError as exc:
                 raise UserError(f"node {spec.name!r}: {exc}") from None
+            except Exception as exc:     # a module that fails here on import: the agent lives on
+                raise UserError(f"node {spec.name!r}: {spec.target} does not load here "
+                                f"({type(exc).__name__}: {exc})") from None
             specs[spec.name] = spec
         if not specs:
             raise UserError("no nodes placed here")
