@@ -14,8 +14,8 @@ that holds
 * ``pid``: the supervisor's pid, which marks the directory as a run's (a node removes only a
   directory that names its own supervisor, :meth:`BusAccess.remove_orphaned`) and lets the
   next run sweep the directory of a supervisor that died with no node left to remove it,
-* the subscribers' wake-up sockets (filesystem unix datagram sockets, never the abstract
-  namespace, which has no permissions).
+* the subscribers' doorbells (:mod:`inhand.runtime.doorbell`: small mode 0600 files that
+  their same-host publishers map to wake them; no other user can even reach them).
 
 The supervisor hands the directory and the secret to its node processes in the environment
 (``INHAND_RUN_DIR``, ``INHAND_BUS_SECRET``), never on their command line, which every user can
@@ -30,7 +30,7 @@ one of those endpoints (never an unencrypted one) with the run's CA and that sec
 
 A Bus opened without a BusAccess (tests, ``inhand play``, the benchmarks' other transports)
 uses :meth:`BusAccess.user`: no zenoh authentication on the endpoints its caller chose, and
-its wake-up sockets in the user's own private directory (``$XDG_RUNTIME_DIR/inhand`` or
+its doorbells in the user's own private directory (``$XDG_RUNTIME_DIR/inhand`` or
 ``/tmp/inhand-<uid>``), named after the run id.
 """
 
@@ -60,16 +60,14 @@ ROUTER_SOCKET = "router.sock"
 USERS_FILE = "users"
 PID_FILE = "pid"                # the supervisor's pid: marks a run directory
 RUN_DIR_RE = re.compile(r"^inhand-[a-z0-9_]{8}$")   # mkdtemp's names with prefix "inhand-"
-SOCK_NAME_RE = re.compile(r"^[0-9]{1,10}x[0-9]{1,13}$")   # a wake-up socket: <pid>x<counter>
+BELL_NAME_RE = re.compile(r"^[0-9]{1,10}x[0-9]{1,13}$")   # a doorbell: <pid>x<counter>
 SECRET_MIN = 32                 # characters of a secret file's secret
 SECRET_HINT = "openssl rand -base64 32"   # makes one (44 characters)
 ENDPOINT_RE = re.compile(r"^(tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}$")
 SECRET_RE = re.compile(r"^[!-~]+$")   # printable, no blank
 _SMALL_FILE = 4096              # bytes: the most a secret or pid file may hold
 _SUN_PATH = 107                 # bytes of a unix socket path (sun_path less its NUL)
-_SOCK_NAME = 24                 # the longest wake-up socket name: "<pid>x<counter>"
-_RUN_ID = 64                    # the longest run id (shm.RUN_ID_RE)
-_STALE_RE = re.compile(r"\.(\d+)x\d+$")   # a wake-up socket's pid in the user directory
+_STALE_RE = re.compile(r"\.(\d+)x\d+$")   # a doorbell's pid in the user directory
 
 
 def private_dir(path: Path, what: str) -> Path:
@@ -157,9 +155,9 @@ def _runtime_base(name: str, socket_name: int) -> Path:
 
 
 def user_dir() -> Path:
-    """This user's private directory for the wake-up sockets of buses outside a supervised run
+    """This user's private directory for the doorbells of buses outside a supervised run
     (created mode 0700 if missing; UserError if someone else owns it or it is not private)."""
-    base = _runtime_base("inhand", _RUN_ID + 1 + _SOCK_NAME)
+    base = _runtime_base("inhand", 0)
     path = base / "inhand" if base != Path("/tmp") else Path(f"/tmp/inhand-{os.geteuid()}")
     try:
         os.mkdir(path, 0o700)
@@ -169,18 +167,6 @@ def user_dir() -> Path:
         raise UserError(f"cannot create {str(path)!r}: {exc.strerror}") from None
     _sweep(private_dir(path, "the bus directory"))
     return path
-
-
-def _user_prefix(run_id: str) -> tuple[Path, str]:
-    """:func:`user_dir` and the prefix ``<run_id>.`` of a run's wake-up sockets in it; UserError
-    if the longest socket path would not fit a unix socket address."""
-    directory, prefix = user_dir(), f"{run_id}."
-    if not _fits(directory, len(os.fsencode(prefix)) + _SOCK_NAME):
-        raise UserError(f"run id {run_id!r} is too long for the wake-up sockets in "
-                        f"{str(directory)!r} (a unix socket path has at most {_SUN_PATH} "
-                        "bytes): use a shorter run id, or set XDG_RUNTIME_DIR to a short "
-                        "private directory")
-    return directory, prefix
 
 
 def _alive(pid: int) -> bool:
@@ -195,7 +181,7 @@ def _alive(pid: int) -> bool:
 
 
 def _sweep(directory: Path) -> None:
-    """Remove the wake-up sockets of processes that died without closing their bus (named
+    """Remove the doorbells of processes that died without closing their bus (named
     ``<run_id>.<pid>x<n>``; a supervised run's go with its directory)."""
     for entry in os.scandir(directory):
         m = _STALE_RE.search(entry.name)
@@ -266,7 +252,7 @@ class RemoteAccess:
 
 
 class BusAccess:
-    """How one process's Bus is protected: where its wake-up sockets live (``dir``, names
+    """How one process's Bus is protected: where its doorbells live (``dir``, names
     prefixed by ``prefix``), the secret its zenoh session presents (None: no authentication),
     the TLS settings of its links, and the hub's extra endpoints. Build it with
     :meth:`create` (a supervised run), :meth:`from_environ` (its node processes),
@@ -284,7 +270,7 @@ class BusAccess:
         this process's pid, a random secret, and the zenoh dictionary of the users that may
         join (``remote`` adds its endpoints, TLS files and the ``remote`` user with its secret
         file's secret). Run directories of dead supervisors are swept first."""
-        base = _runtime_base("inhand-XXXXXXXX", _SOCK_NAME)
+        base = _runtime_base("inhand-XXXXXXXX", len(ROUTER_SOCKET))
         _sweep_runs(base)
         try:
             directory = Path(tempfile.mkdtemp(prefix="inhand-", dir=base))
@@ -340,15 +326,13 @@ class BusAccess:
         if certificate is not None:
             tls |= {"connect_certificate": str(certificate),
                     "connect_private_key": str(private_file(private_key, "TLS private key"))}
-        directory, prefix = _user_prefix(run_id)
-        return cls(directory, prefix=prefix, secret=read_secret(secret_file),
+        return cls(user_dir(), prefix=f"{run_id}.", secret=read_secret(secret_file),
                    user=REMOTE_USER, tls=tls)
 
     @classmethod
     def user(cls, run_id: str) -> BusAccess:
-        """No run of its own: wake-up sockets in :func:`user_dir`, named ``<run_id>.<name>``."""
-        directory, prefix = _user_prefix(run_id)
-        return cls(directory, prefix=prefix)
+        """No run of its own: doorbells in :func:`user_dir`, named ``<run_id>.<name>``."""
+        return cls(user_dir(), prefix=f"{run_id}.")
 
     @property
     def remote(self) -> bool:
@@ -360,8 +344,8 @@ class BusAccess:
         """The hub's zenoh endpoint in the run directory."""
         return f"unixsock-stream/{self.dir / ROUTER_SOCKET}"
 
-    def sock_path(self, name: str) -> str:
-        """The path of the wake-up socket of endpoint ``name``."""
+    def bell_path(self, name: str) -> str:
+        """The path of the doorbell of endpoint ``name``."""
         return str(self.dir / f"{self.prefix}{name}")
 
     def environ(self) -> dict[str, str]:

@@ -10,22 +10,26 @@ Bus's :class:`inhand.runtime.access.BusAccess` (the run directory, the secret ev
 presents, TLS; docs/security.md). Keys:
 ``inhand/<run_id>/<topic>`` carries whole records (the network path);
 ``inhand/<run_id>/@pub/<host>/<segment>/<fingerprint>/<topic>`` and
-``inhand/<run_id>/@sub/<host>/<socket>/<topic>`` are liveliness tokens announcing publishers
+``inhand/<run_id>/@sub/<host>/<doorbell>/<topic>`` are liveliness tokens announcing publishers
 and subscribers; the queryable ``inhand/<run_id>/@type/<topic>`` answers with the publisher's
-``MessageType.describe()``. Different run ids share no key (and no segment name, no socket name),
+``MessageType.describe()``. Different run ids share no key (and no segment name, no doorbell name),
 so two runs on one host never see each other.
 
 *Data plane (same host).* Each publisher owns a segment ``/dev/shm/inhand.<run>.<pid>.<n>``: a
 ring of slots, each with a generation word (:mod:`inhand.runtime.shm`). ``loan()`` write-locks a
 free slot (an OFD byte-range lock) and returns a writable numpy view of it; ``publish()`` writes
-the header, sets the slot's generation to seq, records it as the segment's latest, unlocks, and
-sends a ~60-byte descriptor (type fingerprint, seq, stamp, slot, segment name) as a datagram to
-every same-host subscriber's unix socket (a file in the run's private directory, so no other
-user can send one). That datagram is the wake-up: it bypasses
-zenoh's callback thread, so a subscriber blocked in ``wait()`` wakes in its own thread. The
-descriptor only says "this segment has news": the subscriber reads the segment's latest slot
-(latest-value mode) or every slot newer than what it delivered (queued mode, ``subscribe_all``),
-so a lost wake-up loses nothing that is still in the ring and a late joiner gets the last value.
+the header, sets the slot's generation to seq, records it as the segment's latest (slot and
+seq: the record's descriptor, beside the data), unlocks, and rings the doorbell of every
+same-host subscriber that waits (:mod:`inhand.runtime.doorbell`: a futex word in a 0600 file in
+the run's private directory, which the publisher mapped when the subscriber was announced; one
+system call, none for a subscriber that is not waiting). zenoh carries no part of a same-host
+hop: it only announces publishers and subscribers (and carries the records of the network
+path), so a subscriber blocked in ``wait()`` wakes in its own thread. A ring only says "look":
+the subscriber reads its segments' latest slot (latest-value mode) or every slot newer than
+what it delivered (queued mode, ``subscribe_all``), so a lost wake-up loses nothing that is
+still in the ring and a late joiner gets the last value; without a ring a waiting subscriber
+looks every POLL s anyway. ``Bus(spin=True)`` (``realtime: spin`` in a launch file): its
+subscribers busy-poll their doorbell instead of sleeping.
 
 *Validity rule of a view.* A subscriber pins a slot with an OFD read lock before it hands out
 a read-only numpy view of it, and the writer never acquires a pinned slot (it skips to the next
@@ -41,8 +45,8 @@ blocks a writer, and a writer that dies mid-write leaves generation 0, which no 
 *Whose segment.* A subscriber maps a segment only when it is a regular file of its own user
 with mode 0600 (the writer creates it so); any other is a forgery: never mapped, counted in
 ``forged`` (of the endpoint, and once per process of the Bus, whose ``rejected`` includes it:
-the heartbeat's ``bus_rejected``); an announced publisher's records are then taken over the
-(authenticated) network path instead, a segment named only by descriptors is dropped.
+the heartbeat's ``bus_rejected``); the publisher's records are then taken over the
+(authenticated) network path instead. Only an announcement on zenoh names a segment.
 
 *Fallback.* A publisher with ``shm=False`` (or no /dev/shm), a publisher on another host, or a
 segment the subscriber cannot open: the subscriber subscribes to the record key; the publisher,
@@ -57,10 +61,13 @@ fingerprint: a descriptor or a record of another type is dropped and counted, ne
 
 *Hostile input.* Anything a subscriber receives is checked before use and, if bad, dropped
 and counted in ``rejected`` (:attr:`Bus.rejected` sums them for the node heartbeat's
-``bus_rejected``), with a warning at most every 5 s: a descriptor that is malformed, names a
-segment of another run, a topic the endpoint does not follow, or a type it does not expect; a
-segment header that is not valid (:class:`inhand.runtime.shm.SegmentError`); a network record
+``bus_rejected``), with a warning at most every 5 s: a segment header that is not valid
+(:class:`inhand.runtime.shm.SegmentError`); a network record
 of another length than its type, or on another topic than its key; a malformed announcement.
+A doorbell's value is never trusted (any value only makes its owner look at its segments); a
+publisher maps a subscriber's doorbell only when it is a 0600 file of its own user of the
+doorbell's size, else it counts it in ``rejected`` (that subscriber then finds the records
+when it next looks).
 What an endpoint keeps per publisher is bounded (``MAX_PUBLISHERS`` publishers, of which
 ``MAX_EARLY`` heard before their announcement, ``MAX_TOPICS`` topics for ``subscribe_all``,
 ``MAX_SUBSCRIBERS`` per publisher); what is beyond a cap is dropped and counted too.
@@ -76,10 +83,8 @@ import collections
 import contextlib
 import json
 import logging
-import math
 import os
 import re
-import select
 import socket
 import struct
 import threading
@@ -94,8 +99,9 @@ import zenoh
 
 from inhand.core.errors import UserError
 from inhand.core.messages import MessageType
+from inhand.runtime import doorbell as _bell
 from inhand.runtime import shm as _shm
-from inhand.runtime.access import SOCK_NAME_RE, BusAccess
+from inhand.runtime.access import BELL_NAME_RE, BusAccess
 
 log = logging.getLogger("inhand.bus")
 
@@ -103,10 +109,8 @@ TOPIC_CHUNK = r"[A-Za-z0-9_-]+"
 _TOPIC_RE = re.compile(rf"{TOPIC_CHUNK}(/{TOPIC_CHUNK})*")
 # magic, kind, pad, names length, fingerprint, seq, stamp, slot
 _ENV = struct.Struct("<4sBBH8sQqI")
-_ENV_FIXED = 16                         # bytes of _ENV before seq: the same in every descriptor
 _MAGIC = b"INH1"
-_SLOT, _INLINE = 1, 2                   # descriptor of a shm slot / full record follows
-_WAKE = b"w"                            # internal nudge: control events or inline records pending
+_INLINE = 2                             # a full record follows (1 was a same-host descriptor)
 _TYPE_QUERY_TIMEOUT = 2.0               # s
 _FP_RE = re.compile(r"[0-9a-f]{16}")    # a fingerprint in a key
 _WHERE_RE = re.compile(r"[A-Za-z0-9]{1,32}")              # a host id or "net" in a key
@@ -157,7 +161,7 @@ def _unpack(data: bytes, run_id: str) -> tuple[int, bytes, int, int, int, str, s
         raise ValueError("shorter than an envelope")
     magic, kind, pad, n, fp, seq, stamp, slot = _ENV.unpack_from(data, 0)
     end = _ENV.size + n
-    if magic != _MAGIC or kind not in (_SLOT, _INLINE) or pad or end > len(data):
+    if magic != _MAGIC or kind != _INLINE or pad or end > len(data):
         raise ValueError("not an inhand envelope")
     seg, sep, topic = data[_ENV.size:end].decode("ascii").partition("\0")   # or ValueError
     parsed = _shm.parse_name(seg)
@@ -223,18 +227,20 @@ class Bus:
     ``connect=`` a client of that hub; with neither the bus only reaches buses of the same
     process. ``shm=False`` sends and receives every record over zenoh's network transport.
     ``access``: the run's (its directory, secret and TLS settings); default
-    ``BusAccess.user(run_id)``: no authentication, wake-up sockets in the user's private
-    directory. ``forged``: segments its subscribers refused (another owner or mode).
+    ``BusAccess.user(run_id)``: no authentication, doorbells in the user's private
+    directory. ``spin``: its subscribers busy-poll for news instead of sleeping (a process
+    that owns a core). ``forged``: segments its subscribers refused (another owner or mode).
     """
 
     def __init__(self, run_id: str, connect: str | list[str] | None = None,
                  listen: str | list[str] | None = None, shm: bool = True,
-                 access: BusAccess | None = None) -> None:
+                 access: BusAccess | None = None, spin: bool = False) -> None:
         if not isinstance(run_id, str) or not _shm.RUN_ID_RE.match(run_id):
             raise UserError(f"bad run id {run_id!r}: 1-64 of A-Z a-z 0-9 _ -")
         self.run_id = run_id
         self.listen, self.connect = listen, connect
         self.shm = bool(shm) and _shm.available()
+        self.spin = bool(spin)
         self.host = _HOST
         self.access = access if access is not None else BusAccess.user(run_id)
         self.forged = 0
@@ -259,15 +265,12 @@ class Bus:
             reason = re.sub(r"\s*at /\S+", "", quoted.group(1) if quoted else text)   # no paths
             raise UserError(f"cannot open the bus (listen={listen!r}, connect={connect!r}): "
                             f"{reason}") from None
-        self._sender = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self._sender.setblocking(False)
         self._endpoints: list[Any] = []
         self._topics: set[str] = set()
         self._rejected_closed = 0          # ``rejected`` of the endpoints closed so far
         self._closed = False
         # runs on close() or at interpreter exit, whichever comes first
-        self._finalizer = weakref.finalize(self, Bus._shutdown, self._endpoints, self.session,
-                                           self._sender)
+        self._finalizer = weakref.finalize(self, Bus._shutdown, self._endpoints, self.session)
 
     def key(self, topic: str) -> str:
         """The zenoh key of a topic's records."""
@@ -337,10 +340,6 @@ class Bus:
         if isinstance(endpoint, Publisher):
             self._topics.discard(endpoint.topic)
 
-    def _nudge(self, addr: str) -> None:
-        with contextlib.suppress(OSError):
-            self._sender.sendto(_WAKE, addr)
-
     def _fetch_type(self, topic: str, fingerprint: bytes | None = None) -> MessageType | None:
         """The type a publisher of ``topic`` announces (with ``fingerprint``: the one of that
         fingerprint), or None if none answers (with a valid description)."""
@@ -354,14 +353,13 @@ class Bus:
         return None
 
     @staticmethod
-    def _shutdown(endpoints: list, session: zenoh.Session, sender: socket.socket) -> None:
+    def _shutdown(endpoints: list, session: zenoh.Session) -> None:
         for ep in list(endpoints):
             with contextlib.suppress(Exception):
                 ep.close()
         endpoints.clear()
         with contextlib.suppress(Exception):
             session.close()
-        sender.close()
 
 
 def free_endpoint(host: str = "127.0.0.1") -> str:
@@ -394,7 +392,8 @@ class Publisher:
     """Publishes records of one type on one topic. ``seq``: last published sequence number
     (0 = none yet); ``nonfinite``: records published with NaN/Inf; ``dropped``: records the
     same-host subscribers could not get because every slot was pinned; ``rejected``: malformed
-    subscriber announcements, or those beyond MAX_SUBSCRIBERS."""
+    subscriber announcements, those beyond MAX_SUBSCRIBERS, and same-host subscribers'
+    doorbells that are not 0600 files of this user of a doorbell's size."""
 
     # ring sizes by record size: room for queued readers to catch up after a burst, and for
     # up to slots - 1 same-host latest-value readers, each pinning one slot
@@ -423,19 +422,22 @@ class Publisher:
         head = _pack(_INLINE, self._fp, 0, 0, 0, name, topic)
         self._head = len(head)                          # record offset in an envelope
         self._names = self._head - _ENV.size
-        self._desc = bytearray(head)                    # the descriptor sent to same-host readers
         self._net = bytearray(self._head + mtype.itemsize)
         self._net[:self._head] = head
         self._net_view = np.frombuffer(self._net, dtype=mtype.dtype, count=1,
                                        offset=self._head).reshape(())
         self._slot: int | None = None        # acquired slot (loaned or being published)
         self._loaned: np.ndarray | None = None
-        self._peers: tuple[str, ...] = ()     # same-host shm subscribers' sockets
+        self._bells: dict[str, _bell.Doorbell] = {}    # same-host subscriber -> its doorbell
+        self._peers: tuple[_bell.Doorbell, ...] = ()    # their doorbells (replaced, not changed)
         self._subs: dict[tuple[str, str], None] = {}   # every subscriber: (host | "net", name)
         self._subs_changed = threading.Condition()
         where = bus.host if self._seg is not None else "net"
         s = bus.session
         self._zpub = s.declare_publisher(bus.key(topic), express=True)
+        self._matching_listener = self._zpub.declare_matching_listener(
+            _direct(self._on_matching))
+        self._matching = self._zpub.matching_status.matching   # a zenoh subscriber wants bytes
         desc = json.dumps(mtype.describe())
         self._queryable = s.declare_queryable(
             f"inhand/{bus.run_id}/@type/{topic}", _direct(lambda q: q.reply(q.key_expr, desc)))
@@ -444,24 +446,39 @@ class Publisher:
         self._watch = s.liveliness().declare_subscriber(
             f"inhand/{bus.run_id}/@sub/*/*/{topic}", _direct(self._on_peer), history=True)
 
+    def _on_matching(self, status: Any) -> None:
+        self._matching = status.matching
+
     def _on_peer(self, sample: zenoh.Sample) -> None:
         parts = str(sample.key_expr).split("/")
         where, name = parts[3], parts[4]
         with self._subs_changed:
-            if sample.kind == zenoh.SampleKind.PUT:   # a name is never a path: a socket's only
-                if not _WHERE_RE.fullmatch(where) or not SOCK_NAME_RE.fullmatch(name):
+            if sample.kind == zenoh.SampleKind.PUT:   # a name is never a path: a doorbell's only
+                if not _WHERE_RE.fullmatch(where) or not BELL_NAME_RE.fullmatch(name):
                     self._reject(f"a malformed subscriber announcement {str(sample.key_expr)!r}")
                     return
                 if (where, name) not in self._subs and len(self._subs) >= MAX_SUBSCRIBERS:
                     self._reject(f"subscriber {name} (it has {MAX_SUBSCRIBERS} already)")
                     return
                 self._subs[where, name] = None
+                if where == self.bus.host and self._seg is not None and name not in self._bells:
+                    self._open_bell(name)
             else:
                 self._subs.pop((where, name), None)
-            if self._seg is not None:
-                path, host = self.bus.access.sock_path, self.bus.host
-                self._peers = tuple(path(n) for w, n in self._subs if w == host)
+                self._bells.pop(name, None)
+            # a new tuple: publish() may be ringing the old one (a doorbell dropped from it is
+            # unmapped once nothing refers to it, never under a ring)
+            self._peers = tuple(self._bells.values())
             self._subs_changed.notify_all()
+
+    def _open_bell(self, name: str) -> None:
+        """Map a same-host subscriber's doorbell (a bad one is counted and never rung)."""
+        try:
+            self._bells[name] = _bell.Doorbell.open(self.bus.access.bell_path(name))
+        except FileNotFoundError:
+            pass                    # that subscriber has closed already
+        except OSError as exc:      # ForeignSegmentError, SegmentError, another error
+            self._reject(f"the doorbell of subscriber {name} ({exc})")
 
     @property
     def subscribers(self) -> int:
@@ -512,17 +529,11 @@ class Publisher:
         slot, self._slot, self._loaned = self._slot, None, None
         if slot is not None:
             self._seg.commit(slot, seq, t)
-            if self._peers:
-                _ENV.pack_into(self._desc, 0, _MAGIC, _SLOT, 0, self._names, self._fp, seq, t, slot)
-                send = self.bus._sender.sendto
-                for addr in self._peers:
-                    try:
-                        send(self._desc, addr)
-                    except OSError:
-                        pass        # a full queue: that reader still finds it in the segment
+            for bell in self._peers:
+                bell.ring()
         else:
             _shm.RECORD_HEAD.pack_into(self._net, self._head, t, seq)
-        if self._zpub.matching_status.matching:      # a zenoh subscriber wants the bytes
+        if self._matching:                           # a zenoh subscriber wants the bytes
             self._zpub.put(self._full(buf, t))
         if self._floats and not _all_finite(buf, self._floats):
             self.nonfinite += 1
@@ -541,12 +552,15 @@ class Publisher:
 
     def close(self) -> None:
         """Withdraw the publisher and remove its segment."""
-        for entity in (self._watch, self._queryable, self._token, self._zpub):
+        for entity in (self._watch, self._queryable, self._token, self._matching_listener,
+                       self._zpub):
             if entity is not None:
                 with contextlib.suppress(Exception):
                     entity.undeclare()
         self._loaned = None
         self._net_view = None
+        self._peers = ()
+        self._bells.clear()
         if self._seg is not None:
             self._seg.close()
             self._seg = None
@@ -554,12 +568,13 @@ class Publisher:
 
 
 class _Endpoint:
-    """What Subscriber and AllTopics share: a wake-up socket, announcements on zenoh, mapped
+    """What Subscriber and AllTopics share: a doorbell, announcements on zenoh, mapped
     segments, and record-key subscriptions for publishers that shared memory cannot serve.
 
-    A descriptor only says "segment S (topic, type) has news": the reader then looks at the
-    segment itself (slot generations, the latest slot), so a lost or late wake-up loses nothing
-    that is still in the ring, and records published before discovery finished are recovered.
+    A ring (of a publisher after a commit, or of a zenoh callback of this process that queued
+    an event or a network record) only says "look": the reader then looks at its segments
+    (slot generations, the latest slot), so a lost or late wake-up loses nothing that is still
+    in the ring, and records published before discovery finished are recovered.
     Bad input is dropped and counted (``rejected``, see the module docstring).
     """
 
@@ -568,14 +583,7 @@ class _Endpoint:
     def __init__(self, bus: Bus, backlog: int, label: str) -> None:
         self.bus = bus
         self.name = f"{os.getpid()}x{next(_counter)}"
-        self.addr = bus.access.sock_path(self.name)
-        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(self.addr)         # left by a dead process that had our pid
-        self.sock.bind(self.addr)
-        self.sock.setblocking(False)
-        self._poller = select.poll()
-        self._poller.register(self.sock, select.POLLIN)
+        self.bell = _bell.Doorbell.create(bus.access.bell_path(self.name))
         self.segments: dict[str, _shm.ReaderSegment] = {}
         self.seg_topic: dict[str, tuple[str, bytes]] = {}   # segment -> (topic, fingerprint)
         self.announced: dict[str, tuple[str, bytes]] = {}   # the same, announced on zenoh
@@ -591,18 +599,17 @@ class _Endpoint:
         self._reject = _Rejects(label)
         self._tokens: dict[str, Any] = {}
         self._net_subs: dict[str, Any] = {}
-        self._known: set[bytes] = set()      # descriptors (but seq, stamp, slot) already handled
         self._early: dict[str, None] = {}    # publishers heard over zenoh, not announced yet
-        self._forgeries: dict[str, None] = {}   # forged segments counted (the newest, bounded)
         self._watch: Any = None
         self._thread: threading.Thread | None = None
+        self._seen = 0                       # _newest() when the last look started
 
     @property
     def rejected(self) -> int:
         """Bad input dropped so far (see the module docstring)."""
         return self._reject.count
 
-    # --- called from zenoh threads: only check, queue and nudge ---
+    # --- called from zenoh threads: only check, queue and ring ---
     def _on_record(self, sample: zenoh.Sample) -> None:
         data = sample.payload.to_bytes()
         try:
@@ -615,7 +622,7 @@ class _Endpoint:
             if seg in self.segments:
                 return       # served through shared memory already
             self.inline.append((topic, fp, seq, data, off, seg))
-        self.bus._nudge(self.addr)
+        self.bell.ring()
 
     def _on_publisher(self, sample: zenoh.Sample) -> None:
         parts = str(sample.key_expr).split("/")
@@ -629,7 +636,7 @@ class _Endpoint:
                 event = (sample.kind == zenoh.SampleKind.PUT, where, seg, bytes.fromhex(fp),
                          topic)
         self.control.append(event)
-        self.bus._nudge(self.addr)
+        self.bell.ring()
 
     # --- caller / worker thread side ---
     def _announce(self, topic: str) -> None:
@@ -645,18 +652,14 @@ class _Endpoint:
             self._net_subs[topic] = self.bus.session.declare_subscriber(
                 self.bus.key(topic), _direct(self._on_record))
 
-    def _map(self, seg: str, topic: str, fp: bytes, announced: bool) -> bool:
-        """Map a same-host publisher's segment; whether it is mapped. One ``announced`` on zenoh
-        that cannot be mapped is served over the network instead; a segment known only from a
-        descriptor that cannot be mapped, or one with a bad header, is dropped and counted."""
+    def _map(self, seg: str, topic: str, fp: bytes) -> None:
+        """Map an announced same-host publisher's segment; one that cannot be mapped is served
+        over the network instead (a forged one, or one with a bad header, is also counted)."""
         if seg in self.segments or seg in self.unservable:
-            return seg in self.segments
-        if not announced and seg in self._forgeries:
-            self._reject(f"a descriptor of the forged segment {seg}")
-            return False
+            return
         if len(self.segments) >= MAX_PUBLISHERS:
             self._reject(f"segment {seg} ({MAX_PUBLISHERS} segments mapped already)")
-            return False
+            return
         try:
             mapped = _shm.ReaderSegment(seg)
             if mapped.size != self._itemsize(fp):
@@ -664,20 +667,17 @@ class _Endpoint:
                 raise _shm.SegmentError(f"segment {seg!r} holds records of another size")
         except OSError as exc:
             if isinstance(exc, _shm.ForeignSegmentError):    # never mapped, never trusted
-                if _first_time(self._forgeries, seg):      # counted once per segment
-                    self.forged += 1
-                    if self.bus._forged(seg):                # and once per process
-                        log.warning("refused a forged segment (%s)", exc)
-            elif isinstance(exc, _shm.SegmentError) or not announced:
+                self.forged += 1                             # once per announcement
+                if self.bus._forged(seg):                    # and once per process
+                    log.warning("refused a forged segment (%s)", exc)
+            elif isinstance(exc, _shm.SegmentError):
                 self._reject(f"segment {seg} ({exc})")
-            if announced:
-                log.info("segment %s unavailable (%s): using the network path", seg, exc)
-                self.unservable.add(seg)
-                self._listen_net(topic)
-            return False
+            log.info("segment %s unavailable (%s): using the network path", seg, exc)
+            self.unservable.add(seg)
+            self._listen_net(topic)
+            return
         self.segments[seg] = mapped
         self.seg_topic[seg] = (topic, fp)
-        return True
 
     def _publisher_event(self, alive: bool, where: str, seg: str, fp: bytes, topic: str) -> None:
         if not alive:
@@ -699,20 +699,10 @@ class _Endpoint:
         self.announced[seg] = (topic, fp)
         self._early.pop(seg, None)
         if where == self.bus.host and self.bus.shm and self._itemsize(fp) is not None:
-            self._map(seg, topic, fp, announced=True)
+            self._map(seg, topic, fp)
         else:
             self._listen_net(topic)
         self._announce(topic)
-
-    def _described(self, seg: str, topic: str, fp: bytes) -> bool:
-        """Whether a descriptor names a segment this endpoint follows (mapping it when it is
-        new); if not, it is dropped and counted."""
-        expected = self.seg_topic.get(seg) or self.announced.get(seg) or (topic, fp)
-        if expected != (topic, fp) or not self._expects(topic, fp):
-            self._reject(f"a descriptor of {seg} on {topic!r} with fingerprint {fp.hex()}, "
-                         "not one this subscriber follows")
-            return False
-        return seg in self.unservable or self._map(seg, topic, fp, announced=False)
 
     def _record_ok(self, topic: str, fp: bytes, seg: str, size: int) -> bool:
         """Whether a record received over zenoh is one to deliver; if not, it is dropped and
@@ -749,28 +739,8 @@ class _Endpoint:
             self._forget_publisher(oldest)
 
     def _drain(self) -> list[tuple[str, bytes, int, bytes, int, str]]:
-        """Handle wake-ups and zenoh events; return the records received over zenoh since the
-        last call as (topic, fingerprint, seq, data, offset, publisher's segment name)."""
-        recv, ready, known = self.sock.recv, self._poller.poll, self._known
-        while ready(0):                      # (cheaper than recv raising EAGAIN)
-            try:
-                data = recv(4096)
-            except OSError:
-                break
-            if data == _WAKE:
-                continue
-            key = data[:_ENV_FIXED] + data[_ENV.size:]
-            if key in known:
-                continue                     # a wake-up from a segment we already handled
-            try:
-                kind, fp, _, _, _, seg, topic, end = _unpack(data, self.bus.run_id)
-                if kind != _SLOT or end != len(data):
-                    raise ValueError("not a descriptor")
-            except ValueError:
-                self._reject("a malformed descriptor")
-                continue
-            if self._described(seg, topic, fp):
-                known.add(key)
+        """Handle zenoh events; return the records received over zenoh since the last call as
+        (topic, fingerprint, seq, data, offset, publisher's segment name)."""
         while self.control:
             event = self.control.popleft()
             if event is None:
@@ -795,6 +765,7 @@ class _Endpoint:
                 self.lost += seq - done - 1
             self.delivered[seg] = seq
             out.append(item)
+        self._looked()
         return out
 
     def _catch_up(self, deliver: Callable[[str, bytes, np.ndarray, int, str], None]) -> None:
@@ -820,7 +791,6 @@ class _Endpoint:
         """Unmap the segments of gone publishers once their newest record was delivered."""
         if not self.retired:
             return
-        self._known.clear()
         for name in list(self.retired):
             seg = self.segments.get(name)
             if seg is None or self.delivered.get(name, 0) >= seg.last()[1]:
@@ -859,9 +829,23 @@ class _Endpoint:
         self._thread = threading.Thread(target=target, name=name, daemon=True)
         self._thread.start()
 
+    def _looked(self) -> None:
+        """Note what a look at the segments starts from (the end of :meth:`_drain`)."""
+        self._seen = self._newest()
+
+    def _newest(self) -> int:
+        """The sum of the mapped segments' newest seqs: it grows with every commit."""
+        return sum(seg.last()[1] for seg in self.segments.values())
+
     def _sleep(self, seconds: float) -> None:
-        """Sleep until a wake-up arrives or ``seconds`` have passed."""
-        self._poller.poll(max(1, math.ceil(seconds * 1000)))
+        """Sleep until a ring (news since the last look) or ``seconds`` have passed."""
+        bell, spin = self.bell, self.bus.spin
+        seen = bell.value()
+        bell.arm(spin)              # from here on, every commit and every zenoh event rings
+        if self.control or self.inline or self.closed or self._newest() != self._seen:
+            bell.disarm()           # news since the last look, or closed: look again now
+        else:
+            bell.wait(seen, seconds, spin)
 
     def _idle(self) -> bool:
         """Sleep until a wake-up or POLL s; False once closed."""
@@ -874,7 +858,7 @@ class _Endpoint:
         self.closed = True
         thread = self._thread
         if thread is not None and thread is not threading.current_thread():
-            self.bus._nudge(self.addr)
+            self.bell.ring()
             thread.join(timeout=2.0)
         for entity in [*self._tokens.values(), *self._net_subs.values(), self._watch]:
             if entity is not None:
@@ -883,9 +867,7 @@ class _Endpoint:
         for seg in self.segments.values():
             seg.close()
         self.segments.clear()
-        self.sock.close()
-        with contextlib.suppress(OSError):
-            os.unlink(self.addr)
+        self.bell.close()
         self.bus._forget(self)
 
 
