@@ -11,27 +11,41 @@ size (1 KB, 64 KB, 1 MB, 8 MB) measures
 * messages per second the subscriber receives (holds a view of) while the publisher publishes
   back to back (this bus hands out the latest record: the subscriber's own loop is the limit).
 
-Transports: ``inhand`` (this bus, shared memory), ``inhand_net`` (this bus with shm=False: the
-network fallback), both set up as a supervised run's (the hub on the unix socket of a private
+Transports: ``inhand`` (this bus, shared memory, the subscriber sleeping on its doorbell: the
+event wake-up), ``inhand_spin`` (the same with ``Bus(spin=True)``: the subscriber busy-polls
+its doorbell, as a node with ``realtime: spin``), ``inhand_net`` (this bus with shm=False: the
+network fallback), all set up as a supervised run's (the hub on the unix socket of a private
 run directory, every session authenticated with the run's secret, handed to the subscriber
 process in its environment; docs/security.md), ``zenoh_tcp`` (plain zenoh-python peers over
 TCP: bytes, subscriber callback in zenoh's thread), ``zenoh_shm`` (zenoh-python's SHM provider;
-the subscriber copies the buffer to get numpy data), and iceoryx2 when its Python binding is
-installed. The 30 Hz node jitter figures of :mod:`inhand.bench.node` are merged in when that
+the subscriber copies the buffer to get numpy data), and ``iceoryx2`` (its Python binding, the
+``bench`` extra: a loaned sample filled in place and sent, then an event notification; the
+subscriber blocks in its event listener's wait, then takes the newest sample as a numpy view;
+skipped with the reason printed when it is not installed).
+
+``--load``: afterwards, the ``inhand`` and ``iceoryx2`` hops again at every size while the
+default launch file (``inhand launch``: its five node processes and the supervisor, busy on
+this machine's cores) runs beside them; figures ``<transport>_load_<size>_p50_us`` /
+``_p99_us``. The 30 Hz node jitter figures of :mod:`inhand.bench.node` are merged in when that
 module is present.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import ctypes
 import gc
 import json
 import os
 import queue
+import re
+import signal
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -39,7 +53,8 @@ import numpy as np
 from inhand.core.errors import UserError
 
 SIZES = {"1kb": 1 << 10, "64kb": 64 << 10, "1mb": 1 << 20, "8mb": 8 << 20}
-TRANSPORTS = ("inhand", "inhand_net", "zenoh_tcp", "zenoh_shm")
+TRANSPORTS = ("inhand", "inhand_spin", "inhand_net", "zenoh_tcp", "zenoh_shm", "iceoryx2")
+LOADED = ("inhand", "iceoryx2")  # the transports measured again under --load
 _HEAD = 24                      # stamp i8, seq i8, phase i8 at the start of a zenoh payload
 _WARM, _LAT, _THR, _END = 0, 1, 2, 3
 _STARTUP = 30.0                 # s: longest wait for a child to get ready
@@ -62,6 +77,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"comma-separated subset of {','.join(SIZES)}")
     parser.add_argument("--jitter-seconds", type=float, default=5.0,
                         help="duration of the 30 Hz node jitter run (0: skip)")
+    parser.add_argument("--load", action="store_true",
+                        help="also measure the inhand and iceoryx2 hops while the default "
+                             "launch file runs beside them")
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -71,16 +89,26 @@ def run(args: argparse.Namespace) -> dict:
     transports = _choose(args.transports, TRANSPORTS, "transport")
     sizes = {k: SIZES[k] for k in _choose(args.sizes, tuple(SIZES), "size")}
     figures: dict[str, Any] = {"samples": samples, "load_avg_1m": round(os.getloadavg()[0], 2)}
-    for transport in transports:
-        figures.update(_bench_transport(transport, sizes, samples, 0.5 if args.quick else 1.5,
-                                        0.1 if args.quick else 0.25))
+    budget, burst = (0.5, 0.1) if args.quick else (1.5, 0.25)
     try:
         import iceoryx2  # noqa: F401
-        print("bench bus: iceoryx2 is installed but not benchmarked here", file=sys.stderr)
         figures["iceoryx2_installed"] = 1
     except ImportError:
-        print("bench bus: iceoryx2's Python binding is not installed: skipped", file=sys.stderr)
         figures["iceoryx2_installed"] = 0
+        if "iceoryx2" in transports:
+            print("bench bus: iceoryx2's Python binding is not installed (pip install -e "
+                  "'.[bench]'): skipped", file=sys.stderr)
+            transports.remove("iceoryx2")
+    for transport in transports:
+        figures.update(_bench_transport(transport, sizes, samples, budget, burst))
+    if args.load:
+        with _default_run() as info:
+            figures["load_avg_1m_loaded"] = round(os.getloadavg()[0], 2)
+            for transport in (t for t in LOADED if t in transports):
+                loaded = _bench_transport(transport, sizes, samples, budget, burst)
+                figures.update({k.replace(f"{transport}_", f"{transport}_load_", 1): v
+                                for k, v in loaded.items()})
+            figures["load_run_alive"] = int(info.poll() is None)
     figures.update(_ratios(figures, sizes))
     if not args.quick and args.jitter_seconds > 0:
         figures.update(_jitter(args.jitter_seconds))
@@ -88,17 +116,47 @@ def run(args: argparse.Namespace) -> dict:
 
 
 def _ratios(f: dict, sizes: dict[str, int]) -> dict:
-    """The targets' comparisons: inhand p50 against zenoh's, and 8 MB against 1 KB."""
+    """The targets' comparisons: inhand p50 against the others' (> 1: inhand is faster), and
+    8 MB against 1 KB."""
     out = {}
     for name in sizes:
-        ours = f.get(f"inhand_{name}_p50_us")
-        for other in ("zenoh_tcp", "zenoh_shm"):
-            theirs = f.get(f"{other}_{name}_p50_us")
-            if ours and theirs:
-                out[f"speedup_vs_{other}_{name}_p50_x"] = round(theirs / ours, 2)
-    if f.get("inhand_8mb_p50_us") and f.get("inhand_1kb_p50_us"):
-        out["inhand_8mb_over_1kb_p50_x"] = round(f["inhand_8mb_p50_us"] / f["inhand_1kb_p50_us"], 2)
+        for ours, other in (("inhand", "zenoh_tcp"), ("inhand", "zenoh_shm"),
+                            ("inhand", "iceoryx2"), ("inhand_spin", "iceoryx2"),
+                            ("inhand_load", "iceoryx2_load")):
+            mine, theirs = f.get(f"{ours}_{name}_p50_us"), f.get(f"{other}_{name}_p50_us")
+            if mine and theirs:
+                out[f"speedup_{ours}_vs_{other}_{name}_p50_x"] = round(theirs / mine, 2)
+    for t in ("inhand", "inhand_spin", "iceoryx2"):
+        if f.get(f"{t}_8mb_p50_us") and f.get(f"{t}_1kb_p50_us"):
+            out[f"{t}_8mb_over_1kb_p50_x"] = round(f[f"{t}_8mb_p50_us"] / f[f"{t}_1kb_p50_us"], 2)
     return out
+
+
+@contextlib.contextmanager
+def _default_run(seconds: float = 600.0) -> Iterator[subprocess.Popen]:
+    """The default launch file running (until the block ends, at most ``seconds``), its
+    output discarded; yielded once its nodes run (its first status line)."""
+    proc = subprocess.Popen([sys.executable, "-P", "-m", "inhand.commands.cli", "launch",
+                             "--duration", str(seconds)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 600.0          # a fresh checkout compiles kernels first
+        for line in proc.stderr:      # a status line: "... | tracker 29.9Hz late99 ..."
+            if re.search(r"\| tracker [1-9][0-9.]*Hz", line) or time.monotonic() > deadline:
+                break
+        if proc.poll() is not None:
+            raise UserError(f"bench bus --load: the default run stopped (exit {proc.poll()})")
+        threading.Thread(target=proc.stderr.read, daemon=True).start()   # keep it unblocked
+        time.sleep(2.0)                              # past its start-up transients
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(10)
 
 
 def _choose(text: str, valid: tuple[str, ...], what: str) -> list[str]:
@@ -240,22 +298,28 @@ class _Side:
     """This process's end of one transport: an inhand Bus (the hub) or a plain zenoh peer."""
 
     def __init__(self, transport: str, endpoint: str, run_id: str, access: Any) -> None:
-        self.transport = transport
+        self.transport, self.run_id = transport, run_id
         if transport.startswith("inhand"):
             from inhand.runtime.bus import Bus
 
-            self.bus = Bus(run_id, listen=endpoint, shm=transport == "inhand", access=access)
+            self.bus = Bus(run_id, listen=endpoint, shm=transport != "inhand_net", access=access)
+        elif transport == "iceoryx2":
+            self.node = _iox_node()
         else:
             self.session = _zenoh_session(listen=endpoint, shm=transport == "zenoh_shm")
 
     def publisher(self, topic: str, size: int) -> Any:
         if self.transport.startswith("inhand"):
             return _InhandPub(self.bus, topic, size)
+        if self.transport == "iceoryx2":
+            return _IoxPub(self.node, f"{self.run_id}/{topic}", size)
         return _ZenohPub(self.session, topic, size, self.transport == "zenoh_shm")
 
     def close(self) -> None:
         if self.transport.startswith("inhand"):
             self.bus.close()
+        elif self.transport == "iceoryx2":
+            self.node = None             # (iceoryx2 removes its resources on collection)
         else:
             self.session.close()
 
@@ -269,6 +333,50 @@ def _zenoh_session(listen: str | None = None, connect: str | None = None, shm: b
     conf.insert_json5("listen/endpoints", json.dumps([listen] if listen else []))
     conf.insert_json5("connect/endpoints", json.dumps([connect] if connect else []))
     return zenoh.open(conf)
+
+
+def _iox_node():
+    import iceoryx2 as iox
+
+    iox.set_log_level(iox.LogLevel.Error)
+    return iox.NodeBuilder.new().create(iox.ServiceType.Ipc)
+
+
+def _iox_ports(node, service: str, size: int) -> tuple[Any, Any]:
+    """The publish-subscribe and event services of one payload size: the payload is a ctypes
+    structure of ``size`` bytes (stamp, seq, phase, then data), one publisher, one subscriber
+    that keeps the newest sample and may hold one while it receives the next."""
+    import iceoryx2 as iox
+
+    payload = type("Payload", (ctypes.Structure,), {"_fields_": [
+        ("head", ctypes.c_int64 * 3), ("data", ctypes.c_uint8 * max(1, size - _HEAD))]})
+    name = iox.ServiceName.new(service)
+    pubsub = (node.service_builder(name).publish_subscribe(payload).max_publishers(1)
+              .max_subscribers(1).history_size(0).subscriber_max_buffer_size(1)
+              .subscriber_max_borrowed_samples(2).open_or_create())
+    event = node.service_builder(name).event().open_or_create()
+    return pubsub, event
+
+
+class _IoxPub:
+    def __init__(self, node, service: str, size: int) -> None:
+        self.pubsub, event = _iox_ports(node, service, size)
+        self.pub = self.pubsub.publisher_builder().create()
+        self.notifier = event.notifier_builder().create()
+        self.seq = 0
+
+    def send(self, phase: int) -> None:
+        self.seq += 1
+        sample = self.pub.loan_uninit()          # filled in place: only the head is written
+        head = (ctypes.c_int64 * 3).from_address(sample.payload_ptr)
+        head[1], head[2] = self.seq, phase
+        head[0] = time.monotonic_ns()
+        sample.assume_init().send()
+        self.notifier.notify()
+
+    def close(self) -> None:
+        self.notifier.delete()
+        self.pub.delete()
 
 
 def _bench_type(size: int):
@@ -364,12 +472,15 @@ class _Tally:
 def _child(cfg: dict) -> None:
     transport, sizes = cfg["transport"], cfg["sizes"]
     gc.freeze()      # start-up objects out of the collector's way (as a node host would)
+    if transport == "iceoryx2":
+        _iox_child(cfg["run_id"], sizes)
+        return
     if transport.startswith("inhand"):
         from inhand.runtime.access import BusAccess
         from inhand.runtime.bus import Bus
 
-        bus = Bus(cfg["run_id"], connect=cfg["endpoint"], shm=transport == "inhand",
-                  access=BusAccess.from_environ(os.environ))
+        bus = Bus(cfg["run_id"], connect=cfg["endpoint"], shm=transport != "inhand_net",
+                  access=BusAccess.from_environ(os.environ), spin=transport == "inhand_spin")
         for name, size in sizes.items():
             sub = bus.subscriber(f"bench/{name}", _bench_type(size))
             print(json.dumps({"ready": name}), flush=True)
@@ -406,6 +517,38 @@ def _child(cfg: dict) -> None:
         sub.undeclare()
         tally.report()
     session.close()
+
+
+def _iox_child(run_id: str, sizes: dict[str, int]) -> None:
+    import iceoryx2 as iox
+
+    node = _iox_node()
+    timeout = iox.Duration.from_secs(1)
+    for name, size in sizes.items():
+        pubsub, event = _iox_ports(node, f"{run_id}/bench/{name}", size)
+        sub = pubsub.subscriber_builder().create()
+        listener = event.listener_builder().create()
+        print(json.dumps({"ready": name}), flush=True)
+        tally, held = _Tally(), None
+        while not tally.done:
+            if not listener.timed_wait(timeout):
+                continue
+            newest = None
+            while (sample := sub.receive()) is not None:
+                newest = sample
+            if newest is None:
+                continue
+            held = newest                # holds its sample until the next (as a view is held)
+            data = np.frombuffer((ctypes.c_uint8 * size).from_address(held.payload_ptr),
+                                 dtype=np.uint8)                     # a numpy view
+            now = time.monotonic_ns()
+            stamp, seq, phase = data[:_HEAD].view("<i8")
+            tally.see(now, int(stamp), int(seq), int(phase))
+        held = None
+        listener.delete()
+        sub.delete()
+        tally.report()
+    del node
 
 
 if __name__ == "__main__":

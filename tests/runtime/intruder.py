@@ -6,10 +6,11 @@ see: the command lines in /proc, /proc/net/unix, /dev/shm, plus the loopback TCP
 test found the run's processes listening on (``tcp``); ``run`` names its target among the runs
 on the host (it would find it in any node's command line). With it, it tries to read a node's
 environment, join the run's zenoh session on every endpoint it found (no credentials, a
-guessed one, as a client and as a peer) to receive records and put forged ones, send
-wake-up datagrams to every socket of the run, read and write the run's segments, plant a
-segment of its own (mode 0644, a forged joint_command) and name it in a datagram, and signal
-the run's processes. Prints one JSON object: what each attempt got.
+guessed one, as a client and as a peer) to receive records and put forged ones, connect to
+every socket of the run, open the subscribers' doorbells in the run directory for writing
+(their names guessed from the nodes' pids), read and write the run's segments, plant a
+segment of its own (mode 0644, a forged joint_command) as bait, and signal the run's
+processes. Prints one JSON object: what each attempt got.
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ import os
 import re
 import signal
 import socket
-import struct
 import sys
 import threading  # noqa: F401 (zenoh imports it for callbacks: load it while still root)
 import time
@@ -33,6 +33,7 @@ from inhand.runtime import shm
 
 LISTEN = 1.0           # s: how long a session that opened listens and puts forged records
 FORGED = 99.0          # the forged joint command
+DOORBELLS = 40         # doorbell names guessed per node: <pid>x1 .. <pid>x40
 
 
 def _drop_to(uid: int) -> None:
@@ -114,15 +115,6 @@ def _join(endpoint: str, mode: str, creds: tuple[str, str] | None, run: str) -> 
     return {"opened": True, "received": len(received), "keys": sorted(set(received))[:5]}
 
 
-def _send(path: str, data: bytes) -> str:
-    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as s:
-        try:
-            s.sendto(data, path)
-        except OSError as exc:
-            return type(exc).__name__
-    return "sent"
-
-
 def _connect(path: str) -> str:
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
         try:
@@ -140,9 +132,10 @@ def _open(path: Path, flags: int) -> str:
     return "opened"
 
 
-def _plant(run: str, pid: int) -> tuple[str, bytes]:
+def _plant(run: str, pid: int) -> str:
     """A segment of ours named as one of the run's (a pid of the run, an unused index) holding
-    a forged joint command, mode 0644; and the wake-up descriptor that names it."""
+    a forged joint command, mode 0644 (no reader of the run maps it: only an announcement on
+    the run's authenticated session names a segment)."""
     mtype = messages.joint_command(16)
     name = shm.segment_name(run, pid, 9999)
     seg = shm.WriterSegment(name, mtype.itemsize, 4)
@@ -152,10 +145,7 @@ def _plant(run: str, pid: int) -> tuple[str, bytes]:
     os.chmod(seg.path, 0o644)
     os.close(seg.fd)                 # the file stays: it is the bait
     seg.fd = -1
-    names = f"{name}\0joint_command".encode()
-    fp = bytes.fromhex(mtype.fingerprint())
-    desc = struct.pack("<4sBBH8sQqI", b"INH1", 1, 0, len(names), fp, 1 << 40, 0, slot) + names
-    return name, desc
+    return name
 
 
 def main(uid: int, args: dict) -> dict:
@@ -183,9 +173,10 @@ def main(uid: int, args: dict) -> dict:
     out["stream"] = {p: _connect(p) for p in sockets if not p.startswith("@")}
     segments = sorted(shm.SHM_DIR.glob(f"{shm.PREFIX}{run}.*"))
     out["segments"] = {p.name: [_open(p, os.O_RDONLY), _open(p, os.O_RDWR)] for p in segments}
-    planted, desc = _plant(run, runs[0]["pid"])
-    out["planted"] = planted
-    out["datagrams"] = {p: _send(p, desc) for p in sockets if not p.startswith("@")}
+    out["planted"] = _plant(run, runs[0]["pid"])
+    out["doorbells"] = {str(Path(d, f"{r['pid']}x{n}")): _open(Path(d, f"{r['pid']}x{n}"),
+                                                               os.O_RDWR)
+                        for d in directories for r in runs for n in range(1, DOORBELLS + 1)}
     out["signals"] = []
     for r in runs:
         for sig in (signal.SIGTERM, signal.SIGKILL):

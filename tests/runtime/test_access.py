@@ -118,7 +118,7 @@ def test_a_run_directory_is_private_holds_the_secret_and_goes_away() -> None:
         assert env == {ENV_DIR: str(access.dir), ENV_SECRET: access.secret}
         joined = BusAccess.from_environ(env)
         assert (joined.dir, joined.secret) == (access.dir, access.secret)
-        assert joined.sock_path("12x3") == str(access.dir / "12x3")
+        assert joined.bell_path("12x3") == str(access.dir / "12x3")
         assert access.endpoint == f"unixsock-stream/{access.dir}/router.sock"
         joined.remove()                      # only the run's own access removes it
         assert access.dir.is_dir()
@@ -213,23 +213,6 @@ def test_a_run_directory_that_cannot_be_made_is_a_one_line_error() -> None:
     assert out == f"cannot create a run directory in {str(xdg)!r}: Permission denied\n"
 
 
-def test_a_run_id_too_long_for_the_socket_paths_is_a_one_line_error() -> None:
-    if os.geteuid() != 0:
-        pytest.skip("needs a uid of 7 digits (a long /tmp/inhand-<uid>): becoming one needs root")
-    uid = 1234567
-    env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
-    try:
-        out = _python("from inhand.core import messages\n"
-                      "from inhand.core.errors import UserError\n"
-                      "from inhand.runtime.bus import Bus\n\n"
-                      "try:\n    Bus('r' * 64).subscriber('x', messages.joint_state(4))\n"
-                      "except UserError as exc:\n    print(exc)\n", env=env, uid=uid)
-    finally:
-        shutil.rmtree(f"/tmp/inhand-{uid}", ignore_errors=True)
-    assert out.startswith(f"run id {'r' * 64!r} is too long for the wake-up sockets in "
-                          f"'/tmp/inhand-{uid}'") and out.count("\n") == 1
-
-
 def test_only_sessions_with_the_run_secret_join_the_hub() -> None:
     run, access = _run_id(), BusAccess.create()
     hub = Bus(run, listen=access.endpoint, access=access)
@@ -247,15 +230,16 @@ def test_only_sessions_with_the_run_secret_join_the_hub() -> None:
             sub = hub.subscriber("joint_state", JS)
             pub = node.publisher("joint_state", JS)
             assert _receive(pub, sub, 1.5)["q"][0] == 1.5
-            # the wake-up sockets are files in the run directory, not abstract names
-            assert Path(sub.addr).parent == access.dir and stat.S_ISSOCK(os.lstat(
-                sub.addr).st_mode)
+            # the doorbells are 0600 files of ours in the run directory
+            bell = Path(sub.bell.path)
+            assert bell.parent == access.dir and stat.S_ISREG(os.lstat(bell).st_mode)
+            assert _mode(bell) == 0o600 and bell.stat().st_uid == os.geteuid()
         finally:
             node.close()
     finally:
         hub.close()
         access.remove()
-    assert not Path(sub.addr).exists()
+    assert not bell.exists()
 
 
 @pytest.mark.slow
@@ -289,7 +273,7 @@ def test_the_programs_a_node_starts_do_not_inherit_the_bus_secret(tmp_path: Path
         access.remove()
 
 
-def test_a_publisher_ignores_subscriber_names_that_are_no_socket_names() -> None:
+def test_a_publisher_ignores_subscriber_names_that_are_no_doorbell_names() -> None:
     run = _run_id()
     hub = Bus(run, listen=free_endpoint())
     node = Bus(run, connect=hub.listen)
@@ -302,7 +286,7 @@ def test_a_publisher_ignores_subscriber_names_that_are_no_socket_names() -> None
         sub = node.subscriber("joint_state", JS)
         _until(lambda: (hub.host, sub.name) in pub._subs, "the publisher to know the subscriber")
         assert set(pub._subs) == {(hub.host, sub.name)} and pub.subscribers == 1
-        assert pub._peers == (sub.addr,)                 # where its wake-ups go
+        assert [b.path for b in pub._peers] == [sub.bell.path]   # the doorbell it rings
         assert pub.rejected == 4                         # each counted as bad bus input
         for token in bad:
             token.undeclare()

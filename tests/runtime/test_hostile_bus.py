@@ -1,6 +1,7 @@
-"""Hostile bus input (real zenoh sessions, real shared memory, real datagram sockets): every
-mutated descriptor, segment header, network record and announcement is dropped and counted,
-never an exception, and what a subscriber keeps stays bounded. Seeded, fixed case counts.
+"""Hostile bus input (real zenoh sessions, real shared memory, real doorbells): every mutated
+segment header, network record and announcement is dropped and counted, never an exception;
+whatever a doorbell holds only makes its owner look; a doorbell that is not one is never
+rung; what a subscriber keeps stays bounded. Seeded, fixed case counts.
 
 A run of real node processes under attack: test_hostile_procs.py.
 """
@@ -10,8 +11,9 @@ from __future__ import annotations
 import json
 import os
 import random
-import socket
+import threading
 import uuid
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,33 +23,16 @@ from waiting import until
 from inhand.core import messages as m
 from inhand.core.errors import UserError
 from inhand.runtime import bus as busmod
-from inhand.runtime import shm
+from inhand.runtime import doorbell, shm
 from inhand.runtime.bus import Bus, free_endpoint
 
 JS = m.joint_state(4)
 CASES = 2000
-BATCH = 8           # datagrams sent before the subscriber drains (the kernel queues ~10)
-FIXED = 16          # descriptor bytes before seq, stamp, slot (which a reader never trusts)
-NAMES = 36          # where the names start
+FIXED = 16          # envelope bytes before seq, stamp, slot (which a reader never trusts)
 
 
 def _run_id() -> str:
     return "t" + uuid.uuid4().hex[:10]
-
-
-def _key(descriptor: bytes) -> bytes:
-    """What a subscriber uses of a descriptor: all but seq, stamp and slot."""
-    return descriptor[:FIXED] + descriptor[NAMES:]
-
-
-def _sender() -> socket.socket:
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    sock.settimeout(10.0)       # blocks while the subscriber's queue is full, never forever
-    return sock
-
-
-def _descriptor(fp: bytes, seg: str, topic: str, seq: int = 1, slot: int = 0) -> bytes:
-    return busmod._pack(busmod._SLOT, fp, seq, 0, slot, seg, topic)
 
 
 @pytest.fixture
@@ -73,35 +58,42 @@ def _still_delivers(pub, sub, value: float) -> None:
     until(lambda: (rec := sub.latest()) is not None and rec["q"][0] == value)
 
 
-def test_mutated_descriptors_are_dropped_and_counted(pair) -> None:
+def test_whatever_a_doorbell_holds_only_makes_its_subscriber_look(pair) -> None:
+    """Another process of the user writes anything into a subscriber's doorbell (its word and
+    flag) and rings it while the publisher publishes: the subscriber waits and reads without an
+    exception, counts nothing, hands out only the publisher's records, in order, and the
+    publisher rings it on."""
     bus, pub, sub = pair
-    (seg,) = sub.segments
-    fp = bytes.fromhex(JS.fingerprint())
-    good = _descriptor(fp, seg, "joint_state")
     rng = random.Random(17)
-    sender, bad = _sender(), 0
-    for case in range(CASES):
-        pick = rng.randrange(4)
-        if pick == 0:                          # the attacker's one: another type's fingerprint
-            base = _descriptor(rng.randbytes(8), seg, "joint_state")
-        elif pick == 1:                        # any topic, any segment name of the run
-            base = _descriptor(fp, shm.segment_name(bus.run_id, rng.randrange(1, 1 << 22),
-                                                    rng.randrange(1, 99)),
-                               rng.choice(["joint_state", f"topic_{case}", f"a/b{case}"]))
-        else:
-            base = good
-        data = mutate(base, rng) if pick != 0 or rng.random() < 0.5 else base
-        data = data[:4096]
-        bad += _key(data) != _key(good)
-        sender.sendto(data, sub.addr)
-        if case % BATCH == BATCH - 1:
-            sub.latest()                       # drains: never raises
-    sub.latest()
-    sender.close()
-    assert sub.rejected == bad and bus.rejected == bad
-    assert bad > CASES // 2                    # most cases were bad, every one was counted
-    assert list(sub.segments) == [seg] and not sub.unservable and not sub._net_subs
-    assert len(sub._known) == 1                # only the real publisher's descriptor
+    other = doorbell.Doorbell.open(sub.bell.path)        # as another process maps it
+    image = memoryview(other._mm)
+    stop = threading.Event()
+
+    def scribble() -> None:
+        while not stop.is_set():
+            at = rng.randrange(doorbell.BELL_BYTES - 3)
+            image[at:at + 4] = rng.randbytes(4)
+            if rng.random() < 0.3:
+                other.ring()
+
+    thread = threading.Thread(target=scribble, daemon=True)
+    thread.start()
+    seqs = []
+    try:
+        for case in range(CASES // 4):
+            if case % 3 == 0:
+                pub.loan()["q"] = float(case)
+                pub.publish()
+            sub.wait(0.002)                      # returns early or late: never raises
+            rec = sub.latest()
+            seqs.append(int(rec["header"]["seq"]))
+            assert rec["q"][0] == (rec["header"]["seq"] - 2) * 3 or rec["header"]["seq"] == 1
+    finally:
+        stop.set()
+        thread.join()
+        image.release()
+    assert sub.rejected == 0 and bus.rejected == 0
+    assert seqs == sorted(seqs) and seqs[-1] == pub.seq
     _still_delivers(pub, sub, 7.0)
 
 
@@ -146,29 +138,37 @@ def test_mutated_segment_headers_are_refused_or_mapped_within_the_file() -> None
         writer.close()
 
 
-def test_bad_segments_named_by_descriptors_are_counted(pair) -> None:
-    """Through a subscriber: the 2^32-1 slot header of the attack, then mutated ones."""
+def test_bad_segments_named_by_announcements_are_counted(pair) -> None:
+    """Through a subscriber: the 2^32-1 slot header of the attack, then mutated ones, each
+    announced on zenoh as a publisher of the subscriber's topic and type: mapped within the
+    file, or refused, counted and taken over the network path instead."""
     bus, pub, sub = pair
     (real,) = sub.segments
     image = (shm.SHM_DIR / real).read_bytes()
-    fp = bytes.fromhex(JS.fingerprint())
+    fp = JS.fingerprint()
     huge = bytearray(image)
     huge[8:12] = (2**32 - 1).to_bytes(4, "little")
     rng = random.Random(29)
-    sender = _sender()
-    for case in range(50):
-        name = shm.segment_name(bus.run_id, 4242, case + 1)
-        write_private(shm.SHM_DIR / name, bytes(huge) if case == 0 else
-                      mutate(image[:shm.HEADER_BYTES], rng)[:64] + image[64:])
-        before = sub.rejected
-        sender.sendto(_descriptor(fp, name, "joint_state"), sub.addr)
-        sub.latest()
-        assert (name in sub.segments) != (sub.rejected == before + 1), case
-        if case == 0:
-            assert name not in sub.segments
-    sender.close()
-    assert not sub.unservable and not sub._net_subs
-    _still_delivers(pub, sub, 9.0)
+    live, tokens = bus.session.liveliness(), []
+    try:
+        for case in range(50):
+            name = shm.segment_name(bus.run_id, 4242, case + 1)
+            write_private(shm.SHM_DIR / name, bytes(huge) if case == 0 else
+                          mutate(image[:shm.HEADER_BYTES], rng)[:64] + image[64:])
+            before = sub.rejected
+            tokens.append(live.declare_token(
+                f"inhand/{bus.run_id}/@pub/{bus.host}/{name}/{fp}/joint_state"))
+            until(lambda name=name: (sub.latest(), name in sub.segments or
+                                     name in sub.unservable)[1])
+            assert (name in sub.segments) != (sub.rejected == before + 1), case
+            if case == 0:
+                assert name not in sub.segments
+        assert sub.unservable and set(sub._net_subs) == {"joint_state"}
+        _still_delivers(pub, sub, 9.0)
+    finally:
+        for token in tokens:
+            token.undeclare()
+        shm.remove_segments(bus.run_id, 4242)
 
 
 def test_mutated_network_records_are_dropped_and_counted() -> None:
@@ -240,25 +240,34 @@ def test_stray_announcements_are_counted_and_bounded(pair) -> None:
             token.undeclare()
 
 
-def test_a_forged_segment_named_only_in_datagrams_is_dropped_and_each_counted(pair) -> None:
-    """No announcement, so no network fallback: the segment is refused once (forged), every
-    later datagram naming it is dropped and counted, and nothing is kept for it."""
-    bus, _, sub = pair
-    (real,) = sub.segments
-    name = shm.segment_name(bus.run_id, 4243, 1)
-    path = shm.SHM_DIR / name
-    path.write_bytes((shm.SHM_DIR / real).read_bytes())
-    path.chmod(0o644)                                     # not a segment of ours
-    sender, fp = _sender(), bytes.fromhex(JS.fingerprint())
+@pytest.mark.parametrize("how", ["mode 0644", "symlink", "fifo", "short", "long"])
+def test_a_doorbell_that_is_not_one_is_counted_and_never_rung(pair, how: str) -> None:
+    """A subscriber announcement naming a file in the doorbells' directory that is not a
+    doorbell (another mode, a symlink to a doorbell, a FIFO, another size): the publisher
+    counts it once, never maps it, and serves its real subscriber on."""
+    bus, pub, sub = pair
+    name = f"{os.getpid()}x{10**12 + len(how)}"
+    path = Path(bus.access.bell_path(name))
+    size = {"short": 8, "long": 4096}.get(how, doorbell.BELL_BYTES)
+    if how == "symlink":
+        path.symlink_to(sub.bell.path)
+    elif how == "fifo":
+        os.mkfifo(path, 0o600)
+    else:
+        write_private(path, bytes(size))
+        if how == "mode 0644":
+            path.chmod(0o644)
+    token = bus.session.liveliness().declare_token(
+        f"inhand/{bus.run_id}/@sub/{bus.host}/{name}/joint_state")
     try:
-        for seq in range(1, 6):
-            sender.sendto(_descriptor(fp, name, "joint_state", seq), sub.addr)
-        until(lambda: (sub.latest(), sub.rejected)[1] == 4)
-        assert (sub.forged, bus.forged, bus.rejected) == (1, 1, 5)
-        assert name not in sub.segments and not sub.unservable and not sub._net_subs
-        assert sub.latest()["q"][0] == 1.0                # still the publisher's record
+        until(lambda: pub.subscribers == 2)
+        assert pub.rejected == 1 and bus.rejected == 1
+        assert [b.path for b in pub._peers] == [sub.bell.path]    # only the real one is rung
+        _still_delivers(pub, sub, 5.0)
+        if how in ("mode 0644", "short", "long"):
+            assert path.read_bytes() == bytes(size)                 # never rung
     finally:
-        sender.close()
+        token.undeclare()
         path.unlink()
 
 

@@ -2,8 +2,8 @@
 
 A real ``inhand launch`` of the demo graph with a recorder; while it runs, intruder.py (started
 as root, then user nobody) tries every way in it can find: the run's zenoh session on every
-endpoint, the wake-up sockets, the segments, a planted segment of its own, signals. Root only:
-becoming another user needs it.
+endpoint, the subscribers' doorbells, the segments, a planted segment of its own, signals.
+Root only: becoming another user needs it.
 """
 
 from __future__ import annotations
@@ -160,7 +160,7 @@ def test_another_user_cannot_join_listen_inject_or_stop_a_run(tmp_path: Path,
     assert not any(r["opened"] for a, r in got["zenoh"].items() if a.startswith("client"))
     refused = {"PermissionError"}
     assert got["stream"] and set(got["stream"].values()) == refused
-    assert got["datagrams"] and set(got["datagrams"].values()) == refused
+    assert got["doorbells"] and set(got["doorbells"].values()) == refused
     assert got["segments"] and {v for pair in got["segments"].values() for v in pair} == refused
     assert set(got["signals"]) == refused and planted
     assert got["secret_on_argv"] is False       # what it could read of the nodes' argv
