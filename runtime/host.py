@@ -70,7 +70,7 @@ def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
     cls = spec.node_class()
     parent = None if access is not None and access.remote else os.getppid()
     clock = make_clock(clock_kind)
-    bus = Bus(run_id, connect=connect, shm=shm, access=access)
+    bus = Bus(run_id, connect=connect, shm=shm, access=access, spin=spec.spin)
     node = None
     try:
         node_bus = NodeBus(bus, clock, spec.name, cls.topics_for(spec.params), spec.remap,

@@ -36,7 +36,11 @@ One file is the whole graph::
         role: actuator         # node | actuator (holds on safe stop) | recorder (stopped last)
         warmup: 10             # first ticks not counted as overruns, int >= 0 (default 10)
         realtime: false        # true (= 10) or 1..98: run the node's loop thread SCHED_FIFO at
-                               # that priority when the OS permits (else a warning), default false
+                               # that priority when the OS permits (else a warning); or spin:
+                               # its bus waits (wait(), wait_for_seq(): a lockstep tick's
+                               # inputs) busy-poll instead of sleeping, for a node that owns a
+                               # core (normal scheduling: a spinning FIFO thread would starve
+                               # its core); default false
         remap: {plan: plan_b}  # declared topic of the node class -> the bus topic it uses
                                # instead (default: none; ``inhand graph FILE`` shows the wiring)
         latency: budget        # s >= 0, or budget (= the node's budget): under the lockstep
@@ -119,6 +123,7 @@ class NodeSpec:
     role: str = "node"
     warmup: int = 10
     realtime: int = 0           # SCHED_FIFO priority of the loop thread, 0 = normal scheduling
+    spin: bool = False          # realtime: spin: the node's bus waits busy-poll
     remap: dict = field(default_factory=dict)   # declared topic -> bus topic
     latency: float = 0.0        # s: lockstep delay of what this node publishes
     delayed: tuple[str, ...] = ()   # lockstep: the run's bus topics whose producer has latency
@@ -476,19 +481,21 @@ def _node_spec(doc: _Doc, name: str, raw: Any) -> NodeSpec:
     if not isinstance(warmup, int) or isinstance(warmup, bool) or warmup < 0:
         raise doc.fail((*path, "warmup"), f"must be an integer >= 0, got {warmup!r}")
     realtime = raw.get("realtime", False)
+    spin = realtime == "spin"
     if realtime is True:
         realtime = DEFAULT_RT_PRIORITY
-    if realtime is False or realtime is None:
+    if realtime is False or realtime is None or spin:
         realtime = 0
     if isinstance(realtime, bool) or not isinstance(realtime, int) or not 0 <= realtime <= 98:
-        raise doc.fail((*path, "realtime"), f"must be true, false or 1..98, got {realtime!r}")
+        raise doc.fail((*path, "realtime"), f"must be true, false, 1..98 or spin, got "
+                                            f"{realtime!r}")
     return NodeSpec(
         name=name, target=target, kind=kind, period=period, budget=budget, params=params,
         on_overrun=_choice(doc, (*path, "on_overrun"), raw.get("on_overrun", "warn"),
                            OVERRUN_POLICIES),
         on_crash=_crash_policy(doc, (*path, "on_crash"), raw.get("on_crash")),
         role=_choice(doc, (*path, "role"), raw.get("role", getattr(cls, "role", "node")), ROLES),
-        warmup=warmup, realtime=realtime,
+        warmup=warmup, realtime=realtime, spin=spin,
         remap=_remap(doc, (*path, "remap"), raw.get("remap"), cls),
         latency=_latency(doc, (*path, "latency"), raw.get("latency", 0.0), budget),
     )

@@ -282,3 +282,39 @@ def test_restarted_publisher_is_followed(bus: Bus) -> None:
         rec = sub.latest()
     assert rec["q"][0] == 2.0 and rec["header"]["seq"] == 1
     assert sub.wait_for_seq(1, WAIT) and not sub.wait_for_seq(2, 0.1)   # follows the new one
+
+
+@pytest.mark.parametrize("spin", [False, True], ids=["sleep", "spin"])
+def test_a_waiting_subscriber_is_woken_by_its_doorbell_and_only_then_rung(spin: bool) -> None:
+    """The subscriber's look at its segments every POLL s is put out of reach: only the
+    publisher's ring can end its wait. A subscriber that is not waiting is not rung."""
+    import threading
+
+    from inhand.runtime import doorbell
+
+    b = Bus(_run_id(), spin=spin)
+    try:
+        pub, sub = b.publisher("js", JS), b.subscriber("js", JS)
+        assert pub.wait_for_subscribers(1, WAIT)
+        sub.latest()
+        sub.POLL = 3600.0
+        waiting = {"armed": doorbell.SPINNING if spin else doorbell.SLEEPING}
+
+        def publish_once_armed() -> None:
+            deadline = time.monotonic() + WAIT
+            while sub.bell._flag.value != waiting["armed"] and time.monotonic() < deadline:
+                time.sleep(0.001)
+            pub.loan()["q"] = 4.0
+            pub.publish()
+
+        thread = threading.Thread(target=publish_once_armed)
+        thread.start()
+        woke = sub.wait(WAIT)
+        thread.join()
+        assert woke and sub.latest()["q"][0] == 4.0
+        word = sub.bell.value()
+        pub.publish(JS.zeros())                  # nobody waits: no ring
+        assert sub.bell.value() == word and sub.bell._flag.value == doorbell.IDLE
+        assert sub.latest()["header"]["seq"] == 2
+    finally:
+        b.close()

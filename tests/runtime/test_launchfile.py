@@ -51,6 +51,14 @@ def test_valid_file_gives_periods_budgets_policies_and_param_defaults() -> None:
     assert launchfile.NodeSpec.from_json(sink.to_json()) == sink
 
 
+def test_realtime_spin_busy_polls_at_normal_scheduling() -> None:
+    sink = launchfile.load_text(GOOD.replace("realtime: true", "realtime: spin"),
+                                "x.yaml").node("sink")
+    assert (sink.spin, sink.realtime) == (True, 0)
+    assert launchfile.NodeSpec.from_json(sink.to_json()) == sink
+    assert not launchfile.load_text(GOOD, "x.yaml").node("sink").spin
+
+
 def test_negative_rate_names_file_line_and_field() -> None:
     message = _error(GOOD.replace("rate: 60", "rate: -10"))
     assert message == "x.yaml:7: nodes.sensor.rate: must be a positive number, got -10"
@@ -77,7 +85,8 @@ def test_negative_rate_names_file_line_and_field() -> None:
                                                  "one of count, warn, skip, restart, stop"),
     (("max_restarts: 2", "max_restarts: -1"), "nodes.sink.on_crash.max_restarts: must be an "
                                               "integer >= 0, got -1"),
-    (("realtime: true", "realtime: 200"), "nodes.sink.realtime: must be true, false or 1..98"),
+    (("realtime: true", "realtime: 200"), "nodes.sink.realtime: must be true, false, 1..98 "
+                                          "or spin"),
     (("clock: lockstep", "clock: sim"), "x.yaml:2: clock: must be one of wall, lockstep"),
     (("duration: 2", "duration: -1"), "x.yaml:3: duration: must be a positive number, got -1"),
     (("  sink:", "  bad-name:"), "nodes.bad-name: a node name is a letter followed by"),
