@@ -66,6 +66,7 @@ def _fill(topic: str, mtype: MessageType, rec: np.ndarray, t: float,
     elif name == "joint_command":
         n = rec["q_d"].shape[0]
         rec["q_d"] = 0.5 + 0.3 * np.sin(t + 0.05 + np.arange(n))
+        rec["state_age"] = 1e-3 * (1 + round(t * 30) % 5)     # 1, 2, ... 5 ms, in turn
     elif name == "object_pose":
         angle = 0.2 * t
         rec["position"] = [-0.06, 0.0, 0.072]

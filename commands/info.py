@@ -2,9 +2,11 @@
 
 Prints the duration, every topic with its count and rate, per-node timing from the status
 heartbeats (ticks, overruns, skipped ticks, lateness p50/p99, rejected/NaN counts, bad bus input
-its process dropped), the supervisor's events (restarts, safe stops, ...), the recorder's drops
-and sequence gaps, and whether the file was truncated (with what could be recovered, what was
-skipped and how many bad message indexes were ignored). ``--repair`` rewrites a truncated or
+its process dropped), the tracker's sensor-to-command latency p50/p99 (``joint_command``'s
+``state_age``: a joint_state's stamp to the command it produced), the supervisor's events
+(restarts, safe stops, ...), the recorder's drops and sequence gaps, and whether the file was
+truncated (with what could be recovered, what was skipped and how many bad message indexes
+were ignored). ``--repair`` rewrites a truncated or
 damaged file into a complete, indexed one (default ``<LOG stem>.repaired.mcap``).
 
 Exit code: 0 the log was read (damage is reported, not an error), 2 bad input (not a file, not
@@ -70,6 +72,11 @@ def _print(info: dict) -> None:
                   f"{n['nonfinite']:>7}  {bus:>7}{restarts}")
     else:
         print("nodes:     no status heartbeats in the log")
+    latency = info["sensor_to_command"]
+    if latency is not None:
+        print(f"sensor to command: p50 {latency['p50_ms']:.3f} ms, p99 {latency['p99_ms']:.3f} ms, "
+              f"max {latency['max_ms']:.3f} ms over {latency['count']} {latency['topic']} "
+              "(the age of the joint_state each answers when it was published)")
     events = info["events"]
     counts = ", ".join(f"{k} {v}" for k, v in info["event_counts"].items()) or "none"
     print(f"events:    {counts}")

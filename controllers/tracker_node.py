@@ -1,6 +1,7 @@
 """The tracker node: the tactile-feedback MPC at 30 Hz on the bus (a thin wrapper of ``Tracker``).
 
-Reads the latest ``plan``, ``joint_state`` and ``tactile``; publishes ``joint_command`` and,
+Reads the latest ``plan``, ``joint_state`` and ``tactile``; publishes ``joint_command`` (with
+``state_age``: the age of the joint_state it answers, its sensor-to-command latency) and,
 after every MPC solve, ``tracker/reference`` (``messages.tracker_reference``): the eq. (24)
 force reference it tracked, which contacts Table III force-tracks, the measured normal forces
 and the solver's iterations and status, so logs compare the tracked reference (not the
@@ -96,6 +97,7 @@ class TrackerNode(Node):
         if command is not None:
             rec = self.pub.loan()
             rec["q_d"] = command
+            rec["state_age"] = (self.ctx.clock.now() - int(js["header"]["stamp"])) * 1e-9
             self.pub.publish(stamp=now)
             if event in SOLVED:
                 self._publish_reference(now, event, tactile)

@@ -125,9 +125,11 @@ def joint_state(n_joints: int) -> MessageType:
 
 
 def joint_command(n_joints: int) -> MessageType:
-    """Commanded joint positions q_d [rad], (n_joints,)."""
+    """Commanded joint positions q_d [rad], (n_joints,); state_age [s]: how old (run clock) the
+    joint_state it answers was when it was published, the producer's sensor-to-command
+    latency (0: not measured, e.g. an open-loop producer)."""
     n = _count("n_joints", n_joints)
-    return define("joint_command", [("q_d", _F8, (n,))])
+    return define("joint_command", [("q_d", _F8, (n,)), ("state_age", _F8)])
 
 
 def tactile(n_contacts: int) -> MessageType:

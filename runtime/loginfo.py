@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from inhand.core.errors import UserError
+from inhand.core.topics import JOINT_COMMAND
 from inhand.runtime.logread import Channel, LogReader
 from inhand.runtime.mcap_codec import type_from_metadata
 from inhand.runtime.mcap_writer import LogWriter, same_file
@@ -103,6 +104,28 @@ def _events(reader: LogReader, t0: int) -> list[dict]:
     return sorted(events, key=lambda e: e["t_s"])
 
 
+def _command_latency(reader: LogReader) -> dict | None:
+    """The sensor-to-command latency of the run's ``joint_command`` producer: the
+    ``state_age`` of its records (the age of the joint_state each answers when it was
+    published), p50/p99 [ms] over the records that measured it; None when none did (another
+    producer, an older log)."""
+    if JOINT_COMMAND not in reader.topics():
+        return None
+    try:
+        _, recs, _ = reader.decode(JOINT_COMMAND)
+    except UserError:
+        return None
+    if not len(recs) or not _has(recs, ("state_age",)):
+        return None
+    age = np.asarray(recs["state_age"], dtype=float)
+    age = age[np.isfinite(age) & (age > 0)]
+    if not age.size:
+        return None
+    p50, p99 = np.percentile(age, [50, 99]) * 1e3
+    return {"topic": JOINT_COMMAND, "count": int(age.size), "p50_ms": float(p50),
+            "p99_ms": float(p99), "max_ms": float(age.max() * 1e3)}
+
+
 def _topic_row(chans: list[Channel]) -> dict:
     times = np.concatenate([c.log_times for c in chans])
     mtype = chans[0].mtype
@@ -152,6 +175,7 @@ def summarize(reader: LogReader) -> dict:
         "undecodable_heartbeats": bad_heartbeats,
         "events": events,
         "event_counts": dict(Counter(e["kind"] for e in events)),
+        "sensor_to_command": _command_latency(reader),
         "drops": {
             # final counts (metadata, written on a clean close) or the recorder's heartbeat
             "dropped": dropped if dropped is not None
@@ -200,6 +224,6 @@ def repair(reader: LogReader, out: Path) -> int:
 
 
 def summarized(channel: Channel) -> bool:
-    """Channels whose records the summary decodes: heartbeats and events."""
+    """Channels whose records the summary decodes: heartbeats, events and joint commands."""
     mtype = type_from_metadata(channel.metadata)
-    return mtype is not None and mtype.name in ("status", "event")
+    return mtype is not None and mtype.name in ("status", "event", "joint_command")

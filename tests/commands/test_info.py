@@ -56,6 +56,12 @@ def _chunks(path: Path, lengths: bool = False) -> list:
     return out
 
 
+def _ages(path: Path) -> np.ndarray:
+    """The joint commands' state_age values of a log [s]."""
+    _, commands, _ = LogReader(path).decode("joint_command")
+    return np.asarray(commands["state_age"], dtype=float)
+
+
 def _cli(inhand_cmd: list[str], *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([*inhand_cmd, *args], capture_output=True, text=True, timeout=120)
 
@@ -79,7 +85,14 @@ def test_info_of_a_complete_log(log: Path, inhand_cmd: list[str]) -> None:
     assert [e["node"] for e in info["events"]] == ["planner", "supervisor"]
     assert info["drops"]["dropped"] == 0
     assert info["run"]["launch_name"] == "synthetic" and info["launch_attached"]
+    latency = info["sensor_to_command"]        # the synthetic commands' ages: 1 .. 5 ms
+    ages = _ages(log)
+    assert latency["count"] == len(ages) == topics["joint_command"]["count"]
+    assert latency["p50_ms"] == pytest.approx(np.percentile(ages, 50) * 1e3)
+    assert latency["p99_ms"] == pytest.approx(np.percentile(ages, 99) * 1e3)
+    assert latency["max_ms"] == pytest.approx(5.0)
     text = _cli(inhand_cmd, "info", str(log))
+    assert "sensor to command: p50" in text.stdout
     assert text.returncode == 0 and "complete" in text.stdout and "planner" in text.stdout
     assert "restart 1" in text.stdout
 

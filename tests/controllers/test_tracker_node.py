@@ -57,6 +57,8 @@ def test_tracker_node_commands_and_counts_degradations():
     clock.advance(clock.now() + S // 30)
     node.step(clock.now())  # normal operation: HFMC
     assert cmd_sub.latest()["header"]["seq"] > seq
+    # the command answers the joint_state stamped a tick ago: its sensor-to-command latency
+    assert cmd_sub.latest()["state_age"] == pytest.approx(S // 30 * 1e-9)
     assert node.tracker.last_event == "" and node.tracker.last_weights.active.all()
     assert not np.allclose(cmd_sub.latest()["q_d"], q)
     # the solve's reference: eq. (24) of the planned 60 N, along the plan normals, measured
