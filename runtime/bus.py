@@ -53,11 +53,12 @@ segment the subscriber cannot open: the subscriber subscribes to the record key;
 seeing a matching zenoh subscriber, also puts the whole record there, and the subscriber hands
 out a read-only view of the received bytes. The API is the same on both paths.
 
-*Type check.* The publisher's token, every descriptor and every record carry the type's
-fingerprint. A subscriber of another type gets :class:`TypeMismatch` from ``subscriber()`` when
-the publisher already runs, else from its next ``latest()``/``take()``/``wait()``. Only a
-publisher announced on zenoh counts, and only when its type query confirms the announced
-fingerprint: a descriptor or a record of another type is dropped and counted, never an error.
+*Type check.* The publisher's token and every network record carry the type's fingerprint
+(and a segment's header its record size, checked against the type's). A subscriber of another
+type gets :class:`TypeMismatch` from ``subscriber()`` when the publisher already runs, else
+from its next ``latest()``/``take()``/``wait()``. Only a publisher announced on zenoh counts,
+and only when its type query confirms the announced fingerprint: a record of another type is
+dropped and counted, never an error.
 
 *Hostile input.* Anything a subscriber receives is checked before use and, if bad, dropped
 and counted in ``rejected`` (:attr:`Bus.rejected` sums them for the node heartbeat's
@@ -305,7 +306,7 @@ class Bus:
     @property
     def rejected(self) -> int:
         """Bus input this process dropped as malformed, foreign or beyond a table's bound
-        (descriptors, segment headers, network records, announcements; see the module
+        (segment headers, network records, announcements, doorbells; see the module
         docstring), over its publishers and subscribers, closed ones included."""
         return self._rejected_closed + self.forged + \
             sum(ep.rejected for ep in list(self._endpoints))
@@ -773,8 +774,10 @@ class _Endpoint:
         ``deliver(topic, fingerprint, pinned view, seq, segment)`` (the view is valid during the
         call)."""
         for name, seg in list(self.segments.items()):
-            topic, fp = self.seg_topic[name]
             done = self.delivered.get(name)
+            if done is not None and seg.last()[1] <= done:
+                continue                # nothing new: no need to look at every slot
+            topic, fp = self.seg_topic[name]
             for gen, slot in seg.fresh(done or 0):
                 if not seg.pin(slot, gen):
                     continue            # overwritten meanwhile; counted as a gap below
