@@ -62,7 +62,7 @@ def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
     supervisor) exits, unless it is a node on another host (``access.remote``)."""
     from inhand.runtime.bus import Bus
     from inhand.runtime.clock import make_clock
-    from inhand.runtime.launchfile import NodeSpec
+    from inhand.runtime.launchfile import SPIN, NodeSpec
     from inhand.runtime.node import LoopConfig, NodeBus, NodeContext, NodeRunner
     from inhand.runtime.shm import remove_segments
 
@@ -70,7 +70,7 @@ def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
     cls = spec.node_class()
     parent = None if access is not None and access.remote else os.getppid()
     clock = make_clock(clock_kind)
-    bus = Bus(run_id, connect=connect, shm=shm, access=access, spin=spec.spin)
+    bus = Bus(run_id, connect=connect, shm=shm, access=access, spin=spec.realtime == SPIN)
     node = None
     try:
         node_bus = NodeBus(bus, clock, spec.name, cls.topics_for(spec.params), spec.remap,
@@ -79,7 +79,7 @@ def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
                           bus=node_bus, clock=clock, log=_logger(spec.name),
                           period=spec.period, budget=spec.budget)
         node = cls(ctx)
-        if spec.realtime:
+        if spec.realtime and spec.realtime != SPIN:
             warning = apply_realtime(spec.realtime)
             if warning:
                 ctx.log.warning(warning)

@@ -93,6 +93,7 @@ NODE_KEYS = ("class", "driver", "rate", "period", "budget", "params", "on_overru
 LATENCY_WORDS = ("budget",)
 CRASH_KEYS = ("action", "max_restarts", "backoff")
 DEFAULT_RT_PRIORITY = 10
+SPIN = "spin"           # realtime: spin (a node that owns a core busy-polls its bus waits)
 DEFAULTS = ("sim_rotate_sphere.yaml", "demo.yaml")   # what `inhand launch` runs without FILE
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 MAX_VALUES = 100_000           # values of one document, aliases expanded (a shipped file: ~100)
@@ -122,8 +123,9 @@ class NodeSpec:
     on_crash: CrashPolicy = field(default_factory=CrashPolicy)
     role: str = "node"
     warmup: int = 10
-    realtime: int = 0           # SCHED_FIFO priority of the loop thread, 0 = normal scheduling
-    spin: bool = False          # realtime: spin: the node's bus waits busy-poll
+    # SCHED_FIFO priority of the loop thread, 0 = normal scheduling, or SPIN (normal scheduling,
+    # the node's bus waits busy-poll)
+    realtime: int | str = 0
     remap: dict = field(default_factory=dict)   # declared topic -> bus topic
     latency: float = 0.0        # s: lockstep delay of what this node publishes
     delayed: tuple[str, ...] = ()   # lockstep: the run's bus topics whose producer has latency
@@ -481,12 +483,12 @@ def _node_spec(doc: _Doc, name: str, raw: Any) -> NodeSpec:
     if not isinstance(warmup, int) or isinstance(warmup, bool) or warmup < 0:
         raise doc.fail((*path, "warmup"), f"must be an integer >= 0, got {warmup!r}")
     realtime = raw.get("realtime", False)
-    spin = realtime == "spin"
     if realtime is True:
         realtime = DEFAULT_RT_PRIORITY
-    if realtime is False or realtime is None or spin:
+    if realtime is False or realtime is None:
         realtime = 0
-    if isinstance(realtime, bool) or not isinstance(realtime, int) or not 0 <= realtime <= 98:
+    if realtime != SPIN and (isinstance(realtime, bool) or not isinstance(realtime, int)
+                             or not 0 <= realtime <= 98):
         raise doc.fail((*path, "realtime"), f"must be true, false, 1..98 or spin, got "
                                             f"{realtime!r}")
     return NodeSpec(
@@ -495,7 +497,7 @@ def _node_spec(doc: _Doc, name: str, raw: Any) -> NodeSpec:
                            OVERRUN_POLICIES),
         on_crash=_crash_policy(doc, (*path, "on_crash"), raw.get("on_crash")),
         role=_choice(doc, (*path, "role"), raw.get("role", getattr(cls, "role", "node")), ROLES),
-        warmup=warmup, realtime=realtime, spin=spin,
+        warmup=warmup, realtime=realtime,
         remap=_remap(doc, (*path, "remap"), raw.get("remap"), cls),
         latency=_latency(doc, (*path, "latency"), raw.get("latency", 0.0), budget),
     )

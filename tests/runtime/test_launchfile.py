@@ -54,9 +54,8 @@ def test_valid_file_gives_periods_budgets_policies_and_param_defaults() -> None:
 def test_realtime_spin_busy_polls_at_normal_scheduling() -> None:
     sink = launchfile.load_text(GOOD.replace("realtime: true", "realtime: spin"),
                                 "x.yaml").node("sink")
-    assert (sink.spin, sink.realtime) == (True, 0)
+    assert sink.realtime == launchfile.SPIN
     assert launchfile.NodeSpec.from_json(sink.to_json()) == sink
-    assert not launchfile.load_text(GOOD, "x.yaml").node("sink").spin
 
 
 def test_negative_rate_names_file_line_and_field() -> None:
