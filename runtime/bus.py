@@ -436,9 +436,6 @@ class Publisher:
         where = bus.host if self._seg is not None else "net"
         s = bus.session
         self._zpub = s.declare_publisher(bus.key(topic), express=True)
-        self._matching_listener = self._zpub.declare_matching_listener(
-            _direct(self._on_matching))
-        self._matching = self._zpub.matching_status.matching   # a zenoh subscriber wants bytes
         desc = json.dumps(mtype.describe())
         self._queryable = s.declare_queryable(
             f"inhand/{bus.run_id}/@type/{topic}", _direct(lambda q: q.reply(q.key_expr, desc)))
@@ -446,9 +443,6 @@ class Publisher:
             f"inhand/{bus.run_id}/@pub/{where}/{name}/{mtype.fingerprint()}/{topic}")
         self._watch = s.liveliness().declare_subscriber(
             f"inhand/{bus.run_id}/@sub/*/*/{topic}", _direct(self._on_peer), history=True)
-
-    def _on_matching(self, status: Any) -> None:
-        self._matching = status.matching
 
     def _on_peer(self, sample: zenoh.Sample) -> None:
         parts = str(sample.key_expr).split("/")
@@ -534,7 +528,7 @@ class Publisher:
                 bell.ring()
         else:
             _shm.RECORD_HEAD.pack_into(self._net, self._head, t, seq)
-        if self._matching:                           # a zenoh subscriber wants the bytes
+        if self._zpub.matching_status.matching:      # a zenoh subscriber wants the bytes
             self._zpub.put(self._full(buf, t))
         if self._floats and not _all_finite(buf, self._floats):
             self.nonfinite += 1
@@ -553,8 +547,7 @@ class Publisher:
 
     def close(self) -> None:
         """Withdraw the publisher and remove its segment."""
-        for entity in (self._watch, self._queryable, self._token, self._matching_listener,
-                       self._zpub):
+        for entity in (self._watch, self._queryable, self._token, self._zpub):
             if entity is not None:
                 with contextlib.suppress(Exception):
                     entity.undeclare()
