@@ -429,7 +429,7 @@ class Publisher:
                                        offset=self._head).reshape(())
         self._slot: int | None = None        # acquired slot (loaned or being published)
         self._loaned: np.ndarray | None = None
-        self._bells: dict[str, _bell.Doorbell] = {}    # same-host subscriber -> its doorbell
+        self._bells: dict[tuple[str, str], _bell.Doorbell] = {}   # same-host subscriber's
         self._peers: tuple[_bell.Doorbell, ...] = ()    # their doorbells (replaced, not changed)
         self._subs: dict[tuple[str, str], None] = {}   # every subscriber: (host | "net", name)
         self._subs_changed = threading.Condition()
@@ -456,20 +456,21 @@ class Publisher:
                     self._reject(f"subscriber {name} (it has {MAX_SUBSCRIBERS} already)")
                     return
                 self._subs[where, name] = None
-                if where == self.bus.host and self._seg is not None and name not in self._bells:
-                    self._open_bell(name)
+                if where == self.bus.host and self._seg is not None and \
+                        (where, name) not in self._bells:
+                    self._open_bell(where, name)
             else:
                 self._subs.pop((where, name), None)
-                self._bells.pop(name, None)
+                self._bells.pop((where, name), None)
             # a new tuple: publish() may be ringing the old one (a doorbell dropped from it is
             # unmapped once nothing refers to it, never under a ring)
             self._peers = tuple(self._bells.values())
             self._subs_changed.notify_all()
 
-    def _open_bell(self, name: str) -> None:
+    def _open_bell(self, where: str, name: str) -> None:
         """Map a same-host subscriber's doorbell (a bad one is counted and never rung)."""
         try:
-            self._bells[name] = _bell.Doorbell.open(self.bus.access.bell_path(name))
+            self._bells[where, name] = _bell.Doorbell.open(self.bus.access.bell_path(name))
         except FileNotFoundError:
             pass                    # that subscriber has closed already
         except OSError as exc:      # ForeignSegmentError, SegmentError, another error
