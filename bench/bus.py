@@ -533,12 +533,13 @@ def _iox_child(run_id: str, sizes: dict[str, int]) -> None:
         while not tally.done:
             if not listener.timed_wait(timeout):
                 continue
-            newest = None
-            while (sample := sub.receive()) is not None:
+            held = newest = None         # the previous sample goes back, as a view is released
+            while (sample := sub.receive()) is not None:     # by the next latest()
                 newest = sample
+            sample = None                # (at most two borrowed: the newest and the next)
             if newest is None:
                 continue
-            held = newest                # holds its sample until the next (as a view is held)
+            held, newest = newest, None
             data = np.frombuffer((ctypes.c_uint8 * size).from_address(held.payload_ptr),
                                  dtype=np.uint8)                     # a numpy view
             now = time.monotonic_ns()
