@@ -37,7 +37,9 @@ free one; a reader whose pin fails, or finds another generation, treats the slot
 a record returned by ``Subscriber.latest()`` (or ``take()`` in latest-value mode) is a view of
 shared memory that is never modified until that subscriber's next ``latest()``/``take()`` call
 or its ``close()``; copy it (``rec.copy()``) to keep it longer. ``wait()`` and
-``wait_for_seq()`` never invalidate it. Records handed to a ``subscribe_all`` callback are valid
+``wait_for_seq()`` never invalidate it. (The slot of a view that ``latest()`` replaced is
+unpinned when the subscriber next sleeps, off the path to the new view: a subscriber pins two
+slots at most.) Records handed to a ``subscribe_all`` callback are valid
 during the call. Queued mode copies each record once on arrival (a consumer that needs every
 sample must not hold the writer's slots). Locks die with their process: a crashed reader never
 blocks a writer, and a writer that dies mid-write leaves generation 0, which no reader accepts.
@@ -397,7 +399,8 @@ class Publisher:
     doorbells that are not 0600 files of this user of a doorbell's size."""
 
     # ring sizes by record size: room for queued readers to catch up after a burst, and for
-    # up to slots - 1 same-host latest-value readers, each pinning one slot
+    # up to (slots - 1) / 2 same-host latest-value readers, each pinning two slots at most (the
+    # view it holds, and the one it replaced until it next sleeps), more in a steady loop
     SLOTS = ((64 << 10, 64), (1 << 20, 16), (None, 8))
 
     def __init__(self, bus: Bus, topic: str, mtype: MessageType) -> None:
@@ -881,6 +884,9 @@ class Subscriber(_Endpoint):
         self._fp = bytes.fromhex(mtype.fingerprint())
         self._error: TypeMismatch | None = None
         self._cur: tuple[_shm.ReaderSegment | None, int, np.ndarray] | None = None
+        # the slot of the view the last latest() replaced: unpinned before this subscriber
+        # sleeps (or at the next hand-out), not on the way to the new view
+        self._stale: tuple[_shm.ReaderSegment, int] | None = None
         self._inline_new: np.ndarray | None = None   # newest record received over zenoh
         self._records: collections.deque = collections.deque(maxlen=max(queue, 1))
         self._last: np.ndarray | None = None
@@ -932,13 +938,16 @@ class Subscriber(_Endpoint):
 
     # --- latest-value mode: everything runs in the caller's thread ---
     def _take_inline(self) -> None:
-        """Drain wake-ups; keep the newest record received over zenoh."""
-        for _, _, _, data, off, _ in self._drain():
-            self._inline_new = self._from_bytes(data, off)
+        """Handle zenoh's events; keep the newest record received over zenoh."""
+        if self.control or self.inline:
+            for _, _, _, data, off, _ in self._drain():
+                self._inline_new = self._from_bytes(data, off)
 
     def _poll(self) -> bool:
-        """Drain wake-ups; return whether a record newer than the one handed out exists."""
+        """Handle zenoh's events; return whether a record newer than the one handed out
+        exists."""
         self._take_inline()
+        self._looked()
         fresh = self._inline_new is not None
         delivered = self.delivered
         for name, seg in self.segments.items():
@@ -955,13 +964,21 @@ class Subscriber(_Endpoint):
         return max(seqs, default=0)
 
     def _hand_out(self, seg: _shm.ReaderSegment | None, slot: int, view: np.ndarray) -> None:
+        self._release_stale()               # so a subscriber pins two slots at most
         if self._cur is not None and self._cur[0] is not None:
-            self._cur[0].unpin(self._cur[1])
+            self._stale = (self._cur[0], self._cur[1])
         self._cur = (seg, slot, view)
+
+    def _release_stale(self) -> None:
+        if self._stale is not None:
+            self._stale[0].unpin(self._stale[1])
+            self._stale = None
 
     def _drop_segment(self, seg: _shm.ReaderSegment) -> None:
         if self._cur is not None and self._cur[0] is seg:
             self._cur = (None, -1, self._cur[2])   # its publisher is gone: nothing overwrites it
+        if self._stale is not None and self._stale[0] is seg:
+            self._stale = None                     # (closing it drops its pins)
         seg.close()
         self._forget_publisher(seg.name)
 
@@ -1044,6 +1061,7 @@ class Subscriber(_Endpoint):
             left = deadline - time.monotonic()
             if left <= 0:
                 return False
+            self._release_stale()
             self._sleep(min(left, self.POLL))
 
     def wait_for_seq(self, seq: int, timeout: float) -> bool:
@@ -1073,10 +1091,12 @@ class Subscriber(_Endpoint):
             left = deadline - time.monotonic()
             if left <= 0:
                 return False
+            self._release_stale()
             self._sleep(min(left, self.POLL))
 
     def close(self) -> None:
         """Release pins and withdraw the subscriber."""
+        self._release_stale()
         if self._cur is not None and self._cur[0] is not None:
             self._cur[0].unpin(self._cur[1])
         self._cur = None

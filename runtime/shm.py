@@ -9,11 +9,16 @@ process). Layout, all little endian::
                      pad to 64, then the record (size bytes)
 
 Exclusion is by open-file-description (OFD) byte-range locks on each slot's range: the writer
-holds a write lock while it fills a slot, a reader holds a read lock (a *pin*) while it looks at
-one. Neither side ever blocks: the writer skips pinned slots, a reader that cannot pin a slot
-(the writer is refilling it) treats its descriptor as stale. The kernel drops the locks of a
-process that dies, so a crashed reader never blocks a writer and a crashed writer leaves a slot
-with gen 0, which no reader accepts.
+takes a slot with a write lock (which fails while any reader pins it) and sets its gen to 0
+under that lock, a reader holds a read lock (a *pin*) while it looks at one and accepts it only
+when its gen, read under the pin, is the seq it expects (never 0). Neither side ever blocks:
+the writer skips pinned slots, a reader that cannot pin a slot (the writer is taking it) or
+finds gen 0 (the writer is filling it) treats it as stale. Where stores become visible in
+program order (x86_64) the writer releases its lock as soon as gen is 0, so its commit (the
+record header, then gen, then the segment's latest) is plain stores; elsewhere it holds the lock
+until the commit, whose unlock orders them. The kernel drops the locks of a process that dies,
+so a crashed reader never blocks a writer and a crashed writer leaves a slot with gen 0, which
+no reader accepts.
 
 Ownership: a writer creates its segment exclusively with mode 0600; a reader maps a segment
 only when it is a regular file (not a symlink, not a FIFO) owned by the reader's own user with
@@ -31,6 +36,7 @@ import errno
 import fcntl
 import mmap
 import os
+import platform
 import re
 import stat
 import struct
@@ -56,6 +62,8 @@ _LAST = struct.Struct("<I4xQ")
 _LAST_OFFSET = 32
 _FLOCK = "hhqqi4x"                         # struct flock on Linux (x86_64, aarch64)
 MAX_SLOTS = 1024                           # a header claiming more slots is not ours
+# stores become visible to other cores in program order (total store order)
+_ORDERED_STORES = platform.machine() in ("x86_64", "AMD64")
 
 _created: set[Path] = set()                # segments this process made and has not removed
 _MODE = 0o600                              # the only mode a segment may have
@@ -213,12 +221,14 @@ class WriterSegment(_Segment):
         self._next = 0
 
     def acquire(self) -> int | None:
-        """Write-lock the next slot no reader pins (round robin) and mark it empty; None if all
-        slots are pinned."""
+        """Take the next slot no reader pins (round robin) and mark it empty (gen 0, under a
+        write lock); None if all slots are pinned."""
         for k in range(self.slots):
             slot = (self._next + k) % self.slots
             if _lock(self.fd, self._locks[slot]):
                 _GEN.pack_into(self.mm, self.offsets[slot], 0)
+                if _ORDERED_STORES:        # gen 0 is visible: no reader accepts it from now on
+                    _lock(self.fd, self._unlocks[slot])
                 self._next = (slot + 1) % self.slots
                 return slot
         return None
@@ -230,7 +240,8 @@ class WriterSegment(_Segment):
         RECORD_HEAD.pack_into(self.mm, off + _SLOT_HEAD, stamp, seq)
         _GEN.pack_into(self.mm, off, seq)
         _LAST.pack_into(self.mm, _LAST_OFFSET, slot, seq)
-        _lock(self.fd, self._unlocks[slot])
+        if not _ORDERED_STORES:
+            _lock(self.fd, self._unlocks[slot])
 
     def close(self) -> None:
         """Unmap (if no view is alive), close and remove the segment."""
