@@ -8,18 +8,27 @@ import pytest
 
 @pytest.mark.slow
 def test_bench_bus_quick_json(inhand_cmd: list[str]) -> None:
+    """Every same-host path side by side: the event wake-up, the busy-poll, plain zenoh and
+    iceoryx2 (the bench extra; without it, its absence is said and counted)."""
     result = subprocess.run(
-        [*inhand_cmd, "bench", "bus", "--json", "--quick", "--transports", "inhand,zenoh_tcp",
-         "--sizes", "1kb,1mb"], capture_output=True, text=True, timeout=120)
+        [*inhand_cmd, "bench", "bus", "--json", "--quick", "--transports",
+         "inhand,inhand_spin,zenoh_tcp,iceoryx2", "--sizes", "1kb,1mb"],
+        capture_output=True, text=True, timeout=180)
     assert result.returncode == 0, result.stderr
     figures = json.loads(result.stdout)
-    for transport in ("inhand", "zenoh_tcp"):
+    transports = ["inhand", "inhand_spin", "zenoh_tcp"]
+    if figures["iceoryx2_installed"]:
+        transports.append("iceoryx2")
+        assert figures["speedup_inhand_vs_iceoryx2_1kb_p50_x"] > 0
+    else:
+        assert "iceoryx2's Python binding is not installed" in result.stderr
+        assert not any(k.startswith("iceoryx2_1kb") for k in figures)
+    for transport in transports:
         for size in ("1kb", "1mb"):
             key = f"{transport}_{size}"
             assert 0 < figures[f"{key}_p50_us"] <= figures[f"{key}_p99_us"]
             assert figures[f"{key}_msgs_per_s"] > 0
             assert 0 < figures[f"{key}_received_pct"] <= 100
-    assert "iceoryx2" in result.stderr
 
 
 def test_bench_bus_bad_option_is_a_user_error(inhand_cmd: list[str]) -> None:
