@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from inhand.runtime.launchfile import NodeSpec
         name = NodeSpec.from_json(args.spec).name
-        # a remote node's wake-up sockets are not in the run's directory: the network path only
+        # a remote node's doorbells are not in the run's directory: the network path only
         remote = args.secret_file is not None
         serve(args.run_id, args.connect, args.clock, args.spec, stop,
               shm=not (args.no_shm or remote), wait_start=args.wait_start, access=_access(args))
