@@ -64,9 +64,10 @@ _barrier = threading.Lock()
 
 
 def fence() -> None:
-    """A full memory barrier: acquiring a lock is an atomic read-modify-write (a locked
-    instruction on x86_64, acquire-release on aarch64), which orders earlier stores before
-    later loads."""
+    """A memory barrier between a store and a later load: acquiring a lock is an atomic
+    read-modify-write, a locked instruction on x86_64, which is a full barrier. (Elsewhere a
+    lock's acquire and release do not order a store before a later load in every case: a ring
+    may then be missed, which delays the subscriber's look by POLL at most and loses nothing.)"""
     _barrier.acquire()
     _barrier.release()
 
