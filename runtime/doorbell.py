@@ -13,10 +13,10 @@ sleeps (it bumps the word with a plain store when it spins, and does nothing whe
 busy: it looks at its segments before it waits again), so a subscriber that never waits (a
 node reading ``latest()`` at its tick) costs its publishers nothing. Both sides put a full
 memory barrier (:func:`fence`) between their store and their load, so one of them always sees
-the other's (a subscriber that misses the record is rung). The word carries no data: whatever
-value it holds (another process of the user may write anything there) only makes the
-subscriber look at its segments, whose headers it checks anyway; the descriptor of a record is
-its segment's header (latest slot and seq).
+the other's (a subscriber that misses the record is rung; on x86_64, see :func:`fence`).
+The word carries no data: whatever value it holds (another process of the user may write
+anything there) only makes the subscriber look at its segments, whose headers it checks
+anyway; the descriptor of a record is its segment's header (latest slot and seq).
 
 ``spin``: a subscriber that owns a core polls the word instead of sleeping (``realtime: spin``
 in a launch file; a wake-up then costs no scheduler hop, and the core is busy all the time).
