@@ -71,7 +71,7 @@ def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
     (``access.remote``)."""
     from inhand.runtime.bus import Bus
     from inhand.runtime.clock import make_clock
-    from inhand.runtime.launchfile import NodeSpec
+    from inhand.runtime.launchfile import SPIN, NodeSpec
     from inhand.runtime.node import LoopConfig, NodeBus, NodeContext, NodeRunner
     from inhand.runtime.shm import remove_segments
 
@@ -79,7 +79,7 @@ def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
     cls = spec.node_class()
     parent = None if access is not None and access.remote else os.getppid()
     clock = make_clock(clock_kind)
-    bus = Bus(run_id, connect=connect, shm=shm, access=access)
+    bus = Bus(run_id, connect=connect, shm=shm, access=access, spin=spec.realtime == SPIN)
     node = None
     try:
         node_bus = NodeBus(bus, clock, spec.name, cls.topics_for(spec.params), spec.remap,
@@ -90,7 +90,7 @@ def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
         node = cls(ctx)
         if building is not None:
             building.clear()
-        if spec.realtime:
+        if spec.realtime and spec.realtime != SPIN:
             warning = apply_realtime(spec.realtime)
             if warning:
                 ctx.log.warning(warning)
@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from inhand.runtime.launchfile import NodeSpec
         name = NodeSpec.from_json(args.spec).name
-        # a remote node's wake-up sockets are not in the run's directory: the network path only
+        # a remote node's doorbells are not in the run's directory: the network path only
         remote = args.secret_file is not None
         serve(args.run_id, args.connect, args.clock, args.spec, stop,
               shm=not (args.no_shm or remote), wait_start=args.wait_start, access=_access(args),

@@ -42,7 +42,11 @@ One file is the whole graph::
         role: actuator         # node | actuator (holds on safe stop) | recorder (stopped last)
         warmup: 10             # first ticks not counted as overruns, int >= 0 (default 10)
         realtime: false        # true (= 10) or 1..98: run the node's loop thread SCHED_FIFO at
-                               # that priority when the OS permits (else a warning), default false
+                               # that priority when the OS permits (else a warning); or spin:
+                               # its bus waits (wait(), wait_for_seq(): a lockstep tick's
+                               # inputs) busy-poll instead of sleeping, for a node that owns a
+                               # core (normal scheduling: a spinning FIFO thread would starve
+                               # its core); default false
         remap: {plan: plan_b}  # declared topic of the node class -> the bus topic it uses
                                # instead (default: none; ``inhand graph FILE`` shows the wiring)
         latency: budget        # s >= 0, or budget (= the node's budget): under the lockstep
@@ -99,6 +103,7 @@ NODE_KEYS = ("class", "driver", "rate", "period", "budget", "params", "on_overru
 LATENCY_WORDS = ("budget",)
 CRASH_KEYS = ("action", "max_restarts", "backoff")
 DEFAULT_RT_PRIORITY = 10
+SPIN = "spin"           # realtime: spin (a node that owns a core busy-polls its bus waits)
 DEFAULTS = ("sim_rotate_sphere.yaml", "demo.yaml")   # what `inhand launch` runs without FILE
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 MAX_VALUES = 100_000           # values of one document, aliases expanded (a shipped file: ~100)
@@ -128,7 +133,9 @@ class NodeSpec:
     on_crash: CrashPolicy = field(default_factory=CrashPolicy)
     role: str = "node"
     warmup: int = 10
-    realtime: int = 0           # SCHED_FIFO priority of the loop thread, 0 = normal scheduling
+    # SCHED_FIFO priority of the loop thread, 0 = normal scheduling, or SPIN (normal scheduling,
+    # the node's bus waits busy-poll)
+    realtime: int | str = 0
     remap: dict = field(default_factory=dict)   # declared topic -> bus topic
     latency: float = 0.0        # s: lockstep delay of what this node publishes
     delayed: tuple[str, ...] = ()   # lockstep: the run's bus topics whose producer has latency
@@ -545,8 +552,10 @@ def _node_spec(doc: _Doc, name: str, raw: Any, hosts: tuple[HostSpec, ...] = ())
         realtime = DEFAULT_RT_PRIORITY
     if realtime is False or realtime is None:
         realtime = 0
-    if isinstance(realtime, bool) or not isinstance(realtime, int) or not 0 <= realtime <= 98:
-        raise doc.fail((*path, "realtime"), f"must be true, false or 1..98, got {realtime!r}")
+    if realtime != SPIN and (isinstance(realtime, bool) or not isinstance(realtime, int)
+                             or not 0 <= realtime <= 98):
+        raise doc.fail((*path, "realtime"), f"must be true, false, 1..98 or spin, got "
+                                            f"{realtime!r}")
     return NodeSpec(
         name=name, target=target, kind=kind, period=period, budget=budget, params=params,
         on_overrun=_choice(doc, (*path, "on_overrun"), raw.get("on_overrun", "warn"),
