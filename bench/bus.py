@@ -33,8 +33,11 @@ module is present.
 namespaces (:mod:`inhand.runtime.netns`), default sizes 1 KB and 1 MB: ``inhand_hosts`` (a
 run's hub, authenticated and with the link settings of ``hosts:``, publishing to a subscriber
 in another host's hub, which is how records cross between the supervisor's and an agent's
-hubs) beside ``zenoh_hosts`` (plain zenoh-python peers over TCP on the same link), one after
-the other in the same run. Both namespaces share the kernel, so CLOCK_MONOTONIC stamps still
+hubs) beside ``zenoh_hosts`` (plain zenoh-python peers over TCP on the same link, the sample
+timed in zenoh's callback thread) and ``zenoh_hosts_recv`` (the same peers, the subscriber's
+default FIFO channel read by the consuming thread with ``recv()``, as a node's own loop would
+take a sample: one hand-over between threads, as this bus's network path has), one after the
+other in the same run. Both namespaces share the kernel, so CLOCK_MONOTONIC stamps still
 compare.
 """
 
@@ -63,7 +66,7 @@ from inhand.core.errors import UserError
 SIZES = {"1kb": 1 << 10, "64kb": 64 << 10, "1mb": 1 << 20, "8mb": 8 << 20}
 TRANSPORTS = ("inhand", "inhand_spin", "inhand_net", "zenoh_tcp", "zenoh_shm", "iceoryx2")
 LOADED = ("inhand", "iceoryx2")  # the transports measured again under --load
-HOST_TRANSPORTS = ("inhand_hosts", "zenoh_hosts")
+HOST_TRANSPORTS = ("inhand_hosts", "zenoh_hosts", "zenoh_hosts_recv")
 HOST_SIZES = "1kb,1mb"
 _HOSTS_PORT = 7449
 _SECRET_ENV = "INHAND_BENCH_SECRET"     # the hosts' secret, handed to the other side
@@ -179,9 +182,10 @@ def _bench_hosts(sizes: dict[str, int], samples: int, budget: float, burst: floa
     for name in sizes:
         for q in ("p50", "p99"):
             ours = out.get(f"inhand_hosts_{name}_{q}_us")
-            theirs = out.get(f"zenoh_hosts_{name}_{q}_us")
-            if ours and theirs:
-                out[f"hosts_{name}_{q}_inhand_over_zenoh_x"] = round(ours / theirs, 2)
+            for peer, suffix in (("zenoh_hosts", ""), ("zenoh_hosts_recv", "_recv")):
+                theirs = out.get(f"{peer}_{name}_{q}_us")
+                if ours and theirs:
+                    out[f"hosts_{name}_{q}_inhand_over_zenoh{suffix}_x"] = round(ours / theirs, 2)
     return out
 
 
@@ -367,7 +371,7 @@ class _Side:
             self.bus = Bus(run_id, listen=endpoint, shm=transport != "inhand_net", access=access)
         elif transport == "iceoryx2":
             self.node = _iox_node()
-        elif transport == "zenoh_hosts":
+        elif transport.startswith("zenoh_hosts"):
             self.session = _zenoh_session(listen=endpoint)
         else:
             self.session = _zenoh_session(listen=endpoint, shm=transport == "zenoh_shm")
@@ -569,17 +573,22 @@ def _child(cfg: dict) -> None:
     import zenoh
 
     session = _zenoh_session(connect=cfg["endpoint"], shm=transport == "zenoh_shm")
-    if transport == "zenoh_hosts":
+    if transport.startswith("zenoh_hosts"):
         time.sleep(0.5)     # (the subscriber's declaration reaches the publisher's peer)
     for name in sizes:
         tally = _Tally()
+        if transport == "zenoh_hosts_recv":     # the default FIFO channel, read by this thread
+            sub = session.declare_subscriber(f"bench/{name}")
+            print(json.dumps({"ready": name}), flush=True)
+            while not tally.done:
+                _see_sample(tally, sub.recv())
+            sub.undeclare()
+            tally.report()
+            continue
         finished = threading.Event()
 
         def on_sample(sample, tally=tally, finished=finished) -> None:
-            data = np.frombuffer(sample.payload.to_bytes(), dtype=np.uint8)   # a numpy view
-            now = time.monotonic_ns()
-            stamp, seq, phase = data[:_HEAD].view("<i8")
-            tally.see(now, int(stamp), int(seq), int(phase))
+            _see_sample(tally, sample)
             if tally.done:
                 finished.set()
 
@@ -590,6 +599,14 @@ def _child(cfg: dict) -> None:
         sub.undeclare()
         tally.report()
     session.close()
+
+
+def _see_sample(tally: _Tally, sample: Any) -> None:
+    """Time a zenoh sample as held by the subscriber: its bytes as a numpy view."""
+    data = np.frombuffer(sample.payload.to_bytes(), dtype=np.uint8)
+    now = time.monotonic_ns()
+    stamp, seq, phase = data[:_HEAD].view("<i8")
+    tally.see(now, int(stamp), int(seq), int(phase))
 
 
 def _hosts_side(cfg: dict) -> None:
