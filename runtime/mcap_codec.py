@@ -331,13 +331,17 @@ def _definition(type_name: str, dt: np.dtype, definitions: dict[str, str], title
 
 @dataclass(frozen=True)
 class ChannelSpec:
-    """What a writer registers for one topic: schema, encoding, metadata, and an encoder."""
+    """What a writer registers for one topic: schema, encoding, metadata, and an encoder
+    (default: a ``ros2msg`` schema and ``cdr`` messages; the scene views are ``jsonschema`` and
+    ``json``)."""
 
     topic: str
     schema_name: str
     schema_text: str
     metadata: dict
     encode: Callable[[np.ndarray], bytes]
+    schema_encoding: str = SCHEMA_ENCODING
+    message_encoding: str = MESSAGE_ENCODING
 
 
 def record_channel(topic: str, mtype: MessageType) -> ChannelSpec:

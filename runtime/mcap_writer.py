@@ -16,7 +16,7 @@ from typing import BinaryIO
 from mcap.writer import CompressionType, IndexType, Writer
 
 from inhand.core.errors import UserError
-from inhand.runtime.mcap_codec import MESSAGE_ENCODING, SCHEMA_ENCODING, ChannelSpec
+from inhand.runtime.mcap_codec import ChannelSpec
 
 PROFILE = "inhand"
 CHANNEL_BACKUP = "inhand.channel/"  # metadata name prefix of the channel copies
@@ -103,12 +103,12 @@ class LogWriter:
         key = (spec.topic, json.dumps(spec.metadata, sort_keys=True) + spec.schema_text)
         cid = self._channels.get(key)
         if cid is None:
-            sid = self.schema(spec.schema_name, SCHEMA_ENCODING, spec.schema_text)
-            cid = self._channels[key] = self.raw_channel(spec.topic, MESSAGE_ENCODING, sid,
+            sid = self.schema(spec.schema_name, spec.schema_encoding, spec.schema_text)
+            cid = self._channels[key] = self.raw_channel(spec.topic, spec.message_encoding, sid,
                                                          spec.metadata)
             self.metadata(f"{CHANNEL_BACKUP}{cid}", {
-                "topic": spec.topic, "message_encoding": MESSAGE_ENCODING,
-                "schema_name": spec.schema_name, "schema_encoding": SCHEMA_ENCODING,
+                "topic": spec.topic, "message_encoding": spec.message_encoding,
+                "schema_name": spec.schema_name, "schema_encoding": spec.schema_encoding,
                 "schema": spec.schema_text, "metadata": json.dumps(spec.metadata)})
         return cid
 

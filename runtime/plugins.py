@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 from importlib.metadata import entry_points
+from typing import Any
 
 from inhand.core.errors import UserError
 
@@ -51,3 +52,39 @@ def load_driver(name: str) -> type:
         return load_class(found[0].value)
     except UserError as exc:
         raise UserError(f"driver {name!r} ({found[0].value}) failed to load: {exc}") from None
+
+
+VIEWS_GROUP = "inhand.views"
+
+
+def load_views(launch: str) -> list[Any]:
+    """The view providers of a run (entry points ``inhand.views``): each entry point is a
+    callable taking the launch file's ``nodes`` mapping (``launch``: its YAML or JSON text,
+    e.g. the resolved text the supervisor hands its nodes) and returning a provider or None
+    (the run has nothing it draws). A provider has ``channels(topic, mtype)`` (the view
+    channels of a bus topic: ChannelSpec-like objects with ``topic``, ``schema_name``,
+    ``schema_encoding``, ``schema_text``, ``message_encoding``, ``metadata`` and ``encode``),
+    ``geometry_view()`` (the channel of its once-written message) and ``geometry(stamp)``
+    (that message). The built-in one: the scene in Foxglove's 3D panel
+    (:mod:`inhand.models.foxglove_scene`). No launch text, no providers; a provider that
+    fails to load raises a UserError naming it."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load(launch) if launch else None
+    except yaml.YAMLError:
+        doc = None
+    nodes = doc.get("nodes") if isinstance(doc, dict) else None
+    if not isinstance(nodes, dict):
+        return []
+    providers = []
+    for ep in sorted(entry_points(group=VIEWS_GROUP), key=lambda e: e.name):
+        try:
+            provider = ep.load()(nodes)
+        except UserError as exc:
+            raise UserError(f"views {ep.name!r} ({ep.value}): {exc}") from None
+        except ImportError as exc:
+            raise UserError(f"views {ep.name!r} ({ep.value}) failed to load: {exc}") from None
+        if provider is not None:
+            providers.append(provider)
+    return providers

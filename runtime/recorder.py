@@ -39,6 +39,7 @@ import socket
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, ClassVar
@@ -50,6 +51,7 @@ from inhand.core.messages import MessageType
 from inhand.runtime.mcap_codec import record_channel, view_channels
 from inhand.runtime.mcap_writer import CHUNK_SIZE, LogWriter, PathTakenError
 from inhand.runtime.node import Node, NodeContext
+from inhand.runtime.plugins import load_views
 
 FLUSH_PERIOD = 0.5  # s between forced chunk flushes (crash loses at most about this)
 QUEUE_MAX = 200_000  # records waiting for the writer thread before drops start
@@ -154,15 +156,20 @@ class McapRecorder:
     def __init__(self, path: str | Path, flush_period: float = FLUSH_PERIOD,
                  queue_max: int = QUEUE_MAX, views: bool = True, chunk_size: int = CHUNK_SIZE,
                  compression: str = "zstd", wall_clock: bool = False,
-                 exclusive: bool = True) -> None:
+                 exclusive: bool = True, providers: Sequence[Any] = ()) -> None:
         """``wall_clock``: the run clock is Unix time, so an unstamped record (stamp <= 0) is
         logged at its receive time instead of at 1970. ``exclusive`` (the node's): the file
-        must be new; False: an existing file or device is written over (never a link)."""
+        must be new; False: an existing file or device is written over (never a link).
+        ``providers``: view providers (:func:`inhand.runtime.plugins.load_views`, the scene
+        in Foxglove's 3D panel), written beside the pose views when ``views`` is set: their
+        channels of each topic, and their geometry once, at the first record's time."""
         self.path = Path(path)
         self.wall_clock = bool(wall_clock)
         self.flush_period = float(flush_period)
         self.queue_max = int(queue_max)
         self.views = bool(views)
+        self._all_providers = list(providers) if self.views else []
+        self._providers = list(self._all_providers)   # those whose geometry is not written yet
         self._writer = LogWriter(self.path, chunk_size=chunk_size, compression=compression,
                                  exclusive=exclusive)
         self._queue: collections.deque = collections.deque()
@@ -270,6 +277,8 @@ class McapRecorder:
             entry.last_seq = seq
             entry.count += 1
             log_time = stamp if stamp > 0 else (received if self.wall_clock else 0)
+            if self._providers:   # their geometry, once, at the first record
+                self._write_geometry(log_time)
             with self._lock:
                 for cid, encode in entry.channels:
                     try:
@@ -279,10 +288,18 @@ class McapRecorder:
                         continue
                     self._writer.write(cid, log_time, data, received, seq)
 
+    def _write_geometry(self, log_time: int) -> None:
+        providers, self._providers = self._providers, []
+        for provider in providers:
+            with self._lock:
+                cid = self._writer.channel(provider.geometry_view())
+                self._writer.write(cid, log_time, provider.geometry(log_time), time.time_ns())
+
     def _register(self, topic: str, mtype: MessageType) -> _Topic:
         specs = [record_channel(topic, mtype)]
         if self.views:
             specs += view_channels(topic, mtype)
+            specs += [v for p in self._all_providers for v in p.channels(topic, mtype)]
         with self._lock:
             channels = [(self._writer.channel(s), s.encode) for s in specs]
         entry = self._topics[(topic, mtype)] = _Topic(channels)
@@ -302,7 +319,8 @@ class RecorderNode(Node):
         "launch": "",  # the resolved launch file (YAML or JSON text), stored in the log
         "flush_period": FLUSH_PERIOD,
         "queue": QUEUE_MAX,
-        "views": True,  # also write the Foxglove pose views
+        "views": True,  # also write the Foxglove views (poses; the scene: entry points
+                        # inhand.views, from the launch file's scene)
         "compression": "zstd",
     }
 
@@ -314,12 +332,19 @@ class RecorderNode(Node):
                             f"got {p['compression']!r}")
         name = p["launch_name"] or os.environ.get("INHAND_LAUNCH_NAME") or \
             launch_name_of(ctx.run_id)
+        launch = p["launch"] or os.environ.get("INHAND_LAUNCH", "")
+        providers: list[Any] = []
+        if p["views"]:
+            try:
+                providers = load_views(launch)
+            except UserError as exc:   # the log without the scene, never no log
+                self.count("views")
+                self.log.warning("recorder: no scene views: %s", exc)
         self.recorder = new_recorder(p["path"] or log_name(p["dir"], name),
                                      flush_period=p["flush_period"], queue_max=p["queue"],
                                      views=p["views"], compression=p["compression"],
-                                     wall_clock=ctx.clock.kind == "wall")
+                                     wall_clock=ctx.clock.kind == "wall", providers=providers)
         path = self.recorder.path
-        launch = p["launch"] or os.environ.get("INHAND_LAUNCH", "")
         self.recorder.metadata("run", {
             "run_id": ctx.run_id, "launch_name": name, "clock": ctx.clock.kind,
             "inhand_version": package_version(),
