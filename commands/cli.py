@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "graph": ("inhand.commands.graph", "the topic graph of a launch file, checked"),
     "leap": ("inhand.commands.leap", "check a LEAP Hand without the stack: connect, hold, print"),
     "tag": ("inhand.commands.tag", "write AprilTags to print at their size (PDF, PNG)"),
+    "urdf": ("inhand.commands.urdf", "the URDF of a scene's hand, generated from its MJCF"),
 }
 
 # part -> module

@@ -9,6 +9,12 @@ clock of the playback. Join the bus of another ``inhand play --listen`` or of yo
 with ``--connect ENDPOINT`` (not a supervised run: it admits only its own processes,
 docs/security.md), or let viewers/nodes connect to ``--listen ENDPOINT``.
 
+Live view (``--foxglove``): every channel of the log as written (the bus topics, their pose
+views and the scene views: the hand, object, goal ghost and forces in Foxglove's 3D panel) is
+served to Foxglove over a WebSocket (foxglove-sdk, ``inhand[foxglove]``) on
+``--foxglove-host``:``--foxglove-port`` (default 127.0.0.1:8765), with the log's spacing
+divided by ``--rate`` and ``--topics``, ``--start``, ``--end``, ``--loop`` as above; no bus.
+
 Re-simulation (``--resim``): the log's attached launch file (or ``--launch FILE``) is run again
 under the lockstep clock with only the nodes to test (``--nodes``; default: the nodes whose
 class lives in ``inhand.planners`` or ``inhand.controllers``), a
@@ -64,6 +70,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        "tcp/127.0.0.1:7447 (a supervised run admits only its own processes)")
     where.add_argument("--listen", metavar="ENDPOINT",
                        help="be the hub others connect to (default tcp/127.0.0.1:7447)")
+    parser.add_argument("--foxglove", action="store_true",
+                        help="serve the log to Foxglove over a WebSocket instead of the bus")
+    parser.add_argument("--foxglove-host", default="127.0.0.1", metavar="HOST",
+                        help="--foxglove: address to bind (default 127.0.0.1, this host only)")
+    parser.add_argument("--foxglove-port", type=int, default=8765, metavar="PORT",
+                        help="--foxglove: port (default 8765)")
     parser.add_argument("--resim", action="store_true",
                         help="re-run nodes under lockstep on the recorded inputs and compare")
     parser.add_argument("--launch", metavar="FILE", help="--resim: launch file (default: the "
@@ -188,9 +200,54 @@ def resim(args: argparse.Namespace) -> int:
     return 0 if identical or clock != "lockstep" else 1
 
 
+def serve_foxglove(args: argparse.Namespace) -> int:
+    """``--foxglove``: serve the log's channels with their original spacing (module docstring)."""
+    from inhand.runtime.foxglove_live import LogServer
+
+    if args.rate < 0:
+        raise UserError(f"--rate must be >= 0, got {args.rate}")
+    reader = open_log(args.log)
+    patterns = _patterns(args.topics)
+    chans = [c for c in reader.channels.values() if c.count and c.schema is not None
+             and (not patterns or matches(c.view_of or c.topic, patterns))]
+    if not chans:
+        raise UserError(f"{reader.path}: no channel to serve")
+    times = np.concatenate([c.log_times for c in chans])
+    ids = np.concatenate([np.full(c.count, c.id) for c in chans])
+    payloads = [p for c in chans for p in c.payloads()]
+    order = np.argsort(times, kind="stable")
+    t0 = int(times.min())
+    rel = (times[order] - t0) * 1e-9
+    keep = (rel >= args.start) & (rel <= (np.inf if args.end is None else args.end))
+    order, rel = order[keep], rel[keep] - args.start
+    server = LogServer(chans, host=args.foxglove_host, port=args.foxglove_port)
+    print(f"serving {len(order)} messages of {len(chans)} channels of {reader.path} on "
+          f"ws://{args.foxglove_host}:{server.server.port} (Foxglove: Open connection, "
+          f"Foxglove WebSocket), rate {args.rate}{', looping' if args.loop else ''}")
+    try:
+        while True:
+            started = time.monotonic()
+            for k, i in enumerate(order.tolist()):
+                if args.rate > 0:
+                    wait = started + rel[k] / args.rate - time.monotonic()
+                    if wait > 0:
+                        time.sleep(wait)
+                server.log(int(ids[i]), payloads[i])
+            if not args.loop:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    print(f"served {len(order)} messages")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     if args.resim:
         return resim(args)
+    if args.foxglove:
+        return serve_foxglove(args)
     from inhand.runtime.access import ROUTER_SOCKET
     from inhand.runtime.bus import Bus
 

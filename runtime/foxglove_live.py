@@ -1,0 +1,212 @@
+"""Live view: a run's topics and its scene served to Foxglove over a WebSocket (foxglove-sdk).
+
+:class:`FoxgloveNode` (``class: inhand.runtime.foxglove_live:FoxgloveNode``, the node
+``foxglove`` of ``launch/sim_rotate_sphere_foxglove.yaml``) starts foxglove-sdk's WebSocket
+server (the optional extra ``inhand[foxglove]``) on ``host:port``, ``127.0.0.1:8765`` by
+default: binding another address is an explicit choice (the server has no authentication;
+docs/security.md). It serves every bus topic of the run as the recorder writes it (the CDR
+record channel and the pose views, :mod:`inhand.runtime.mcap_codec`) and the scene views of
+the entry points ``inhand.views`` (the hand's link frames, geometry, goal ghost, forces,
+plan paths: :mod:`inhand.models.foxglove_scene`), each at its topic's rate. The geometry is
+sent again every ``geometry_period`` seconds, so a viewer that connects later sees the hand.
+
+It never slows the run: the bus callback copies a record into a bounded queue (``queue``
+records; a full queue drops the record and counts it: ``dropped`` in the heartbeat's
+``rejected``) and returns; a worker thread encodes only the channels some viewer subscribes
+to and hands them to the server, which keeps at most ``backlog`` messages per viewer and drops
+the oldest when a viewer reads too slowly.
+
+:class:`LogServer` serves a recorded log the same way (``inhand play LOG --foxglove``): its
+channels as written, with their original spacing.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import threading
+import time
+from collections.abc import Iterable
+from typing import Any, ClassVar
+
+import numpy as np
+
+from inhand.core.errors import UserError
+from inhand.core.messages import MessageType
+from inhand.runtime.mcap_codec import record_channel, view_channels
+from inhand.runtime.node import Node, NodeContext
+from inhand.runtime.plugins import load_views
+
+HOST, PORT = "127.0.0.1", 8765
+QUEUE = 2000            # records waiting for the worker before drops start
+BACKLOG = 256           # messages the server keeps per viewer (then drops the oldest)
+GEOMETRY_PERIOD = 2.0   # s between re-sent geometry messages
+REFRESH = 0.25          # s between looks at which channels have viewers
+
+
+def start_server(host: str, port: int, backlog: int, name: str) -> Any:
+    """foxglove-sdk's WebSocket server on ``host:port``; UserError (one line) when the SDK is
+    not installed or the port cannot be bound."""
+    try:
+        import foxglove
+    except ImportError:
+        raise UserError("the foxglove live view needs foxglove-sdk: "
+                        "pip install 'inhand[foxglove]'") from None
+    try:
+        return foxglove.start_server(name=name, host=host, port=int(port),
+                                     message_backlog_size=int(backlog))
+    except (RuntimeError, OSError, ValueError) as exc:
+        raise UserError(f"foxglove: cannot serve on {host}:{port}: {exc}") from None
+
+
+def sdk_channel(spec: Any) -> Any:
+    """A foxglove-sdk channel of a ChannelSpec-like ``spec`` (topic, schema, encodings)."""
+    import foxglove
+
+    text = spec.schema_text
+    schema = foxglove.Schema(name=spec.schema_name, encoding=spec.schema_encoding,
+                             data=text.encode() if isinstance(text, str) else bytes(text))
+    return foxglove.Channel(spec.topic, schema=schema, message_encoding=spec.message_encoding,
+                            metadata={str(k): str(v) for k, v in spec.metadata.items()})
+
+
+class _Served:
+    """The channels of one (topic, type): (sdk channel, encoder) pairs, and whether a viewer
+    subscribes to any of them."""
+
+    __slots__ = ("channels", "wanted")
+
+    def __init__(self, channels: list[tuple[Any, Any]]) -> None:
+        self.channels = channels
+        self.wanted = True   # until the first look: the first record is encoded if watched
+
+
+class FoxgloveNode(Node):
+    """Serves the run live to Foxglove (see the module docstring for its parameters)."""
+
+    period = REFRESH
+    inputs: ClassVar[dict[str, str]] = {"*": "*"}   # every topic of the run, any type
+    defaults: ClassVar[dict] = {
+        "host": HOST,       # the address to bind: 127.0.0.1 (this host only) unless chosen
+        "port": PORT,
+        "queue": QUEUE,
+        "backlog": BACKLOG,
+        "geometry_period": GEOMETRY_PERIOD,
+        "views": True,      # also serve the pose and scene views
+    }
+
+    def __init__(self, ctx: NodeContext) -> None:
+        super().__init__(ctx)
+        p = {**self.defaults, **ctx.params}
+        self.wall_clock = ctx.clock.kind == "wall"
+        self.views = bool(p["views"])
+        self.queue_max = int(p["queue"])
+        self.geometry_period = float(p["geometry_period"])
+        self.providers = load_views(os.environ.get("INHAND_LAUNCH", "")) if self.views else []
+        self.server = start_server(str(p["host"]), int(p["port"]), int(p["backlog"]),
+                                   f"inhand {ctx.run_id}")
+        self._geometry = [(sdk_channel(v.geometry_view()), v) for v in self.providers]
+        self._served: dict[tuple[str, MessageType], _Served] = {}
+        self._queue: collections.deque = collections.deque()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self.dropped = self.encode_errors = 0
+        self._reported = 0
+        self._next_geometry = 0.0
+        self._thread = threading.Thread(target=self._run, name="foxglove-live", daemon=True)
+        self._thread.start()
+        self._subscription = ctx.bus.subscribe_all(self.feed)
+        self.log.info("foxglove: serving ws://%s:%d", p["host"], self.server.port)
+
+    def feed(self, topic: str, mtype: MessageType, record: np.ndarray) -> None:
+        """The bus callback: queue a copy (never blocks; drops and counts when full)."""
+        served = self._served.get((topic, mtype))
+        if served is not None and not served.wanted:
+            return
+        if len(self._queue) >= self.queue_max:
+            self.dropped += 1
+            return
+        self._queue.append((topic, mtype, np.array(record, copy=True)))
+        self._wake.set()
+
+    def step(self, now: int) -> None:
+        for served in list(self._served.values()):
+            served.wanted = any(ch.has_sinks() for ch, _ in served.channels)
+        if time.monotonic() >= self._next_geometry:
+            self._next_geometry = time.monotonic() + self.geometry_period
+            for channel, provider in self._geometry:
+                if channel.has_sinks():
+                    channel.log(provider.geometry(time.time_ns()), log_time=time.time_ns())
+        if self.dropped > self._reported:
+            self.count("dropped", self.dropped - self._reported)
+            self._reported = self.dropped
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(0.1)
+            self._wake.clear()
+            while self._queue:
+                self._serve(*self._queue.popleft())
+
+    def _serve(self, topic: str, mtype: MessageType, record: np.ndarray) -> None:
+        served = self._served.get((topic, mtype))
+        if served is None:
+            served = self._served[(topic, mtype)] = _Served(
+                [(sdk_channel(s), s.encode) for s in self._specs(topic, mtype)])
+        stamp = int(record["header"]["stamp"])
+        log_time = stamp if self.wall_clock and stamp > 0 else time.time_ns()
+        for channel, encode in served.channels:
+            if not channel.has_sinks():
+                continue
+            try:
+                channel.log(encode(record), log_time=log_time)
+            except (ValueError, TypeError):   # a record its view cannot draw (non-finite)
+                self.encode_errors += 1
+
+    def _specs(self, topic: str, mtype: MessageType) -> list[Any]:
+        specs: list[Any] = [record_channel(topic, mtype)]
+        if self.views:
+            specs += view_channels(topic, mtype)
+            specs += [v for p in self.providers for v in p.channels(topic, mtype)]
+        return specs
+
+    def close(self) -> None:
+        self._subscription.close()
+        self._stop.set()
+        self._wake.set()
+        self._thread.join(timeout=2.0)
+        self.server.stop()
+        self.log.info("foxglove: stopped (%d dropped, %d not encodable)", self.dropped,
+                      self.encode_errors)
+
+
+class LogServer:
+    """A recorded log served to Foxglove: every channel as written (schema and encodings)."""
+
+    def __init__(self, channels: Iterable[Any], host: str = HOST, port: int = PORT,
+                 backlog: int = BACKLOG) -> None:
+        """``channels``: the log's channels (:class:`inhand.runtime.logread.Channel`)."""
+        self.server = start_server(host, port, backlog, "inhand play")
+        self._channels: dict[int, Any] = {}
+        for ch in channels:
+            if ch.schema is None:
+                continue
+            self._channels[ch.id] = sdk_channel(_LogSpec(ch))
+
+    def log(self, channel_id: int, data: bytes) -> None:
+        """Serve one message of the log's channel ``channel_id`` now."""
+        channel = self._channels.get(channel_id)
+        if channel is not None:
+            channel.log(data, log_time=time.time_ns())
+
+    def stop(self) -> None:
+        self.server.stop()
+
+
+class _LogSpec:
+    """A log channel seen as a ChannelSpec (for :func:`sdk_channel`)."""
+
+    def __init__(self, ch: Any) -> None:
+        self.topic, self.metadata = ch.topic, dict(ch.metadata)
+        self.schema_name, self.schema_encoding = ch.schema.name, ch.schema.encoding
+        self.schema_text, self.message_encoding = ch.schema.data, ch.message_encoding
