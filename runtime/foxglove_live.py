@@ -42,6 +42,7 @@ QUEUE = 2000            # records waiting for the worker before drops start
 BACKLOG = 256           # messages the server keeps per viewer (then drops the oldest)
 GEOMETRY_PERIOD = 2.0   # s between re-sent geometry messages
 REFRESH = 0.25          # s between looks at which channels have viewers
+STOP_TIMEOUT = 1.0      # s the server's stop may take before the process exits anyway
 
 
 def start_server(host: str, port: int, backlog: int, name: str) -> Any:
@@ -57,6 +58,14 @@ def start_server(host: str, port: int, backlog: int, name: str) -> Any:
                                      message_backlog_size=int(backlog))
     except (RuntimeError, OSError, ValueError) as exc:
         raise UserError(f"foxglove: cannot serve on {host}:{port}: {exc}") from None
+
+
+def stop_server(server: Any, timeout: float = STOP_TIMEOUT) -> None:
+    """Stop the server, waiting at most ``timeout`` s: its stop waits for every viewer's
+    connection to close, and a viewer that stopped reading never closes it."""
+    thread = threading.Thread(target=server.stop, name="foxglove-stop", daemon=True)
+    thread.start()
+    thread.join(timeout)
 
 
 def sdk_channel(spec: Any) -> Any:
@@ -175,7 +184,7 @@ class FoxgloveNode(Node):
         self._stop.set()
         self._wake.set()
         self._thread.join(timeout=2.0)
-        self.server.stop()
+        stop_server(self.server)
         self.log.info("foxglove: stopped (%d dropped, %d not encodable)", self.dropped,
                       self.encode_errors)
 
@@ -200,7 +209,7 @@ class LogServer:
             channel.log(data, log_time=time.time_ns())
 
     def stop(self) -> None:
-        self.server.stop()
+        stop_server(self.server)
 
 
 class _LogSpec:

@@ -8,6 +8,7 @@ wrong types); CDR messages decode with mcap-ros2-support's decoder.
 
 from __future__ import annotations
 
+import functools
 import json
 from collections import defaultdict
 from pathlib import Path
@@ -57,13 +58,22 @@ def sdk_message(schema_name: str, value: dict):
     return build(schema_name.removeprefix("foxglove."), value)
 
 
+@functools.lru_cache(maxsize=64)
+def _validator(schema_text: str | bytes):
+    """A jsonschema validator of a schema (the schema itself checked first), built once."""
+    jsonschema = pytest.importorskip("jsonschema", reason="jsonschema (test extra) is missing")
+    schema = json.loads(schema_text)
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)
+
+
 def check_json(schema_name: str, schema_text: str | bytes, data: bytes) -> dict:
     """One JSON message validated (jsonschema against its channel's schema, then foxglove-sdk's
     class); the decoded message."""
-    jsonschema = pytest.importorskip("jsonschema", reason="jsonschema (test extra) is missing")
     pytest.importorskip("foxglove", reason="foxglove-sdk (test extra) is not installed")
     value = json.loads(data)
-    jsonschema.validate(value, json.loads(schema_text))
+    _validator(schema_text).validate(value)
     sdk_message(schema_name, value)
     return value
 

@@ -1,0 +1,186 @@
+"""The live view (runtime/foxglove_live.py): a WebSocket client written here, speaking
+Foxglove's protocol (subprotocol negotiation, advertise, subscribe, binary message data),
+watches a live run; a client that never reads does not slow the run; ``inhand play LOG
+--foxglove`` serves a log the same way."""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import subprocess
+import time
+
+import pytest
+from foxglove_check import check_json
+
+from inhand.runtime.logread import open_log
+
+websockets = pytest.importorskip("websockets.sync.client",
+                                 reason="websockets (test extra) is not installed")
+pytest.importorskip("foxglove", reason="foxglove-sdk (test extra) is not installed")
+
+# foxglove-sdk >= 0.15 names the protocol foxglove.sdk.v1 (the same messages as the older
+# foxglove.websocket.v1, which desktop Foxglove still offers too): offer both, as Foxglove does
+SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
+MESSAGE_DATA = 0x01            # binary opcode: u32 subscription id, u64 log time, payload
+RATE = 60.0                    # Hz, the simulation's joint states
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Client:
+    """A minimal Foxglove WebSocket client."""
+
+    def __init__(self, port: int, timeout: float = 60.0, **options) -> None:
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                self.ws = websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS,
+                                             open_timeout=5, **options).__enter__()
+                break
+            except OSError:
+                assert time.monotonic() < deadline, f"no server on port {port}"
+                time.sleep(0.2)
+        self.channels: dict[str, dict] = {}
+        self.server_info: dict | None = None
+
+    def handle_text(self, text: str) -> None:
+        msg = json.loads(text)
+        if msg["op"] == "serverInfo":
+            self.server_info = msg
+        elif msg["op"] == "advertise":
+            self.channels.update({c["topic"]: c for c in msg["channels"]})
+
+    def wait_for(self, topics: list[str], timeout: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not set(topics) <= set(self.channels):
+            missing = set(topics) - set(self.channels)
+            assert time.monotonic() < deadline, f"not advertised: {missing}"
+            msg = self.ws.recv(timeout=deadline - time.monotonic())
+            if isinstance(msg, str):
+                self.handle_text(msg)
+
+    def subscribe(self, topics: list[str]) -> dict[int, str]:
+        subs = {i: t for i, t in enumerate(topics)}
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": i, "channelId": self.channels[t]["id"]} for i, t in subs.items()]}))
+        return subs
+
+    def collect(self, subs: dict[int, str], seconds: float) -> dict[str, list[tuple[int, bytes]]]:
+        got: dict[str, list[tuple[int, bytes]]] = {t: [] for t in subs.values()}
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            try:
+                msg = self.ws.recv(timeout=max(0.01, deadline - time.monotonic()))
+            except TimeoutError:
+                break
+            if isinstance(msg, str):
+                self.handle_text(msg)
+            elif msg[0] == MESSAGE_DATA:
+                sid, log_time = struct.unpack_from("<IQ", msg, 1)
+                got[subs[sid]].append((log_time, msg[13:]))
+        return got
+
+
+def _launch(tmp_path, port: int, duration: float) -> str:
+    path = tmp_path / "live.yaml"
+    path.write_text(f"""
+name: live
+clock: wall
+duration: {duration}
+nodes:
+  sim: {{driver: mujoco, rate: {RATE}, role: actuator, params: {{scene: rotate_sphere}}}}
+  foxglove:
+    class: inhand.runtime.foxglove_live:FoxgloveNode
+    rate: 4
+    params: {{port: {port}, backlog: 64}}
+  recorder:
+    class: inhand.runtime.recorder:RecorderNode
+    rate: 2
+    params: {{path: {tmp_path / 'live.mcap'}}}
+""")
+    return str(path)
+
+
+@pytest.mark.slow
+def test_a_foxglove_client_watches_a_live_run(tmp_path, inhand_cmd) -> None:
+    port = free_tcp_port()
+    proc = subprocess.Popen([*inhand_cmd, "launch", _launch(tmp_path, port, 8)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=tmp_path)
+    try:
+        fast = Client(port)
+        assert fast.ws.subprotocol in SUBPROTOCOLS
+        watched = ["scene/tf", "joint_state/joints", "joint_state", "scene/geometry"]
+        fast.wait_for(watched)
+        assert fast.server_info is not None
+        # a viewer that subscribes to everything and never reads: its socket fills up
+        slow = Client(port, max_queue=1)
+        slow.wait_for(watched)
+        slow.subscribe(sorted(slow.channels))
+        subs = fast.subscribe(watched)
+        got = fast.collect(subs, 4.0)
+    finally:
+        _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-2000:]
+    for topic in ("scene/tf", "joint_state/joints", "joint_state"):
+        times = [t for t, _ in got[topic]]
+        span = (times[-1] - times[0]) * 1e-9
+        assert (len(times) - 1) / span == pytest.approx(RATE, rel=0.15), topic
+    channel = fast.channels["scene/tf"]
+    assert (channel["encoding"], channel["schemaEncoding"]) == ("json", "jsonschema")
+    for topic in ("scene/tf", "joint_state/joints", "scene/geometry"):
+        ch = fast.channels[topic]
+        payloads = [p for _, p in got[topic]]
+        for payload in payloads[::max(1, len(payloads) // 10)]:   # every message: the log's
+            check_json(ch["schemaName"], ch["schema"], payload)      # test (jsonschema is slow)
+    assert got["scene/geometry"], "the geometry is sent again for viewers that come later"
+    frames = {t["child_frame_id"] for t in json.loads(got["scene/tf"][0][1])["transforms"]}
+    assert {"palm", "ff_distal", "th_distal"} <= frames
+    # the run was not slowed: the simulation kept its rate, the recorder dropped nothing
+    reader = open_log(tmp_path / "live.mcap")
+    _, status, _ = reader.decode("status/sim")
+    assert status[-1]["rate"] == pytest.approx(RATE, rel=0.03)
+    assert reader.metadata["recorder"]["dropped"] == "0"
+    counts = {t: sum(c.count for c in chans) for t, chans in reader.topics().items()}
+    assert counts["scene/tf"] == counts["joint_state"] > 4 * RATE
+
+
+@pytest.mark.slow
+def test_play_serves_a_log_to_foxglove(tmp_path, inhand_cmd) -> None:
+    from inhand.core import messages
+    from inhand.models import load_scene
+    from inhand.models.foxglove_scene import SceneViews
+    from inhand.runtime.recorder import McapRecorder
+
+    scene = load_scene("rotate_sphere")
+    log = tmp_path / "short.mcap"
+    rec = McapRecorder(log, providers=[SceneViews(scene)])
+    js_type = messages.joint_state(scene.nq_a)
+    for k in range(30):
+        js = js_type.zeros()
+        js["header"]["stamp"], js["header"]["seq"] = 1_000_000_000 + k * 10_000_000, k + 1
+        js["q"] = scene.x_init()[scene.nq_u:]
+        rec.feed("joint_state", js_type, js)
+    rec.close()
+    port = free_tcp_port()
+    proc = subprocess.Popen([*inhand_cmd, "play", str(log), "--foxglove", "--foxglove-port",
+                             str(port), "--loop"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        client = Client(port)
+        client.wait_for(["scene/tf", "scene/geometry", "joint_state"])
+        subs = client.subscribe(["scene/tf", "scene/geometry"])
+        got = client.collect(subs, 1.0)
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=30)
+    assert len(got["scene/tf"]) >= 30      # a loop of 0.3 s played more than once
+    ch = client.channels["scene/tf"]
+    for _, payload in got["scene/tf"]:
+        check_json(ch["schemaName"], ch["schema"], payload)
