@@ -7,7 +7,9 @@ import json
 import subprocess
 
 import pytest
+from foxglove_check import check_log
 
+from inhand.models import load_scene
 from inhand.runtime import launchfile
 
 
@@ -32,4 +34,28 @@ def test_default_launch_runs_and_summarizes(tmp_path, inhand_cmd) -> None:
     for node, rate in (("sim", 60.0), ("planner", 10.0), ("tracker", 30.0)):
         assert summary["nodes"][node]["rate"] == pytest.approx(rate, rel=0.05)
         assert summary["nodes"][node]["overruns"] == 0
-    assert list((tmp_path / "runs").glob("sim_rotate_sphere-*.mcap"))
+    (path,) = (tmp_path / "runs").glob("sim_rotate_sphere-*.mcap")
+    _check_scene(path)
+
+
+def _check_scene(path) -> None:
+    """The run's log shows the scene in Foxglove: a transform of every hand link per joint
+    state, an entity per geom, forces as arrows, the plan's paths; every message validates
+    (tests/foxglove_check.py: jsonschema and foxglove-sdk's classes, CDR by mcap-ros2)."""
+    log = check_log(path)
+    scene = load_scene("rotate_sphere")
+    model = scene.sim_mj_model()
+    hand = {model.body(b).name for b in range(1, model.nbody)} - {"sphere"}
+    assert len(log["scene/tf"]) == len(log["joint_state"]) >= 50
+    for msg in log["scene/tf"]:
+        assert {t["child_frame_id"] for t in msg["transforms"]} == hand
+    (geometry,) = log["scene/geometry"]
+    visible = [g for g in range(model.ngeom) if model.geom_group[g] < 3]
+    assert len(geometry["entities"]) == len(visible)
+    assert len(log["scene/object_tf"]) == len(log["object_pose"])
+    for topic in ("scene/forces/measured", "scene/forces/planned"):
+        assert any(m["entities"][0]["arrows"] for m in log[topic]), topic
+    assert len(log["scene/plan/paths"]) == len(log["plan"]) > 0
+    assert all(len(m["entities"][0]["lines"]) == len(scene.fingertip_geoms)
+               for m in log["scene/plan/paths"])
+    assert log["scene/goal"] and log["joint_state/joints"]
