@@ -26,7 +26,10 @@ Views (``view channel <- bus topic``):
   fingertip, at the contact points, FORCE_SCALE m per N), red; ``scene/forces/planned`` <-
   ``plan``: the plan's forces of its first knot at its points, blue;
 - ``scene/plan/paths`` <- ``plan``: the fingertips' centres over the plan's knots (forward
-  kinematics of its x), one line strip per fingertip.
+  kinematics of its x), one line strip per fingertip;
+- ``scene/orientation_error`` <- ``object_pose`` (ball and free objects): ``error_deg``, the
+  angle between the object's orientation and the newest goal's (null before a goal), for
+  Foxglove's Plot panel (schema ``inhand.OrientationError``).
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from inhand.core import topics
+from inhand.core import so3, topics
 from inhand.core.errors import UserError
 from inhand.core.messages import MessageType
 from inhand.models.loader import EUCLIDEAN_JOINTS, Scene, load_scene, quat_wxyz_to_xyzw
@@ -104,6 +107,8 @@ SCHEMAS: dict[str, dict] = {
     "foxglove.JointStates": _obj({"timestamp": _TIME, "joints": _array(_obj({
         "name": _STR, "position": _NUM, "velocity": _NUM, "effort": _NUM}))},
         "foxglove.JointStates"),
+    "inhand.OrientationError": _obj({"timestamp": _TIME, "error_deg": {
+        "type": ["number", "null"], "minimum": 0, "maximum": 180}}, "inhand.OrientationError"),
     "foxglove.SceneUpdate": _obj({"deletions": _array(_obj({
         "timestamp": _TIME, "type": {"enum": [0, 1]}, "id": _STR})),
         "entities": _array(_ENTITY)}, "foxglove.SceneUpdate"),
@@ -238,6 +243,7 @@ class SceneViews:
         self._plan_data = mujoco.MjData(model)
         self._goal_data = mujoco.MjData(model)
         self._x = scene.x_init()
+        self._goal_quat: np.ndarray | None = None
         self.frames = [self._frame_name(b) for b in range(model.nbody)]
         object_joints = {model.joint(j).id for j in scene.object_joint_names}
         moves_object = np.zeros(model.nbody, bool)
@@ -295,7 +301,9 @@ class SceneViews:
                     View(f"{topic}/joints", "foxglove.JointStates", self._joints, topic)]
         pose_object = scene.object_joint in ("ball", "free")
         if topic == topics.OBJECT_POSE and pose_object and "quaternion" in names:
-            return [View("scene/object_tf", "foxglove.FrameTransforms", self._object_tf, topic)]
+            return [View("scene/object_tf", "foxglove.FrameTransforms", self._object_tf, topic),
+                    View("scene/orientation_error", "inhand.OrientationError", self._error,
+                         topic)]
         if (topic == topics.OBJECT_STATE and scene.object_joint in EUCLIDEAN_JOINTS
                 and "q" in names and dt["q"].shape == (scene.nq_u,)):
             return [View("scene/object_tf", "foxglove.FrameTransforms", self._object_tf, topic)]
@@ -341,7 +349,13 @@ class SceneViews:
             {"name": n, "position": float(q[i]), "velocity": float(dq[i]),
              "effort": float(effort[i])} for i, n in enumerate(self.joint_names)]})
 
+    def _error(self, rec: np.ndarray) -> bytes:
+        error = None if self._goal_quat is None else float(
+            np.degrees(so3.angle(rec["quaternion"], self._goal_quat)))
+        return _dumps({"timestamp": _time(int(rec["header"]["stamp"])), "error_deg": error})
+
     def _goal(self, rec: np.ndarray) -> bytes:
+        self._goal_quat = np.array(rec["quaternion"], float)
         x = self._x.copy()
         x[:self.scene.nq_u] = self._object_x(rec)
         self._kinematics(self._goal_data, x)

@@ -69,12 +69,13 @@ def _validator(schema_text: str | bytes):
 
 
 def check_json(schema_name: str, schema_text: str | bytes, data: bytes) -> dict:
-    """One JSON message validated (jsonschema against its channel's schema, then foxglove-sdk's
-    class); the decoded message."""
+    """One JSON message validated (jsonschema against its channel's schema, then, under a
+    Foxglove schema, foxglove-sdk's class); the decoded message."""
     pytest.importorskip("foxglove", reason="foxglove-sdk (test extra) is not installed")
     value = json.loads(data)
     _validator(schema_text).validate(value)
-    sdk_message(schema_name, value)
+    if schema_name.startswith("foxglove."):    # a Foxglove schema (not one of inhand's own)
+        sdk_message(schema_name, value)
     return value
 
 

@@ -178,6 +178,11 @@ def test_goal_is_a_translucent_ghost_of_the_object(sphere) -> None:
     assert ball["color"]["a"] == pytest.approx(GHOST_ALPHA)
     centre = sphere.model.body("sphere").pos
     assert [ball["pose"]["position"][k] for k in "xyz"] == pytest.approx(centre.tolist())
+    pose_type = messages.object_pose()
+    pose = pose_type.zeros()
+    pose["quaternion"] = [0.0, 0.0, 0.0, 1.0]
+    error = _decode(_views(sphere, "object_pose", pose_type)["scene/orientation_error"], pose)
+    assert error["error_deg"] == pytest.approx(np.degrees(1.0))   # the goal: 1 rad about z
 
 
 def test_the_scene_comes_from_the_launch_file() -> None:

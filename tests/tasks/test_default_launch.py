@@ -4,13 +4,17 @@ the loop and prints its summary."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
+from pathlib import Path
 
 import pytest
 from foxglove_check import check_log
 
 from inhand.models import load_scene
 from inhand.runtime import launchfile
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_default_launch_is_the_rotate_sphere_run() -> None:
@@ -59,3 +63,17 @@ def _check_scene(path) -> None:
     assert all(len(m["entities"][0]["lines"]) == len(scene.fingertip_geoms)
                for m in log["scene/plan/paths"])
     assert log["scene/goal"] and log["joint_state/joints"]
+    assert any(m["error_deg"] is not None for m in log["scene/orientation_error"])
+    # the layout of docs/foxglove_layout.json shows what this log holds
+    layout = json.loads((REPO / "docs" / "foxglove_layout.json").read_text())
+    panels = layout["configById"]
+    for topic in panels["3D!hand"]["topics"]:
+        assert log[topic], topic
+    paths = [p["value"] for panel in panels.values() for p in panel.get("paths", [])]
+    assert len(paths) >= 10
+    for path in paths:
+        topic, field, index = re.fullmatch(r'"([^"]+)"\.(\w+)(?:\[(\d+)\])?', path).groups()
+        value = log[topic][-1]
+        value = value[field] if isinstance(value, dict) else getattr(value, field)
+        if index is not None:
+            assert int(index) < len(value), path
