@@ -39,6 +39,7 @@ BENCHES: dict[str, str] = {
     "planner": "inhand.bench.planner",
     "tracker": "inhand.bench.tracker",
     "camera": "inhand.bench.camera",
+    "foxglove": "inhand.bench.foxglove",
 }
 
 

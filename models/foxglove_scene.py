@@ -45,7 +45,14 @@ import numpy as np
 from inhand.core import so3, topics
 from inhand.core.errors import UserError
 from inhand.core.messages import MessageType
-from inhand.models.loader import EUCLIDEAN_JOINTS, Scene, load_scene, quat_wxyz_to_xyzw
+from inhand.models.loader import (
+    EUCLIDEAN_JOINTS,
+    Scene,
+    load_scene,
+    mj_qpos_to_x,
+    quat_wxyz_to_xyzw,
+    x_to_mj_qpos,
+)
 
 FRAME = "hand"            # the root frame: MuJoCo's world body is the hand frame
 FORCE_SCALE = 0.02        # m of arrow per N
@@ -243,8 +250,13 @@ class SceneViews:
         self._plan_data = mujoco.MjData(model)
         self._goal_data = mujoco.MjData(model)
         self._x = scene.x_init()
+        # qpos of the simulation's model from x: the x form of its qpos0 with x's coordinates
+        # put in (sim_qpos_index), reordered by _to_qpos (its quaternions w first)
+        self._x_form = mj_qpos_to_x(model, model.qpos0)
+        self._to_qpos = x_to_mj_qpos(model, np.arange(model.nq, dtype=float)).astype(int)
         self._goal_quat: np.ndarray | None = None
         self.frames = [self._frame_name(b) for b in range(model.nbody)]
+        self._json_frames = [json.dumps(f) for f in self.frames]
         object_joints = {model.joint(j).id for j in scene.object_joint_names}
         moves_object = np.zeros(model.nbody, bool)
         for b in range(1, model.nbody):
@@ -258,6 +270,8 @@ class SceneViews:
         self.tip_geoms = [model.geom(name).id for name in scene.fingertip_geoms]
         self._prims = {g: geom_primitives(model, g, self._rgba(g)) for g in self.geoms}
         self.joint_names = list(scene.hand_joint_names)
+        self._json_joints = [json.dumps(n) for n in self.joint_names]
+        self._ghost: tuple[bytes, dict] | None = None   # the goal pose drawn last, its prims
 
     def _frame_name(self, b: int) -> str:
         if b == 0:
@@ -272,16 +286,26 @@ class SceneViews:
     # --- kinematics ---------------------------------------------------------------------------
 
     def _kinematics(self, data: mujoco.MjData, x: np.ndarray) -> None:
-        data.qpos[:] = self.scene.x_to_sim(self.model, x, self.model.qpos0)
+        """``data``'s kinematics at x (nq,) (``Scene.x_to_sim`` of qpos0, without its copies)."""
+        form = self._x_form.copy()
+        form[self.scene.sim_qpos_index] = x
+        data.qpos[:] = form[self._to_qpos]
         mujoco.mj_kinematics(self.model, data)
 
     def _transforms(self, stamp: int, bodies: list[int]) -> bytes:
+        """FrameTransforms of ``bodies`` at ``self._x``, written from a per-body template
+        (the hot path: every joint state)."""
         self._kinematics(self._data, self._x)
-        t = _time(stamp)
-        return _dumps({"transforms": [{
-            "timestamp": t, "parent_frame_id": FRAME, "child_frame_id": self.frames[b],
-            "translation": _vec(self._data.xpos[b]),
-            "rotation": _quat(quat_wxyz_to_xyzw(self._data.xquat[b]))} for b in bodies]})
+        pos, quat = self._data.xpos[bodies], self._data.xquat[bodies]
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+            raise ValueError("scene/tf: non-finite kinematics")
+        sec, nsec = divmod(max(int(stamp), 0), 1_000_000_000)
+        head = f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}},"parent_frame_id":"{FRAME}",'
+        items = [f'{head}"child_frame_id":{self._json_frames[b]},"translation":{{"x":{p[0]!r},'
+                 f'"y":{p[1]!r},"z":{p[2]!r}}},"rotation":{{"x":{q[1]!r},"y":{q[2]!r},'
+                 f'"z":{q[3]!r},"w":{q[0]!r}}}}}'
+                 for b, p, q in zip(bodies, pos.tolist(), quat.tolist(), strict=True)]
+        return ('{"transforms":[' + ",".join(items) + "]}").encode()
 
     def _object_x(self, rec: np.ndarray) -> np.ndarray:
         """x_u (nq_u,) of an object_pose or goal record (a ball or free object)."""
@@ -344,10 +368,14 @@ class SceneViews:
         return self._transforms(int(rec["header"]["stamp"]), self.object_bodies)
 
     def _joints(self, rec: np.ndarray) -> bytes:
-        q, dq, effort = (np.asarray(rec[k], float) for k in ("q", "dq", "effort"))
-        return _dumps({"timestamp": _time(int(rec["header"]["stamp"])), "joints": [
-            {"name": n, "position": float(q[i]), "velocity": float(dq[i]),
-             "effort": float(effort[i])} for i, n in enumerate(self.joint_names)]})
+        values = np.stack([np.asarray(rec[k], float) for k in ("q", "dq", "effort")], axis=1)
+        if not np.all(np.isfinite(values)):
+            raise ValueError("joint_state/joints: non-finite joint state")
+        sec, nsec = divmod(max(int(rec["header"]["stamp"]), 0), 1_000_000_000)
+        joints = ",".join(f'{{"name":{n},"position":{v[0]!r},"velocity":{v[1]!r},'
+                          f'"effort":{v[2]!r}}}'
+                          for n, v in zip(self._json_joints, values.tolist(), strict=True))
+        return f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}},"joints":[{joints}]}}'.encode()
 
     def _error(self, rec: np.ndarray) -> bytes:
         error = None if self._goal_quat is None else float(
@@ -356,10 +384,18 @@ class SceneViews:
 
     def _goal(self, rec: np.ndarray) -> bytes:
         self._goal_quat = np.array(rec["quaternion"], float)
+        stamp = int(rec["header"]["stamp"])
+        key = self._object_x(rec).tobytes()
+        if self._ghost is None or self._ghost[0] != key:   # a new goal pose: draw it again
+            self._ghost = key, self._ghost_prims(rec)
+        return _dumps({"deletions": [], "entities": [
+            _entity(stamp, FRAME, "goal", frame_locked=False, **self._ghost[1])]})
+
+    def _ghost_prims(self, rec: np.ndarray) -> dict[str, list]:
+        """The object's primitives, translucent, at the goal pose of ``rec`` (hand frame)."""
         x = self._x.copy()
         x[:self.scene.nq_u] = self._object_x(rec)
         self._kinematics(self._goal_data, x)
-        stamp = int(rec["header"]["stamp"])
         prims: dict[str, list] = {}
         for g in self.object_geoms:
             rgba = self._rgba(g).copy()
@@ -369,8 +405,7 @@ class SceneViews:
                 for item in items:
                     item["pose"] = self._in_hand(self._goal_data, b, item["pose"])
                 prims.setdefault(kind, []).extend(items)
-        return _dumps({"deletions": [], "entities": [
-            _entity(stamp, FRAME, "goal", frame_locked=False, **prims)]})
+        return prims
 
     @staticmethod
     def _in_hand(data: mujoco.MjData, b: int, pose: dict) -> dict:

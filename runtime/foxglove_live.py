@@ -10,6 +10,10 @@ the entry points ``inhand.views`` (the hand's link frames, geometry, goal ghost,
 plan paths: :mod:`inhand.models.foxglove_scene`), each at its topic's rate. The geometry is
 sent again every ``geometry_period`` seconds, so a viewer that connects later sees the hand.
 
+Unwatched, it costs the run nothing but its process: it receives the run's records until every
+topic has been advertised (no new topic for ``idle_after`` seconds) and then, while no viewer
+subscribes to any channel, closes its bus subscription; it opens it again when a viewer
+subscribes (a topic that first appears while nobody watches is advertised from then on).
 It never slows the run: the bus callback copies a record into a bounded queue (``queue``
 records; a full queue drops the record and counts it: ``dropped`` in the heartbeat's
 ``rejected``) and returns; a worker thread encodes only the channels some viewer subscribes
@@ -43,6 +47,7 @@ BACKLOG = 256           # messages the server keeps per viewer (then drops the o
 GEOMETRY_PERIOD = 2.0   # s between re-sent geometry messages
 REFRESH = 0.25          # s between looks at which channels have viewers
 STOP_TIMEOUT = 1.0      # s the server's stop may take before the process exits anyway
+IDLE_AFTER = 3.0        # s without a new topic and without a viewer: stop receiving
 
 
 def start_server(host: str, port: int, backlog: int, name: str) -> Any:
@@ -101,6 +106,7 @@ class FoxgloveNode(Node):
         "queue": QUEUE,
         "backlog": BACKLOG,
         "geometry_period": GEOMETRY_PERIOD,
+        "idle_after": IDLE_AFTER,
         "views": True,      # also serve the pose and scene views
     }
 
@@ -111,6 +117,7 @@ class FoxgloveNode(Node):
         self.views = bool(p["views"])
         self.queue_max = int(p["queue"])
         self.geometry_period = float(p["geometry_period"])
+        self.idle_after = float(p["idle_after"])
         self.providers = load_views(os.environ.get("INHAND_LAUNCH", "")) if self.views else []
         self.server = start_server(str(p["host"]), int(p["port"]), int(p["backlog"]),
                                    f"inhand {ctx.run_id}")
@@ -124,7 +131,9 @@ class FoxgloveNode(Node):
         self._next_geometry = 0.0
         self._thread = threading.Thread(target=self._run, name="foxglove-live", daemon=True)
         self._thread.start()
-        self._subscription = ctx.bus.subscribe_all(self.feed)
+        self._subscription: Any = None
+        self._last_new = time.monotonic()   # when a (topic, type) was last seen first
+        self._listen()
         self.log.info("foxglove: serving ws://%s:%d", p["host"], self.server.port)
 
     def feed(self, topic: str, mtype: MessageType, record: np.ndarray) -> None:
@@ -138,9 +147,22 @@ class FoxgloveNode(Node):
         self._queue.append((topic, mtype, np.array(record, copy=True)))
         self._wake.set()
 
+    def _listen(self) -> None:
+        self._subscription = self.ctx.bus.subscribe_all(self.feed)
+        self._opened = time.monotonic()
+
     def step(self, now: int) -> None:
+        watched = False
         for served in list(self._served.values()):
             served.wanted = any(ch.has_sinks() for ch, _ in served.channels)
+            watched = watched or served.wanted
+        watched = watched or any(ch.has_sinks() for ch, _ in self._geometry)
+        quiet = time.monotonic() - max(self._last_new, self._opened) > self.idle_after
+        if self._subscription is None and watched:
+            self._listen()
+        elif self._subscription is not None and not watched and quiet:
+            self._subscription.close()   # nobody watches: stop receiving the run's records
+            self._subscription = None
         if time.monotonic() >= self._next_geometry:
             self._next_geometry = time.monotonic() + self.geometry_period
             for channel, provider in self._geometry:
@@ -162,6 +184,7 @@ class FoxgloveNode(Node):
         if served is None:
             served = self._served[(topic, mtype)] = _Served(
                 [(sdk_channel(s), s.encode) for s in self._specs(topic, mtype)])
+            self._last_new = time.monotonic()
         stamp = int(record["header"]["stamp"])
         log_time = stamp if self.wall_clock and stamp > 0 else time.time_ns()
         for channel, encode in served.channels:
@@ -180,13 +203,14 @@ class FoxgloveNode(Node):
         return specs
 
     def close(self) -> None:
-        self._subscription.close()
+        if self._subscription is not None:
+            self._subscription.close()
         self._stop.set()
         self._wake.set()
         self._thread.join(timeout=2.0)
         stop_server(self.server)
-        self.log.info("foxglove: stopped (%d dropped, %d not encodable)", self.dropped,
-                      self.encode_errors)
+        self.log.info("foxglove: stopped (%d dropped, %d not encodable, cpu %.2f s)",
+                      self.dropped, self.encode_errors, time.process_time())
 
 
 class LogServer:
