@@ -86,6 +86,8 @@ class Viewer(threading.Thread):
 def layout_topics() -> set[str]:
     """The channels docs/foxglove_layout.json shows (its 3D panel's topics, its plots')."""
     path = Path(__file__).resolve().parents[1] / "docs" / "foxglove_layout.json"
+    if not path.is_file():
+        raise UserError(f"--viewer layout: no {path} (an installed copy has no docs/)")
     panels = json.loads(path.read_text())["configById"]
     topics = {t for panel in panels.values() for t in panel.get("topics", {})}
     topics |= {re.match(r'"([^"]+)"', p["value"]).group(1)

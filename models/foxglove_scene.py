@@ -125,12 +125,15 @@ SCHEMAS: dict[str, dict] = {
 @dataclass(frozen=True)
 class View:
     """One view channel: what a writer registers (the fields of the runtime's ChannelSpec)
-    and ``encode(record) -> bytes`` (ValueError on a record it cannot draw: non-finite)."""
+    and ``encode(record) -> bytes`` (ValueError on a record it cannot draw: non-finite).
+    ``keeps_state``: other views read what its encoder keeps (the goal, for the orientation
+    error), so a live view encodes it even when nobody subscribes to it."""
 
     topic: str
     schema_name: str
     encode: Callable[[np.ndarray], bytes]
     view_of: str
+    keeps_state: bool = False
     schema_encoding: str = "jsonschema"
     message_encoding: str = "json"
     metadata: dict = field(default_factory=dict)
@@ -332,7 +335,8 @@ class SceneViews:
                 and "q" in names and dt["q"].shape == (scene.nq_u,)):
             return [View("scene/object_tf", "foxglove.FrameTransforms", self._object_tf, topic)]
         if topic == topics.GOAL and pose_object and "quaternion" in names:
-            return [View("scene/goal", "foxglove.SceneUpdate", self._goal, topic)]
+            return [View("scene/goal", "foxglove.SceneUpdate", self._goal, topic,
+                         keeps_state=True)]
         nc = len(scene.fingertip_geoms)
         if topic == topics.TACTILE and "force" in names and dt["force"].shape == (nc, 3):
             return [View("scene/forces/measured", "foxglove.SceneUpdate", self._measured,

@@ -85,13 +85,14 @@ def sdk_channel(spec: Any) -> Any:
 
 
 class _Served:
-    """The channels of one (topic, type): (sdk channel, encoder) pairs, and whether a viewer
-    subscribes to any of them."""
+    """The channels of one (topic, type): (sdk channel, spec) pairs, and whether its records
+    are needed (a viewer subscribes to one of them, or one keeps state other views read)."""
 
-    __slots__ = ("channels", "wanted")
+    __slots__ = ("channels", "stateful", "wanted")
 
     def __init__(self, channels: list[tuple[Any, Any]]) -> None:
         self.channels = channels
+        self.stateful = any(getattr(spec, "keeps_state", False) for _, spec in channels)
         self.wanted = True   # until the first look: the first record is encoded if watched
 
 
@@ -152,11 +153,13 @@ class FoxgloveNode(Node):
         self._opened = time.monotonic()
 
     def step(self, now: int) -> None:
-        watched = False
-        for served in list(self._served.values()):
+        watched = any(ch.has_sinks() for ch, _ in self._geometry)
+        served_all = list(self._served.values())
+        for served in served_all:
             served.wanted = any(ch.has_sinks() for ch, _ in served.channels)
             watched = watched or served.wanted
-        watched = watched or any(ch.has_sinks() for ch, _ in self._geometry)
+        for served in served_all:
+            served.wanted = served.wanted or (served.stateful and watched)
         quiet = time.monotonic() - max(self._last_new, self._opened) > self.idle_after
         if self._subscription is None and watched:
             self._listen()
@@ -183,17 +186,21 @@ class FoxgloveNode(Node):
         served = self._served.get((topic, mtype))
         if served is None:
             served = self._served[(topic, mtype)] = _Served(
-                [(sdk_channel(s), s.encode) for s in self._specs(topic, mtype)])
+                [(sdk_channel(s), s) for s in self._specs(topic, mtype)])
             self._last_new = time.monotonic()
         stamp = int(record["header"]["stamp"])
         log_time = stamp if self.wall_clock and stamp > 0 else time.time_ns()
-        for channel, encode in served.channels:
-            if not channel.has_sinks():
+        for channel, spec in served.channels:
+            sinks = channel.has_sinks()
+            if not (sinks or getattr(spec, "keeps_state", False)):
                 continue
             try:
-                channel.log(encode(record), log_time=log_time)
+                data = spec.encode(record)
             except (ValueError, TypeError):   # a record its view cannot draw (non-finite)
                 self.encode_errors += 1
+                continue
+            if sinks:
+                channel.log(data, log_time=log_time)
 
     def _specs(self, topic: str, mtype: MessageType) -> list[Any]:
         specs: list[Any] = [record_channel(topic, mtype)]
