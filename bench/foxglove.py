@@ -6,10 +6,10 @@ The default run (``launch/sim_rotate_sphere.yaml``, wall clock, ``--seconds`` lo
 channel the server advertises (``--viewer all``), or to those of docs/foxglove_layout.json
 (``layout``), and reads everything (a thread of this process, so its own CPU is not counted),
 or no viewer (``none``). The figures: the CPU time (user + system) of all processes of each run
-(start-up included), from ``getrusage(RUSAGE_CHILDREN)``; the ``foxglove`` node's own
-process CPU (it logs it when it stops); their share of the run without the live view; the
-messages the viewer received; the recorder's drops and the nodes' rates and overruns (the run
-summary). The target: the live view adds at most 5 % and the recorder drops nothing.
+(start-up included), from ``getrusage(RUSAGE_CHILDREN)``, and what the live view adds to it
+(the recorder serving what it writes, ``recorder.foxglove``); the messages the viewer
+received; the recorder's drops and the nodes' rates and overruns (the run summary). The
+target: the live view adds at most 5 % and the recorder drops nothing.
 """
 
 from __future__ import annotations
@@ -101,7 +101,7 @@ def one_run(launch: str, seconds: float, port: int | None, viewer_kind: str = "a
         cmd = [sys.executable, "-P", "-m", "inhand.commands.cli", "launch", launch,
                "--duration", str(seconds)]
         if port is not None:
-            cmd += ["--set", f"foxglove.port={port}"]
+            cmd += ["--set", f"recorder.foxglove_port={port}"]
         viewer = None
         if port is not None and viewer_kind != "none":
             viewer = Viewer(port, None if viewer_kind == "all" else layout_topics())
@@ -119,14 +119,12 @@ def one_run(launch: str, seconds: float, port: int | None, viewer_kind: str = "a
             raise UserError(f"bench foxglove: {launch} failed: {err.strip()[-300:]}")
         summary = json.loads((Path(tmp) / SUMMARY).read_text())
         dropped = re.search(r"'dropped': (\d+)", err)
-        node_cpu = re.search(r"foxglove: stopped \(.*cpu ([0-9.]+) s", err)
     out = {"cpu_s": (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
            "recorder_dropped": int(dropped.group(1)) if dropped else -1}
     for node in NODES:
         out[f"{node}_rate"] = summary["nodes"][node]["rate"]
         out[f"{node}_overruns"] = summary["nodes"][node]["overruns"]
     if port is not None:
-        out["foxglove_node_cpu_s"] = float(node_cpu.group(1)) if node_cpu else -1.0
         out["viewer_messages"] = viewer.messages if viewer is not None else 0
     return out
 
@@ -144,11 +142,9 @@ def run(args: argparse.Namespace) -> dict:
                              args.viewer))
     base = sum(r["cpu_s"] for r in without) / len(without)
     live = sum(r["cpu_s"] for r in with_) / len(with_)
-    node = sum(r["foxglove_node_cpu_s"] for r in with_) / len(with_)
     figures: dict = {"seconds": args.seconds, "repeats": len(without), "viewer": args.viewer,
                      "cpu_without_s": base, "cpu_with_s": live,
                      "added_cpu_pct": 100.0 * (live - base) / base,
-                     "foxglove_node_cpu_s": node, "foxglove_node_pct": 100.0 * node / base,
                      "viewer_messages": min(r["viewer_messages"] for r in with_),
                      "recorder_dropped": max(r["recorder_dropped"] for r in without + with_)}
     figures["cpu_without_runs_s"] = ", ".join(f"{r['cpu_s']:.1f}" for r in without)

@@ -1,7 +1,6 @@
 """Live view: a run's topics and its scene served to Foxglove over a WebSocket (foxglove-sdk).
 
-:class:`FoxgloveNode` (``class: inhand.runtime.foxglove_live:FoxgloveNode``, the node
-``foxglove`` of ``launch/sim_rotate_sphere_foxglove.yaml``) starts foxglove-sdk's WebSocket
+:class:`FoxgloveNode` (``class: inhand.runtime.foxglove_live:FoxgloveNode``) starts foxglove-sdk's WebSocket
 server (the optional extra ``inhand[foxglove]``) on ``host:port``, ``127.0.0.1:8765`` by
 default: binding another address is an explicit choice (the server has no authentication;
 docs/security.md). It serves every bus topic of the run as the recorder writes it (the CDR
@@ -19,6 +18,11 @@ records; a full queue drops the record and counts it: ``dropped`` in the heartbe
 ``rejected``) and returns; a worker thread encodes only the channels some viewer subscribes
 to and hands them to the server, which keeps at most ``backlog`` messages per viewer and drops
 the oldest when a viewer reads too slowly.
+
+:class:`LiveTap` is the cheap live view: the recorder (param ``foxglove: true``, the twin
+launch file ``launch/sim_rotate_sphere_foxglove.yaml``) serves every message it writes as
+written, so nothing is received from the bus or encoded a second time; the ``foxglove`` node
+is for a run whose recorder does not write the views, or a viewer of its own process.
 
 :class:`LogServer` serves a recorded log the same way (``inhand play LOG --foxglove``): its
 channels as written, with their original spacing.
@@ -218,6 +222,46 @@ class FoxgloveNode(Node):
         stop_server(self.server)
         self.log.info("foxglove: stopped (%d dropped, %d not encodable, cpu %.2f s)",
                       self.dropped, self.encode_errors, time.process_time())
+
+
+class LiveTap:
+    """The recorder's live view (its param ``foxglove``): every message the recorder writes,
+    served as written; the cheapest live view, since nothing is received or encoded twice.
+    Called on the recorder's writer thread; a message goes out only when a viewer subscribes
+    to its channel (the server keeps ``backlog`` per viewer, dropping the oldest). The
+    once-written geometry is sent again every ``geometry_period`` s (:meth:`refresh`)."""
+
+    def __init__(self, host: str, port: int, name: str, wall_clock: bool = True,
+                 backlog: int = BACKLOG, geometry_period: float = GEOMETRY_PERIOD) -> None:
+        self.server = start_server(host, port, backlog, name)
+        self.wall_clock = wall_clock
+        self.geometry_period = geometry_period
+        self._channels: dict[int, Any] = {}    # id(spec) -> sdk channel (specs live as long)
+        self._specs: list[Any] = []            # keeps the specs alive, so their ids stay theirs
+        self._geometry: tuple[Any, bytes] | None = None
+        self._next_geometry = 0.0
+
+    def __call__(self, spec: Any, log_time: int, data: bytes) -> None:
+        channel = self._channels.get(id(spec))
+        if channel is None:
+            channel = self._channels[id(spec)] = sdk_channel(spec)
+            self._specs.append(spec)
+            if spec.topic == "scene/geometry":
+                self._geometry = channel, data
+        if channel.has_sinks():
+            channel.log(data, log_time=log_time if self.wall_clock and log_time > 0
+                        else time.time_ns())
+
+    def refresh(self) -> None:
+        """Send the geometry again (every ``geometry_period`` s) to viewers that came later."""
+        if self._geometry is not None and time.monotonic() >= self._next_geometry:
+            self._next_geometry = time.monotonic() + self.geometry_period
+            channel, data = self._geometry
+            if channel.has_sinks():
+                channel.log(data, log_time=time.time_ns())
+
+    def stop(self) -> None:
+        stop_server(self.server)
 
 
 class LogServer:

@@ -39,7 +39,7 @@ import socket
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, ClassVar
@@ -156,18 +156,22 @@ class McapRecorder:
     def __init__(self, path: str | Path, flush_period: float = FLUSH_PERIOD,
                  queue_max: int = QUEUE_MAX, views: bool = True, chunk_size: int = CHUNK_SIZE,
                  compression: str = "zstd", wall_clock: bool = False,
-                 exclusive: bool = True, providers: Sequence[Any] = ()) -> None:
+                 exclusive: bool = True, providers: Sequence[Any] = (),
+                 tap: Callable[[Any, int, bytes], None] | None = None) -> None:
         """``wall_clock``: the run clock is Unix time, so an unstamped record (stamp <= 0) is
         logged at its receive time instead of at 1970. ``exclusive`` (the node's): the file
         must be new; False: an existing file or device is written over (never a link).
         ``providers``: view providers (:func:`inhand.runtime.plugins.load_views`, the scene
         in Foxglove's 3D panel), written beside the pose views when ``views`` is set: their
-        channels of each topic, and their geometry once, at the first record's time."""
+        channels of each topic, and their geometry once, at the first record's time.
+        ``tap(spec, log_time, data)``: called (on the writer thread) with every message
+        written, e.g. to serve it live (:class:`inhand.runtime.foxglove_live.LiveTap`)."""
         self.path = Path(path)
         self.wall_clock = bool(wall_clock)
         self.flush_period = float(flush_period)
         self.queue_max = int(queue_max)
         self.views = bool(views)
+        self._tap = tap
         self._all_providers = list(providers) if self.views else []
         self._providers = list(self._all_providers)   # those whose geometry is not written yet
         self._writer = LogWriter(self.path, chunk_size=chunk_size, compression=compression,
@@ -280,20 +284,25 @@ class McapRecorder:
             if self._providers:   # their geometry, once, at the first record
                 self._write_geometry(log_time)
             with self._lock:
-                for cid, encode in entry.channels:
+                for cid, spec in entry.channels:
                     try:
-                        data = encode(record)
+                        data = spec.encode(record)
                     except (ValueError, TypeError):  # a record its own type cannot encode
                         self.encode_errors += 1
                         continue
                     self._writer.write(cid, log_time, data, received, seq)
+                    if self._tap is not None:
+                        self._tap(spec, log_time, data)
 
     def _write_geometry(self, log_time: int) -> None:
         providers, self._providers = self._providers, []
         for provider in providers:
+            spec, data = provider.geometry_view(), provider.geometry(log_time)
             with self._lock:
-                cid = self._writer.channel(provider.geometry_view())
-                self._writer.write(cid, log_time, provider.geometry(log_time), time.time_ns())
+                cid = self._writer.channel(spec)
+                self._writer.write(cid, log_time, data, time.time_ns())
+            if self._tap is not None:
+                self._tap(spec, log_time, data)
 
     def _register(self, topic: str, mtype: MessageType) -> _Topic:
         specs = [record_channel(topic, mtype)]
@@ -301,7 +310,7 @@ class McapRecorder:
             specs += view_channels(topic, mtype)
             specs += [v for p in self._all_providers for v in p.channels(topic, mtype)]
         with self._lock:
-            channels = [(self._writer.channel(s), s.encode) for s in specs]
+            channels = [(self._writer.channel(s), s) for s in specs]
         entry = self._topics[(topic, mtype)] = _Topic(channels)
         return entry
 
@@ -322,6 +331,11 @@ class RecorderNode(Node):
         "views": True,  # also write the Foxglove views (poses; the scene: entry points
                         # inhand.views, from the launch file's scene)
         "compression": "zstd",
+        # serve what it writes to Foxglove live (runtime/foxglove_live.py, inhand[foxglove]):
+        # the cheap live view, nothing received or encoded twice
+        "foxglove": False,
+        "foxglove_host": "127.0.0.1",   # this host only; another address is an explicit choice
+        "foxglove_port": 8765,
     }
 
     def __init__(self, ctx: NodeContext) -> None:
@@ -340,10 +354,17 @@ class RecorderNode(Node):
             except UserError as exc:   # the log without the scene, never no log
                 self.count("views")
                 self.log.warning("recorder: no scene views: %s", exc)
+        self.live = None
+        if p["foxglove"]:
+            from inhand.runtime.foxglove_live import LiveTap
+
+            self.live = LiveTap(str(p["foxglove_host"]), int(p["foxglove_port"]),
+                                f"inhand {ctx.run_id}", wall_clock=ctx.clock.kind == "wall")
         self.recorder = new_recorder(p["path"] or log_name(p["dir"], name),
                                      flush_period=p["flush_period"], queue_max=p["queue"],
                                      views=p["views"], compression=p["compression"],
-                                     wall_clock=ctx.clock.kind == "wall", providers=providers)
+                                     wall_clock=ctx.clock.kind == "wall", providers=providers,
+                                     tap=self.live)
         path = self.recorder.path
         self.recorder.metadata("run", {
             "run_id": ctx.run_id, "launch_name": name, "clock": ctx.clock.kind,
@@ -356,6 +377,8 @@ class RecorderNode(Node):
         self.log.info("recording to %s", path)
 
     def step(self, now: int) -> None:
+        if self.live is not None:
+            self.live.refresh()
         drops = self.recorder.dropped + int(getattr(self._subscription, "lost", 0))
         if drops > self._reported_drops:
             self.count("dropped", drops - self._reported_drops)
@@ -377,4 +400,6 @@ class RecorderNode(Node):
         if lost:
             self.recorder.metadata("bus", {"lost": str(lost)})
         self.recorder.close()
+        if self.live is not None:
+            self.live.stop()
         self.log.info("recorded %s: %s", self.recorder.path, self.recorder.stats())

@@ -1,7 +1,7 @@
 """The live view (runtime/foxglove_live.py): a WebSocket client written here, speaking
 Foxglove's protocol (subprotocol negotiation, advertise, subscribe, binary message data),
-watches a live run; a client that never reads does not slow the run; ``inhand play LOG
---foxglove`` serves a log the same way."""
+watches a live run (served by its recorder, or by the ``foxglove`` node); a client that never
+reads does not slow the run; ``inhand play LOG --foxglove`` serves a log the same way."""
 
 from __future__ import annotations
 
@@ -87,30 +87,35 @@ class Client:
         return got
 
 
-def _launch(tmp_path, port: int, duration: float) -> str:
+def _launch(tmp_path, port: int, duration: float, server: str) -> str:
+    """A simulation and a recorder; the live view: the recorder's (``server`` "recorder") or
+    the ``foxglove`` node ("node")."""
+    node = f"""
+  foxglove:
+    class: inhand.runtime.foxglove_live:FoxgloveNode
+    rate: 4
+    params: {{port: {port}, backlog: 64}}""" if server == "node" else ""
+    live = f", foxglove: true, foxglove_port: {port}" if server == "recorder" else ""
     path = tmp_path / "live.yaml"
     path.write_text(f"""
 name: live
 clock: wall
 duration: {duration}
 nodes:
-  sim: {{driver: mujoco, rate: {RATE}, role: actuator, params: {{scene: rotate_sphere}}}}
-  foxglove:
-    class: inhand.runtime.foxglove_live:FoxgloveNode
-    rate: 4
-    params: {{port: {port}, backlog: 64}}
+  sim: {{driver: mujoco, rate: {RATE}, role: actuator, params: {{scene: rotate_sphere}}}}{node}
   recorder:
     class: inhand.runtime.recorder:RecorderNode
     rate: 2
-    params: {{path: {tmp_path / 'live.mcap'}}}
+    params: {{path: {tmp_path / 'live.mcap'}{live}}}
 """)
     return str(path)
 
 
 @pytest.mark.slow
-def test_a_foxglove_client_watches_a_live_run(tmp_path, inhand_cmd) -> None:
+@pytest.mark.parametrize("server", ["recorder", "node"])
+def test_a_foxglove_client_watches_a_live_run(tmp_path, inhand_cmd, server) -> None:
     port = free_tcp_port()
-    proc = subprocess.Popen([*inhand_cmd, "launch", _launch(tmp_path, port, 8)],
+    proc = subprocess.Popen([*inhand_cmd, "launch", _launch(tmp_path, port, 7, server)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=tmp_path)
     try:
