@@ -1,13 +1,14 @@
 """Live view: a run's topics and its scene served to Foxglove over a WebSocket (foxglove-sdk).
 
-:class:`FoxgloveNode` (``class: inhand.runtime.foxglove_live:FoxgloveNode``) starts foxglove-sdk's WebSocket
-server (the optional extra ``inhand[foxglove]``) on ``host:port``, ``127.0.0.1:8765`` by
-default: binding another address is an explicit choice (the server has no authentication;
-docs/security.md). It serves every bus topic of the run as the recorder writes it (the CDR
-record channel and the pose views, :mod:`inhand.runtime.mcap_codec`) and the scene views of
-the entry points ``inhand.views`` (the hand's link frames, geometry, goal ghost, forces,
-plan paths: :mod:`inhand.models.foxglove_scene`), each at its topic's rate. The geometry is
-sent again every ``geometry_period`` seconds, so a viewer that connects later sees the hand.
+:class:`FoxgloveNode` (``class: inhand.runtime.foxglove_live:FoxgloveNode``) starts
+foxglove-sdk's WebSocket server (the optional extra ``inhand[foxglove]``) on ``host:port``,
+``127.0.0.1:8765`` by default: binding another address is an explicit choice (the server has no
+authentication; docs/security.md). It serves every bus topic of the run as the recorder writes
+it (the CDR record channel and the pose views, :mod:`inhand.runtime.mcap_codec`) and the scene
+views of the entry points ``inhand.views`` (the hand's link frames, geometry, goal ghost,
+forces, plan paths: :mod:`inhand.models.foxglove_scene`), each at its topic's rate. The
+geometry is sent again every ``geometry_period`` seconds, so a viewer that connects later sees
+the hand.
 
 Unwatched, it costs the run nothing but its process: it receives the run's records until every
 topic has been advertised (no new topic for ``idle_after`` seconds) and then, while no viewer
