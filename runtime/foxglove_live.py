@@ -1,0 +1,297 @@
+"""Live view: a run's topics and its scene served to Foxglove over a WebSocket (foxglove-sdk).
+
+:class:`FoxgloveNode` (``class: inhand.runtime.foxglove_live:FoxgloveNode``) starts
+foxglove-sdk's WebSocket server (the optional extra ``inhand[foxglove]``) on ``host:port``,
+``127.0.0.1:8765`` by default: binding another address is an explicit choice (the server has no
+authentication; docs/security.md). It serves every bus topic of the run as the recorder writes
+it (the CDR record channel and the pose views, :mod:`inhand.runtime.mcap_codec`) and the scene
+views of the entry points ``inhand.views`` (the hand's link frames, geometry, goal ghost,
+forces, plan paths: :mod:`inhand.models.foxglove_scene`), each at its topic's rate. The
+geometry is sent again every ``geometry_period`` seconds, so a viewer that connects later sees
+the hand.
+
+Unwatched, it costs the run nothing but its process: it receives the run's records until every
+topic has been advertised (no new topic for ``idle_after`` seconds) and then, while no viewer
+subscribes to any channel, closes its bus subscription; it opens it again when a viewer
+subscribes (a topic that first appears while nobody watches is advertised from then on).
+It never slows the run: the bus callback copies a record into a bounded queue (``queue``
+records; a full queue drops the record and counts it: ``dropped`` in the heartbeat's
+``rejected``) and returns; a worker thread encodes only the channels some viewer subscribes
+to and hands them to the server, which keeps at most ``backlog`` messages per viewer and drops
+the oldest when a viewer reads too slowly.
+
+:class:`LiveTap` is the cheap live view: the recorder (param ``foxglove: true``, the twin
+launch file ``launch/sim_rotate_sphere_foxglove.yaml``) serves every message it writes as
+written, so nothing is received from the bus or encoded a second time; the ``foxglove`` node
+is for a run whose recorder does not write the views, or a viewer of its own process.
+
+:class:`LogServer` serves a recorded log the same way (``inhand play LOG --foxglove``): its
+channels as written, with their original spacing.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import threading
+import time
+from collections.abc import Iterable
+from typing import Any, ClassVar
+
+import numpy as np
+
+from inhand.core.errors import UserError
+from inhand.core.messages import MessageType
+from inhand.runtime.mcap_codec import record_channel, view_channels
+from inhand.runtime.node import Node, NodeContext
+from inhand.runtime.plugins import load_views
+
+HOST, PORT = "127.0.0.1", 8765
+QUEUE = 2000            # records waiting for the worker before drops start
+BACKLOG = 256           # messages the server keeps per viewer (then drops the oldest)
+GEOMETRY_PERIOD = 2.0   # s between re-sent geometry messages
+REFRESH = 0.25          # s between looks at which channels have viewers
+STOP_TIMEOUT = 1.0      # s the server's stop may take before the process exits anyway
+IDLE_AFTER = 3.0        # s without a new topic and without a viewer: stop receiving
+
+
+def start_server(host: str, port: int, backlog: int, name: str) -> Any:
+    """foxglove-sdk's WebSocket server on ``host:port``; UserError (one line) when the SDK is
+    not installed or the port cannot be bound."""
+    try:
+        import foxglove
+    except ImportError:
+        raise UserError("the foxglove live view needs foxglove-sdk: "
+                        "pip install 'inhand[foxglove]'") from None
+    try:
+        return foxglove.start_server(name=name, host=host, port=int(port),
+                                     message_backlog_size=int(backlog))
+    except (RuntimeError, OSError, ValueError) as exc:
+        raise UserError(f"foxglove: cannot serve on {host}:{port}: {exc}") from None
+
+
+def stop_server(server: Any, timeout: float = STOP_TIMEOUT) -> None:
+    """Stop the server, waiting at most ``timeout`` s: its stop waits for every viewer's
+    connection to close, and a viewer that stopped reading never closes it."""
+    thread = threading.Thread(target=server.stop, name="foxglove-stop", daemon=True)
+    thread.start()
+    thread.join(timeout)
+
+
+def sdk_channel(spec: Any) -> Any:
+    """A foxglove-sdk channel of a ChannelSpec-like ``spec`` (topic, schema, encodings)."""
+    import foxglove
+
+    text = spec.schema_text
+    schema = foxglove.Schema(name=spec.schema_name, encoding=spec.schema_encoding,
+                             data=text.encode() if isinstance(text, str) else bytes(text))
+    return foxglove.Channel(spec.topic, schema=schema, message_encoding=spec.message_encoding,
+                            metadata={str(k): str(v) for k, v in spec.metadata.items()})
+
+
+class _Served:
+    """The channels of one (topic, type): (sdk channel, spec) pairs, and whether its records
+    are needed (a viewer subscribes to one of them, or one keeps state other views read)."""
+
+    __slots__ = ("channels", "stateful", "wanted")
+
+    def __init__(self, channels: list[tuple[Any, Any]]) -> None:
+        self.channels = channels
+        self.stateful = any(getattr(spec, "keeps_state", False) for _, spec in channels)
+        self.wanted = True   # until the first look: the first record is encoded if watched
+
+
+class FoxgloveNode(Node):
+    """Serves the run live to Foxglove (see the module docstring for its parameters)."""
+
+    period = REFRESH
+    inputs: ClassVar[dict[str, str]] = {"*": "*"}   # every topic of the run, any type
+    defaults: ClassVar[dict] = {
+        "host": HOST,       # the address to bind: 127.0.0.1 (this host only) unless chosen
+        "port": PORT,
+        "queue": QUEUE,
+        "backlog": BACKLOG,
+        "geometry_period": GEOMETRY_PERIOD,
+        "idle_after": IDLE_AFTER,
+        "views": True,      # also serve the pose and scene views
+    }
+
+    def __init__(self, ctx: NodeContext) -> None:
+        super().__init__(ctx)
+        p = {**self.defaults, **ctx.params}
+        self.wall_clock = ctx.clock.kind == "wall"
+        self.views = bool(p["views"])
+        self.queue_max = int(p["queue"])
+        self.geometry_period = float(p["geometry_period"])
+        self.idle_after = float(p["idle_after"])
+        self.providers = load_views(os.environ.get("INHAND_LAUNCH", "")) if self.views else []
+        self.server = start_server(str(p["host"]), int(p["port"]), int(p["backlog"]),
+                                   f"inhand {ctx.run_id}")
+        self._geometry = [(sdk_channel(v.geometry_view()), v) for v in self.providers]
+        self._served: dict[tuple[str, MessageType], _Served] = {}
+        self._queue: collections.deque = collections.deque()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self.dropped = self.encode_errors = 0
+        self._reported = 0
+        self._next_geometry = 0.0
+        self._thread = threading.Thread(target=self._run, name="foxglove-live", daemon=True)
+        self._thread.start()
+        self._subscription: Any = None
+        self._last_new = time.monotonic()   # when a (topic, type) was last seen first
+        self._listen()
+        self.log.info("foxglove: serving ws://%s:%d", p["host"], self.server.port)
+
+    def feed(self, topic: str, mtype: MessageType, record: np.ndarray) -> None:
+        """The bus callback: queue a copy (never blocks; drops and counts when full)."""
+        served = self._served.get((topic, mtype))
+        if served is not None and not served.wanted:
+            return
+        if len(self._queue) >= self.queue_max:
+            self.dropped += 1
+            return
+        self._queue.append((topic, mtype, np.array(record, copy=True)))
+        self._wake.set()
+
+    def _listen(self) -> None:
+        self._subscription = self.ctx.bus.subscribe_all(self.feed)
+        self._opened = time.monotonic()
+
+    def step(self, now: int) -> None:
+        watched = any(ch.has_sinks() for ch, _ in self._geometry)
+        served_all = list(self._served.values())
+        for served in served_all:
+            served.wanted = any(ch.has_sinks() for ch, _ in served.channels)
+            watched = watched or served.wanted
+        for served in served_all:
+            served.wanted = served.wanted or (served.stateful and watched)
+        quiet = time.monotonic() - max(self._last_new, self._opened) > self.idle_after
+        if self._subscription is None and watched:
+            self._listen()
+        elif self._subscription is not None and not watched and quiet:
+            self._subscription.close()   # nobody watches: stop receiving the run's records
+            self._subscription = None
+        if time.monotonic() >= self._next_geometry:
+            self._next_geometry = time.monotonic() + self.geometry_period
+            for channel, provider in self._geometry:
+                if channel.has_sinks():
+                    channel.log(provider.geometry(time.time_ns()), log_time=time.time_ns())
+        if self.dropped > self._reported:
+            self.count("dropped", self.dropped - self._reported)
+            self._reported = self.dropped
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(0.1)
+            self._wake.clear()
+            while self._queue:
+                self._serve(*self._queue.popleft())
+
+    def _serve(self, topic: str, mtype: MessageType, record: np.ndarray) -> None:
+        served = self._served.get((topic, mtype))
+        if served is None:
+            served = self._served[(topic, mtype)] = _Served(
+                [(sdk_channel(s), s) for s in self._specs(topic, mtype)])
+            self._last_new = time.monotonic()
+        stamp = int(record["header"]["stamp"])
+        log_time = stamp if self.wall_clock and stamp > 0 else time.time_ns()
+        for channel, spec in served.channels:
+            sinks = channel.has_sinks()
+            if not (sinks or getattr(spec, "keeps_state", False)):
+                continue
+            try:
+                data = spec.encode(record)
+            except (ValueError, TypeError):   # a record its view cannot draw (non-finite)
+                self.encode_errors += 1
+                continue
+            if sinks:
+                channel.log(data, log_time=log_time)
+
+    def _specs(self, topic: str, mtype: MessageType) -> list[Any]:
+        specs: list[Any] = [record_channel(topic, mtype)]
+        if self.views:
+            specs += view_channels(topic, mtype)
+            specs += [v for p in self.providers for v in p.channels(topic, mtype)]
+        return specs
+
+    def close(self) -> None:
+        if self._subscription is not None:
+            self._subscription.close()
+        self._stop.set()
+        self._wake.set()
+        self._thread.join(timeout=2.0)
+        stop_server(self.server)
+        self.log.info("foxglove: stopped (%d dropped, %d not encodable, cpu %.2f s)",
+                      self.dropped, self.encode_errors, time.process_time())
+
+
+class LiveTap:
+    """The recorder's live view (its param ``foxglove``): every message the recorder writes,
+    served as written; the cheapest live view, since nothing is received or encoded twice.
+    Called on the recorder's writer thread; a message goes out only when a viewer subscribes
+    to its channel (the server keeps ``backlog`` per viewer, dropping the oldest). The
+    once-written geometry is sent again every ``geometry_period`` s (:meth:`refresh`)."""
+
+    def __init__(self, host: str, port: int, name: str, wall_clock: bool = True,
+                 backlog: int = BACKLOG, geometry_period: float = GEOMETRY_PERIOD) -> None:
+        self.server = start_server(host, port, backlog, name)
+        self.wall_clock = wall_clock
+        self.geometry_period = geometry_period
+        self._channels: dict[int, Any] = {}    # id(spec) -> sdk channel (specs live as long)
+        self._specs: list[Any] = []            # keeps the specs alive, so their ids stay theirs
+        self._geometry: tuple[Any, bytes] | None = None
+        self._next_geometry = 0.0
+
+    def __call__(self, spec: Any, log_time: int, data: bytes) -> None:
+        channel = self._channels.get(id(spec))
+        if channel is None:
+            channel = self._channels[id(spec)] = sdk_channel(spec)
+            self._specs.append(spec)
+            if spec.topic == "scene/geometry":
+                self._geometry = channel, data
+        if channel.has_sinks():
+            channel.log(data, log_time=log_time if self.wall_clock and log_time > 0
+                        else time.time_ns())
+
+    def refresh(self) -> None:
+        """Send the geometry again (every ``geometry_period`` s) to viewers that came later."""
+        if self._geometry is not None and time.monotonic() >= self._next_geometry:
+            self._next_geometry = time.monotonic() + self.geometry_period
+            channel, data = self._geometry
+            if channel.has_sinks():
+                channel.log(data, log_time=time.time_ns())
+
+    def stop(self) -> None:
+        stop_server(self.server)
+
+
+class LogServer:
+    """A recorded log served to Foxglove: every channel as written (schema and encodings)."""
+
+    def __init__(self, channels: Iterable[Any], host: str = HOST, port: int = PORT,
+                 backlog: int = BACKLOG) -> None:
+        """``channels``: the log's channels (:class:`inhand.runtime.logread.Channel`)."""
+        self.server = start_server(host, port, backlog, "inhand play")
+        self._channels: dict[int, Any] = {}
+        for ch in channels:
+            if ch.schema is None:
+                continue
+            self._channels[ch.id] = sdk_channel(_LogSpec(ch))
+
+    def log(self, channel_id: int, data: bytes) -> None:
+        """Serve one message of the log's channel ``channel_id`` now."""
+        channel = self._channels.get(channel_id)
+        if channel is not None:
+            channel.log(data, log_time=time.time_ns())
+
+    def stop(self) -> None:
+        stop_server(self.server)
+
+
+class _LogSpec:
+    """A log channel seen as a ChannelSpec (for :func:`sdk_channel`)."""
+
+    def __init__(self, ch: Any) -> None:
+        self.topic, self.metadata = ch.topic, dict(ch.metadata)
+        self.schema_name, self.schema_encoding = ch.schema.name, ch.schema.encoding
+        self.schema_text, self.message_encoding = ch.schema.data, ch.message_encoding
