@@ -207,10 +207,7 @@ class Agent:
             if run is not None and beat is not None and beat.get("run") == run.run_id and \
                     isinstance(beat.get("n"), int) and beat["n"] > run.sup_count:
                 run.sup_count = beat["n"]
-                if run.lost_at is not None:
-                    self.note(f"link to the supervisor back after {now - run.lost_at:.2f} s")
-                    run.lost_at = None
-                run.last_sup = now
+                self._heard(run, now)
         if run is None:
             return
         for pid, (name, proc) in list(run.procs.items()):
@@ -313,9 +310,19 @@ class Agent:
         self.note(f"run {run_id}: {', '.join(specs)} placed here")
         return {"ok": True}
 
+    def _heard(self, run: _Run, now: float) -> None:
+        """The supervisor of ``run`` was heard (a beat, or a request, verified): the link is
+        up; if it was lost, the journal says it is back (a supervisor that stopped its run while
+        the link was down sends no beat any more, only its requests for the journal)."""
+        if run.lost_at is not None:
+            self.note(f"link to the supervisor back after {now - run.lost_at:.2f} s")
+            run.lost_at = None
+        run.last_sup = now
+
     def _current(self, request: dict) -> _Run:
         if self.run is None or self.run.run_id != request.get("run_id"):
             raise UserError(f"not serving run {request.get('run_id')!r}")
+        self._heard(self.run, time.monotonic())
         return self.run
 
     def _op_spawn(self, request: dict) -> dict:
