@@ -13,7 +13,10 @@ sleeps (it bumps the word with a plain store when it spins, and does nothing whe
 busy: it looks at its segments before it waits again), so a subscriber that never waits (a
 node reading ``latest()`` at its tick) costs its publishers nothing. Both sides put a full
 memory barrier (:func:`fence`) between their store and their load, so one of them always sees
-the other's (a subscriber that misses the record is rung; on x86_64, see :func:`fence`).
+the other's (a subscriber that misses the record is rung). That holds on x86_64 only (see
+:func:`fence`); elsewhere a ringer does not trust the flag: it makes the system call on every
+ring (``FUTEX_WAKE_OP``'s atomic add is a full barrier in the kernel), so a sleeping subscriber
+is still woken at once.
 The word carries no data: whatever value it holds (another process of the user may write
 anything there) only makes the subscriber look at its segments, whose headers it checks
 anyway; the descriptor of a record is its segment's header (latest slot and seq).
@@ -23,9 +26,10 @@ in a launch file; a wake-up then costs no scheduler hop, and the core is busy al
 
 A ringer maps a doorbell only when it is a regular file (not a symlink, not a FIFO) of its own
 user with mode 0600 and of the doorbell's size (:class:`inhand.runtime.shm.ForeignSegmentError`
-or :class:`inhand.runtime.shm.SegmentError` otherwise). The futex system call is used on Linux
-on x86_64 and aarch64 (its number); elsewhere (:func:`available` False) a waiter polls the word
-every 0.5 ms.
+or :class:`inhand.runtime.shm.SegmentError` otherwise). The futex system call is used by a
+64-bit Python on Linux on x86_64 and aarch64 (its number; a 32-bit userland on a 64-bit kernel
+reports the kernel's machine but has other numbers); elsewhere (:func:`available` False) a
+waiter polls the word every 0.5 ms.
 """
 
 from __future__ import annotations
@@ -39,12 +43,13 @@ import stat
 import threading
 import time
 
-from inhand.runtime.shm import ForeignSegmentError, SegmentError
+from inhand.runtime.shm import ORDERED_STORES, ForeignSegmentError, SegmentError
 
 BELL_BYTES = 64                 # the file: the word, the flag, padding to a cache line
 IDLE, SLEEPING, SPINNING = 0, 1, 2          # the flag
 _MODE = 0o600
-_SYS_FUTEX = {"x86_64": 202, "aarch64": 98}.get(platform.machine())
+_SYS_FUTEX = ({"x86_64": 202, "aarch64": 98}.get(platform.machine())
+              if ctypes.sizeof(ctypes.c_void_p) == 8 else None)
 _FUTEX_WAIT, _FUTEX_WAKE_OP = 0, 5          # shared (not FUTEX_PRIVATE_FLAG): across processes
 # FUTEX_WAKE_OP's op: *uaddr2 += 1 (FUTEX_OP_ADD 1 << 28, oparg 1 << 12), compare with 0 (unused)
 _ADD_ONE = (1 << 28) | (1 << 12)
@@ -64,10 +69,10 @@ _barrier = threading.Lock()
 
 
 def fence() -> None:
-    """A memory barrier between a store and a later load: acquiring a lock is an atomic
-    read-modify-write, a locked instruction on x86_64, which is a full barrier. (Elsewhere a
-    lock's acquire and release do not order a store before a later load in every case: a ring
-    may then be missed, which delays the subscriber's look by POLL at most and loses nothing.)"""
+    """A memory barrier between a store and a later load on x86_64: acquiring a lock is an
+    atomic read-modify-write, a locked instruction there, which is a full barrier. (Elsewhere,
+    e.g. aarch64, a lock's acquire and release do not order a store before a later load, so
+    :meth:`Doorbell.ring` does not rely on it and always makes the system call.)"""
     _barrier.acquire()
     _barrier.release()
 
@@ -157,10 +162,11 @@ class Doorbell:
 
     def ring(self) -> None:
         """After a commit: wake the owner if it waits (add 1 to the word and wake every waiter,
-        atomically, in one system call; a plain increment if it spins)."""
+        atomically, in one system call; a plain increment if it spins). Where the flag cannot
+        be trusted (not x86_64) every ring is the system call."""
         fence()
         flag = self._flag.value
-        if flag == SLEEPING and _SYS_FUTEX is not None:
+        if _SYS_FUTEX is not None and (flag == SLEEPING or not ORDERED_STORES):
             _syscall(_SYS_FUTEX, self._addr, self._op, self._all, None, self._addr, _ADD_ONE)
         elif flag:                  # spinning, or a value another process wrote: bump it
             self._word.value += 1

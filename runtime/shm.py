@@ -62,8 +62,9 @@ _LAST = struct.Struct("<I4xQ")
 _LAST_OFFSET = 32
 _FLOCK = "hhqqi4x"                         # struct flock on Linux (x86_64, aarch64)
 MAX_SLOTS = 1024                           # a header claiming more slots is not ours
-# stores become visible to other cores in program order (total store order)
-_ORDERED_STORES = platform.machine() in ("x86_64", "AMD64")
+# stores become visible to other cores in program order (total store order), and a locked
+# instruction (a lock's acquire) orders a store before a later load: x86_64
+ORDERED_STORES = platform.machine() in ("x86_64", "AMD64")
 
 _created: set[Path] = set()                # segments this process made and has not removed
 _MODE = 0o600                              # the only mode a segment may have
@@ -227,7 +228,7 @@ class WriterSegment(_Segment):
             slot = (self._next + k) % self.slots
             if _lock(self.fd, self._locks[slot]):
                 _GEN.pack_into(self.mm, self.offsets[slot], 0)
-                if _ORDERED_STORES:        # gen 0 is visible: no reader accepts it from now on
+                if ORDERED_STORES:        # gen 0 is visible: no reader accepts it from now on
                     _lock(self.fd, self._unlocks[slot])
                 self._next = (slot + 1) % self.slots
                 return slot
@@ -240,7 +241,7 @@ class WriterSegment(_Segment):
         RECORD_HEAD.pack_into(self.mm, off + _SLOT_HEAD, stamp, seq)
         _GEN.pack_into(self.mm, off, seq)
         _LAST.pack_into(self.mm, _LAST_OFFSET, slot, seq)
-        if not _ORDERED_STORES:
+        if not ORDERED_STORES:
             _lock(self.fd, self._unlocks[slot])
 
     def close(self) -> None:
