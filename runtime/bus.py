@@ -28,8 +28,11 @@ path), so a subscriber blocked in ``wait()`` wakes in its own thread. A ring onl
 the subscriber reads its segments' latest slot (latest-value mode) or every slot newer than
 what it delivered (queued mode, ``subscribe_all``), so a lost wake-up loses nothing that is
 still in the ring and a late joiner gets the last value; without a ring a waiting subscriber
-looks every POLL s anyway. ``Bus(spin=True)`` (``realtime: spin`` in a launch file): its
-subscribers busy-poll their doorbell instead of sleeping.
+looks every POLL s anyway. ``Bus(spin=True)`` (``realtime: spin`` in a launch file): a
+latest-value subscriber's ``wait()``/``wait_for_seq()`` busy-polls its doorbell instead of
+sleeping, while all its publishers are on this host (a spinning thread holds the interpreter:
+a queued subscriber's worker thread, or a record of the network path, which a zenoh callback
+receives, would wait for it).
 
 *Validity rule of a view.* A subscriber pins a slot with an OFD read lock before it hands out
 a read-only numpy view of it, and the writer never acquires a pinned slot (it skips to the next
@@ -237,8 +240,9 @@ class Bus:
     process. ``shm=False`` sends and receives every record over zenoh's network transport.
     ``access``: the run's (its directory, secret and TLS settings); default
     ``BusAccess.user(run_id)``: no authentication, doorbells in the user's private
-    directory. ``spin``: its subscribers busy-poll for news instead of sleeping (a process
-    that owns a core). ``forged``: segments its subscribers refused (another owner or mode).
+    directory. ``spin``: its latest-value subscribers' waits busy-poll for news instead of
+    sleeping (a process that owns a core; see the module docstring). ``forged``: segments
+    its subscribers refused (another owner or mode).
     """
 
     def __init__(self, run_id: str, connect: str | list[str] | None = None,
@@ -844,8 +848,13 @@ class _Endpoint:
         return sum(seg.last()[1] for seg in self.segments.values())
 
     def _sleep(self, seconds: float) -> None:
-        """Sleep until a ring (news since the last look) or ``seconds`` have passed."""
-        bell, spin = self.bell, self.bus.spin
+        """Sleep until a ring (news since the last look) or ``seconds`` have passed. A spinning
+        wait holds the interpreter, so the bus's ``spin`` applies only to a wait in the
+        caller's own thread (not a queued subscriber's worker, whose spin would keep the node's
+        loop from running) and only while every publisher is served through shared memory
+        (a record of the network path needs a zenoh callback, another thread of the process)."""
+        bell = self.bell
+        spin = self.bus.spin and self._thread is None and not self._net_subs
         seen = bell.value()
         bell.arm(spin)              # from here on, every commit and every zenoh event rings
         if self.control or self.inline or self.closed or self._newest() != self._seen:

@@ -43,8 +43,9 @@ One file is the whole graph::
         warmup: 10             # first ticks not counted as overruns, int >= 0 (default 10)
         realtime: false        # true (= 10) or 1..98: run the node's loop thread SCHED_FIFO at
                                # that priority when the OS permits (else a warning); or spin:
-                               # its bus waits (wait(), wait_for_seq(): a lockstep tick's
-                               # inputs) busy-poll instead of sleeping, for a node that owns a
+                               # its bus waits (wait(), wait_for_seq() of a latest-value input
+                               # whose publishers are on this host; not a queued input's worker
+                               # thread) busy-poll instead of sleeping, for a node that owns a
                                # core (normal scheduling: a spinning FIFO thread would starve
                                # its core); default false
         remap: {plan: plan_b}  # declared topic of the node class -> the bus topic it uses

@@ -304,6 +304,7 @@ def test_a_waiting_subscriber_is_woken_by_its_doorbell_and_only_then_rung(spin: 
             deadline = time.monotonic() + WAIT
             while sub.bell._flag.value != waiting["armed"] and time.monotonic() < deadline:
                 time.sleep(0.001)
+            waiting["seen"] = sub.bell._flag.value
             pub.loan()["q"] = 4.0
             pub.publish()
 
@@ -311,10 +312,28 @@ def test_a_waiting_subscriber_is_woken_by_its_doorbell_and_only_then_rung(spin: 
         thread.start()
         woke = sub.wait(WAIT)
         thread.join()
+        assert waiting["seen"] == waiting["armed"]   # it waited in the mode asked for
         assert woke and sub.latest()["q"][0] == 4.0
         word = sub.bell.value()
-        pub.publish(JS.zeros())                  # nobody waits: no ring
-        assert sub.bell.value() == word and sub.bell._flag.value == doorbell.IDLE
+        pub.publish(JS.zeros())     # nobody waits: no ring (where the flag is trusted)
+        assert (sub.bell.value() == word) == shm.ORDERED_STORES
+        assert sub.bell._flag.value == doorbell.IDLE
         assert sub.latest()["header"]["seq"] == 2
+    finally:
+        b.close()
+
+
+def test_spin_holds_no_worker_thread() -> None:
+    """``spin`` busy-polls only in the caller's own waits: a queued subscriber's worker thread
+    sleeps on its doorbell (spinning, it would hold the interpreter the node's loop needs)."""
+    from inhand.runtime import doorbell
+
+    b = Bus(_run_id(), spin=True)
+    try:
+        queued = b.subscriber("js", JS, queue=4)
+        deadline = time.monotonic() + WAIT
+        while queued.bell._flag.value == doorbell.IDLE and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert queued.bell._flag.value == doorbell.SLEEPING
     finally:
         b.close()
