@@ -808,6 +808,7 @@ class _Endpoint:
                 self.segments.pop(name, None)
                 self.seg_topic.pop(name, None)
                 self.delivered.pop(name, None)
+                self._seen = -1     # _newest() lost its seq: never equal to it by chance
                 if seg is not None:
                     self._drop_segment(seg)
 
