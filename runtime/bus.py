@@ -621,8 +621,8 @@ class _Endpoint:
     def _on_record(self, sample: zenoh.Sample) -> None:
         data = sample.payload.to_bytes()
         try:
-            kind, fp, seq, _, _, seg, topic, off = _unpack(data, self.bus.run_id)
-            if kind != _INLINE or str(sample.key_expr) != self.bus.key(topic):
+            _, fp, seq, _, _, seg, topic, off = _unpack(data, self.bus.run_id)   # kind: _INLINE
+            if str(sample.key_expr) != self.bus.key(topic):
                 raise ValueError("not a record of its key")
         except ValueError:
             self.inline.append(None)         # counted by _drain
