@@ -399,14 +399,14 @@ def _zenoh_session(listen: str | None = None, connect: str | None = None, shm: b
     return zenoh.open(conf)
 
 
-def _iox_node():
+def _iox_node() -> Any:
     import iceoryx2 as iox
 
     iox.set_log_level(iox.LogLevel.Error)
     return iox.NodeBuilder.new().create(iox.ServiceType.Ipc)
 
 
-def _iox_ports(node, service: str, size: int) -> tuple[Any, Any]:
+def _iox_ports(node: Any, service: str, size: int) -> tuple[Any, Any]:
     """The publish-subscribe and event services of one payload size: the payload is a ctypes
     structure of ``size`` bytes (stamp, seq, phase, then data), one publisher, one subscriber
     that keeps the newest sample and may hold one while it receives the next."""
@@ -423,7 +423,7 @@ def _iox_ports(node, service: str, size: int) -> tuple[Any, Any]:
 
 
 class _IoxPub:
-    def __init__(self, node, service: str, size: int) -> None:
+    def __init__(self, node: Any, service: str, size: int) -> None:
         self.pubsub, event = _iox_ports(node, service, size)
         self.pub = self.pubsub.publisher_builder().create()
         self.notifier = event.notifier_builder().create()
