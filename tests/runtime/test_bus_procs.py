@@ -272,3 +272,59 @@ def test_subscriber_without_the_publishers_shared_memory_uses_the_network(hub) -
     assert r["errors"] == 0 and r["seqs"][-1] == 30 and r["ordered"], r
     assert not r["zero_copy"] and r["shm_segments"] == 0, r
     assert kids.line(pub)["done"] == 30
+
+
+# Ping-pong between two processes that only their doorbells wake (their periodic look at the
+# segments is an hour away): a ring lost in the window between a subscriber's last look and its
+# sleep leaves a wait asleep for its whole timeout (the answer was there after microseconds),
+# counted as a stall. (A hang detector, not a timing goal: a wait of 5 s is never a slow ring.)
+PING_PONG = r"""
+import json, random, sys, time
+from inhand.core import messages as m
+from inhand.runtime.bus import Bus
+
+a = json.loads(sys.argv[1])
+bus = Bus(a["run"], connect=a["connect"], spin=a["spin"])
+mine, theirs = ("ping", "pong") if a["role"] == "ping" else ("pong", "ping")
+pub, sub = bus.publisher(mine, m.joint_state(4)), bus.subscriber(theirs, m.joint_state(4))
+sub.POLL = 3600.0
+rng = random.Random(a["role"])
+print(json.dumps({"ready": pub.wait_for_subscribers(1, 30.0)}), flush=True)
+stalls = 0
+
+def answered(i):
+    start = time.monotonic()
+    return sub.wait_for_seq(i, a["timeout"]) and time.monotonic() - start < a["timeout"]
+
+for i in range(1, a["n"] + 1):
+    if a["role"] == "pong":
+        stalls += not answered(i)
+    end = time.perf_counter_ns() + rng.randrange(0, 60_000)   # commit anywhere in their arming
+    while time.perf_counter_ns() < end:
+        pass
+    pub.publish(m.joint_state(4).zeros())
+    if a["role"] == "ping":
+        stalls += not answered(i)
+print(json.dumps({"stalls": stalls, "seq": pub.seq}), flush=True)
+bus.close()
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("spin", [False, True], ids=["sleep", "spin"])
+def test_no_ring_is_lost_between_two_processes(hub, spin: bool) -> None:
+    _, kids, base = hub
+    n = 1000
+    args = {**base, "spin": spin, "n": n, "timeout": 5.0}
+    procs = []
+    for role in ("pong", "ping"):
+        proc = subprocess.Popen([sys.executable, "-c", PING_PONG,
+                                 json.dumps({**args, "role": role})],
+                                stdout=subprocess.PIPE, text=True)
+        kids.procs.append(proc)
+        procs.append(proc)
+    for proc in procs:
+        assert kids.line(proc)["ready"]
+    for proc in procs:
+        assert kids.line(proc) == {"stalls": 0, "seq": n}
+        assert proc.wait(TIMEOUT) == 0
