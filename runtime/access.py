@@ -45,7 +45,7 @@ import secrets
 import shutil
 import stat
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -67,7 +67,7 @@ ENDPOINT_RE = re.compile(r"^(tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1
 SECRET_RE = re.compile(r"^[!-~]+$")   # printable, no blank
 _SMALL_FILE = 4096              # bytes: the most a secret or pid file may hold
 _SUN_PATH = 107                 # bytes of a unix socket path (sun_path less its NUL)
-_STALE_RE = re.compile(r"\.(\d+)x\d+$")   # a doorbell's pid in the user directory
+_STALE_RE = re.compile(r"(?:^|\.)(\d+)x\d+$")   # a doorbell's pid: [<run_id>.]<pid>x<n>
 
 
 def private_dir(path: Path, what: str) -> Path:
@@ -183,9 +183,15 @@ def _alive(pid: int) -> bool:
 def _sweep(directory: Path) -> None:
     """Remove the doorbells of processes that died without closing their bus (named
     ``<run_id>.<pid>x<n>``; a supervised run's go with its directory)."""
+    _remove_bells(directory, lambda pid: not _alive(pid))
+
+
+def _remove_bells(directory: Path, gone: Callable[[int], bool]) -> None:
+    """Remove the doorbells in ``directory`` (``[<run_id>.]<pid>x<n>``) of the processes that
+    ``gone(pid)`` says have gone."""
     for entry in os.scandir(directory):
         m = _STALE_RE.search(entry.name)
-        if m is not None and not _alive(int(m.group(1))):
+        if m is not None and gone(int(m.group(1))):
             with contextlib.suppress(OSError):
                 os.unlink(entry.path)
 
@@ -378,6 +384,11 @@ class BusAccess:
     def bell_path(self, name: str) -> str:
         """The path of the doorbell of endpoint ``name``."""
         return str(self.dir / f"{self.prefix}{name}")
+
+    def remove_bells(self, pid: int) -> None:
+        """Remove the doorbells process ``pid`` left (killed before it closed its bus), in a
+        directory that outlives the process's run (an agent's)."""
+        _remove_bells(self.dir, lambda p: p == pid)
 
     def environ(self) -> dict[str, str]:
         """What a node process needs in its environment to join (nothing without a secret)."""

@@ -364,3 +364,4 @@ class Agent:
                     proc.kill()
                     proc.wait()
                 remove_segments(run.run_id, proc.pid)
+                self.access.remove_bells(proc.pid)      # this directory outlives the run

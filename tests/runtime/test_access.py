@@ -658,3 +658,28 @@ def test_a_node_on_another_host_joins_over_tls_with_the_secret(tmp_path: Path) -
             shell.stdout.close()
         hub.close()
         access.remove()
+
+
+def test_the_doorbells_a_killed_process_left_are_removed() -> None:
+    """A process killed before it closed its bus leaves its doorbells: the user directory's
+    next user sweeps those of dead processes (<run_id>.<pid>x<n>), an agent's directory, which
+    outlives its runs, removes those of each node it stopped (<pid>x<n>); others stay."""
+    from inhand.runtime import doorbell
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    gone, alive = int(dead.stdout), os.getpid()
+    run = "t" + uuid.uuid4().hex[:10]
+    user = BusAccess.user(run)
+    agent = BusAccess.create()
+    try:
+        bells = {(where, pid): doorbell.Doorbell.create(where.bell_path(f"{pid}x{n}"))
+                 for where in (user, agent) for pid in (gone, alive) for n in (1, 2)}
+        BusAccess.user(run)                         # sweeps the user directory
+        agent.remove_bells(gone)
+        for (_, pid), bell in bells.items():
+            assert os.path.exists(bell.path) == (pid == alive), bell.path
+        for bell in bells.values():
+            bell.close()
+    finally:
+        agent.remove()
