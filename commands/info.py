@@ -3,7 +3,8 @@
 Prints the duration, every topic with its count and rate, per-node timing from the status
 heartbeats (ticks, overruns, skipped ticks, lateness p50/p99, rejected/NaN counts, bad bus input
 its process dropped), the tracker's sensor-to-command latency p50/p99 (``joint_command``'s
-``state_age``: a joint_state's stamp to the command it produced), the supervisor's events
+``state_age``: a joint_state's stamp to the command it produced; over several hosts, their
+clock offset taken out), the supervisor's events
 (restarts, safe stops, ...), the recorder's drops and sequence gaps, and whether the file was
 truncated (with what could be recovered, what was skipped and how many bad message indexes
 were ignored). ``--repair`` rewrites a truncated or

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from inhand.core.errors import UserError
-from inhand.core.topics import JOINT_COMMAND
+from inhand.core.topics import JOINT_COMMAND, JOINT_STATE
 from inhand.runtime.logread import Channel, LogReader
 from inhand.runtime.mcap_codec import type_from_metadata
 from inhand.runtime.mcap_writer import LogWriter, same_file
@@ -105,11 +105,12 @@ def _events(reader: LogReader, t0: int) -> list[dict]:
     return sorted(events, key=lambda e: e["t_s"])
 
 
-def _command_latency(reader: LogReader) -> dict | None:
+def _command_latency(reader: LogReader, events: list[dict]) -> dict | None:
     """The sensor-to-command latency of the run's ``joint_command`` producer: the
     ``state_age`` of its records (the age of the joint_state each answers when it was
     published), p50/p99 [ms] over the records that measured it; None when none did (another
-    producer, an older log)."""
+    producer, an older log). In a run over several hosts, the clock offset between the
+    command's host and the joint_state's (both in ``state_age``) is taken out."""
     if JOINT_COMMAND not in reader.topics():
         return None
     try:
@@ -119,6 +120,11 @@ def _command_latency(reader: LogReader) -> dict | None:
     if not len(recs) or not _has(recs, ("state_age",)):
         return None
     age = np.asarray(recs["state_age"], dtype=float)
+    clocks = _host_clocks(reader, events)
+    if clocks is not None:      # the command's clock at publication less the state's stamp
+        producers, _, offsets = clocks
+        age = age + (offsets.get(producers.get(JOINT_STATE, ""), 0.0)
+                     - offsets.get(producers.get(JOINT_COMMAND, ""), 0.0)) * 1e-3
     age = age[np.isfinite(age) & (age > 0)]
     if not age.size:
         return None
@@ -170,16 +176,27 @@ def _placement(reader: LogReader) -> tuple[dict[str, str], str] | None:
     return producers, recorder
 
 
+def _host_clocks(reader: LogReader, events: list[dict]
+                 ) -> tuple[dict[str, str], str, dict[str, float]] | None:
+    """Of a run over several hosts under the wall clock: the host of each topic's producer
+    and the recorder's (:func:`_placement`), and each host's clock offset [ms] against the
+    supervisor's (the ``clock`` events); None otherwise."""
+    placement = _placement(reader)
+    if placement is None or reader.metadata.get("run", {}).get("clock") == "lockstep":
+        return None
+    offsets = {m.group(1): float(m.group(2)) for e in events if e["kind"] == "clock"
+               and (m := _CLOCK_RE.match(e["text"]))}
+    return (*placement, offsets)
+
+
 def _cross_host(reader: LogReader, events: list[dict]) -> dict[str, dict]:
     """Per topic of a run over several hosts (wall clock): its producer's host and the latency
     from its stamp (the producer's clock) to its receipt by the recorder (the recorder's
     clock), p50/p99 [ms], with each host's clock offset (the ``clock`` events) taken out."""
-    placement = _placement(reader)
-    if placement is None or reader.metadata.get("run", {}).get("clock") == "lockstep":
+    clocks = _host_clocks(reader, events)
+    if clocks is None:
         return {}
-    producers, recorder = placement
-    offsets = {m.group(1): float(m.group(2)) for e in events if e["kind"] == "clock"
-               and (m := _CLOCK_RE.match(e["text"]))}
+    producers, recorder, offsets = clocks
     out = {}
     for topic, chans in sorted(reader.topics().items()):
         host = producers.get(topic, producers.get("events", "") if topic == "events" else None)
@@ -230,7 +247,7 @@ def summarize(reader: LogReader) -> dict:
         "events": events,
         "cross_host_latency": _cross_host(reader, events),
         "event_counts": dict(Counter(e["kind"] for e in events)),
-        "sensor_to_command": _command_latency(reader),
+        "sensor_to_command": _command_latency(reader, events),
         "drops": {
             # final counts (metadata, written on a clean close) or the recorder's heartbeat
             "dropped": dropped if dropped is not None

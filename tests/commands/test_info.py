@@ -306,3 +306,37 @@ def test_reader_can_keep_only_some_data(log: Path) -> None:
     with pytest.raises(UserError, match="not kept"):
         lean.decode("plan")
     assert summarize(lean)["nodes"] == summarize(full)["nodes"]
+
+
+def test_sensor_to_command_of_a_run_over_two_hosts_takes_the_clock_offset_out(
+        tmp_path: Path) -> None:
+    """The controller runs on host arm, whose clock is 7 ms ahead of the supervisor's, where
+    the sensor runs: its state_age (its clock less the joint_state's stamp) holds those 7 ms,
+    which inhand info takes out (the clock event of the run)."""
+    path = tmp_path / "split.mcap"
+    rec = McapRecorder(path)
+    rec.metadata("run", {"launch_name": "split", "run_id": "r2", "clock": "wall"})
+    rec.attachment("launch.yaml", "application/yaml", (
+        b"name: split\n"
+        b"hosts: {arm: {endpoint: 'tcp/10.0.0.2:7448', secret_file: s}}\n"
+        b"nodes:\n"
+        b"  sensor: {class: 'inhand.runtime.demo:Sensor', params: {n_joints: 4}}\n"
+        b"  controller: {class: 'inhand.runtime.demo:Controller', params: {n_joints: 4},"
+        b" host: arm}\n"))
+    ev = messages.event().zeros()
+    ev["header"]["stamp"], ev["header"]["seq"] = 10**9, 1
+    ev["kind"], ev["node"] = b"clock", b"supervisor"
+    ev["text"] = b"host arm: clock offset +7.000 ms (round trip 0.200 ms)"
+    rec.feed("events", messages.event(), ev)
+    true_ages = np.linspace(1e-3, 5e-3, 50)
+    command = messages.joint_command(4)
+    for i, age in enumerate(true_ages):
+        cmd = command.zeros()
+        cmd["header"]["stamp"], cmd["header"]["seq"] = 2 * 10**9 + i * 10**7, i + 1
+        cmd["state_age"] = age + 7e-3
+        rec.feed("joint_command", command, cmd)
+    rec.close()
+    latency = summarize(LogReader(path))["sensor_to_command"]
+    assert latency["count"] == len(true_ages)
+    assert latency["p50_ms"] == pytest.approx(np.percentile(true_ages, 50) * 1e3)
+    assert latency["max_ms"] == pytest.approx(5.0)
