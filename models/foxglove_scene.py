@@ -341,8 +341,9 @@ class SceneViews:
         if topic == topics.TACTILE and "force" in names and dt["force"].shape == (nc, 3):
             return [View("scene/forces/measured", "foxglove.SceneUpdate", self._measured,
                          topic)]
-        if (topic == topics.PLAN and "x" in names and dt["x"].shape[1:] == (scene.nq,)
-                and dt["forces"].shape[1:] == (nc, 3)):
+        if (topic == topics.PLAN and {"x", "forces", "points"} <= set(names)
+                and dt["x"].shape[1:] == (scene.nq,) and dt["forces"].shape[1:] == (nc, 3)
+                and dt["points"].shape == dt["forces"].shape):
             return [View("scene/forces/planned", "foxglove.SceneUpdate", self._planned, topic),
                     View("scene/plan/paths", "foxglove.SceneUpdate", self._paths, topic)]
         return []

@@ -235,6 +235,7 @@ class LiveTap:
     def __init__(self, host: str, port: int, name: str, wall_clock: bool = True,
                  backlog: int = BACKLOG, geometry_period: float = GEOMETRY_PERIOD) -> None:
         self.server = start_server(host, port, backlog, name)
+        self.url = f"ws://{host}:{self.server.port}"
         self.wall_clock = wall_clock
         self.geometry_period = geometry_period
         self._channels: dict[int, Any] = {}    # id(spec) -> sdk channel (specs live as long)

@@ -139,11 +139,12 @@ def launch_name_of(run_id: str) -> str:
 
 
 class _Topic:
-    """Per (topic, type): channel ids with their encoders, and sequence tracking."""
+    """Per (topic, type): (channel id, spec, whether a provider's view) of its channels, and
+    sequence tracking."""
 
     __slots__ = ("channels", "count", "gaps", "last_seq")
 
-    def __init__(self, channels: list[tuple[int, Any]]) -> None:
+    def __init__(self, channels: list[tuple[int, Any, bool]]) -> None:
         self.channels = channels
         self.last_seq = 0
         self.gaps = 0
@@ -164,8 +165,13 @@ class McapRecorder:
         ``providers``: view providers (:func:`inhand.runtime.plugins.load_views`, the scene
         in Foxglove's 3D panel), written beside the pose views when ``views`` is set: their
         channels of each topic, and their geometry once, at the first record's time.
-        ``tap(spec, log_time, data)``: called (on the writer thread) with every message
-        written, e.g. to serve it live (:class:`inhand.runtime.foxglove_live.LiveTap`)."""
+        ``tap(spec, log_time, data)``: called (on the writer thread, outside the writer's
+        lock) with every message written, e.g. to serve it live
+        (:class:`inhand.runtime.foxglove_live.LiveTap`).
+
+        A provider's view that fails on a record (any exception: a plug-in's bug, data it does
+        not expect) is skipped and counted (``view_errors``, the newest in ``view_error``), and
+        so is a failing tap (``tap_errors``): neither stops the recording."""
         self.path = Path(path)
         self.wall_clock = bool(wall_clock)
         self.flush_period = float(flush_period)
@@ -187,6 +193,8 @@ class McapRecorder:
         self.dropped = 0
         self.dropped_by_topic: collections.Counter[str] = collections.Counter()
         self.encode_errors = 0
+        self.view_errors = self.tap_errors = 0
+        self.view_error = ""   # the newest view or tap failure, for the node's log
         self.error: BaseException | None = None
         self.flushes = 0
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
@@ -225,7 +233,8 @@ class McapRecorder:
     def stats(self) -> dict[str, int]:
         return {"received": self.received, "written": self._writer.messages,
                 "dropped": self.dropped, "seq_gaps": sum(self.seq_gaps.values()),
-                "encode_errors": self.encode_errors, "flushes": self.flushes}
+                "encode_errors": self.encode_errors, "view_errors": self.view_errors,
+                "tap_errors": self.tap_errors, "flushes": self.flushes}
 
     def close(self) -> None:
         """Write what is queued, the final counts and the summary; close the file."""
@@ -283,34 +292,61 @@ class McapRecorder:
             log_time = stamp if stamp > 0 else (received if self.wall_clock else 0)
             if self._providers:   # their geometry, once, at the first record
                 self._write_geometry(log_time)
+            written = []
             with self._lock:
-                for cid, spec in entry.channels:
+                for cid, spec, is_view in entry.channels:
                     try:
                         data = spec.encode(record)
                     except (ValueError, TypeError):  # a record its own type cannot encode
                         self.encode_errors += 1
                         continue
+                    except Exception as exc:   # a provider's view failing: skip it, count it
+                        if not is_view:
+                            raise
+                        self._view_failed(spec.topic, exc)
+                        continue
                     self._writer.write(cid, log_time, data, received, seq)
-                    if self._tap is not None:
-                        self._tap(spec, log_time, data)
+                    written.append((spec, data))
+            if self._tap is not None:
+                for spec, data in written:
+                    self._tapped(spec, log_time, data)
+
+    def _view_failed(self, what: str, exc: Exception) -> None:
+        self.view_errors += 1
+        self.view_error = f"{what}: {type(exc).__name__}: {exc}"
+
+    def _tapped(self, spec: Any, log_time: int, data: bytes) -> None:
+        try:
+            self._tap(spec, log_time, data)
+        except Exception as exc:   # the live view failing never stops the recording
+            self.tap_errors += 1
+            self.view_error = f"live view: {type(exc).__name__}: {exc}"
 
     def _write_geometry(self, log_time: int) -> None:
         providers, self._providers = self._providers, []
         for provider in providers:
-            spec, data = provider.geometry_view(), provider.geometry(log_time)
+            try:
+                spec, data = provider.geometry_view(), provider.geometry(log_time)
+            except Exception as exc:
+                self._view_failed("geometry", exc)
+                continue
             with self._lock:
                 cid = self._writer.channel(spec)
                 self._writer.write(cid, log_time, data, time.time_ns())
             if self._tap is not None:
-                self._tap(spec, log_time, data)
+                self._tapped(spec, log_time, data)
 
     def _register(self, topic: str, mtype: MessageType) -> _Topic:
-        specs = [record_channel(topic, mtype)]
+        specs = [(record_channel(topic, mtype), False)]
         if self.views:
-            specs += view_channels(topic, mtype)
-            specs += [v for p in self._all_providers for v in p.channels(topic, mtype)]
+            specs += [(s, False) for s in view_channels(topic, mtype)]
+            for provider in self._all_providers:
+                try:
+                    specs += [(s, True) for s in provider.channels(topic, mtype)]
+                except Exception as exc:   # its views of this topic are left out
+                    self._view_failed(topic, exc)
         with self._lock:
-            channels = [(self._writer.channel(s), s) for s in specs]
+            channels = [(self._writer.channel(s), s, is_view) for s, is_view in specs]
         entry = self._topics[(topic, mtype)] = _Topic(channels)
         return entry
 
@@ -354,12 +390,18 @@ class RecorderNode(Node):
             except UserError as exc:   # the log without the scene, never no log
                 self.count("views")
                 self.log.warning("recorder: no scene views: %s", exc)
-        self.live = None
+        self.live: Any = None
         if p["foxglove"]:
             from inhand.runtime.foxglove_live import LiveTap
 
-            self.live = LiveTap(str(p["foxglove_host"]), int(p["foxglove_port"]),
-                                f"inhand {ctx.run_id}", wall_clock=ctx.clock.kind == "wall")
+            try:
+                self.live = LiveTap(str(p["foxglove_host"]), int(p["foxglove_port"]),
+                                    f"inhand {ctx.run_id}", wall_clock=ctx.clock.kind == "wall")
+            except UserError as exc:   # no SDK, port taken: the log without the live view
+                self.count("foxglove")
+                self.log.warning("recorder: no live view: %s", exc)
+            else:
+                self.log.info("recorder: live view on %s", self.live.url)
         self.recorder = new_recorder(p["path"] or log_name(p["dir"], name),
                                      flush_period=p["flush_period"], queue_max=p["queue"],
                                      views=p["views"], compression=p["compression"],
@@ -372,7 +414,7 @@ class RecorderNode(Node):
             "start_utc": datetime.datetime.now(datetime.UTC).isoformat(), **host_info()})
         if launch:
             self.recorder.attachment("launch.yaml", "application/yaml", launch.encode())
-        self._reported_drops = 0
+        self._reported_drops = self._reported_view_errors = 0
         self._subscription = ctx.bus.subscribe_all(self.recorder.feed)
         self.log.info("recording to %s", path)
 
@@ -385,6 +427,13 @@ class RecorderNode(Node):
             self.log.warning("recorder dropped %d records (%d in total)",
                              drops - self._reported_drops, drops)
             self._reported_drops = drops
+        view_errors = self.recorder.view_errors + self.recorder.tap_errors
+        if view_errors > self._reported_view_errors:
+            self.count("view_errors", view_errors - self._reported_view_errors)
+            self.log.warning("recorder: %d view messages skipped (%d in total), the newest: %s",
+                             view_errors - self._reported_view_errors, view_errors,
+                             self.recorder.view_error)
+            self._reported_view_errors = view_errors
         if self.recorder.error is not None:
             raise RuntimeError(f"recorder cannot write {self.recorder.path}: "
                                f"{self.recorder.error}")

@@ -4,6 +4,7 @@ validates (tests/foxglove_check.py: jsonschema and foxglove-sdk's classes)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import mujoco
@@ -210,3 +211,49 @@ def test_the_recorder_writes_the_scene_views(sphere, tmp_path) -> None:
     assert len(log["scene/tf"]) == len(log["joint_state"]) == len(log["joint_state/joints"]) == 5
     first = json.dumps(log["scene/tf"][0])
     assert first != json.dumps(log["scene/tf"][4])     # the fingers moved
+
+
+
+class _FaultyViews:
+    """A view provider with a bug (a plug-in's): every view raises on every record."""
+
+    def __init__(self, views: SceneViews) -> None:
+        self.views = views
+
+    def channels(self, topic, mtype):
+        def broken(_rec):
+            raise IndexError("a plug-in's bug")
+        return [dataclasses.replace(v, encode=broken) for v in self.views.channels(topic, mtype)]
+
+    def geometry_view(self):
+        return self.views.geometry_view()
+
+    def geometry(self, stamp):
+        raise KeyError("no geometry")
+
+
+def test_a_view_failing_on_bad_data_is_counted_and_skipped(sphere, tmp_path) -> None:
+    """A plan the scene cannot draw (no forces field) gets no view, and a provider whose views
+    raise is counted and skipped: the recorder writes every record."""
+    scene = sphere.scene
+    path = tmp_path / "bad.mcap"
+    rec = McapRecorder(path, providers=[SceneViews(scene), _FaultyViews(SceneViews(scene))])
+    no_forces = messages.define("plan", [("x", "<f8", (2, scene.nq))])
+    js_type = messages.joint_state(scene.nq_a)
+    for k in range(3):
+        bad = no_forces.zeros()
+        bad["header"]["stamp"], bad["header"]["seq"] = 1_000 + k, k + 1
+        rec.feed("plan", no_forces, bad)
+        js = js_type.zeros()
+        js["header"]["stamp"], js["header"]["seq"] = 1_000 + k, k + 1
+        js["q"] = scene.x_init()[scene.nq_u:]
+        rec.feed("joint_state", js_type, js)
+    rec.close()
+    assert rec.error is None
+    # the faulty provider: its geometry once, its 2 views of each of the 3 joint states
+    assert rec.stats()["view_errors"] == 1 + 2 * 3
+    assert rec.stats()["encode_errors"] == 0
+    log = check_log(path)
+    assert len(log["scene/tf"]) == len(log["joint_state"]) == 3
+    assert len(log["plan"]) == 3 and len(log["scene/geometry"]) == 1
+    assert "scene/forces/planned" not in log
