@@ -133,7 +133,8 @@ class FoxgloveNode(Node):
         self._wake = threading.Event()
         self._stop = threading.Event()
         self.dropped = self.encode_errors = 0
-        self._reported = 0
+        self._reported = self._reported_errors = 0
+        self._error = ""   # the newest message not encodable
         self._next_geometry = 0.0
         self._thread = threading.Thread(target=self._run, name="foxglove-live", daemon=True)
         self._thread.start()
@@ -179,13 +180,23 @@ class FoxgloveNode(Node):
         if self.dropped > self._reported:
             self.count("dropped", self.dropped - self._reported)
             self._reported = self.dropped
+        if self.encode_errors > self._reported_errors:
+            self.count("view_errors", self.encode_errors - self._reported_errors)
+            self.log.warning("foxglove: %d messages not encodable, the newest: %s",
+                             self.encode_errors - self._reported_errors, self._error)
+            self._reported_errors = self.encode_errors
 
     def _run(self) -> None:
         while not self._stop.is_set():
             self._wake.wait(0.1)
             self._wake.clear()
             while self._queue:
-                self._serve(*self._queue.popleft())
+                topic, mtype, record = self._queue.popleft()
+                try:
+                    self._serve(topic, mtype, record)
+                except Exception as exc:   # a view's bug or data it does not expect: skip it
+                    self.encode_errors += 1
+                    self._error = f"{topic}: {type(exc).__name__}: {exc}"
 
     def _serve(self, topic: str, mtype: MessageType, record: np.ndarray) -> None:
         served = self._served.get((topic, mtype))
@@ -201,8 +212,9 @@ class FoxgloveNode(Node):
                 continue
             try:
                 data = spec.encode(record)
-            except (ValueError, TypeError):   # a record its view cannot draw (non-finite)
+            except Exception as exc:   # a record its view cannot draw (non-finite), a bug
                 self.encode_errors += 1
+                self._error = f"{spec.topic}: {type(exc).__name__}: {exc}"
                 continue
             if sinks:
                 channel.log(data, log_time=log_time)
