@@ -20,6 +20,12 @@ records; a full queue drops the record and counts it: ``dropped`` in the heartbe
 to and hands them to the server, which keeps at most ``backlog`` messages per viewer and drops
 the oldest when a viewer reads too slowly.
 
+Slow viewers: foxglove-sdk (0.30) exposes no count of the messages it drops for a viewer; it
+only logs "outbox for client ... full" (logger :data:`SDK_OUTBOX_LOGGER`, at most once every
+30 s per process). :class:`SlowViewers` counts those reports, and both live views put the
+count in their heartbeat (``viewer_full``, in ``rejected``) with a warning: a lower bound of
+the episodes of drops, never of the messages dropped.
+
 :class:`LiveTap` is the cheap live view: the recorder (param ``foxglove: true``, the twin
 launch file ``launch/sim_rotate_sphere_foxglove.yaml``) serves every message it writes as
 written, so nothing is received from the bus or encoded a second time; the ``foxglove`` node
@@ -32,6 +38,7 @@ channels as written, with their original spacing.
 from __future__ import annotations
 
 import collections
+import logging
 import os
 import threading
 import time
@@ -55,6 +62,50 @@ STOP_TIMEOUT = 1.0      # s the server's stop may take before the process exits 
 IDLE_AFTER = 3.0        # s without a new topic and without a viewer: stop receiving
 
 
+SDK_OUTBOX_LOGGER = "foxglove.websocket.connected_client.send_lossy"
+
+
+class _OutboxFull(logging.Handler):
+    """Counts foxglove-sdk's "outbox for client ... full" log records (see the docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.count = 0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if "full" in record.getMessage():
+            self.count += 1
+
+
+_OUTBOX_FULL = _OutboxFull()
+
+
+class SlowViewers:
+    """The SDK's reports of a viewer's full outbox since the last :meth:`new` (any server of
+    this process: the SDK reports them per process)."""
+
+    def __init__(self) -> None:
+        self._seen = _OUTBOX_FULL.count
+
+    def new(self) -> int:
+        """Reports since the last call."""
+        count = _OUTBOX_FULL.count
+        n, self._seen = count - self._seen, count
+        return n
+
+
+def _watch_outboxes() -> None:
+    """Route the SDK's log into Python's logging (once per process, before a server starts)
+    and count its full-outbox reports."""
+    import foxglove
+
+    logger = logging.getLogger(SDK_OUTBOX_LOGGER)
+    if _OUTBOX_FULL not in logger.handlers:
+        logger.addHandler(_OUTBOX_FULL)
+        logger.setLevel(logging.INFO)
+        foxglove.set_log_level(logging.INFO)
+
+
 def start_server(host: str, port: int, backlog: int, name: str) -> Any:
     """foxglove-sdk's WebSocket server on ``host:port``; UserError (one line) when the SDK is
     not installed or the port cannot be bound."""
@@ -63,6 +114,7 @@ def start_server(host: str, port: int, backlog: int, name: str) -> Any:
     except ImportError:
         raise UserError("the foxglove live view needs foxglove-sdk: "
                         "pip install 'inhand[foxglove]'") from None
+    _watch_outboxes()
     try:
         return foxglove.start_server(name=name, host=host, port=int(port),
                                      message_backlog_size=int(backlog))
@@ -135,6 +187,7 @@ class FoxgloveNode(Node):
         self.dropped = self.encode_errors = 0
         self._reported = self._reported_errors = 0
         self._error = ""   # the newest message not encodable
+        self.slow_viewers = SlowViewers()
         self._next_geometry = 0.0
         self._thread = threading.Thread(target=self._run, name="foxglove-live", daemon=True)
         self._thread.start()
@@ -185,6 +238,7 @@ class FoxgloveNode(Node):
             self.log.warning("foxglove: %d messages not encodable, the newest: %s",
                              self.encode_errors - self._reported_errors, self._error)
             self._reported_errors = self.encode_errors
+        report_slow_viewers(self, self.slow_viewers)
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -237,6 +291,15 @@ class FoxgloveNode(Node):
                       self.dropped, self.encode_errors, time.process_time())
 
 
+def report_slow_viewers(node: Node, slow: SlowViewers) -> None:
+    """Count (``viewer_full``) and log the SDK's new reports of a viewer's full outbox."""
+    n = slow.new()
+    if n:
+        node.count("viewer_full", n)
+        node.log.warning("foxglove: a viewer reads too slowly: the server dropped its oldest "
+                         "messages (%d report(s); the SDK reports at most every 30 s)", n)
+
+
 class LiveTap:
     """The recorder's live view (its param ``foxglove``): every message the recorder writes,
     served as written; the cheapest live view, since nothing is received or encoded twice.
@@ -248,6 +311,7 @@ class LiveTap:
                  backlog: int = BACKLOG, geometry_period: float = GEOMETRY_PERIOD) -> None:
         self.server = start_server(host, port, backlog, name)
         self.url = f"ws://{host}:{self.server.port}"
+        self.slow_viewers = SlowViewers()
         self.wall_clock = wall_clock
         self.geometry_period = geometry_period
         self._channels: dict[int, Any] = {}    # id(spec) -> sdk channel (specs live as long)

@@ -124,8 +124,13 @@ def test_a_foxglove_client_watches_a_live_run(tmp_path, inhand_cmd, server) -> N
         watched = ["scene/tf", "joint_state/joints", "joint_state", "scene/geometry"]
         fast.wait_for(watched)
         assert fast.server_info is not None
-        # a viewer that subscribes to everything and never reads: its socket fills up
-        slow = Client(port, max_queue=1)
+        # a viewer that subscribes to everything and never reads: a 4 KB receive buffer (set
+        # before connecting, so the window stays small) fills at once, then the server's
+        # outbox of the viewer
+        sock = socket.socket()
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        sock.connect(("127.0.0.1", port))
+        slow = Client(port, max_queue=1, sock=sock)
         slow.wait_for(watched)
         slow.subscribe(sorted(slow.channels))
         subs = fast.subscribe(watched)
@@ -133,6 +138,7 @@ def test_a_foxglove_client_watches_a_live_run(tmp_path, inhand_cmd, server) -> N
     finally:
         _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err[-2000:]
+    assert "a viewer reads too slowly" in err, "the stalled viewer's drops were not reported"
     for topic in ("scene/tf", "joint_state/joints", "joint_state"):
         times = [t for t, _ in got[topic]]
         span = (times[-1] - times[0]) * 1e-9
@@ -189,3 +195,30 @@ def test_play_serves_a_log_to_foxglove(tmp_path, inhand_cmd) -> None:
     ch = client.channels["scene/tf"]
     for _, payload in got["scene/tf"]:
         check_json(ch["schemaName"], ch["schema"], payload)
+
+
+def test_a_viewer_that_stops_reading_is_reported() -> None:
+    """foxglove-sdk drops a slow viewer's oldest messages without a count; its report of the
+    full outbox is counted (the heartbeat's viewer_full), and the tap never blocks."""
+    from inhand.core import messages
+    from inhand.runtime.foxglove_live import LiveTap, SlowViewers, stop_server
+    from inhand.runtime.mcap_codec import record_channel
+
+    mtype = messages.define("big", [("data", "u1", (100_000,))])
+    spec = record_channel("big", mtype)
+    tap = LiveTap("127.0.0.1", free_tcp_port(), "test", backlog=4)
+    slow_viewers = SlowViewers()
+    try:
+        client = Client(tap.server.port, max_queue=1)    # reads one message, then no more
+        tap(spec, 1, spec.encode(mtype.zeros()))           # advertised once first logged
+        client.wait_for(["big"])
+        client.subscribe(["big"])
+        data = spec.encode(mtype.zeros())
+        deadline = time.monotonic() + 20
+        while not slow_viewers.new() and time.monotonic() < deadline:
+            for k in range(200):
+                tap(spec, 2 + k, data)
+            time.sleep(0.05)   # the SDK's log reaches Python's logging on its own thread
+        assert time.monotonic() < deadline, "the full outbox was never reported"
+    finally:
+        stop_server(tap.server)
