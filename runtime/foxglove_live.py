@@ -40,6 +40,7 @@ from __future__ import annotations
 import collections
 import logging
 import os
+import sys
 import threading
 import time
 from collections.abc import Iterable
@@ -102,7 +103,12 @@ def _watch_outboxes() -> None:
     logger = logging.getLogger(SDK_OUTBOX_LOGGER)
     if _OUTBOX_FULL not in logger.handlers:
         logger.addHandler(_OUTBOX_FULL)
-        logger.setLevel(logging.INFO)
+        sdk = logging.getLogger("foxglove")   # its lines on stderr like a node's
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("[foxglove-sdk] %(levelname)s: %(message)s"))
+        sdk.addHandler(handler)
+        sdk.setLevel(logging.INFO)
+        sdk.propagate = False
         foxglove.set_log_level(logging.INFO)
 
 
