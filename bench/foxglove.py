@@ -5,8 +5,9 @@ The default run (``launch/sim_rotate_sphere.yaml``, wall clock, ``--seconds`` lo
 (``launch/sim_rotate_sphere_foxglove.yaml``) and a viewer connected that subscribes to every
 channel the server advertises (``--viewer all``), or to those of docs/foxglove_layout.json
 (``layout``), and reads everything (a thread of this process, so its own CPU is not counted),
-or no viewer (``none``). The figures: the CPU time (user + system) of all processes of each run
-(start-up included), from ``getrusage(RUSAGE_CHILDREN)``, and what the live view adds to it
+or no viewer (``none``). A short run (``WARMUP`` s) comes first and is not counted. The
+figures: the CPU time (user + system) of all processes of each run (start-up included), from
+``getrusage(RUSAGE_CHILDREN)``, and what the live view adds to it
 (the recorder serving what it writes, ``recorder.foxglove``); the messages the viewer
 received; the recorder's drops and the nodes' rates and overruns (the run summary). The
 target: the live view adds at most 5 % and the recorder drops nothing.
@@ -31,6 +32,7 @@ PORT = 8765
 SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
 SUMMARY = "runs/sim_rotate_sphere-summary.json"
 NODES = ("sim", "planner", "tracker")
+WARMUP = 3.0   # s of the uncounted first run
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -135,6 +137,9 @@ def run(args: argparse.Namespace) -> dict:
         __import__("foxglove")
     except ImportError as exc:
         raise UserError(f"bench foxglove needs {exc.name}: pip install 'inhand[test]'") from None
+    # a short run first, not counted: the first run of a fresh install compiles and caches
+    # (numba, bytecode), which made the first measured run cost several times the others
+    one_run("sim_rotate_sphere", WARMUP, None)
     without, with_ = [], []
     for _ in range(max(1, args.repeats)):
         without.append(one_run("sim_rotate_sphere", args.seconds, None))
