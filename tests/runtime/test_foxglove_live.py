@@ -41,7 +41,8 @@ class Client:
         while True:
             try:
                 self.ws = websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS,
-                                             open_timeout=5, **options).__enter__()
+                                             open_timeout=5, close_timeout=1,
+                                             **options).__enter__()
                 break
             except OSError:
                 assert time.monotonic() < deadline, f"no server on port {port}"
@@ -87,6 +88,21 @@ class Client:
         return got
 
 
+@pytest.fixture
+def clients():
+    """Opens :class:`Client`s; closes them after the test (their keep-alive threads would
+    otherwise outlive it and log the server's absence into later tests)."""
+    opened: list[Client] = []
+
+    def connect(port: int, **options) -> Client:
+        opened.append(Client(port, **options))
+        return opened[-1]
+
+    yield connect
+    for client in opened:
+        client.ws.close()
+
+
 def _launch(tmp_path, port: int, duration: float, server: str) -> str:
     """A simulation and a recorder; the live view: the recorder's (``server`` "recorder") or
     the ``foxglove`` node ("node")."""
@@ -113,13 +129,13 @@ nodes:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("server", ["recorder", "node"])
-def test_a_foxglove_client_watches_a_live_run(tmp_path, inhand_cmd, server) -> None:
+def test_a_foxglove_client_watches_a_live_run(tmp_path, inhand_cmd, server, clients) -> None:
     port = free_tcp_port()
     proc = subprocess.Popen([*inhand_cmd, "launch", _launch(tmp_path, port, 7, server)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=tmp_path)
     try:
-        fast = Client(port)
+        fast = clients(port)
         assert fast.ws.subprotocol in SUBPROTOCOLS
         watched = ["scene/tf", "joint_state/joints", "joint_state", "scene/geometry"]
         fast.wait_for(watched)
@@ -130,7 +146,7 @@ def test_a_foxglove_client_watches_a_live_run(tmp_path, inhand_cmd, server) -> N
         sock = socket.socket()
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
         sock.connect(("127.0.0.1", port))
-        slow = Client(port, max_queue=1, sock=sock)
+        slow = clients(port, max_queue=1, sock=sock)
         slow.wait_for(watched)
         slow.subscribe(sorted(slow.channels))
         subs = fast.subscribe(watched)
@@ -163,7 +179,7 @@ def test_a_foxglove_client_watches_a_live_run(tmp_path, inhand_cmd, server) -> N
 
 
 @pytest.mark.slow
-def test_play_serves_a_log_to_foxglove(tmp_path, inhand_cmd) -> None:
+def test_play_serves_a_log_to_foxglove(tmp_path, inhand_cmd, clients) -> None:
     from inhand.core import messages
     from inhand.models import load_scene
     from inhand.models.foxglove_scene import SceneViews
@@ -184,7 +200,7 @@ def test_play_serves_a_log_to_foxglove(tmp_path, inhand_cmd) -> None:
                              str(port), "--loop"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
-        client = Client(port)
+        client = clients(port)
         client.wait_for(["scene/tf", "scene/geometry", "joint_state"])
         subs = client.subscribe(["scene/tf", "scene/geometry"])
         got = client.collect(subs, 1.0)
@@ -197,7 +213,7 @@ def test_play_serves_a_log_to_foxglove(tmp_path, inhand_cmd) -> None:
         check_json(ch["schemaName"], ch["schema"], payload)
 
 
-def test_a_viewer_that_stops_reading_is_reported() -> None:
+def test_a_viewer_that_stops_reading_is_reported(clients) -> None:
     """foxglove-sdk drops a slow viewer's oldest messages without a count; its report of the
     full outbox is counted (the heartbeat's viewer_full), and the tap never blocks."""
     from inhand.core import messages
@@ -209,7 +225,7 @@ def test_a_viewer_that_stops_reading_is_reported() -> None:
     tap = LiveTap("127.0.0.1", free_tcp_port(), "test", backlog=4)
     slow_viewers = SlowViewers()
     try:
-        client = Client(tap.server.port, max_queue=1)    # reads one message, then no more
+        client = clients(tap.server.port, max_queue=1)    # reads one message, then no more
         tap(spec, 1, spec.encode(mtype.zeros()))           # advertised once first logged
         client.wait_for(["big"])
         client.subscribe(["big"])
