@@ -215,6 +215,7 @@ class Agent:
             if rc is not None:
                 run.exits[pid] = rc
                 del run.procs[pid]
+                self._clean_up(run, pid)
                 self.note(f"{name} (pid {pid}) exited with code {rc}")
         silent = now - run.last_sup
         if run.lost_at is None and silent > 2 * run.period:
@@ -351,7 +352,6 @@ class Agent:
     def end_run(self, why: str) -> None:
         """Stop the run's nodes still running, in order (SIGTERM, SIGKILL after the
         supervisor's TERM_TIMEOUT), and forget the run."""
-        from inhand.runtime.shm import remove_segments
         from inhand.runtime.supervisor import TERM_TIMEOUT
 
         run, self.run = self.run, None
@@ -370,5 +370,14 @@ class Agent:
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait()
-                remove_segments(run.run_id, proc.pid)
-                self.access.remove_bells(proc.pid)      # this directory outlives the run
+                self._clean_up(run, proc.pid)
+
+    def _clean_up(self, run: _Run, pid: int) -> None:
+        """Remove what node ``pid`` of ``run`` left if it died before closing its bus (killed,
+        crashed): its segments and its doorbells (this directory outlives the run). A node that
+        ended on its own is the agent's to clean up, as a local node is its supervisor's: the
+        supervisor cannot reach this host's files."""
+        from inhand.runtime.shm import remove_segments
+
+        remove_segments(run.run_id, pid)
+        self.access.remove_bells(pid)

@@ -388,3 +388,35 @@ def test_an_agent_that_dies_takes_its_nodes_down(two_hosts, tmp_path: Path) -> N
         until(lambda: not Path(f"/proc/{spawned['pid']}").exists(), 30)  # parent-death rule
     finally:
         agent.stop()
+
+
+@needs_netns
+@pytest.mark.slow
+def test_the_agent_removes_what_a_node_that_died_on_its_own_left(two_hosts,
+                                                                  tmp_path: Path) -> None:
+    """A node killed mid-run (not stopped by the agent) leaves its segments and doorbells; the
+    agent, whose directory outlives the run, removes them when it sees the exit (the
+    supervisor, on another host, cannot)."""
+    pair, agent, secret = two_hosts
+    sink = launchfile.load(_split(tmp_path, agent.endpoint, secret)).node("sink")
+    _, prepared, spawned = _ask(pair, agent, [
+        ("sealed", _prepare(code_version(), "r3", [sink.to_json()])),
+        ("sealed", {"op": "spawn", "run_id": "r3", "name": "sink"})])
+    pid = spawned["pid"]
+    try:
+        assert prepared["ok"]
+        environ = dict(item.split("=", 1) for item in
+                       Path(f"/proc/{pid}/environ").read_text().split("\0") if "=" in item)
+        run_dir = Path(environ["INHAND_RUN_DIR"])
+
+        def left() -> tuple[list[Path], list[Path]]:
+            return (list(run_dir.glob(f"{pid}x*")),
+                    list(Path("/dev/shm").glob(f"inhand.r3.{pid}.*")))
+
+        until(lambda: all(left()), 30)       # its doorbells (2 inputs) and its segments
+        _ask(pair, agent, [("sealed", {"op": "signal", "run_id": "r3", "pid": pid,
+                                       "signal": 9})])
+        until(lambda: f"sink (pid {pid}) exited with code -9" in agent.text(), 30)
+        assert left() == ([], [])
+    finally:
+        _ask(pair, agent, [("sealed", {"op": "end", "run_id": "r3"})])
