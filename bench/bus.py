@@ -27,7 +27,7 @@ skipped with the reason printed when it is not installed).
 default launch file (``inhand launch``: its five node processes and the supervisor, busy on
 this machine's cores) runs beside them; figures ``<transport>_load_<size>_p50_us`` /
 ``_p99_us``. The 30 Hz node jitter figures of :mod:`inhand.bench.node` are merged in when that
-module is present.
+module is present. Not with ``--hosts``.
 
 ``--hosts`` (root): the hop between two hosts instead, over a veth pair between two network
 namespaces (:mod:`inhand.runtime.netns`), default sizes 1 KB and 1 MB: ``inhand_hosts`` (a
@@ -105,6 +105,9 @@ def run(args: argparse.Namespace) -> dict:
     samples = 60 if args.quick else int(args.samples)
     if samples < 10:
         raise UserError("--samples must be at least 10")
+    if args.hosts and args.load:      # --hosts measures the link alone, never under the run
+        raise UserError("--hosts and --load are separate runs: the hop between hosts is "
+                        "measured without the default run beside it")
     default_sizes = HOST_SIZES if args.hosts else ",".join(SIZES)
     sizes = {k: SIZES[k] for k in _choose(args.sizes or default_sizes, tuple(SIZES), "size")}
     figures: dict[str, Any] = {"samples": samples, "load_avg_1m": round(os.getloadavg()[0], 2)}

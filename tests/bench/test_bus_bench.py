@@ -36,3 +36,12 @@ def test_bench_bus_bad_option_is_a_user_error(inhand_cmd: list[str]) -> None:
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert "unknown transport carrier_pigeon" in result.stderr
+
+
+def test_bench_bus_hosts_with_load_is_a_user_error(inhand_cmd: list[str]) -> None:
+    """--hosts measures the link alone: asked with --load too, it says so instead of
+    silently leaving the load out."""
+    result = subprocess.run([*inhand_cmd, "bench", "bus", "--hosts", "--load"],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stderr
+    assert "--hosts and --load" in result.stderr and len(result.stderr.strip().splitlines()) == 1
