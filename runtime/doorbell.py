@@ -2,7 +2,8 @@
 
 The bus's same-host wake-up (:mod:`inhand.runtime.bus`). Every subscriber endpoint owns a
 doorbell, the file ``<run directory>/<prefix><name>`` (the private directory of the run, mode
-0700, so no other user can reach it), created exclusively with mode 0600. A publisher maps the
+0700, so no other user can reach it), created exclusively with mode 0600 (removed by the
+endpoint's close, or at the process's exit if nothing closed it). A publisher maps the
 doorbells of its same-host subscribers and, after each commit to its segment, rings them: one
 ``FUTEX_WAKE_OP`` system call that atomically adds 1 to the word and wakes whoever waits on it.
 The subscriber takes the word's value, then says it is about to wait (the second word, the
@@ -34,6 +35,8 @@ waiter polls the word every 0.5 ms.
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import ctypes
 import errno
 import mmap
@@ -66,6 +69,19 @@ class _Timespec(ctypes.Structure):
 
 
 _barrier = threading.Lock()
+_created: set[str] = set()      # doorbells this process made and has not removed
+
+
+@atexit.register
+def _remove_created() -> None:
+    """At exit, the doorbells of endpoints never closed (an exception, or a node host's
+    StartInterrupted, between a doorbell's creation and its endpoint's registration with the
+    Bus): the node host ends with os._exit after the atexit handlers, and an agent's directory
+    outlives the run, so nothing else would remove them."""
+    for path in list(_created):
+        with contextlib.suppress(OSError):
+            os.unlink(path)
+    _created.clear()
 
 
 def fence() -> None:
@@ -121,6 +137,7 @@ class Doorbell:
             os.close(fd)
             os.unlink(path)
             raise
+        _created.add(path)
         return cls(path, fd, owner=True)
 
     @classmethod
@@ -198,6 +215,7 @@ class Doorbell:
         so a thread still ringing it (a zenoh callback, a publisher) never touches unmapped
         memory."""
         if self._owner:
+            _created.discard(self.path)
             try:
                 os.unlink(self.path)
             except FileNotFoundError:

@@ -337,3 +337,21 @@ def test_spin_holds_no_worker_thread() -> None:
         assert queued.bell._flag.value == doorbell.SLEEPING
     finally:
         b.close()
+
+
+def test_a_doorbell_never_closed_is_removed_when_its_process_exits(tmp_path: Path) -> None:
+    """An exception between a doorbell's creation and its endpoint's registration (a node
+    host's StartInterrupted mid-construction) leaves an endpoint nothing closes: its file goes
+    at the process's exit all the same (the node host's last atexit handler ends it with
+    os._exit, and an agent's directory outlives the run)."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "1x1"
+    code = ("import sys; from inhand.runtime.doorbell import Doorbell; "
+            f"bell = Doorbell.create({str(path)!r}); print(bell.path, flush=True); "
+            "raise KeyboardInterrupt")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert done.stdout.strip() == str(path), done.stderr
+    assert done.returncode != 0 and not path.exists()
