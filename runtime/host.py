@@ -100,6 +100,8 @@ def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
         NodeRunner(node, ctx, config, stop,
                    alive=lambda: parent is None or os.getppid() == parent).run()
     finally:
+        if building is not None:    # cleaning up (a build that failed too): a signal now only
+            building.clear()        # sets stop, never cuts the clean-up short or its exit code
         try:
             if node is not None:
                 node.close()
