@@ -10,7 +10,7 @@ namespace).
 
 The namespaces share the kernel, the file system, /dev/shm and the pid space: only the network
 is apart. Processes in them tell their host apart by ``INHAND_HOST_ID``
-(:func:`inhand.runtime.bus.host_id`).
+(:func:`inhand.runtime.agent.host_id`).
 """
 
 from __future__ import annotations
