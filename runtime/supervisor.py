@@ -32,7 +32,10 @@ Nodes placed on other hosts (the launch file's ``hosts:``) run through their age
 (:mod:`inhand.runtime.hosts`): the same watching and policies; a host silent for two periods
 of its fastest node is lost (its nodes count as exited: ``link to host ... lost``), and at
 the end the supervisor waits a little for lost hosts to come back, so that their agents'
-journals are in the log too (events ``link_lost``, ``link_back``, ``agent``, ``clock``).
+journals are in the log too (events ``link_lost``, ``link_back``, ``agent``, ``clock``). The
+``clock`` events go out before the nodes start; a recorder on another host (no shared-memory
+ring to catch up from) gets them again once it ticks. (Its log still lacks the ``start`` event
+and the agents' journal lines from before it ran.)
 
 Every decision is published on ``events`` (``messages.event()``) and printed. The object
 takes its spawner, bus and monotonic clock as arguments; the CLI (:mod:`inhand.commands.launch`)
@@ -190,6 +193,8 @@ class Supervisor:
         self._bus_rejected = 0                 # the supervisor's own, last reported (when)
         self._bus_rejected_at = float("-inf")
         self.all_started = False               # wall clock: the START went out
+        self.clock_texts: list[str] = []       # the ``clock`` events (other hosts' offsets)
+        self._clocks_told: set[str] = set()    # recorders on other hosts told them again
 
     # --- small helpers -----------------------------------------------------------------------
     def lockstep(self) -> bool:
@@ -284,6 +289,14 @@ class Supervisor:
             # a node on another host may have been unknown to the control publisher when its
             # START went out (no shared-memory ring to catch up from): again, until it ticks
             self._control(child.name, START)
+        elif child.spec.role == "recorder" and not _local(child.proc) and \
+                child.status["ticks"] > 0 and child.name not in self._clocks_told:
+            # the clock events went out before it ran, and a recorder on another host has no
+            # shared-memory ring to catch up from: again, once it ticks (inhand info takes the
+            # offsets out of the cross-host latencies with them)
+            self._clocks_told.add(child.name)
+            for text in self.clock_texts:
+                self.event("clock", "", text, show=False)
         overruns = int(child.status["overruns"])
         if overruns > child.overruns_seen:
             child.overruns_seen = overruns
@@ -378,7 +391,8 @@ class Supervisor:
         self.t_start = self.monotonic()
         mode = "lockstep" if self.lockstep() else "wall"
         self.event("start", "", f"run {self.run_id}: {len(self.children)} nodes, {mode} clock")
-        for text in self.hosts.clock_offsets() if self.hosts is not None else ():
+        self.clock_texts = self.hosts.clock_offsets() if self.hosts is not None else []
+        for text in self.clock_texts:
             self.event("clock", "", text)
         try:
             self.start()

@@ -420,3 +420,22 @@ def test_the_agent_removes_what_a_node_that_died_on_its_own_left(two_hosts,
         assert left() == ([], [])
     finally:
         _ask(pair, agent, [("sealed", {"op": "end", "run_id": "r3"})])
+
+
+@needs_netns
+@pytest.mark.slow
+def test_a_recorder_on_another_host_logs_the_clock_offsets(two_hosts, tmp_path: Path) -> None:
+    """The clock events go out before any node runs; a recorder on the agent's host (network
+    path, no ring to catch up from) gets them again once it ticks, so ``inhand info`` takes
+    the offset out of the latency of what crosses to it."""
+    pair, agent, secret = two_hosts
+    log = tmp_path / "remote_recorder.mcap"
+    nodes = DEMO_NODES.replace(", host: arm", "") + (
+        '  recorder: {class: "inhand.runtime.recorder:RecorderNode", role: recorder, '
+        f"host: arm, params: {{path: {log}}}}}\n")
+    done = _launch(pair, _split(tmp_path, agent.endpoint, secret, nodes, "duration: 3\n"),
+                   tmp_path)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert any(k == "clock" and t.startswith("host arm: clock offset") for k, t in _events(log))
+    latency = loginfo.summarize(LogReader(log))["cross_host_latency"]
+    assert latency["joint_state"]["host"] == "" and latency["joint_state"]["cross_host"]
