@@ -402,20 +402,27 @@ class RecorderNode(Node):
                 self.log.warning("recorder: no live view: %s", exc)
             else:
                 self.log.info("recorder: live view on %s", self.live.url)
-        self.recorder = new_recorder(p["path"] or log_name(p["dir"], name),
-                                     flush_period=p["flush_period"], queue_max=p["queue"],
-                                     views=p["views"], compression=p["compression"],
-                                     wall_clock=ctx.clock.kind == "wall", providers=providers,
-                                     tap=self.live)
-        path = self.recorder.path
-        self.recorder.metadata("run", {
-            "run_id": ctx.run_id, "launch_name": name, "clock": ctx.clock.kind,
-            "inhand_version": package_version(),
-            "start_utc": datetime.datetime.now(datetime.UTC).isoformat(), **host_info()})
-        if launch:
-            self.recorder.attachment("launch.yaml", "application/yaml", launch.encode())
-        self._reported_drops = self._reported_view_errors = 0
-        self._subscription = ctx.bus.subscribe_all(self.recorder.feed)
+        recorder = None
+        try:
+            recorder = self.recorder = new_recorder(
+                p["path"] or log_name(p["dir"], name), flush_period=p["flush_period"],
+                queue_max=p["queue"], views=p["views"], compression=p["compression"],
+                wall_clock=ctx.clock.kind == "wall", providers=providers, tap=self.live)
+            path = self.recorder.path
+            self.recorder.metadata("run", {
+                "run_id": ctx.run_id, "launch_name": name, "clock": ctx.clock.kind,
+                "inhand_version": package_version(),
+                "start_utc": datetime.datetime.now(datetime.UTC).isoformat(), **host_info()})
+            if launch:
+                self.recorder.attachment("launch.yaml", "application/yaml", launch.encode())
+            self._reported_drops = self._reported_view_errors = 0
+            self._subscription = ctx.bus.subscribe_all(self.recorder.feed)
+        except BaseException:   # a start that failed or was cut short (the node host's
+            if recorder is not None:        # StartInterrupted): a complete file, no server
+                recorder.close()
+            if self.live is not None:
+                self.live.stop()
+            raise
         self.log.info("recording to %s", path)
 
     def step(self, now: int) -> None:

@@ -3,6 +3,7 @@ processes, real zenoh bus, real MCAP files)."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -332,3 +333,36 @@ def test_sigkill_loses_at_most_about_a_second(tmp_path: Path) -> None:
     lost_s = (killed_at - int(times.max())) * 1e-9
     print(f"recovered {len(times)} of {len(stamps)} records; last {lost_s:.3f} s lost")
     assert lost_s <= 1.5, reader.recovery.summary()
+
+
+def test_a_recorder_whose_start_fails_leaves_a_complete_file(tmp_path: Path) -> None:
+    """A start cut short once the file exists (here its bus subscription refused; in a run,
+    the node host's StartInterrupted on a SIGTERM while the node is built) still closes the
+    file with its summary and stops its live view: never a truncated stub among the run's
+    logs, nor a server serving nothing."""
+    from nodectx import node_context
+
+    from inhand.core.errors import UserError
+    from inhand.runtime.bus import Bus
+    from inhand.runtime.recorder import RecorderNode
+
+    out = tmp_path / "cut.mcap"
+    bus = Bus(f"rec{os.getpid()}c")
+    port = _port()
+    ctx = node_context(bus, RecorderNode, "recorder", path=str(out),
+                       foxglove=importlib.util.find_spec("foxglove") is not None,
+                       foxglove_port=port)
+    bus.close()
+    with pytest.raises(UserError, match="closed"):
+        RecorderNode(ctx)
+    reader = LogReader(out)
+    assert reader.recovery.complete and reader.metadata["run"]["run_id"] == bus.run_id
+    def free() -> bool:
+        with socket.socket() as probe:
+            try:
+                probe.bind(("127.0.0.1", port))
+            except OSError:
+                return False
+            return True
+
+    assert _wait(free, 10.0)            # the live view's port is free again (its server stopped)
