@@ -6,9 +6,11 @@ reads does not slow the run; ``inhand play LOG --foxglove`` serves a log the sam
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import struct
 import subprocess
+import threading
 import time
 
 import pytest
@@ -131,9 +133,14 @@ nodes:
 @pytest.mark.parametrize("server", ["recorder", "node"])
 def test_a_foxglove_client_watches_a_live_run(tmp_path, inhand_cmd, server, clients) -> None:
     port = free_tcp_port()
-    proc = subprocess.Popen([*inhand_cmd, "launch", _launch(tmp_path, port, 7, server)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    # a long run, stopped (Ctrl-C) once the stalled viewer's drops were reported: how long the
+    # server's socket buffers take to fill before its outbox drops depends on the machine's load
+    proc = subprocess.Popen([*inhand_cmd, "launch", _launch(tmp_path, port, 90, server)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             cwd=tmp_path)
+    lines: list[str] = []
+    drain = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
+    drain.start()
     try:
         fast = clients(port)
         assert fast.ws.subprotocol in SUBPROTOCOLS
@@ -151,8 +158,17 @@ def test_a_foxglove_client_watches_a_live_run(tmp_path, inhand_cmd, server, clie
         slow.subscribe(sorted(slow.channels))
         subs = fast.subscribe(watched)
         got = fast.collect(subs, 4.0)
+        deadline = time.monotonic() + 60
+        while not any("a viewer reads too slowly" in line for line in lines):
+            if proc.poll() is not None or time.monotonic() > deadline:
+                break
+            fast.collect(subs, 0.5)          # the fast viewer keeps reading meanwhile
     finally:
-        _, err = proc.communicate(timeout=120)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=120)
+        drain.join(10)
+    err = "".join(lines)
     assert proc.returncode == 0, err[-2000:]
     assert "a viewer reads too slowly" in err, "the stalled viewer's drops were not reported"
     for topic in ("scene/tf", "joint_state/joints", "joint_state"):
