@@ -19,10 +19,15 @@ from inhand.runtime.logread import open_log
 def test_the_hardware_graph_turns_the_handle_of_a_simulated_hand(tmp_path, inhand_cmd) -> None:
     port = free_udp_port()
     report = tmp_path / "summary.json"
+    # the rendered camera renders and detects at ~30 Hz on a quiet machine, at 10 Hz beside
+    # other work, where a fast handle and the fingers over its tags can hide it for 2 s (the
+    # camera's default lost_after: the run would stop, as it should on hardware; that policy
+    # is tests/drivers' camera tests'); here it gets 6 s
     proc = subprocess.run(
         [*inhand_cmd, "launch", "leap_hardware_emulated", "--duration", "15",
          "--set", f"recorder.dir={tmp_path}", "--set", f"task.report={report}",
-         "--set", f"world.tac3d.port={port}", "--set", f"tactile.port={port}"],
+         "--set", f"world.tac3d.port={port}", "--set", f"tactile.port={port}",
+         "--set", "camera.lost_after=6.0"],
         capture_output=True, text=True, timeout=400, cwd=tmp_path)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-3000:]
