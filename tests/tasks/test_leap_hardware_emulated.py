@@ -56,3 +56,27 @@ def test_the_hardware_graph_turns_the_handle_of_a_simulated_hand(tmp_path, inhan
     assert np.all(np.isfinite(force)) and force[contact].max() > 0.5
     _, commands, _ = log.decode("joint_command")
     assert len(commands) > 100
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["open_box", "rotate_card", "slide_board"])
+def test_each_task_twin_runs_the_hardware_graph_and_stops_torque_off(tmp_path, inhand_cmd,
+                                                                       task) -> None:
+    """launch/leap_<task>_emulated.yaml, a short run: the task's hardware graph (leap,
+    camera_pose, tac3d, planner, tracker) against its simulated twin exits 0, the servos'
+    torque off, nothing dropped, the camera's object state, the fingertips and the commands
+    recorded."""
+    port = free_udp_port()
+    proc = subprocess.run(
+        [*inhand_cmd, "launch", f"leap_{task}_emulated", "--duration", "6",
+         "--set", f"recorder.dir={tmp_path}", "--set", f"task.report={tmp_path / 's.json'}",
+         "--set", f"world.tac3d.port={port}", "--set", f"tactile.port={port}",
+         "--set", "camera.lost_after=6.0"],
+        capture_output=True, text=True, timeout=400, cwd=tmp_path)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-3000:]
+    assert "every servo has its torque off" in out and "'dropped': 0" in out, out[-3000:]
+    log = open_log(next(tmp_path.glob("*.mcap")))
+    counts = {t: sum(c.count for c in chans) for t, chans in log.topics().items()}
+    assert counts["object_state"] > 10 and counts["tactile"] > 30, counts
+    assert counts["joint_command"] > 50 and counts["joint_state"] > 100, counts
