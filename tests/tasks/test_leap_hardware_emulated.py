@@ -15,20 +15,26 @@ from ports import free_udp_port
 from inhand.runtime.logread import open_log
 
 
-@pytest.mark.slow
-def test_the_hardware_graph_turns_the_handle_of_a_simulated_hand(tmp_path, inhand_cmd) -> None:
+def _launch(inhand_cmd: list[str], tmp_path, name: str, seconds: float,
+            report) -> subprocess.CompletedProcess:
+    """``inhand launch NAME`` for ``seconds``, its log in ``tmp_path``, its Tac3D frames on a
+    free UDP port. The rendered camera renders and detects at ~30 Hz on a quiet machine, at
+    10 Hz beside other work, where a fast object and the fingers over its tags can hide it for
+    2 s (the camera's default lost_after: the run would stop, as it should on hardware; that
+    policy is tests/drivers' camera tests'): here it gets 6 s."""
     port = free_udp_port()
-    report = tmp_path / "summary.json"
-    # the rendered camera renders and detects at ~30 Hz on a quiet machine, at 10 Hz beside
-    # other work, where a fast handle and the fingers over its tags can hide it for 2 s (the
-    # camera's default lost_after: the run would stop, as it should on hardware; that policy
-    # is tests/drivers' camera tests'); here it gets 6 s
-    proc = subprocess.run(
-        [*inhand_cmd, "launch", "leap_hardware_emulated", "--duration", "15",
+    return subprocess.run(
+        [*inhand_cmd, "launch", name, "--duration", str(seconds),
          "--set", f"recorder.dir={tmp_path}", "--set", f"task.report={report}",
          "--set", f"world.tac3d.port={port}", "--set", f"tactile.port={port}",
          "--set", "camera.lost_after=6.0"],
         capture_output=True, text=True, timeout=400, cwd=tmp_path)
+
+
+@pytest.mark.slow
+def test_the_hardware_graph_turns_the_handle_of_a_simulated_hand(tmp_path, inhand_cmd) -> None:
+    report = tmp_path / "summary.json"
+    proc = _launch(inhand_cmd, tmp_path, "leap_hardware_emulated", 15, report)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-3000:]
     assert "every servo has its torque off" in out          # the driver's safe stop
@@ -66,13 +72,7 @@ def test_each_task_twin_runs_the_hardware_graph_and_stops_torque_off(tmp_path, i
     camera_pose, tac3d, planner, tracker) against its simulated twin exits 0, the servos'
     torque off, nothing dropped, the camera's object state, the fingertips and the commands
     recorded."""
-    port = free_udp_port()
-    proc = subprocess.run(
-        [*inhand_cmd, "launch", f"leap_{task}_emulated", "--duration", "6",
-         "--set", f"recorder.dir={tmp_path}", "--set", f"task.report={tmp_path / 's.json'}",
-         "--set", f"world.tac3d.port={port}", "--set", f"tactile.port={port}",
-         "--set", "camera.lost_after=6.0"],
-        capture_output=True, text=True, timeout=400, cwd=tmp_path)
+    proc = _launch(inhand_cmd, tmp_path, f"leap_{task}_emulated", 6, tmp_path / "s.json")
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-3000:]
     assert "every servo has its torque off" in out and "'dropped': 0" in out, out[-3000:]
