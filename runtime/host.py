@@ -176,10 +176,29 @@ def main(argv: list[str] | None = None) -> int:
     except DeviceLostError as exc:
         print(f"[{name}] failed: {exc}", file=sys.stderr)
         return 1
-    except Exception:
+    except Exception as exc:
+        interrupted = _start_interrupted(exc)
+        if interrupted is not None:     # the signal landed inside an import or a C extension,
+            print(f"[{name}] stopped by {interrupted} while starting",    # which wrapped it
+                  file=sys.stderr)
+            return 0
         print(f"[{name}] crashed:\n{traceback.format_exc()}", file=sys.stderr, end="")
         return 1
     return 0
+
+
+def _start_interrupted(exc: BaseException) -> StartInterrupted | None:
+    """The StartInterrupted that ``exc`` was raised from (its cause or context chain), if any:
+    a signal that arrives while a module is being imported surfaces as that import's
+    ImportError ("initialization failed" from a C extension), caused by StartInterrupted."""
+    seen: set[int] = set()
+    link: BaseException | None = exc
+    while link is not None and id(link) not in seen:
+        if isinstance(link, StartInterrupted):
+            return link
+        seen.add(id(link))
+        link = link.__cause__ or link.__context__
+    return None
 
 
 def _leave(code: list[int]) -> None:

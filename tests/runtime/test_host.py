@@ -58,3 +58,25 @@ def test_a_signal_while_a_driver_waits_for_its_device_stops_it_at_once(signum) -
     assert rc == 0, err
     assert f"stopped by {signal.Signals(signum).name} while starting" in err
     assert not _bound(port)
+
+
+def test_a_signal_inside_an_import_counts_as_a_start_interrupted() -> None:
+    """A signal that lands while a C extension initialises surfaces as that import's
+    ImportError, raised from StartInterrupted: the host finds it in the chain (and exits 0);
+    an ImportError of its own is not one."""
+    from inhand.runtime.host import StartInterrupted, _start_interrupted
+
+    def _import_cut_by_a_signal() -> None:
+        try:
+            raise StartInterrupted("SIGTERM")
+        except StartInterrupted as exc:
+            raise ImportError("initialization failed") from exc
+
+    with pytest.raises(RuntimeError) as wrapped:
+        try:
+            _import_cut_by_a_signal()
+        except ImportError as exc:
+            raise RuntimeError("building the node failed") from exc
+    found = _start_interrupted(wrapped.value)
+    assert isinstance(found, StartInterrupted) and str(found) == "SIGTERM"
+    assert _start_interrupted(ImportError("no module named x")) is None
