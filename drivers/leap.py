@@ -73,8 +73,10 @@ import select
 import termios
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import dynamixel_sdk as dxl
 import numpy as np
@@ -82,6 +84,8 @@ import serial
 
 from inhand.core.errors import UserError
 from inhand.drivers.dxl_protocol import WATCHDOG_MAX, WATCHDOG_UNIT_MS, hw_error_text
+
+T = TypeVar("T")
 
 N_JOINTS = 16
 PULSES_PER_REV = 4096
@@ -339,8 +343,8 @@ class LeapHand:
         self._write_each(ADDR_D, 2, {i: round(cfg.kd * s) for i, s in side.items()})
         self._write_each(ADDR_GOAL_CURRENT, 2, cfg.goal_current)
         self.fast = self._choose_read_mode()
-        self.shutdown = self._sync_read(ADDR_SHUTDOWN, 1)[0][:, 0].copy()
-        state = self.read()
+        self.shutdown = self._retried(lambda: self._sync_read(ADDR_SHUTDOWN, 1))[0][:, 0].copy()
+        state = self._retried(self.read)
         self.write(state.q)
         self.torque_on = True  # from here on, close() turns it off even if the next write fails
         self._write_each(ADDR_TORQUE, 1, 1)
@@ -371,6 +375,16 @@ class LeapHand:
                     why = (self.ph.getTxRxResult(result) if result != dxl.COMM_SUCCESS
                            else self.ph.getRxPacketError(error))
                     raise DxlCommError(f"servo {dxl_id}: writing {v} at {addr} failed: {why}")
+
+    @staticmethod
+    def _retried(read: Callable[[], T], attempts: int = 3) -> T:
+        """``read()`` while connecting, tried up to ``attempts`` times: one reply lost or late
+        on the bus (a busy host, a noisy cable) does not fail the start; the last failure is
+        raised."""
+        for _ in range(attempts - 1):
+            with contextlib.suppress(DxlCommError):
+                return read()
+        return read()
 
     def _choose_read_mode(self, attempts: int = 3) -> bool:
         """True if the servos answer the fast sync read (one lost reply does not decide)."""

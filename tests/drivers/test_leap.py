@@ -703,6 +703,27 @@ def test_driver_node_keeps_the_watchdog_fed_while_the_safe_stop_holds(emu, node_
     until(lambda: _watchdogs(emu) == {0})                   # cleared once the torque is off
 
 
+@pytest.mark.parametrize("read", ["shutdown masks", "present state"])
+def test_a_lost_reply_to_a_read_while_connecting_is_asked_again(emu, read) -> None:
+    """The connect's last two reads (the Shutdown masks, then the present state; only the 16
+    torque-on acknowledgements come after them) each survive one lost reply: a busy host or a
+    noisy cable at start-up does not fail the start."""
+    before = emu.stats.replies + emu.stats.dropped
+    first = _hand(emu)
+    first.connect()
+    per_connect = emu.stats.replies + emu.stats.dropped - before
+    first.close()
+    lost = per_connect - 16 - (2 if read == "shutdown masks" else 1)
+    emu.drop_replies(1, after=lost)
+    dropped = emu.stats.dropped
+    hand = _hand(emu)
+    hand.connect()
+    assert emu.stats.dropped == dropped + 1              # that read's reply was lost
+    assert set(emu.torque().values()) == {1}
+    assert np.allclose(pulses_to_model(_goals(emu, hand)), emu.q0, atol=1e-3)
+    hand.close()
+
+
 def test_a_lost_ping_reply_is_asked_again(emu) -> None:
     emu.drop_replies(2)                  # the first two pings go unanswered
     hand = _hand(emu)
