@@ -199,12 +199,13 @@ def tracker_reference(n_contacts: int) -> MessageType:
 def status() -> MessageType:
     """A node heartbeat: timing figures in seconds, counts, state, measured rate [Hz].
     ``rejected``: the node's own count of bad input; ``bus_rejected``: bus input its process
-    dropped as malformed or foreign (:attr:`inhand.runtime.bus.Bus.rejected`)."""
+    dropped as malformed or foreign (:attr:`inhand.runtime.bus.Bus.rejected`); ``untriggered``:
+    the steps of a node with a ``trigger`` that went on its time-out instead."""
     return define("status", [
         ("node", "S32"), ("pid", "<i4"), ("ticks", "<u8"), ("period", _F8), ("budget", _F8),
         ("exec_p50", _F8), ("exec_p99", _F8), ("late_p50", _F8), ("late_p99", _F8),
         ("overruns", "<u8"), ("skipped", "<u8"), ("nonfinite", "<u8"), ("rejected", "<u8"),
-        ("state", "u1"), ("rate", _F8), ("bus_rejected", "<u8"),
+        ("state", "u1"), ("rate", _F8), ("bus_rejected", "<u8"), ("untriggered", "<u8"),
     ])
 
 

@@ -907,6 +907,8 @@ class Subscriber(_Endpoint):
         self._records: collections.deque = collections.deque(maxlen=max(queue, 1))
         self._last: np.ndarray | None = None
         self._queued: dict[str, int] = {}    # publisher's segment -> newest seq queued
+        self._received_net = 0               # latest-value mode: records received over zenoh
+        self._stored = 0                     # queued mode: records queued (under self._cond)
         self._cond = threading.Condition()
         theirs = bus._fetch_type(topic)
         if theirs is not None and theirs != mtype:
@@ -958,6 +960,7 @@ class Subscriber(_Endpoint):
         if self.control or self.inline:
             for _, _, _, data, off, _ in self._drain():
                 self._inline_new = self._from_bytes(data, off)
+                self._received_net += 1
 
     def _poll(self) -> bool:
         """Handle zenoh's events; return whether a record newer than the one handed out
@@ -1049,6 +1052,7 @@ class Subscriber(_Endpoint):
             self._records.append(rec)
             self._last = rec
             self._queued[seg] = seq
+            self._stored += 1
 
     def take(self) -> list[np.ndarray]:
         """Queued mode: every record since the last take(), oldest first (at most ``queue``).
@@ -1087,6 +1091,21 @@ class Subscriber(_Endpoint):
                 self._poll()
             return self._received() >= seq
         return self._wait(reached, timeout)
+
+    def arrivals(self) -> int:
+        """A number that changes whenever a record reaches this subscriber (compare two values;
+        it carries no other meaning): the sum of the mapped segments' newest seqs plus the
+        records received over zenoh (latest-value mode), the records queued (queued mode)."""
+        if self.queue:
+            with self._cond:
+                return self._stored
+        self._poll()
+        return self._newest() + self._received_net
+
+    def wait_arrival(self, since: int, timeout: float) -> bool:
+        """Block up to ``timeout`` s until :meth:`arrivals` differs from ``since`` (a record
+        arrived after that value was taken, whether or not it was handed out since)."""
+        return self._wait(lambda: self.arrivals() != since, timeout)
 
     def _wait(self, ready: Callable[[], bool], timeout: float) -> bool:
         deadline = time.monotonic() + max(0.0, timeout)

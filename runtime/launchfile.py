@@ -57,6 +57,14 @@ One file is the whole graph::
                                # the computation's real duration is the latency (default 0)
         host: workstation      # a name of hosts: where the node runs (default: the
                                # supervisor's host)
+        trigger: joint_state   # an input topic of the node (declared, not a pattern; before
+                               # remap): under the wall clock, at each due tick the node waits
+                               # for a record of it arriving from then on and steps at once
+                               # when one does (lateness counts from that arrival); none by
+                               # the tick + trigger_timeout: it steps then, counted in the
+                               # heartbeat's untriggered. Lockstep ignores it (a tick sees
+                               # every record published before it). Default: none
+        trigger_timeout: 0.025 # s, 0 < s < the period (default 0.75 x the period)
 
 Errors are one line that names the file, the line and the field, e.g.
 ``launch/x.yaml:7: nodes.planner.rate: must be a positive number, got -10`` (``inhand launch``
@@ -100,7 +108,9 @@ TLS_KEYS = ("certificate", "private_key", "root_ca")
 # ``extends: FILE`` (a path relative to the file, or an installed name): FILE with this file's
 # fields merged over it, mappings key by key (so a node's params one by one)
 NODE_KEYS = ("class", "driver", "rate", "period", "budget", "params", "on_overrun", "on_crash",
-             "role", "warmup", "realtime", "remap", "latency", "host")
+             "role", "warmup", "realtime", "remap", "latency", "host", "trigger",
+             "trigger_timeout")
+TRIGGER_TIMEOUT = 0.75          # default trigger_timeout, in periods
 LATENCY_WORDS = ("budget",)
 CRASH_KEYS = ("action", "max_restarts", "backoff")
 DEFAULT_RT_PRIORITY = 10
@@ -141,6 +151,8 @@ class NodeSpec:
     latency: float = 0.0        # s: lockstep delay of what this node publishes
     delayed: tuple[str, ...] = ()   # lockstep: the run's bus topics whose producer has latency
     host: str = ""              # the ``hosts:`` entry it runs on ("": the supervisor's)
+    trigger: str = ""           # the bus topic whose arrival releases a step ("": none)
+    trigger_timeout: float = 0.0    # s after the due tick at which a step goes without it
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -567,7 +579,33 @@ def _node_spec(doc: _Doc, name: str, raw: Any, hosts: tuple[HostSpec, ...] = ())
         remap=_remap(doc, (*path, "remap"), raw.get("remap"), cls),
         latency=_latency(doc, (*path, "latency"), raw.get("latency", 0.0), budget),
         host=_host(doc, (*path, "host"), raw.get("host", ""), hosts),
+        **_trigger(doc, path, raw, cls, params, period),
     )
+
+
+def _trigger(doc: _Doc, path: Path_, raw: dict, cls: type, params: dict, period: float
+             ) -> dict[str, Any]:
+    """A node's ``trigger`` (a declared input, not a pattern: its bus topic after remap) and
+    ``trigger_timeout`` (0 < s < the period), as NodeSpec fields."""
+    from inhand.runtime.node import is_pattern
+
+    topic = raw.get("trigger")
+    if topic is None:
+        if raw.get("trigger_timeout") is not None:
+            raise doc.fail((*path, "trigger_timeout"), "needs a trigger")
+        return {}
+    inputs = [t for t in cls.topics_for(params).inputs if not is_pattern(t)]
+    if not isinstance(topic, str) or topic not in inputs:
+        raise doc.fail((*path, "trigger"), f"{topic!r} is not an input of {cls.__name__}; "
+                                           f"inputs: {', '.join(inputs) or 'none'}")
+    timeout = raw.get("trigger_timeout")
+    timeout = TRIGGER_TIMEOUT * period if timeout is None else \
+        _positive(doc, (*path, "trigger_timeout"), timeout)
+    if timeout >= period:
+        raise doc.fail((*path, "trigger_timeout"), f"must be less than the period "
+                                                   f"({period:g} s), got {timeout!r}")
+    remap = raw.get("remap") or {}
+    return {"trigger": remap.get(topic, topic), "trigger_timeout": timeout}
 
 
 def _host(doc: _Doc, path: Path_, value: Any, hosts: tuple[HostSpec, ...]) -> str:

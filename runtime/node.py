@@ -12,10 +12,22 @@ implements ``step(now)``. The node host (:mod:`inhand.runtime.host`) builds it w
   start has passed (late, once) and counts the periods in between as skipped; with the
   ``skip`` policy it never runs a late period and resumes at the next future one. The first
   ``warmup`` ticks are timed but not counted as overruns.
+  A node with a ``trigger`` (an input topic, declared in the launch file) steps on that
+  input's arrival: at the due tick t_k it waits for a record of the trigger that arrives after
+  the loop woke for t_k, and steps as soon as one does (``step(t_k)`` all the same), so a
+  30 Hz node triggered by a 60 Hz sensor steps on every second sample, right when it arrives.
+  The period stays the deadline: when none arrives within ``trigger_timeout`` (< P) the node
+  steps at t_k + trigger_timeout and counts it (``untriggered``). A triggered step's lateness
+  is measured from its release (the trigger's arrival as the loop saw it, the time-out for an
+  untriggered step), not from t_k, and so is its deadline: it overruns when exec > budget or
+  when it ends more than a period after its release (it would miss its next trigger). Late
+  periods are skipped as above.
 - ``lockstep`` clock: the loop waits for the supervisor's ticks (see :mod:`inhand.runtime.clock`);
   no overruns are counted (time is simulated), exec times still are. A subscriber of a topic
   whose producer has a ``latency`` (:class:`DelayedSubscriber`) shows only the records the
-  tick made visible.
+  tick made visible. A ``trigger`` is ignored: a tick already sees every record published
+  before it (by the nodes due at its time earlier in the launch file's ``order`` too), so the
+  run stays bit-reproducible.
 
 A node class declares the topics it reads and publishes (``inputs`` / ``outputs``, see
 :class:`Node`); its :class:`NodeBus` refuses any other topic and applies the launch file's
@@ -303,6 +315,8 @@ class LoopConfig:
     heartbeat: float = HEARTBEAT_PERIOD
     seq_timeout: float = SEQ_TIMEOUT
     wait_start: bool = False    # wall clock: step only after the supervisor's START
+    trigger: str = ""           # wall clock: the bus topic whose arrival releases a step
+    trigger_timeout: float = 0.0    # s after the due tick at which a step goes without it
 
 
 @dataclass
@@ -310,6 +324,7 @@ class _Counts:
     ticks: int = 0
     overruns: int = 0
     skipped: int = 0
+    untriggered: int = 0        # steps released by the trigger's time-out
 
 
 class NodeRunner:
@@ -328,6 +343,7 @@ class NodeRunner:
         self.counts = _Counts()
         self.state = STARTING
         self._last_request = 0
+        self._next_hb = 0               # wall clock: when the next heartbeat is due [ns]
 
     # --- helpers -----------------------------------------------------------------------------
     def stopping(self) -> bool:
@@ -344,6 +360,7 @@ class NodeRunner:
             rec[key] = value
         rec["overruns"] = self.counts.overruns
         rec["skipped"] = self.counts.skipped
+        rec["untriggered"] = self.counts.untriggered
         pubs = self.node_bus.publishers.values() if self.node_bus is not None else ()
         counters = self.node.counters
         rec["nonfinite"] = sum(int(p.nonfinite) for p in pubs) + counters.get("nonfinite", 0)
@@ -379,14 +396,16 @@ class NodeRunner:
         self.reply(SAFE_STOP, int(rec["header"]["seq"]), self.ctx.clock.now())
         self.heartbeat()
 
-    def timed_step(self, period_start: int) -> tuple[int, int]:
-        """Run step(period_start); returns (end [ns of the run clock], exec time [ns])."""
+    def timed_step(self, period_start: int, release: int | None = None) -> tuple[int, int]:
+        """Run step(period_start); returns (end [ns of the run clock], exec time [ns]).
+        Lateness counts from ``release`` (default: the period's start)."""
         clock = self.ctx.clock
         start = clock.now()
         t = time.perf_counter_ns()
         self.node.step(period_start)
         exec_ns = time.perf_counter_ns() - t
-        self.stats.add(start, (start - period_start) * 1e-9, exec_ns * 1e-9)
+        late = start - (period_start if release is None else release)
+        self.stats.add(start, late * 1e-9, exec_ns * 1e-9)
         self.counts.ticks += 1
         return clock.now(), exec_ns
 
@@ -406,10 +425,12 @@ class NodeRunner:
         P = max(1, round(cfg.period * 1e9))
         budget_ns = cfg.budget * 1e9
         hb_ns = round(cfg.heartbeat * 1e9)
+        trigger = self._trigger()
+        timeout_ns = round(cfg.trigger_timeout * 1e9)
         now = clock.now()
         self.state = RUNNING
         self.heartbeat()                  # "ready"
-        next_hb = now + hb_ns
+        self._next_hb = now + hb_ns
         started = not cfg.wait_start
         deadline = -(-now // P) * P      # the next multiple of the period
         while True:
@@ -420,25 +441,70 @@ class NodeRunner:
                 elif rec is not None and int(rec["kind"]) == START and not started:
                     started = True
                     deadline = -(-clock.now() // P) * P
-                now = clock.now()
-                if now >= next_hb:
-                    self.heartbeat()
-                    next_hb = now + hb_ns
+                now = self._beat()
                 if self.stopping() or now >= deadline:
                     break
-                clock.sleep_until(min(deadline, next_hb), self.stop)
+                clock.sleep_until(min(deadline, self._next_hb), self.stop)
             if self.stopping():
                 return
             if self.state == HOLDING or not started:
                 deadline += P
                 continue
-            end, exec_ns = self.timed_step(deadline)
+            release = None if trigger is None else self._await(trigger, deadline + timeout_ns)
+            if self.stopping():
+                return
+            if self.state == HOLDING:
+                deadline += P
+                continue
+            end, exec_ns = self.timed_step(deadline, release)
             passed = (end - deadline) // P          # later period starts already past
-            if self.counts.ticks > cfg.warmup and (exec_ns > budget_ns or passed >= 1):
+            # a triggered step's deadline is a period after its release (its next trigger)
+            late = passed if release is None else (end - release) // P
+            if self.counts.ticks > cfg.warmup and (exec_ns > budget_ns or late >= 1):
                 self.counts.overruns += 1
             advance = passed + 1 if cfg.skip else max(1, passed)
             self.counts.skipped += advance - 1
             deadline += advance * P
+
+    def _beat(self) -> int:
+        """Heartbeat if one is due; returns the clock's time [ns]."""
+        now = self.ctx.clock.now()
+        if now >= self._next_hb:
+            self.heartbeat()
+            self._next_hb = now + round(self.config.heartbeat * 1e9)
+        return now
+
+    def _trigger(self) -> Any:
+        """The node's subscriber of its trigger (wall clock), None without one; UserError when
+        the node has no subscriber of that topic."""
+        topic = self.config.trigger
+        if not topic:
+            return None
+        subs = self.node_bus.subscribers.get(topic) if self.node_bus is not None else None
+        if not subs:
+            known = ", ".join(self.node_bus.subscribers) if self.node_bus is not None else ""
+            raise UserError(f"node {self.ctx.name!r}: its trigger {topic!r} is not a topic it "
+                            f"subscribes to (it subscribes to: {known or 'none'})")
+        return subs[0]
+
+    def _await(self, trigger: Any, until: int) -> int:
+        """At a due tick: wait for a record of ``trigger`` that arrives from now on, or until
+        ``until`` [ns] (counted as untriggered), serving safe stops and heartbeats meanwhile.
+        Returns the step's release [ns]: when the loop saw the arrival, else ``until``."""
+        clock = self.ctx.clock
+        mark = trigger.arrivals()
+        while True:
+            rec = self.next_request()
+            if rec is not None and int(rec["kind"]) == SAFE_STOP:
+                self.do_safe_stop(rec)
+            now = self._beat()
+            if self.stopping() or self.state == HOLDING:
+                return now
+            if now >= until:
+                self.counts.untriggered += 1
+                return until
+            if trigger.wait_arrival(mark, (min(until, self._next_hb) - now) * 1e-9):
+                return clock.now()
 
     def _run_lockstep(self) -> None:
         clock = self.ctx.clock

@@ -81,7 +81,8 @@ SAFE_STOP_TIMEOUT = 5.0  # s the actuators have to confirm they hold
 RECORDER_GRACE = 0.3  # s the recorders get to receive the stop event before SIGTERM
 _SIGNALS = {int(s) for s in signal.Signals}
 STATUS_FIELDS = ("ticks", "period", "budget", "exec_p50", "exec_p99", "late_p50", "late_p99",
-                 "overruns", "skipped", "nonfinite", "rejected", "state", "rate", "bus_rejected")
+                 "overruns", "skipped", "nonfinite", "rejected", "state", "rate", "bus_rejected",
+                 "untriggered")
 
 
 def _local(proc: Any) -> bool:

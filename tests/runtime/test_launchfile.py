@@ -276,3 +276,42 @@ def test_an_extending_file_gives_a_rate_or_a_class_its_own_way(tmp_path: Path, m
     assert spec.name == "sim_open_door"
     again = launchfile.load_text(spec.text, str(tmp_path / "elsewhere.yaml"))
     assert again.name == "sim_open_door" and again.node("planner").period == pytest.approx(0.2)
+
+
+def test_trigger_names_an_input_its_bus_topic_after_remap_and_a_timeout() -> None:
+    text = GOOD.replace("    realtime: true", "    realtime: true\n    trigger: joint_command")
+    sink = launchfile.load_text(text, "x.yaml").node("sink")
+    assert (sink.trigger, sink.trigger_timeout) == ("joint_command", pytest.approx(0.0375))
+    assert launchfile.NodeSpec.from_json(sink.to_json()) == sink
+    remapped = launchfile.load_text(text.replace(
+        "trigger: joint_command", "trigger: joint_command\n    trigger_timeout: 0.01\n"
+        "    remap: {joint_command: hand/command}"), "x.yaml").node("sink")
+    assert (remapped.trigger, remapped.trigger_timeout) == ("hand/command", 0.01)
+    assert launchfile.load_text(GOOD, "x.yaml").node("sink").trigger == ""
+
+
+@pytest.mark.parametrize(("lines", "expected"), [
+    ("trigger: joint_sate", "x.yaml:16: nodes.sink.trigger: 'joint_sate' is not an input of "
+                            "Sink; inputs: joint_state, joint_command"),
+    ("trigger: [joint_state]", "x.yaml:16: nodes.sink.trigger: ['joint_state'] is not an "
+                               "input of Sink; inputs: joint_state, joint_command"),
+    ("trigger: joint_state\n    trigger_timeout: 0.05", "x.yaml:17: nodes.sink."
+     "trigger_timeout: must be less than the period (0.05 s), got 0.05"),
+    ("trigger: joint_state\n    trigger_timeout: 0", "x.yaml:17: nodes.sink.trigger_timeout: "
+                                                     "must be a positive number, got 0"),
+    ("trigger_timeout: 0.01", "x.yaml:16: nodes.sink.trigger_timeout: needs a trigger"),
+])
+def test_bad_triggers_are_one_line_errors(lines: str, expected: str) -> None:
+    assert _error(GOOD.replace("    realtime: true", f"    realtime: true\n    {lines}")) \
+        == expected
+
+
+def test_cli_refuses_a_trigger_that_is_not_an_input_with_exit_2(inhand_cmd: list[str],
+                                                                tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(GOOD.replace("    realtime: true", "    realtime: true\n    trigger: plan"))
+    result = subprocess.run([*inhand_cmd, "launch", str(bad)], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2
+    assert result.stderr == f"inhand: error: {bad}:16: nodes.sink.trigger: 'plan' is not an " \
+                            "input of Sink; inputs: joint_state, joint_command\n"

@@ -4,6 +4,7 @@ the node's bus: declared topics only, remapped."""
 import logging
 import threading
 import time
+import uuid
 from typing import ClassVar
 
 import numpy as np
@@ -135,13 +136,17 @@ def test_overruns_counted_and_late_periods_skipped(bus: Bus, skip: bool) -> None
     assert runner.counts.skipped >= int(np.sum(steps - 1)) > 0
 
 
+@pytest.mark.parametrize("trigger", [False, True])
 @pytest.mark.parametrize("remap", [{}, {"joint_state": "probe/state",
                                        "joint_command": "probe/command"}])
-def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus,
-                                                                    remap: dict) -> None:
-    # the seqs of the ticks and replies name the bus topics (remapped or not)
+def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus, remap: dict,
+                                                                    trigger: bool) -> None:
+    # the seqs of the ticks and replies name the bus topics (remapped or not); a trigger
+    # changes nothing under lockstep (no command is published between the ticks to release one)
     state, command = (remap.get(t, t) for t in ("joint_state", "joint_command"))
     node, runner, stop = _runner(bus, make_clock("lockstep"), 0.1, remap)
+    if trigger:
+        runner.config.trigger, runner.config.trigger_timeout = command, 0.05
     control = bus.publisher("control/probe", CONTROL)
     done = bus.subscriber("done/probe", DONE)
     cmd_pub = bus.publisher(command, messages.joint_command(2))
@@ -176,7 +181,77 @@ def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus,
     sub = bus.subscriber(state, JS)
     until(lambda: sub.latest() is not None)
     assert sub.latest()["header"]["stamp"] == 200_000_000  # stamps are simulated time
-    assert runner.counts.overruns == 0
+    assert runner.counts.overruns == 0 and runner.counts.untriggered == 0
+
+
+def _feed(bus: Bus, stop: threading.Event, every: float) -> tuple[threading.Thread, dict]:
+    """A thread publishing a joint_command every ``every`` s (its stamp: when it was
+    published) until ``stop``; returns it and the stamps by seq."""
+    pub = bus.publisher("joint_command", messages.joint_command(2))
+    stamps: dict[int, int] = {}
+
+    def run() -> None:
+        while not stop.wait(every):
+            rec = pub.loan()
+            rec["q_d"], rec["state_age"] = 0.0, 0.0
+            stamp = time.time_ns()
+            stamps[pub.publish(rec, stamp=stamp)] = stamp
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    return thread, stamps
+
+
+@pytest.mark.parametrize("spin", [False, True])
+def test_a_triggered_wall_loop_steps_on_the_triggers_arrival(spin: bool) -> None:
+    # the probe (period 0.1 s) is triggered by joint_command, published every 10 ms: each
+    # step waits for one published after its due tick, within the 0.08 s time-out
+    bus = Bus("t" + uuid.uuid4().hex[:10], spin=spin)
+    try:
+        node, runner, stop = _runner(bus, make_clock("wall"), 0.1)
+        runner.config.trigger, runner.config.trigger_timeout = "joint_command", 0.08
+        status = bus.subscriber("status/probe", messages.status())
+        feeder, stamps = _feed(bus, stop, 0.01)
+        thread = threading.Thread(target=runner.run)
+        thread.start()
+        try:
+            until(lambda: len(node.seen) >= 4)
+        finally:
+            stop.set()
+            thread.join(WAIT)
+            feeder.join(WAIT)
+        assert runner.counts.untriggered == 0 == _status(status)["untriggered"]
+        # the command each step saw was published at or after the step's due tick
+        assert all(stamps[seq] >= now for seq, now in zip(node.seen, node.nows, strict=True))
+        assert all(t % 100_000_000 == 0 for t in node.nows)     # step(now): the due tick
+    finally:
+        bus.close()
+
+
+def test_a_triggered_wall_loop_without_its_trigger_steps_on_the_time_out(bus: Bus) -> None:
+    node, runner, stop = _runner(bus, make_clock("wall"), 0.05)
+    runner.config.trigger, runner.config.trigger_timeout = "joint_command", 0.02
+    thread = threading.Thread(target=runner.run)
+    thread.start()
+    try:
+        until(lambda: len(node.nows) >= 3)
+    finally:
+        stop.set()
+        thread.join(WAIT)
+    ticks = runner.counts.ticks
+    assert ticks == runner.counts.untriggered == len(node.nows) and node.seen[0] == 0
+    # each step started no earlier than its due tick + the time-out
+    starts = runner.stats.start[:ticks]
+    assert np.all(starts - np.array(node.nows) >= 20_000_000)
+
+
+def test_a_trigger_the_node_does_not_subscribe_is_a_user_error(bus: Bus) -> None:
+    node, runner, _ = _runner(bus, make_clock("wall"), 0.05)
+    runner.config.trigger, runner.config.trigger_timeout = "plan", 0.02
+    with pytest.raises(UserError, match="its trigger 'plan' is not a topic it subscribes to "
+                                        r"\(it subscribes to: joint_command\)"):
+        runner.run()
+    assert node.nows == []
 
 
 def test_hosted_wall_loop_waits_for_start_then_safe_stop_holds(bus: Bus) -> None:

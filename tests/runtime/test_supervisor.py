@@ -144,6 +144,33 @@ def test_sigkill_with_restart_policy_restarts_only_that_node(tmp_path: Path) -> 
 
 
 @pytest.mark.slow
+def test_a_triggered_node_steps_on_its_input_and_on_its_timeout_while_it_is_gone(
+        tmp_path: Path) -> None:
+    # the controller (10 Hz here, time-out 75 ms) is triggered by the 60 Hz sensor's
+    # joint_state, across processes; while the killed sensor restarts it steps on its time-out
+    path = _graph(tmp_path, tmp_path / "sink.jsonl")
+    with _supervisor(path, **{"nodes.controller.trigger": "joint_state",
+                              "nodes.controller.rate": 10}) as (sup, _, _):
+        controller = sup.children["controller"]
+
+        def beat() -> dict:
+            return controller.status or {"ticks": 0, "untriggered": 0}
+
+        _until(lambda: _ready(sup) and beat()["ticks"] >= 10, "ten controller steps")
+        assert beat()["untriggered"] == 0          # each step released by a joint_state
+        sensor = sup.children["sensor"]
+        os.kill(sensor.proc.pid, signal.SIGKILL)
+        _until(lambda: beat()["untriggered"] >= 3, "steps on the time-out")
+        _until(lambda: sensor.restarts == 1 and _ready(sup), "the restarted sensor")
+        ticks = beat()["ticks"]
+        _until(lambda: beat()["ticks"] >= ticks + 5, "steps after the restart")
+        missed = beat()["untriggered"]
+        ticks = beat()["ticks"]
+        _until(lambda: beat()["ticks"] >= ticks + 10, "ten more steps")
+        assert beat()["untriggered"] == missed     # triggered by the new sensor process
+
+
+@pytest.mark.slow
 def test_sigkill_with_stop_policy_fails_the_run(tmp_path: Path) -> None:
     with _supervisor(_graph(tmp_path, tmp_path / "sink.jsonl")) as (sup, thread, result):
         _until(lambda: _ready(sup), "all nodes ready")
