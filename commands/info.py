@@ -1,7 +1,8 @@
 """``inhand info LOG [--repair [OUT]] [--json]``: what a log holds, and whether it is whole.
 
 Prints the duration, every topic with its count and rate, per-node timing from the status
-heartbeats (ticks, overruns, skipped ticks, lateness p50/p99, rejected/NaN counts, bad bus input
+heartbeats (ticks, overruns, skipped ticks, steps of a triggered node that went on its time-out
+(``untrig``), lateness p50/p99, rejected/NaN counts, bad bus input
 its process dropped), the tracker's sensor-to-command latency p50/p99 (``joint_command``'s
 ``state_age``: a joint_state's stamp to the command it produced; over several hosts, their
 clock offset taken out), the supervisor's events
@@ -62,13 +63,14 @@ def _print(info: dict) -> None:
         width = max(len(n) for n in nodes)
         print("nodes (from heartbeats):")
         print(f"  {'node':<{width}}  {'ticks':>7}  {'rate Hz':>8}  {'overruns':>8}  "
-              f"{'skipped':>7}  {'late p50 ms':>11}  {'late p99 ms':>11}  {'exec p99 ms':>11}  "
-              f"{'rejected':>8}  {'NaN/Inf':>7}  {'bad bus':>7}")
+              f"{'skipped':>7}  {'untrig':>6}  {'late p50 ms':>11}  {'late p99 ms':>11}  "
+              f"{'exec p99 ms':>11}  {'rejected':>8}  {'NaN/Inf':>7}  {'bad bus':>7}")
         for name, n in nodes.items():
             restarts = f"  ({n['processes']} processes)" if n["processes"] > 1 else ""
             bus = "-" if n["bus_rejected"] is None else n["bus_rejected"]
+            untrig = "-" if n["untriggered"] is None else n["untriggered"]
             print(f"  {name:<{width}}  {n['ticks']:>7}  {n['rate_hz']:>8.2f}  "
-                  f"{n['overruns']:>8}  {n['skipped']:>7}  {n['late_p50_ms']:>11.3f}  "
+                  f"{n['overruns']:>8}  {n['skipped']:>7}  {untrig:>6}  {n['late_p50_ms']:>11.3f}  "
                   f"{n['late_p99_ms']:>11.3f}  {n['exec_p99_ms']:>11.3f}  {n['rejected']:>8}  "
                   f"{n['nonfinite']:>7}  {bus:>7}{restarts}")
     else:

@@ -37,7 +37,8 @@ def _has(records: np.ndarray, fields: tuple[str, ...]) -> bool:
     return set(fields) <= set(records.dtype.names or ())
 
 
-# heartbeat fields the summary reads (bus_rejected: absent from logs before it existed)
+# heartbeat fields the summary reads (bus_rejected, untriggered: absent from logs before they
+# existed)
 _HEARTBEAT = ("pid", "ticks", "rate", "period", "overruns", "skipped", "rejected", "nonfinite",
               "late_p50", "late_p99", "exec_p99", "state")
 _EVENT = ("kind", "node", "text")
@@ -66,6 +67,7 @@ def _nodes(reader: LogReader) -> tuple[dict[str, dict], int]:
             bad += len(hb)
             continue
         bus = "bus_rejected" in (hb.dtype.names or ())
+        trig = "untriggered" in (hb.dtype.names or ())
         last: dict[int, np.ndarray] = {}
         for rec in hb:  # counters restart with a new process: keep the last per pid
             last[int(rec["pid"])] = rec
@@ -78,6 +80,8 @@ def _nodes(reader: LogReader) -> tuple[dict[str, dict], int]:
             "period_s": float(final["period"]),
             "overruns": int(sum(int(r["overruns"]) for r in last.values())),
             "skipped": int(sum(int(r["skipped"]) for r in last.values())),
+            "untriggered": int(sum(int(r["untriggered"]) for r in last.values()))
+            if trig else None,
             "rejected": int(sum(int(r["rejected"]) for r in last.values())),
             "nonfinite": int(sum(int(r["nonfinite"]) for r in last.values())),
             "bus_rejected": int(sum(int(r["bus_rejected"]) for r in last.values()))
