@@ -52,6 +52,7 @@ nodes:
   tracker:
     class: inhand.controllers.tracker_node:TrackerNode
     rate: 30
+    trigger: joint_state   # wall clock: steps when the sim's joint_state arrives (runtime/node.py)
     latency: budget
     params:
       scene: leap_open_door

@@ -49,6 +49,7 @@ nodes:
   tracker:
     class: inhand.controllers.tracker_node:TrackerNode
     rate: 30
+    trigger: joint_state   # wall clock: steps when the sim's joint_state arrives (runtime/node.py)
     latency: budget   # lockstep: its output is seen one budget after its tick, as in real time
     params:
       scene: rotate_sphere
