@@ -96,8 +96,8 @@ def serve(run_id: str, connect: str | None, clock_kind: str, spec_json: str,
                 ctx.log.warning(warning)
         config = LoopConfig(period=spec.period, budget=spec.budget,
                             skip=spec.on_overrun == "skip", warmup=spec.warmup,
-                            wait_start=wait_start, trigger=spec.trigger,
-                            trigger_timeout=spec.trigger_timeout)
+                            wait_start=wait_start, trigger=spec.trigger_topic(),
+                            trigger_timeout=spec.trigger_timeout or 0.0)
         NodeRunner(node, ctx, config, stop,
                    alive=lambda: parent is None or os.getppid() == parent).run()
     finally:

@@ -151,8 +151,8 @@ class NodeSpec:
     latency: float = 0.0        # s: lockstep delay of what this node publishes
     delayed: tuple[str, ...] = ()   # lockstep: the run's bus topics whose producer has latency
     host: str = ""              # the ``hosts:`` entry it runs on ("": the supervisor's)
-    trigger: str = ""           # the bus topic whose arrival releases a step ("": none)
-    trigger_timeout: float = 0.0    # s after the due tick at which a step goes without it
+    trigger: str = ""           # the declared input whose arrival releases a step ("": none)
+    trigger_timeout: float | None = None    # s after the due tick: a step goes without it
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -166,6 +166,10 @@ class NodeSpec:
 
     def node_class(self) -> type:
         return load_node_class(self.kind, self.target)
+
+    def trigger_topic(self) -> str:
+        """The bus topic of the trigger (after remap; "" without one)."""
+        return self.remap.get(self.trigger, self.trigger)
 
 
 @dataclass(frozen=True)
@@ -585,12 +589,12 @@ def _node_spec(doc: _Doc, name: str, raw: Any, hosts: tuple[HostSpec, ...] = ())
 
 def _trigger(doc: _Doc, path: Path_, raw: dict, cls: type, params: dict, period: float
              ) -> dict[str, Any]:
-    """A node's ``trigger`` (a declared input, not a pattern: its bus topic after remap) and
+    """A node's ``trigger`` (a declared input, not a pattern; "" or null: none) and
     ``trigger_timeout`` (0 < s < the period), as NodeSpec fields."""
     from inhand.runtime.node import is_pattern
 
     topic = raw.get("trigger")
-    if topic is None:
+    if topic is None or topic == "":
         if raw.get("trigger_timeout") is not None:
             raise doc.fail((*path, "trigger_timeout"), "needs a trigger")
         return {}
@@ -604,8 +608,7 @@ def _trigger(doc: _Doc, path: Path_, raw: dict, cls: type, params: dict, period:
     if timeout >= period:
         raise doc.fail((*path, "trigger_timeout"), f"must be less than the period "
                                                    f"({period:g} s), got {timeout!r}")
-    remap = raw.get("remap") or {}
-    return {"trigger": remap.get(topic, topic), "trigger_timeout": timeout}
+    return {"trigger": topic, "trigger_timeout": timeout}
 
 
 def _host(doc: _Doc, path: Path_, value: Any, hosts: tuple[HostSpec, ...]) -> str:

@@ -286,8 +286,10 @@ def test_trigger_names_an_input_its_bus_topic_after_remap_and_a_timeout() -> Non
     remapped = launchfile.load_text(text.replace(
         "trigger: joint_command", "trigger: joint_command\n    trigger_timeout: 0.01\n"
         "    remap: {joint_command: hand/command}"), "x.yaml").node("sink")
-    assert (remapped.trigger, remapped.trigger_timeout) == ("hand/command", 0.01)
-    assert launchfile.load_text(GOOD, "x.yaml").node("sink").trigger == ""
+    assert (remapped.trigger, remapped.trigger_timeout) == ("joint_command", 0.01)
+    assert remapped.trigger_topic() == "hand/command"          # what its loop waits for
+    plain = launchfile.load_text(GOOD, "x.yaml").node("sink")
+    assert (plain.trigger, plain.trigger_timeout, plain.trigger_topic()) == ("", None, "")
 
 
 @pytest.mark.parametrize(("lines", "expected"), [

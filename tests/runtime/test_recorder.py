@@ -136,13 +136,16 @@ clock: lockstep
 duration: 2
 nodes:
   sensor: {class: "inhand.runtime.demo:Sensor", rate: 60, params: {n_joints: 4}, realtime: spin}
-  controller: {class: "inhand.runtime.demo:Controller", rate: 30, budget: 0.02, realtime: 5}
+  controller: {class: "inhand.runtime.demo:Controller", rate: 30, budget: 0.02, realtime: 5,
+               trigger: joint_state}
 """
     spec = launchfile.load_text(source, overrides=["controller.gain=0.5"])
     again = launchfile.load_text(launch_text(spec))
     assert again.nodes == spec.nodes and again.clock == "lockstep" and again.duration == 2
     assert again.node("sensor").realtime == launchfile.SPIN
     assert again.node("controller").params["gain"] == 0.5
+    assert again.node("controller").trigger == "joint_state" and \
+        again.node("sensor").trigger == ""
 
 
 def test_launch_name_from_a_supervisor_run_id() -> None:
