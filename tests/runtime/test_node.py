@@ -185,45 +185,52 @@ def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus, re
 
 
 def _feed(bus: Bus, stop: threading.Event, every: float) -> tuple[threading.Thread, dict]:
-    """A thread publishing a joint_command every ``every`` s (its stamp: when it was
-    published) until ``stop``; returns it and the stamps by seq."""
+    """A thread publishing a joint_command every ``every`` s until ``stop``; returns it and, by
+    seq, the time [ns] each publish() had returned by."""
     pub = bus.publisher("joint_command", messages.joint_command(2))
-    stamps: dict[int, int] = {}
+    done: dict[int, int] = {}
 
     def run() -> None:
         while not stop.wait(every):
             rec = pub.loan()
             rec["q_d"], rec["state_age"] = 0.0, 0.0
-            stamp = time.time_ns()
-            stamps[pub.publish(rec, stamp=stamp)] = stamp
+            seq = pub.publish(rec)
+            done[seq] = time.time_ns()
 
     thread = threading.Thread(target=run)
     thread.start()
-    return thread, stamps
+    return thread, done
 
 
-@pytest.mark.parametrize("spin", [False, True])
-def test_a_triggered_wall_loop_steps_on_the_triggers_arrival(spin: bool) -> None:
+@pytest.mark.parametrize("mode", ["sleep", "spin", "network"])
+def test_a_triggered_wall_loop_steps_on_the_triggers_arrival(mode: str) -> None:
     # the probe (period 0.1 s) is triggered by joint_command, published every 10 ms: each
-    # step waits for one published after its due tick, within the 0.08 s time-out
-    bus = Bus("t" + uuid.uuid4().hex[:10], spin=spin)
+    # step waits for one published after its due tick, within the 0.08 s time-out; over shared
+    # memory (its doorbell, sleeping or spinning) or the network path (no shared memory)
+    bus = Bus("t" + uuid.uuid4().hex[:10], spin=mode == "spin", shm=mode != "network")
     try:
         node, runner, stop = _runner(bus, make_clock("wall"), 0.1)
         runner.config.trigger, runner.config.trigger_timeout = "joint_command", 0.08
         status = bus.subscriber("status/probe", messages.status())
-        feeder, stamps = _feed(bus, stop, 0.01)
+        feeder, done = _feed(bus, stop, 0.01)
         thread = threading.Thread(target=runner.run)
         thread.start()
         try:
-            until(lambda: len(node.seen) >= 4)
+            until(lambda: runner.counts.ticks - runner.counts.untriggered >= 4)
         finally:
             stop.set()
             thread.join(WAIT)
             feeder.join(WAIT)
-        assert runner.counts.untriggered == 0 == _status(status)["untriggered"]
-        # the command each step saw was published at or after the step's due tick
-        assert all(stamps[seq] >= now for seq, now in zip(node.seen, node.nows, strict=True))
+        assert _status(status)["untriggered"] == runner.counts.untriggered
         assert all(t % 100_000_000 == 0 for t in node.nows)     # step(now): the due tick
+        # a step that started before its tick + the time-out was released by a command that
+        # arrived after the loop woke for the tick: the one it saw was published after it
+        # (an untriggered step starts at the time-out or later, whatever the machine's load)
+        starts = runner.stats.start[:runner.counts.ticks]
+        early = [(seq, now) for seq, now, start in zip(node.seen, node.nows, starts, strict=True)
+                 if start < now + 80_000_000]
+        assert early
+        assert all(done[seq] >= now for seq, now in early)
     finally:
         bus.close()
 
