@@ -21,7 +21,8 @@ implements ``step(now)``. The node host (:mod:`inhand.runtime.host`) builds it w
   is measured from its release (the trigger's arrival as the loop saw it, the time-out for an
   untriggered step), not from t_k, and so is its deadline: it overruns when exec > budget or
   when it ends more than a period after its release (it would miss its next trigger). Late
-  periods are skipped as above.
+  periods are skipped as above, except that the ``skip`` policy skips only the periods such
+  an overrun lost (a period whose tick passed during the step still waits for its trigger).
 - ``lockstep`` clock: the loop waits for the supervisor's ticks (see :mod:`inhand.runtime.clock`);
   no overruns are counted (time is simulated), exec times still are. A subscriber of a topic
   whose producer has a ``latency`` (:class:`DelayedSubscriber`) shows only the records the
@@ -462,7 +463,9 @@ class NodeRunner:
             late = passed if release is None else (end - release) // P
             if self.counts.ticks > cfg.warmup and (exec_ns > budget_ns or late >= 1):
                 self.counts.overruns += 1
-            advance = passed + 1 if cfg.skip else max(1, passed)
+            # skip: resume after the periods the overrun lost (a triggered period whose tick
+            # passed during the step is not lost: its trigger is still to come)
+            advance = late + 1 if cfg.skip else max(1, passed)
             self.counts.skipped += advance - 1
             deadline += advance * P
 

@@ -252,6 +252,25 @@ def test_a_triggered_wall_loop_without_its_trigger_steps_on_the_time_out(bus: Bu
     assert np.all(starts - np.array(node.nows) >= 20_000_000)
 
 
+def test_a_triggered_step_that_ends_past_the_next_tick_within_a_period_skips_nothing(
+        bus: Bus) -> None:
+    # skip policy, no trigger published: each step starts on its 40 ms time-out and takes
+    # 20 ms, so it ends after the next tick (50 ms) but within a period of its release: no
+    # overrun, and the next period is not lost (it waits for its own trigger or time-out)
+    node, runner, stop = _runner(bus, make_clock("wall"), 0.05, stall=0.02, skip=True)
+    runner.config.trigger, runner.config.trigger_timeout = "joint_command", 0.04
+    thread = threading.Thread(target=runner.run)
+    thread.start()
+    try:
+        until(lambda: len(node.nows) >= 4)
+    finally:
+        stop.set()
+        thread.join(WAIT)
+    # skipped periods only ever come with overruns (a loaded machine may make some)
+    assert runner.counts.overruns > 0 or \
+        (runner.counts.skipped == 0 and np.all(np.diff(node.nows) == 50_000_000))
+
+
 def test_a_trigger_the_node_does_not_subscribe_is_a_user_error(bus: Bus) -> None:
     node, runner, _ = _runner(bus, make_clock("wall"), 0.05)
     runner.config.trigger, runner.config.trigger_timeout = "plan", 0.02
