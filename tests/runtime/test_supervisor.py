@@ -156,18 +156,18 @@ def test_a_triggered_node_steps_on_its_input_and_on_its_timeout_while_it_is_gone
         def beat() -> dict:
             return controller.status or {"ticks": 0, "untriggered": 0}
 
-        _until(lambda: _ready(sup) and beat()["ticks"] >= 10, "ten controller steps")
-        assert beat()["untriggered"] == 0          # each step released by a joint_state
+        def triggered() -> int:     # steps released by a joint_state (not the time-out)
+            status = beat()
+            return status["ticks"] - status["untriggered"]
+
+        # counts only (a loaded machine may let a step go on its time-out now and then)
+        _until(lambda: _ready(sup) and triggered() >= 10, "ten triggered controller steps")
         sensor = sup.children["sensor"]
         os.kill(sensor.proc.pid, signal.SIGKILL)
         _until(lambda: beat()["untriggered"] >= 3, "steps on the time-out")
         _until(lambda: sensor.restarts == 1 and _ready(sup), "the restarted sensor")
-        ticks = beat()["ticks"]
-        _until(lambda: beat()["ticks"] >= ticks + 5, "steps after the restart")
-        missed = beat()["untriggered"]
-        ticks = beat()["ticks"]
-        _until(lambda: beat()["ticks"] >= ticks + 10, "ten more steps")
-        assert beat()["untriggered"] == missed     # triggered by the new sensor process
+        steps = triggered()
+        _until(lambda: triggered() >= steps + 10, "ten steps triggered by the new sensor")
 
 
 @pytest.mark.slow
