@@ -5,6 +5,7 @@ import logging
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
@@ -74,6 +75,19 @@ def _runner(bus: Bus, clock: Clock, period: float, remap: dict | None = None,
     return node, NodeRunner(node, ctx, config, stop), stop
 
 
+def _run_until(runner: NodeRunner, stop: threading.Event, cond: Callable[[], bool]
+               ) -> threading.Thread:
+    """Run the loop in a thread until ``cond()``, then stop it; returns the (joined) thread."""
+    thread = threading.Thread(target=runner.run)
+    thread.start()
+    try:
+        until(cond)
+    finally:
+        stop.set()
+        thread.join(WAIT)
+    return thread
+
+
 def _status(sub) -> dict | None:
     rec = sub.latest()
     return None if rec is None else messages.status().to_dict(rec)
@@ -93,13 +107,7 @@ def test_tick_stats_percentiles_and_rate() -> None:
 def test_wall_loop_heartbeat_counts_and_clean_stop(bus: Bus) -> None:
     node, runner, stop = _runner(bus, make_clock("wall"), 0.005, nan=True)
     status = bus.subscriber("status/probe", messages.status())
-    thread = threading.Thread(target=runner.run)
-    thread.start()
-    try:
-        until(lambda: (_status(status) or {}).get("ticks", 0) >= 5)
-    finally:
-        stop.set()
-        thread.join(WAIT)
+    thread = _run_until(runner, stop, lambda: (_status(status) or {}).get("ticks", 0) >= 5)
     assert not thread.is_alive()
     final = _status(status)
     assert final["state"] == STOPPED and final["node"] == "probe"
@@ -119,13 +127,7 @@ def test_wall_loop_heartbeat_counts_and_clean_stop(bus: Bus) -> None:
 def test_overruns_counted_and_late_periods_skipped(bus: Bus, skip: bool) -> None:
     # each step sleeps 2.5 periods: it ends after the next two period starts
     node, runner, stop = _runner(bus, make_clock("wall"), 0.01, stall=0.025, skip=skip)
-    thread = threading.Thread(target=runner.run)
-    thread.start()
-    try:
-        until(lambda: len(node.nows) >= 4)
-    finally:
-        stop.set()
-        thread.join(WAIT)
+    _run_until(runner, stop, lambda: len(node.nows) >= 4)
     ticks = runner.counts.ticks
     assert runner.counts.overruns == ticks
     steps = np.diff(node.nows) // 10_000_000
@@ -213,13 +215,9 @@ def test_a_triggered_wall_loop_steps_on_the_triggers_arrival(mode: str) -> None:
         runner.config.trigger, runner.config.trigger_timeout = "joint_command", 0.08
         status = bus.subscriber("status/probe", messages.status())
         feeder, done = _feed(bus, stop, 0.01)
-        thread = threading.Thread(target=runner.run)
-        thread.start()
         try:
-            until(lambda: runner.counts.ticks - runner.counts.untriggered >= 4)
+            _run_until(runner, stop, lambda: runner.counts.ticks - runner.counts.untriggered >= 4)
         finally:
-            stop.set()
-            thread.join(WAIT)
             feeder.join(WAIT)
         assert _status(status)["untriggered"] == runner.counts.untriggered
         assert all(t % 100_000_000 == 0 for t in node.nows)     # step(now): the due tick
@@ -238,13 +236,7 @@ def test_a_triggered_wall_loop_steps_on_the_triggers_arrival(mode: str) -> None:
 def test_a_triggered_wall_loop_without_its_trigger_steps_on_the_time_out(bus: Bus) -> None:
     node, runner, stop = _runner(bus, make_clock("wall"), 0.05)
     runner.config.trigger, runner.config.trigger_timeout = "joint_command", 0.02
-    thread = threading.Thread(target=runner.run)
-    thread.start()
-    try:
-        until(lambda: len(node.nows) >= 3)
-    finally:
-        stop.set()
-        thread.join(WAIT)
+    _run_until(runner, stop, lambda: len(node.nows) >= 3)
     ticks = runner.counts.ticks
     assert ticks == runner.counts.untriggered == len(node.nows) and node.seen[0] == 0
     # each step started no earlier than its due tick + the time-out
@@ -259,13 +251,7 @@ def test_a_triggered_step_that_ends_past_the_next_tick_within_a_period_skips_not
     # overrun, and the next period is not lost (it waits for its own trigger or time-out)
     node, runner, stop = _runner(bus, make_clock("wall"), 0.05, stall=0.02, skip=True)
     runner.config.trigger, runner.config.trigger_timeout = "joint_command", 0.04
-    thread = threading.Thread(target=runner.run)
-    thread.start()
-    try:
-        until(lambda: len(node.nows) >= 4)
-    finally:
-        stop.set()
-        thread.join(WAIT)
+    _run_until(runner, stop, lambda: len(node.nows) >= 4)
     # skipped periods only ever come with overruns (a loaded machine may make some)
     assert runner.counts.overruns > 0 or \
         (runner.counts.skipped == 0 and np.all(np.diff(node.nows) == 50_000_000))
