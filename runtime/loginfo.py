@@ -51,6 +51,15 @@ def _rate(times: np.ndarray) -> float:
     return (len(times) - 1) / span if span > 0 else 0.0
 
 
+def _total(last: dict[int, np.ndarray], field: str) -> int | None:
+    """A heartbeat count summed over a node's processes (the last heartbeat of each pid); None
+    when the heartbeats lack the field (older logs)."""
+    recs = list(last.values())
+    if field not in (recs[0].dtype.names or ()):
+        return None
+    return int(sum(int(r[field]) for r in recs))
+
+
 def _nodes(reader: LogReader) -> tuple[dict[str, dict], int]:
     """Per-node figures from the status/<node> heartbeats; and undecodable heartbeats."""
     out: dict[str, dict] = {}
@@ -66,8 +75,6 @@ def _nodes(reader: LogReader) -> tuple[dict[str, dict], int]:
         if not len(hb) or not _has(hb, _HEARTBEAT):
             bad += len(hb)
             continue
-        bus = "bus_rejected" in (hb.dtype.names or ())
-        trig = "untriggered" in (hb.dtype.names or ())
         last: dict[int, np.ndarray] = {}
         for rec in hb:  # counters restart with a new process: keep the last per pid
             last[int(rec["pid"])] = rec
@@ -75,17 +82,15 @@ def _nodes(reader: LogReader) -> tuple[dict[str, dict], int]:
         out[topic[len("status/"):]] = {
             "heartbeats": len(hb),
             "processes": len(last),
-            "ticks": int(sum(int(r["ticks"]) for r in last.values())),
+            "ticks": _total(last, "ticks"),
             "rate_hz": float(final["rate"]),
             "period_s": float(final["period"]),
-            "overruns": int(sum(int(r["overruns"]) for r in last.values())),
-            "skipped": int(sum(int(r["skipped"]) for r in last.values())),
-            "untriggered": int(sum(int(r["untriggered"]) for r in last.values()))
-            if trig else None,
-            "rejected": int(sum(int(r["rejected"]) for r in last.values())),
-            "nonfinite": int(sum(int(r["nonfinite"]) for r in last.values())),
-            "bus_rejected": int(sum(int(r["bus_rejected"]) for r in last.values()))
-            if bus else None,
+            "overruns": _total(last, "overruns"),
+            "skipped": _total(last, "skipped"),
+            "untriggered": _total(last, "untriggered"),
+            "rejected": _total(last, "rejected"),
+            "nonfinite": _total(last, "nonfinite"),
+            "bus_rejected": _total(last, "bus_rejected"),
             "late_p50_ms": float(np.median(hb["late_p50"])) * 1e3,
             "late_p99_ms": float(np.max(hb["late_p99"])) * 1e3,
             "exec_p99_ms": float(np.max(hb["exec_p99"])) * 1e3,
