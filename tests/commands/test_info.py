@@ -340,3 +340,39 @@ def test_sensor_to_command_of_a_run_over_two_hosts_takes_the_clock_offset_out(
     assert latency["count"] == len(true_ages)
     assert latency["p50_ms"] == pytest.approx(np.percentile(true_ages, 50) * 1e3)
     assert latency["max_ms"] == pytest.approx(5.0)
+
+
+def _heartbeats(path: Path, mtype: messages.MessageType, beats: list[tuple[int, int]]) -> None:
+    """A log of ``status/tracker`` heartbeats of ``mtype``, one per (pid, count): every count
+    field of the type holds the count."""
+    rec = McapRecorder(path)
+    for i, (pid, count) in enumerate(beats):
+        hb = mtype.zeros()
+        hb["header"]["stamp"], hb["header"]["seq"] = (i + 1) * 250_000_000, i + 1
+        hb["pid"], hb["period"], hb["rate"] = pid, 1 / 30, 30.0
+        for field in ("ticks", "overruns", "skipped", "rejected", "untriggered"):
+            if field in mtype.dtype.names:
+                hb[field] = count
+        rec.feed("status/tracker", mtype, hb)
+    rec.close()
+
+
+def test_untriggered_steps_sum_over_processes_and_older_heartbeats_show_none(
+        tmp_path: Path, inhand_cmd: list[str]) -> None:
+    # counters restart with a process: the last heartbeat of each pid counts
+    new = tmp_path / "new.mcap"
+    _heartbeats(new, messages.status(), [(10, 1), (10, 4), (11, 2)])
+    tracker = summarize(LogReader(new))["nodes"]["tracker"]
+    assert (tracker["untriggered"], tracker["ticks"], tracker["bus_rejected"]) == (6, 6, 0)
+    # a log from before the heartbeat had untriggered and bus_rejected
+    fields = [(n, messages.status().dtype[n]) for n in messages.status().dtype.names
+              if n not in ("header", "untriggered", "bus_rejected")]
+    old = tmp_path / "old.mcap"
+    _heartbeats(old, messages.define("status", fields), [(10, 3)])
+    tracker = summarize(LogReader(old))["nodes"]["tracker"]
+    assert (tracker["untriggered"], tracker["bus_rejected"], tracker["ticks"]) == (None, None, 3)
+    text = _cli(inhand_cmd, "info", str(old))
+    assert text.returncode == 0, text.stderr
+    header, row = [line.split() for line in text.stdout.splitlines()
+                   if line.startswith("  node ") or line.startswith("  tracker ")]
+    assert row[header.index("untrig") - 1] == "-"     # ("rate Hz" is two words)
