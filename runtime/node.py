@@ -470,7 +470,8 @@ class NodeRunner:
             deadline += advance * P
 
     def _beat(self) -> int:
-        """Heartbeat if one is due; returns the clock's time [ns]."""
+        """Heartbeat if one is due (by the run clock, simulated under lockstep); returns the
+        clock's time [ns]."""
         now = self.ctx.clock.now()
         if now >= self._next_hb:
             self.heartbeat()
@@ -511,11 +512,10 @@ class NodeRunner:
 
     def _run_lockstep(self) -> None:
         clock = self.ctx.clock
-        hb_ns = round(self.config.heartbeat * 1e9)
         subs = self.node_bus.subscribers if self.node_bus is not None else {}
         self.state = RUNNING
         self.heartbeat()                  # "ready": the supervisor waits for it before ticking
-        next_hb = clock.now() + hb_ns
+        self._next_hb = clock.now() + round(self.config.heartbeat * 1e9)
         while not self.stopping():
             rec = self.next_request()
             if rec is None:
@@ -536,7 +536,5 @@ class NodeRunner:
             clock.advance(now)
             if self.state != HOLDING:
                 self.timed_step(now)
-            if now >= next_hb:
-                self.heartbeat()
-                next_hb = now + hb_ns
+            self._beat()
             self.reply(TICK, request, now)
