@@ -186,14 +186,15 @@ def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus, re
     assert runner.counts.overruns == 0 and runner.counts.untriggered == 0
 
 
-def _feed(bus: Bus, stop: threading.Event, every: float) -> tuple[threading.Thread, dict]:
-    """A thread publishing a joint_command every ``every`` s until ``stop``; returns it and, by
-    seq, the time [ns] each publish() had returned by."""
+def _feed(bus: Bus, stop: threading.Event, period: int, phase: int
+          ) -> tuple[threading.Thread, dict]:
+    """A thread publishing a joint_command at each multiple of ``period`` + ``phase`` [ns] of
+    the wall clock until ``stop``; returns it and, by seq, when each publish() returned."""
     pub = bus.publisher("joint_command", messages.joint_command(2))
     done: dict[int, int] = {}
 
     def run() -> None:
-        while not stop.wait(every):
+        while not stop.wait((phase - time.time_ns()) % period * 1e-9):
             rec = pub.loan()
             rec["q_d"], rec["state_age"] = 0.0, 0.0
             seq = pub.publish(rec)
@@ -206,24 +207,25 @@ def _feed(bus: Bus, stop: threading.Event, every: float) -> tuple[threading.Thre
 
 @pytest.mark.parametrize("mode", ["sleep", "spin", "network"])
 def test_a_triggered_wall_loop_steps_on_the_triggers_arrival(mode: str) -> None:
-    # the probe (period 0.1 s) is triggered by joint_command, published every 10 ms: each
-    # step waits for one published after its due tick, within the 0.08 s time-out; over shared
-    # memory (its doorbell, sleeping or spinning) or the network path (no shared memory)
+    # the probe (period 0.1 s, time-out 0.08 s) is triggered by joint_command, published 30 ms
+    # after each of its ticks: a step waits for that one, not the one of the period before;
+    # over shared memory (its doorbell, sleeping or spinning) or the network path (no shm)
     bus = Bus("t" + uuid.uuid4().hex[:10], spin=mode == "spin", shm=mode != "network")
     try:
         node, runner, stop = _runner(bus, make_clock("wall"), 0.1)
         runner.config.trigger, runner.config.trigger_timeout = "joint_command", 0.08
         status = bus.subscriber("status/probe", messages.status())
-        feeder, done = _feed(bus, stop, 0.01)
+        feeder, done = _feed(bus, stop, 100_000_000, 30_000_000)
         try:
             _run_until(runner, stop, lambda: runner.counts.ticks - runner.counts.untriggered >= 4)
         finally:
             feeder.join(WAIT)
         assert _status(status)["untriggered"] == runner.counts.untriggered
         assert all(t % 100_000_000 == 0 for t in node.nows)     # step(now): the due tick
-        # a step that started before its tick + the time-out was released by a command that
-        # arrived after the loop woke for the tick: the one it saw was published after it
-        # (an untriggered step starts at the time-out or later, whatever the machine's load)
+        # a step that started before its tick + the time-out was released by a trigger: the
+        # command it saw was published after the tick (an untriggered step starts at the
+        # time-out or later, whatever the machine's load; one published 70 ms before the tick
+        # had arrived long before the loop woke for it)
         starts = runner.stats.start[:runner.counts.ticks]
         early = [(seq, now) for seq, now, start in zip(node.seen, node.nows, starts, strict=True)
                  if start < now + 80_000_000]
