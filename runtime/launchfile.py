@@ -59,8 +59,8 @@ One file is the whole graph::
                                # supervisor's host)
         trigger: joint_state   # an input topic of the node (declared, not a pattern; before
                                # remap): under the wall clock, at each due tick the node waits
-                               # for a record of it arriving from then on and steps at once
-                               # when one does (lateness counts from that arrival); none by
+                               # for a record of it arriving after its loop woke and steps at
+                               # once when one does (lateness counts from then); none by
                                # the tick + trigger_timeout: it steps then, counted in the
                                # heartbeat's untriggered. Lockstep ignores it (a tick sees
                                # every record published before it). Default: none
