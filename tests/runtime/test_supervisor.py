@@ -147,10 +147,12 @@ def test_sigkill_with_restart_policy_restarts_only_that_node(tmp_path: Path) -> 
 def test_a_triggered_node_steps_on_its_input_and_on_its_timeout_while_it_is_gone(
         tmp_path: Path) -> None:
     # the controller (10 Hz here, time-out 75 ms) is triggered by the 60 Hz sensor's
-    # joint_state, across processes; while the killed sensor restarts it steps on its time-out
+    # joint_state, across processes; while the killed sensor restarts (after 1 s: a restart
+    # alone can take less than 3 of its periods) it steps on its time-out
     path = _graph(tmp_path, tmp_path / "sink.jsonl")
     with _supervisor(path, **{"nodes.controller.trigger": "joint_state",
-                              "nodes.controller.rate": 10}) as (sup, _, _):
+                              "nodes.controller.rate": 10,
+                              "nodes.sensor.on_crash.backoff": 1}) as (sup, _, _):
         controller = sup.children["controller"]
 
         def beat() -> dict:
