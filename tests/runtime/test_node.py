@@ -4,6 +4,8 @@ the node's bus: declared topics only, remapped."""
 import logging
 import threading
 import time
+import uuid
+from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
@@ -73,6 +75,19 @@ def _runner(bus: Bus, clock: Clock, period: float, remap: dict | None = None,
     return node, NodeRunner(node, ctx, config, stop), stop
 
 
+def _run_until(runner: NodeRunner, stop: threading.Event, cond: Callable[[], bool]
+               ) -> threading.Thread:
+    """Run the loop in a thread until ``cond()``, then stop it; returns the (joined) thread."""
+    thread = threading.Thread(target=runner.run)
+    thread.start()
+    try:
+        until(cond)
+    finally:
+        stop.set()
+        thread.join(WAIT)
+    return thread
+
+
 def _status(sub) -> dict | None:
     rec = sub.latest()
     return None if rec is None else messages.status().to_dict(rec)
@@ -92,13 +107,7 @@ def test_tick_stats_percentiles_and_rate() -> None:
 def test_wall_loop_heartbeat_counts_and_clean_stop(bus: Bus) -> None:
     node, runner, stop = _runner(bus, make_clock("wall"), 0.005, nan=True)
     status = bus.subscriber("status/probe", messages.status())
-    thread = threading.Thread(target=runner.run)
-    thread.start()
-    try:
-        until(lambda: (_status(status) or {}).get("ticks", 0) >= 5)
-    finally:
-        stop.set()
-        thread.join(WAIT)
+    thread = _run_until(runner, stop, lambda: (_status(status) or {}).get("ticks", 0) >= 5)
     assert not thread.is_alive()
     final = _status(status)
     assert final["state"] == STOPPED and final["node"] == "probe"
@@ -118,13 +127,7 @@ def test_wall_loop_heartbeat_counts_and_clean_stop(bus: Bus) -> None:
 def test_overruns_counted_and_late_periods_skipped(bus: Bus, skip: bool) -> None:
     # each step sleeps 2.5 periods: it ends after the next two period starts
     node, runner, stop = _runner(bus, make_clock("wall"), 0.01, stall=0.025, skip=skip)
-    thread = threading.Thread(target=runner.run)
-    thread.start()
-    try:
-        until(lambda: len(node.nows) >= 4)
-    finally:
-        stop.set()
-        thread.join(WAIT)
+    _run_until(runner, stop, lambda: len(node.nows) >= 4)
     ticks = runner.counts.ticks
     assert runner.counts.overruns == ticks
     steps = np.diff(node.nows) // 10_000_000
@@ -135,13 +138,17 @@ def test_overruns_counted_and_late_periods_skipped(bus: Bus, skip: bool) -> None
     assert runner.counts.skipped >= int(np.sum(steps - 1)) > 0
 
 
+@pytest.mark.parametrize("trigger", [False, True])
 @pytest.mark.parametrize("remap", [{}, {"joint_state": "probe/state",
                                        "joint_command": "probe/command"}])
-def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus,
-                                                                    remap: dict) -> None:
-    # the seqs of the ticks and replies name the bus topics (remapped or not)
+def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus, remap: dict,
+                                                                    trigger: bool) -> None:
+    # the seqs of the ticks and replies name the bus topics (remapped or not); a trigger
+    # changes nothing under lockstep (no command is published between the ticks to release one)
     state, command = (remap.get(t, t) for t in ("joint_state", "joint_command"))
     node, runner, stop = _runner(bus, make_clock("lockstep"), 0.1, remap)
+    if trigger:
+        runner.config.trigger, runner.config.trigger_timeout = command, 0.05
     control = bus.publisher("control/probe", CONTROL)
     done = bus.subscriber("done/probe", DONE)
     cmd_pub = bus.publisher(command, messages.joint_command(2))
@@ -176,7 +183,89 @@ def test_lockstep_ticks_wait_for_seqs_and_reply_with_published_seqs(bus: Bus,
     sub = bus.subscriber(state, JS)
     until(lambda: sub.latest() is not None)
     assert sub.latest()["header"]["stamp"] == 200_000_000  # stamps are simulated time
-    assert runner.counts.overruns == 0
+    assert runner.counts.overruns == 0 and runner.counts.untriggered == 0
+
+
+def _feed(bus: Bus, stop: threading.Event, period: int, phase: int
+          ) -> tuple[threading.Thread, dict]:
+    """A thread publishing a joint_command at each multiple of ``period`` + ``phase`` [ns] of
+    the wall clock until ``stop``; returns it and, by seq, when each publish() returned."""
+    pub = bus.publisher("joint_command", messages.joint_command(2))
+    done: dict[int, int] = {}
+
+    def run() -> None:
+        while not stop.wait((phase - time.time_ns()) % period * 1e-9):
+            rec = pub.loan()
+            rec["q_d"], rec["state_age"] = 0.0, 0.0
+            seq = pub.publish(rec)
+            done[seq] = time.time_ns()
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    return thread, done
+
+
+@pytest.mark.parametrize("mode", ["sleep", "spin", "network"])
+def test_a_triggered_wall_loop_steps_on_the_triggers_arrival(mode: str) -> None:
+    # the probe (period 0.1 s, time-out 0.08 s) is triggered by joint_command, published 30 ms
+    # after each of its ticks: a step waits for that one, not the one of the period before;
+    # over shared memory (its doorbell, sleeping or spinning) or the network path (no shm)
+    bus = Bus("t" + uuid.uuid4().hex[:10], spin=mode == "spin", shm=mode != "network")
+    try:
+        node, runner, stop = _runner(bus, make_clock("wall"), 0.1)
+        runner.config.trigger, runner.config.trigger_timeout = "joint_command", 0.08
+        status = bus.subscriber("status/probe", messages.status())
+        feeder, done = _feed(bus, stop, 100_000_000, 30_000_000)
+        try:
+            _run_until(runner, stop, lambda: runner.counts.ticks - runner.counts.untriggered >= 4)
+        finally:
+            feeder.join(WAIT)
+        assert _status(status)["untriggered"] == runner.counts.untriggered
+        assert all(t % 100_000_000 == 0 for t in node.nows)     # step(now): the due tick
+        # a step that started before its tick + the time-out was released by a trigger: the
+        # command it saw was published after the tick (an untriggered step starts at the
+        # time-out or later, whatever the machine's load; one published 70 ms before the tick
+        # had arrived long before the loop woke for it)
+        starts = runner.stats.start[:runner.counts.ticks]
+        early = [(seq, now) for seq, now, start in zip(node.seen, node.nows, starts, strict=True)
+                 if start < now + 80_000_000]
+        assert early
+        assert all(done[seq] >= now for seq, now in early)
+    finally:
+        bus.close()
+
+
+def test_a_triggered_wall_loop_without_its_trigger_steps_on_the_time_out(bus: Bus) -> None:
+    node, runner, stop = _runner(bus, make_clock("wall"), 0.05)
+    runner.config.trigger, runner.config.trigger_timeout = "joint_command", 0.02
+    _run_until(runner, stop, lambda: len(node.nows) >= 3)
+    ticks = runner.counts.ticks
+    assert ticks == runner.counts.untriggered == len(node.nows) and node.seen[0] == 0
+    # each step started no earlier than its due tick + the time-out
+    starts = runner.stats.start[:ticks]
+    assert np.all(starts - np.array(node.nows) >= 20_000_000)
+
+
+def test_a_triggered_step_that_ends_past_the_next_tick_within_a_period_skips_nothing(
+        bus: Bus) -> None:
+    # skip policy, no trigger published: each step starts on its 40 ms time-out and takes
+    # 20 ms, so it ends after the next tick (50 ms) but within a period of its release: no
+    # overrun, and the next period is not lost (it waits for its own trigger or time-out)
+    node, runner, stop = _runner(bus, make_clock("wall"), 0.05, stall=0.02, skip=True)
+    runner.config.trigger, runner.config.trigger_timeout = "joint_command", 0.04
+    _run_until(runner, stop, lambda: len(node.nows) >= 4)
+    # skipped periods only ever come with overruns (a loaded machine may make some)
+    assert runner.counts.overruns > 0 or \
+        (runner.counts.skipped == 0 and np.all(np.diff(node.nows) == 50_000_000))
+
+
+def test_a_trigger_the_node_does_not_subscribe_is_a_user_error(bus: Bus) -> None:
+    node, runner, _ = _runner(bus, make_clock("wall"), 0.05)
+    runner.config.trigger, runner.config.trigger_timeout = "plan", 0.02
+    with pytest.raises(UserError, match="its trigger 'plan' is not a topic it subscribes to "
+                                        r"\(it subscribes to: joint_command\)"):
+        runner.run()
+    assert node.nows == []
 
 
 def test_hosted_wall_loop_waits_for_start_then_safe_stop_holds(bus: Bus) -> None:

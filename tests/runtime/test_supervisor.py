@@ -144,6 +144,35 @@ def test_sigkill_with_restart_policy_restarts_only_that_node(tmp_path: Path) -> 
 
 
 @pytest.mark.slow
+def test_a_triggered_node_steps_on_its_input_and_on_its_timeout_while_it_is_gone(
+        tmp_path: Path) -> None:
+    # the controller (10 Hz here, time-out 75 ms) is triggered by the 60 Hz sensor's
+    # joint_state, across processes; while the killed sensor restarts (after 1 s: a restart
+    # alone can take less than 3 of its periods) it steps on its time-out
+    path = _graph(tmp_path, tmp_path / "sink.jsonl")
+    with _supervisor(path, **{"nodes.controller.trigger": "joint_state",
+                              "nodes.controller.rate": 10,
+                              "nodes.sensor.on_crash.backoff": 1}) as (sup, _, _):
+        controller = sup.children["controller"]
+
+        def beat() -> dict:
+            return controller.status or {"ticks": 0, "untriggered": 0}
+
+        def triggered() -> int:     # steps released by a joint_state (not the time-out)
+            status = beat()
+            return status["ticks"] - status["untriggered"]
+
+        # counts only (a loaded machine may let a step go on its time-out now and then)
+        _until(lambda: _ready(sup) and triggered() >= 10, "ten triggered controller steps")
+        sensor = sup.children["sensor"]
+        os.kill(sensor.proc.pid, signal.SIGKILL)
+        _until(lambda: beat()["untriggered"] >= 3, "steps on the time-out")
+        _until(lambda: sensor.restarts == 1 and _ready(sup), "the restarted sensor")
+        steps = triggered()
+        _until(lambda: triggered() >= steps + 10, "ten steps triggered by the new sensor")
+
+
+@pytest.mark.slow
 def test_sigkill_with_stop_policy_fails_the_run(tmp_path: Path) -> None:
     with _supervisor(_graph(tmp_path, tmp_path / "sink.jsonl")) as (sup, thread, result):
         _until(lambda: _ready(sup), "all nodes ready")
