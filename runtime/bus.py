@@ -553,11 +553,11 @@ class Publisher:
             raise UserError(f"the publisher of {self.topic!r} is closed")
 
     def _full(self, buf: np.ndarray, stamp: int) -> bytes:
-        """The envelope with the whole record, for the network path."""
-        if buf is not self._net_view:
-            _raw(self._net_view)[:] = _raw(buf)
+        """The envelope with the whole record, for the network path (one copy of the record)."""
         _ENV.pack_into(self._net, 0, _MAGIC, _INLINE, 0, self._names, self._fp, self.seq, stamp, 0)
-        return bytes(self._net)
+        if buf is self._net_view:
+            return bytes(self._net)
+        return b"".join((memoryview(self._net)[:self._head], _raw(buf).data))
 
     def close(self) -> None:
         """Withdraw the publisher and remove its segment."""
