@@ -50,8 +50,6 @@ params:
   beta2: 0.75
   hold_deg: [2.0, 5.0]   # goal hold at the 180 deg target, as the sphere's (rotate_sphere.yaml)
   hold_gap: 0.006
-  warmstart_resample: 0.5
-  force_ref_scale: 0.01
   tracker:
     K_P: 4.0
     K_D: 1.0

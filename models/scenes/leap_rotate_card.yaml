@@ -54,8 +54,6 @@ params:
     self_collision: 0.0
   beta1: 0.5
   beta2: 0.75
-  warmstart_resample: 0.5
-  force_ref_scale: 0.05
   tracker:
     K_P: 4.0
     K_D: 1.0

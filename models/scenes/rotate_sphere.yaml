@@ -65,8 +65,6 @@ params:
                          # final error 0.016 rad against 0.104); on the nominal plant it costs
                          # nothing (100 trials, seed 1000: final error 0.0066 against 0.0063
                          # rad, hold S.D. 0.0048 against 0.0055), hence on (README)
-  warmstart_resample: 0.5  # spline knots every 0.5 h
-  force_ref_scale: 0.01  # tracker force reference = 0.01 x CQDC dual force
   tracker:               # HFMC MPC (eqs. 3-6, 15-24, Table III)
     K_P: 4.0
     K_D: 1.0
@@ -92,8 +90,6 @@ params:
     lead: 0.1
   task:                  # benchmark protocol
     goal: orientation
-    n_targets: 100
-    max_target_angle_deg: 90.0
     timeout: 60.0
     success_error_deg: 8.0
 
