@@ -121,6 +121,9 @@ class Trajectory:
     low_stamps: np.ndarray | None = None   # (C,) times of tracker commands (low level)
     t_contact: np.ndarray | None = None    # (S,) times of the contact flags
     in_contact: np.ndarray | None = None   # (S, nc) fingertip contact flags (ground truth)
+    plan_t0: np.ndarray | None = None      # (P,) each plan's start [s] (its first knot)
+    plan_quats: np.ndarray | None = None   # (P, N+1, 4) the sphere's planned orientation
+    plan_h: float | None = None            # s, the plans' knot spacing
     extra: dict = field(default_factory=dict)
 
 
@@ -320,7 +323,7 @@ def read_log(path: Path, ignore: tuple[str, ...] = ()) -> Trajectory:
     t_obj, poses, _ = reader.decode(OBJECT_POSE_TRUE)      # scored on the truth
     t_tac, tactile, _ = reader.decode(TACTILE) if TACTILE in topics else (None, None, None)
     t_js, js, _ = reader.decode(JOINT_STATE)
-    t_plan, _, _ = reader.decode(PLAN)
+    t_plan, plans, _ = reader.decode(PLAN)
     low = reader.decode(JOINT_COMMAND)[0] if JOINT_COMMAND in topics else None
     status = node_status(reader, ignore)
     t0 = min(int(t_obj[0]), int(t_js[0])) if len(t_obj) and len(t_js) else 0
@@ -330,6 +333,9 @@ def read_log(path: Path, ignore: tuple[str, ...] = ()) -> Trajectory:
                       None if low is None else (low - t0) * s,
                       t_contact=None if t_tac is None else (t_tac - t0) * s,
                       in_contact=None if tactile is None else np.array(tactile["in_contact"], bool),
+                      plan_t0=(plans["t0"] - t0) * s if len(plans) else None,
+                      plan_quats=np.array(plans["x"][:, :, :4]) if len(plans) else None,
+                      plan_h=float(plans["h"][0]) if len(plans) else None,
                       extra={"nodes": status})
 
 
@@ -366,6 +372,10 @@ def run_trial(spec: TrialSpec) -> dict:
     out = {"index": spec.index, "target": spec.target, **m.to_dict(),
            "curve_t": grid.round(4).tolist(), "curve_error": curve.round(6).tolist(),
            "wall_s": time.perf_counter() - start, **traj.extra}
+    if traj.plan_quats is not None:
+        out["plan_following"] = metrics.plan_following(traj.t_obj, traj.quats, target,
+                                                       traj.plan_t0, traj.plan_quats,
+                                                       traj.plan_h)
     if spec.disturbances:
         out["pulses"] = pulse_recoveries(traj.t_obj, err, spec.disturbances,
                                          np.deg2rad(spec.threshold_deg))
@@ -593,6 +603,9 @@ def _group_summary(group: Group, disturbances: list[dict]) -> dict:
     out = {"label": group.label, "noise_sigma": group.noise_sigma,
            "sim_variant": group.sim_variant, "row": row,
            "failed_trials": len(results) - len(good), "trials": results}
+    following = [r["plan_following"] for r in results if "plan_following" in r]
+    if following:
+        out["plan_following"] = metrics.pool_plan_following(following)
     if disturbances:
         pulses = [p for r in results for p in r.get("pulses", [])]
         big = [p for p in pulses if p["peak_error"] is not None

@@ -33,6 +33,11 @@ Beside the paper's columns, figures that a best instant cannot flatter:
 - the contact breaks per second in the hold window (the hold S.D.'s): counted from the
   success on, the breaks include the regrasps of the last approach from 8 degrees.
 
+How the realised motion follows the plans (:func:`plan_following`, a diagnostic, not a Table II
+figure): per band of the error at a plan's start, how far each plan meant to turn the object
+toward the target over its first knots, how far the object turned toward it over the same
+time, and the cosine between the two rotations.
+
 For the open-door task's door (:func:`door_opening`): its largest and final angle, when the
 latch released and when the door first passed the opening angle (30 deg in the issue).
 
@@ -55,6 +60,8 @@ from inhand.core.scene_params import SUCCESS_DEG  # the paper's 8 degrees (a sce
 ACC_RATE = 10.0
 HOLD_FROM = 0.5   # the hold window starts at this fraction of the trial's duration
 LIFT_OFF_S = 0.1  # s, a contact break that lasts at least this long is a lift-off
+PLAN_BANDS_DEG = ((8.0, 2.0), (2.0, 0.5), (0.5, 0.0))   # plan_following's error bands
+PLAN_KNOTS = 5    # plan_following compares the first this many knots of each plan
 
 
 def orientation_error(quats: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -247,6 +254,66 @@ def trial_metrics(t_obj: np.ndarray, quats: np.ndarray, target: np.ndarray,
                         mean_error_after=None if after is None else float(np.mean(after)),
                         contact_breaks_per_s=breaks, error_sd_hold=sd_hold,
                         lift_offs_per_s=lift_offs, contact_breaks_hold_per_s=breaks_hold)
+
+
+def plan_following(t_obj: np.ndarray, quats: np.ndarray, target: np.ndarray,
+                   t_plan: np.ndarray, plan_quats: np.ndarray, h: float,
+                   knots: int = PLAN_KNOTS,
+                   bands_deg: tuple[tuple[float, float], ...] = PLAN_BANDS_DEG) -> list[dict]:
+    """Planned against realised object rotation, per band of the orientation error.
+
+    t_obj (T,) [s], quats (T, 4) the object's orientation (x, y, z, w); target (4,); t_plan
+    (P,) [s] each plan's start (its first knot's time), plan_quats (P, N+1, 4) the object
+    orientation at its knots, h [s] the knot spacing. Each plan whose ``knots`` knots end
+    within the record is compared with the object's rotation from the sample at its start
+    to the sample ``knots`` x h later, both as world-frame rotation vectors. One dict per
+    band (hi_deg, lo_deg) of the error at the plan's start (hi excluded): plans (count),
+    planned / realised (mean rotation toward the target [rad], the rotation vector on the
+    target's direction), planned_angle / realised_angle (mean rotation angle [rad]) and cos
+    (mean cosine between the planned and the realised rotation); None for a band without
+    plans."""
+    t_obj, quats = np.asarray(t_obj, float), np.asarray(quats, float).reshape(-1, 4)
+    t_plan, plan_quats = np.asarray(t_plan, float), np.asarray(plan_quats, float)
+    if plan_quats.ndim != 3 or plan_quats.shape[1] <= knots or len(plan_quats) != len(t_plan):
+        raise ValueError(f"plan_quats: (P, more than {knots}, 4) for {len(t_plan)} plans "
+                         f"expected, got shape {plan_quats.shape}")
+    i0 = np.searchsorted(t_obj, t_plan)
+    i1 = np.searchsorted(t_obj, t_plan + knots * h - 1e-9)
+    ok = i1 < len(t_obj)
+    i0, i1, plans = i0[ok], i1[ok], plan_quats[ok]
+    planned = so3.log(so3.mul(plans[:, knots], so3.conj(plans[:, 0])))   # (P, 3)
+    realised = so3.log(so3.mul(quats[i1], so3.conj(quats[i0])))
+    to_goal = so3.log(so3.mul(np.asarray(target, float), so3.conj(quats[i0])))
+    norm = np.linalg.norm(to_goal, axis=1, keepdims=True)
+    unit = np.divide(to_goal, norm, out=np.zeros_like(to_goal), where=norm > 0)
+    p_angle, r_angle = np.linalg.norm(planned, axis=1), np.linalg.norm(realised, axis=1)
+    cos = np.sum(planned * realised, axis=1) / np.maximum(p_angle * r_angle, 1e-300)
+    error = np.degrees(norm[:, 0])
+    figures = {"planned": np.sum(planned * unit, axis=1),
+               "realised": np.sum(realised * unit, axis=1),
+               "planned_angle": p_angle, "realised_angle": r_angle, "cos": cos}
+    out = []
+    for hi, lo in bands_deg:
+        m = (error >= lo) & (error < hi)
+        out.append({"hi_deg": hi, "lo_deg": lo, "plans": int(m.sum()),
+                    **{k: float(np.mean(v[m])) if m.any() else None
+                       for k, v in figures.items()}})
+    return out
+
+
+def pool_plan_following(trials: list[list[dict]]) -> list[dict]:
+    """:func:`plan_following` of several trials as one: per band, the plans' total and each
+    figure's mean over all their plans (None where no trial has a plan in the band)."""
+    if not trials:
+        return []
+    out = []
+    for bands in zip(*trials, strict=True):
+        n = sum(b["plans"] for b in bands)
+        row = {"hi_deg": bands[0]["hi_deg"], "lo_deg": bands[0]["lo_deg"], "plans": n}
+        for key in ("planned", "realised", "planned_angle", "realised_angle", "cos"):
+            row[key] = (sum(b[key] * b["plans"] for b in bands if b["plans"]) / n) if n else None
+        out.append(row)
+    return out
 
 
 def mean_defined(values: list[float | None]) -> float | None:

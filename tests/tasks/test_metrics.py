@@ -199,3 +199,57 @@ def test_planar_reach_needs_the_yaw_and_the_centre_at_once() -> None:
     never = planar_reach(t, q * [5.0, 5.0, 1.0, 1.0], target, deg(8.0), 0.01)
     assert not never["success"] and never["time_to_success"] is None
     assert never["mean_error_after"] is None
+
+
+def _turning(t: np.ndarray, axis: np.ndarray, rate: float) -> np.ndarray:
+    """Orientations (T, 4) turning about a fixed world axis at rate [rad/s] from identity."""
+    return Rotation.from_rotvec(np.outer(t * rate, axis)).as_quat()
+
+
+def test_plan_following_of_plans_executed_and_ignored() -> None:
+    """Plans that turn the sphere about x toward a target 10 deg ahead. Executed: the realised
+    rotation is the planned one (cos 1, the same progress). Ignored (the sphere turns about z
+    at the same rate): cos 0 and no progress toward the target, though the angles match."""
+    h, n = 0.1, 10
+    x = np.array([1.0, 0.0, 0.0])
+    rate = np.deg2rad(1.0)                      # 1 deg/s: the error falls from 10 deg to 4
+    target = Rotation.from_rotvec(x * np.deg2rad(10.0)).as_quat()
+    t = np.arange(0.0, 6.0, 1 / 60)
+    t_plan = np.arange(0.0, 5.0, h)
+    knots = t_plan[:, None] + np.arange(n + 1) * h
+    plans = _turning(knots.ravel(), x, rate).reshape(len(t_plan), n + 1, 4)
+    bands = ((12.0, 7.05), (7.05, 0.0), (0.5, 0.0))
+    done = metrics.plan_following(t, _turning(t, x, rate), target, t_plan, plans, h,
+                                  bands_deg=bands)
+    assert [b["plans"] for b in done] == [30, 20, 0]     # errors 10 .. 5.1 deg at the plans
+    step = rate * metrics.PLAN_KNOTS * h
+    for b in done[:2]:
+        assert b["cos"] == pytest.approx(1.0, abs=1e-6)
+        assert b["planned"] == pytest.approx(step, rel=1e-6)
+        assert b["realised"] == pytest.approx(step, rel=0.05)   # 60 Hz samples
+    assert done[2]["cos"] is None and done[2]["realised"] is None
+    # the sphere turns about z instead: it stays ~10 deg from the target; a record that ends
+    # at 5 s leaves out the plans whose first knots end after it
+    short = t[t < 5.0]
+    ignored = metrics.plan_following(short, _turning(short, np.array([0.0, 0.0, 1.0]), rate),
+                                     target, t_plan, plans, h, bands_deg=bands)
+    b = ignored[0]
+    assert b["plans"] == len(t_plan) - metrics.PLAN_KNOTS
+    assert abs(b["cos"]) < 0.05
+    assert -0.3 * step < b["realised"] <= 0.0   # turning about z tilts the target's direction
+    assert b["realised_angle"] == pytest.approx(b["planned_angle"], rel=0.05)
+    with pytest.raises(ValueError, match="plan_quats"):
+        metrics.plan_following(t, _turning(t, x, rate), target, t_plan, plans[:, :3], h)
+
+
+def test_pooled_plan_following_weights_by_plans() -> None:
+    a = [{"hi_deg": 8.0, "lo_deg": 2.0, "plans": 1, "planned": 1.0, "realised": 0.0,
+          "planned_angle": 1.0, "realised_angle": 1.0, "cos": 1.0}]
+    b = [{"hi_deg": 8.0, "lo_deg": 2.0, "plans": 3, "planned": 3.0, "realised": 1.0,
+          "planned_angle": 3.0, "realised_angle": 1.0, "cos": 0.0}]
+    empty = [dict(a[0], plans=0, **{k: None for k in ("planned", "realised", "planned_angle",
+                                                     "realised_angle", "cos")})]
+    pooled = metrics.pool_plan_following([a, b, empty])
+    assert pooled[0]["plans"] == 4
+    assert pooled[0]["planned"] == pytest.approx(2.5) and pooled[0]["cos"] == pytest.approx(0.25)
+    assert metrics.pool_plan_following([empty])[0]["cos"] is None
