@@ -31,6 +31,11 @@ nodes:
     driver: mujoco
     rate: 60
     role: actuator
+    # real-time priority (SCHED_FIFO 10) for the sim and the tracker, the loop from a joint
+    # state to its command; a warning, and a normal run, where the user may not have it. The
+    # tracker's sensor-to-command p99 on this 2-core machine, quiet, 20 s runs: 4.5 / 4.3 ms
+    # with it, 5.1 / 5.2 ms without (`inhand info`; README "Latency")
+    realtime: true
     params:
       scene: rotate_sphere
       seed: 0
@@ -50,6 +55,7 @@ nodes:
     class: inhand.controllers.tracker_node:TrackerNode
     rate: 30
     trigger: joint_state   # wall clock: steps when the sim's joint_state arrives (runtime/node.py)
+    realtime: true         # as the sim's
     latency: budget   # lockstep: its output is seen one budget after its tick, as in real time
     params:
       scene: rotate_sphere
