@@ -16,8 +16,9 @@ subscribes to any channel, closes its bus subscription; it opens it again when a
 subscribes (a topic that first appears while nobody watches is advertised from then on).
 It never slows the run: the bus callback copies a record into a bounded queue (``queue``
 records; a full queue drops the record and counts it: ``dropped`` in the heartbeat's
-``rejected``) and returns; a worker thread encodes only the channels some viewer subscribes
-to and hands them to the server, which keeps at most ``backlog`` messages per viewer and drops
+``rejected``) and returns; a worker thread, every ``SEND_PERIOD`` s, encodes the queue's
+records for the channels some viewer subscribes to and hands them to the server in a burst
+(as :class:`LiveTap` does), which keeps at most ``backlog`` messages per viewer and drops
 the oldest when a viewer reads too slowly.
 
 Slow viewers: foxglove-sdk (0.30) exposes no count of the messages it drops for a viewer; it
@@ -28,7 +29,8 @@ the episodes of drops, never of the messages dropped.
 
 :class:`LiveTap` is the cheap live view: the recorder (param ``foxglove: true``, the twin
 launch file ``launch/sim_rotate_sphere_foxglove.yaml``) serves every message it writes as
-written, so nothing is received from the bus or encoded a second time; the ``foxglove`` node
+written, so nothing is received from the bus or encoded a second time, and hands them to the
+server in bursts, every ``SEND_PERIOD`` s; the ``foxglove`` node
 is for a run whose recorder does not write the views, or a viewer of its own process.
 
 :class:`LogServer` serves a recorded log the same way (``inhand play LOG --foxglove``): its
@@ -61,6 +63,7 @@ GEOMETRY_PERIOD = 2.0   # s between re-sent geometry messages
 REFRESH = 0.25          # s between looks at which channels have viewers
 STOP_TIMEOUT = 1.0      # s the server's stop may take before the process exits anyway
 IDLE_AFTER = 3.0        # s without a new topic and without a viewer: stop receiving
+SEND_PERIOD = 1 / 30    # s between the live tap's bursts of sends (a viewer's frame rate)
 
 
 SDK_OUTBOX_LOGGER = "foxglove.websocket.connected_client.send_lossy"
@@ -188,7 +191,6 @@ class FoxgloveNode(Node):
         self._geometry = [(sdk_channel(v.geometry_view()), v) for v in self.providers]
         self._served: dict[tuple[str, MessageType], _Served] = {}
         self._queue: collections.deque = collections.deque()
-        self._wake = threading.Event()
         self._stop = threading.Event()
         self.dropped = self.encode_errors = 0
         self._reported = self._reported_errors = 0
@@ -211,7 +213,6 @@ class FoxgloveNode(Node):
             self.dropped += 1
             return
         self._queue.append((topic, mtype, np.array(record, copy=True)))
-        self._wake.set()
 
     def _listen(self) -> None:
         self._subscription = self.ctx.bus.subscribe_all(self.feed)
@@ -247,9 +248,7 @@ class FoxgloveNode(Node):
         report_slow_viewers(self, self.slow_viewers)
 
     def _run(self) -> None:
-        while not self._stop.is_set():
-            self._wake.wait(0.1)
-            self._wake.clear()
+        while not self._stop.wait(SEND_PERIOD):   # the queue in bursts (see LiveTap)
             while self._queue:
                 topic, mtype, record = self._queue.popleft()
                 try:
@@ -290,7 +289,6 @@ class FoxgloveNode(Node):
         if self._subscription is not None:
             self._subscription.close()
         self._stop.set()
-        self._wake.set()
         self._thread.join(timeout=2.0)
         stop_server(self.server)
         self.log.info("foxglove: stopped (%d dropped, %d not encodable, cpu %.2f s)",
@@ -309,42 +307,91 @@ def report_slow_viewers(node: Node, slow: SlowViewers) -> None:
 class LiveTap:
     """The recorder's live view (its param ``foxglove``): every message the recorder writes,
     served as written; the cheapest live view, since nothing is received or encoded twice.
-    Called on the recorder's writer thread; a message goes out only when a viewer subscribes
-    to its channel (the server keeps ``backlog`` per viewer, dropping the oldest). The
-    once-written geometry is sent again every ``geometry_period`` s (:meth:`refresh`)."""
+    Called on the recorder's writer thread, it only queues a message whose channel some viewer
+    subscribes to (at most ``queue``; then it drops and counts it, ``dropped``); a thread of
+    its own hands the queue to the server every ``period`` s, in one burst: foxglove-sdk costs
+    a wake-up of its threads per send, so a burst costs a fraction of the same messages sent
+    one by one (README, Benchmarks). The server keeps ``backlog`` per viewer, dropping the
+    oldest. The once-written geometry is sent again every ``geometry_period`` s."""
 
     def __init__(self, host: str, port: int, name: str, wall_clock: bool = True,
-                 backlog: int = BACKLOG, geometry_period: float = GEOMETRY_PERIOD) -> None:
+                 backlog: int = BACKLOG, geometry_period: float = GEOMETRY_PERIOD,
+                 period: float = SEND_PERIOD, queue: int = QUEUE) -> None:
         self.server = start_server(host, port, backlog, name)
         self.url = f"ws://{host}:{self.server.port}"
         self.slow_viewers = SlowViewers()
         self.wall_clock = wall_clock
         self.geometry_period = geometry_period
+        self.period = period
+        self.queue_max = queue
+        self.dropped = self.errors = 0
+        self.error = ""                        # the newest message the server refused
+        self._reported = self._reported_errors = 0
         self._channels: dict[int, Any] = {}    # id(spec) -> sdk channel (specs live as long)
         self._specs: list[Any] = []            # keeps the specs alive, so their ids stay theirs
         self._geometry: tuple[Any, bytes] | None = None
         self._next_geometry = 0.0
+        self._pending: collections.deque = collections.deque()   # (channel, data, log time)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="foxglove-tap", daemon=True)
+        self._thread.start()
 
     def __call__(self, spec: Any, log_time: int, data: bytes) -> None:
         channel = self._channels.get(id(spec))
-        if channel is None:
+        if channel is None:   # advertised now, on its first message
             channel = self._channels[id(spec)] = sdk_channel(spec)
             self._specs.append(spec)
             if spec.topic == "scene/geometry":
                 self._geometry = channel, data
-        if channel.has_sinks():
-            channel.log(data, log_time=log_time if self.wall_clock and log_time > 0
-                        else time.time_ns())
+        if not channel.has_sinks():
+            return
+        if len(self._pending) >= self.queue_max:
+            self.dropped += 1
+            return
+        self._pending.append((channel, data, log_time if self.wall_clock and log_time > 0
+                              else time.time_ns()))
 
-    def refresh(self) -> None:
-        """Send the geometry again (every ``geometry_period`` s) to viewers that came later."""
+    def _run(self) -> None:
+        while not self._stop.wait(self.period):
+            self._send()
+
+    def _send(self) -> None:
+        pending = self._pending
+        while pending:
+            channel, data, log_time = pending.popleft()
+            self._log(channel, data, log_time)
         if self._geometry is not None and time.monotonic() >= self._next_geometry:
             self._next_geometry = time.monotonic() + self.geometry_period
-            channel, data = self._geometry
+            channel, data = self._geometry     # again, for the viewers that came later
             if channel.has_sinks():
-                channel.log(data, log_time=time.time_ns())
+                self._log(channel, data, time.time_ns())
+
+    def _log(self, channel: Any, data: bytes, log_time: int) -> None:
+        try:
+            channel.log(data, log_time=log_time)
+        except Exception as exc:   # the server refusing a message never stops the live view
+            self.errors += 1
+            self.error = f"{channel.topic()}: {type(exc).__name__}: {exc}"
+
+    def report(self, node: Node) -> None:
+        """Count in ``node``'s heartbeat and log what the live view lost since the last call:
+        messages the tap dropped (``live_dropped``), refused by the server (``view_errors``),
+        the SDK's slow-viewer reports (``viewer_full``)."""
+        if self.dropped > self._reported:
+            node.count("live_dropped", self.dropped - self._reported)
+            node.log.warning("foxglove: the live view dropped %d messages (its queue full)",
+                             self.dropped - self._reported)
+            self._reported = self.dropped
+        if self.errors > self._reported_errors:
+            node.count("view_errors", self.errors - self._reported_errors)
+            node.log.warning("foxglove: %d messages not served, the newest: %s",
+                             self.errors - self._reported_errors, self.error)
+            self._reported_errors = self.errors
+        report_slow_viewers(node, self.slow_viewers)
 
     def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=STOP_TIMEOUT)
         stop_server(self.server)
 
 

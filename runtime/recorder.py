@@ -427,10 +427,7 @@ class RecorderNode(Node):
 
     def step(self, now: int) -> None:
         if self.live is not None:
-            from inhand.runtime.foxglove_live import report_slow_viewers
-
-            self.live.refresh()
-            report_slow_viewers(self, self.live.slow_viewers)
+            self.live.report(self)
         drops = self.recorder.dropped + int(getattr(self._subscription, "lost", 0))
         if drops > self._reported_drops:
             self.count("dropped", drops - self._reported_drops)

@@ -233,7 +233,7 @@ def test_a_viewer_that_stops_reading_is_reported(clients) -> None:
     """foxglove-sdk drops a slow viewer's oldest messages without a count; its report of the
     full outbox is counted (the heartbeat's viewer_full), and the tap never blocks."""
     from inhand.core import messages
-    from inhand.runtime.foxglove_live import LiveTap, SlowViewers, stop_server
+    from inhand.runtime.foxglove_live import LiveTap, SlowViewers
     from inhand.runtime.mcap_codec import record_channel
 
     mtype = messages.define("big", [("data", "u1", (100_000,))])
@@ -253,4 +253,4 @@ def test_a_viewer_that_stops_reading_is_reported(clients) -> None:
             time.sleep(0.05)   # the SDK's log reaches Python's logging on its own thread
         assert time.monotonic() < deadline, "the full outbox was never reported"
     finally:
-        stop_server(tap.server)
+        tap.stop()
