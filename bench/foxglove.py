@@ -10,7 +10,12 @@ figures: the CPU time (user + system) of all processes of each run (start-up inc
 ``getrusage(RUSAGE_CHILDREN)``, and what the live view adds to it
 (the recorder serving what it writes, ``recorder.foxglove``); the messages the viewer
 received; the recorder's drops and the nodes' rates and overruns (the run summary). The
-target: the live view adds at most 5 % and the recorder drops nothing.
+run's total varies by several percent from run to run (the planner's work follows the
+sphere, whose motion differs with the wall clock's timing), more than the live view costs, so
+the figure to read is the recorder process's own CPU time (its log line at the end), the only
+process the live view runs in: ``added_recorder_cpu_pct``, its difference with and without,
+as a share of the whole run's CPU without. The target: the live view adds at most 5 % and
+the recorder drops nothing.
 """
 
 from __future__ import annotations
@@ -119,9 +124,13 @@ def one_run(launch: str, seconds: float, port: int | None, viewer_kind: str = "a
             viewer.join(timeout=5)
         if proc.returncode != 0:
             raise UserError(f"bench foxglove: {launch} failed: {err.strip()[-300:]}")
+        if not (Path(tmp) / SUMMARY).is_file():   # a run cut short (a start-up past --seconds)
+            raise UserError(f"bench foxglove: {launch} wrote no summary: {err.strip()[-300:]}")
         summary = json.loads((Path(tmp) / SUMMARY).read_text())
         dropped = re.search(r"'dropped': (\d+)", err)
+        recorder_cpu = re.search(r"recorded .*, cpu ([\d.]+) s", err)
     out = {"cpu_s": (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
+           "recorder_cpu_s": float(recorder_cpu.group(1)) if recorder_cpu else float("nan"),
            "recorder_dropped": int(dropped.group(1)) if dropped else -1}
     for node in NODES:
         out[f"{node}_rate"] = summary["nodes"][node]["rate"]
@@ -147,13 +156,20 @@ def run(args: argparse.Namespace) -> dict:
                              args.viewer))
     base = sum(r["cpu_s"] for r in without) / len(without)
     live = sum(r["cpu_s"] for r in with_) / len(with_)
+    recorder_base = sum(r["recorder_cpu_s"] for r in without) / len(without)
+    recorder_live = sum(r["recorder_cpu_s"] for r in with_) / len(with_)
     figures: dict = {"seconds": args.seconds, "repeats": len(without), "viewer": args.viewer,
                      "cpu_without_s": base, "cpu_with_s": live,
                      "added_cpu_pct": 100.0 * (live - base) / base,
+                     "recorder_cpu_without_s": recorder_base, "recorder_cpu_with_s": recorder_live,
+                     "added_recorder_cpu_pct": 100.0 * (recorder_live - recorder_base) / base,
                      "viewer_messages": min(r["viewer_messages"] for r in with_),
                      "recorder_dropped": max(r["recorder_dropped"] for r in without + with_)}
     figures["cpu_without_runs_s"] = ", ".join(f"{r['cpu_s']:.1f}" for r in without)
     figures["cpu_with_runs_s"] = ", ".join(f"{r['cpu_s']:.1f}" for r in with_)
+    figures["recorder_cpu_without_runs_s"] = ", ".join(f"{r['recorder_cpu_s']:.2f}"
+                                                       for r in without)
+    figures["recorder_cpu_with_runs_s"] = ", ".join(f"{r['recorder_cpu_s']:.2f}" for r in with_)
     for node_name in NODES:
         figures[f"{node_name}_rate_without"] = min(r[f"{node_name}_rate"] for r in without)
         figures[f"{node_name}_rate_with"] = min(r[f"{node_name}_rate"] for r in with_)

@@ -458,4 +458,5 @@ class RecorderNode(Node):
         self.recorder.close()
         if self.live is not None:
             self.live.stop()
-        self.log.info("recorded %s: %s", self.recorder.path, self.recorder.stats())
+        self.log.info("recorded %s: %s, cpu %.2f s", self.recorder.path, self.recorder.stats(),
+                      time.process_time())   # the process's, its threads' (bench foxglove)

@@ -254,3 +254,33 @@ def test_a_viewer_that_stops_reading_is_reported(clients) -> None:
         assert time.monotonic() < deadline, "the full outbox was never reported"
     finally:
         tap.stop()
+
+
+def test_the_tap_queues_what_a_viewer_watches_and_drops_past_its_queue(clients) -> None:
+    """The recorder's tap never blocks: it queues a watched channel's messages for its sender
+    thread (here: never due) and drops and counts those past ``queue``; an unwatched
+    channel's messages are not queued."""
+    from inhand.core import messages
+    from inhand.runtime.foxglove_live import LiveTap
+    from inhand.runtime.mcap_codec import record_channel
+
+    mtype = messages.define("small", [("data", "f8", (4,))])
+    watched, unwatched = record_channel("watched", mtype), record_channel("unwatched", mtype)
+    data = watched.encode(mtype.zeros())
+    tap = LiveTap("127.0.0.1", free_tcp_port(), "test", period=3600.0, queue=10)
+    try:
+        client = clients(tap.server.port)
+        tap(watched, 1, data)
+        tap(unwatched, 1, data)
+        client.wait_for(["watched", "unwatched"])
+        client.subscribe(["watched"])
+        deadline = time.monotonic() + 20
+        while not tap._channels[id(watched)].has_sinks():
+            assert time.monotonic() < deadline, "the subscription never reached the server"
+            time.sleep(0.02)
+        for k in range(25):
+            tap(watched, 2 + k, data)
+            tap(unwatched, 2 + k, data)
+        assert tap.dropped == 15
+    finally:
+        tap.stop()
