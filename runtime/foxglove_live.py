@@ -312,7 +312,8 @@ class LiveTap:
     its own hands the queue to the server every ``period`` s, in one burst: foxglove-sdk costs
     a wake-up of its threads per send, so a burst costs a fraction of the same messages sent
     one by one (README, Benchmarks). The server keeps ``backlog`` per viewer, dropping the
-    oldest. The once-written geometry is sent again every ``geometry_period`` s."""
+    oldest. The once-written geometry is sent again every ``geometry_period`` s.
+    :meth:`stop` sends what is still queued first."""
 
     def __init__(self, host: str, port: int, name: str, wall_clock: bool = True,
                  backlog: int = BACKLOG, geometry_period: float = GEOMETRY_PERIOD,
@@ -354,6 +355,7 @@ class LiveTap:
     def _run(self) -> None:
         while not self._stop.wait(self.period):
             self._send()
+        self._send()   # what was queued before the stop (the log has it)
 
     def _send(self) -> None:
         pending = self._pending

@@ -284,3 +284,63 @@ def test_the_tap_queues_what_a_viewer_watches_and_drops_past_its_queue(clients) 
         assert tap.dropped == 15
     finally:
         tap.stop()
+
+
+def _watched_tap(clients, topic: str, **options):
+    """A LiveTap serving ``topic`` and a viewer subscribed to it (the server knows it)."""
+    from inhand.core import messages
+    from inhand.runtime.foxglove_live import LiveTap
+    from inhand.runtime.mcap_codec import record_channel
+
+    mtype = messages.define("small", [("data", "f8", (4,))])
+    spec = record_channel(topic, mtype)
+    record = mtype.zeros()
+    record["data"] = [1.0, 2.0, 3.0, 4.0]
+    data = spec.encode(record)
+    tap = LiveTap("127.0.0.1", free_tcp_port(), "test", **options)
+    client = clients(tap.server.port)
+    tap(spec, 1, data)                                 # advertised once first logged
+    client.wait_for([topic])
+    subs = client.subscribe([topic])
+    deadline = time.monotonic() + 20
+    while not tap._channels[id(spec)].has_sinks():
+        assert time.monotonic() < deadline, "the subscription never reached the server"
+        time.sleep(0.02)
+    return tap, spec, data, client, subs
+
+
+def test_the_tap_sends_what_it_queued_at_its_stop_with_the_records_times(clients) -> None:
+    """Messages still queued when the recorder stops reach the viewer (the log has them),
+    each stamped with its record's time."""
+    tap, spec, data, client, _ = _watched_tap(clients, "watched", period=3600.0)
+    try:
+        for k in range(5):
+            tap(spec, 1_000 + k, data)
+    finally:
+        tap.stop()
+    from websockets.exceptions import ConnectionClosed
+
+    got = []
+    with pytest.raises(ConnectionClosed):   # the server closes the connection when it stops
+        while True:                          # after the messages it was handed
+            msg = client.ws.recv(timeout=20)
+            if isinstance(msg, bytes) and msg[0] == MESSAGE_DATA:
+                got.append((struct.unpack_from("<Q", msg, 5)[0], msg[13:]))
+    assert got == [(1_000 + k, data) for k in range(5)]
+
+
+def test_a_message_the_server_refuses_is_counted_and_the_tap_keeps_sending(clients) -> None:
+    tap, spec, data, client, subs = _watched_tap(clients, "watched")
+    try:
+        tap(spec, 5, None)          # not bytes: foxglove-sdk's log raises TypeError
+        tap(spec, 6, data)
+        deadline = time.monotonic() + 20
+        got: list = []
+        while not got and time.monotonic() < deadline:
+            got += client.collect(subs, 0.5)["watched"]
+        assert got == [(6, data)]
+        assert tap.errors == 1 and "watched: TypeError" in tap.error
+        assert tap._thread.is_alive()
+    finally:
+        tap.stop()
+
