@@ -7,8 +7,8 @@ authentication; docs/security.md). It serves every bus topic of the run as the r
 it (the CDR record channel and the pose views, :mod:`inhand.runtime.mcap_codec`) and the scene
 views of the entry points ``inhand.views`` (the hand's link frames, geometry, goal ghost,
 forces, plan paths: :mod:`inhand.models.foxglove_scene`), each at its topic's rate. The
-geometry is sent again every ``geometry_period`` seconds, so a viewer that connects later sees
-the hand.
+geometry is sent again when a viewer subscribes to it (at the next look, every ``REFRESH`` s),
+so a viewer that connects later sees the hand at once, and every ``geometry_period`` seconds.
 
 Unwatched, it costs the run nothing but its process: it receives the run's records until every
 topic has been advertised (no new topic for ``idle_after`` seconds) and then, while no viewer
@@ -45,7 +45,7 @@ import os
 import sys
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any, ClassVar
 
 import numpy as np
@@ -59,7 +59,7 @@ from inhand.runtime.plugins import load_views
 HOST, PORT = "127.0.0.1", 8765
 QUEUE = 2000            # records waiting for the worker before drops start
 BACKLOG = 256           # messages the server keeps per viewer (then drops the oldest)
-GEOMETRY_PERIOD = 2.0   # s between re-sent geometry messages
+GEOMETRY_PERIOD = 2.0   # s between re-sent geometry messages (and at once to a new viewer)
 REFRESH = 0.25          # s between looks at which channels have viewers
 STOP_TIMEOUT = 1.0      # s the server's stop may take before the process exits anyway
 IDLE_AFTER = 3.0        # s without a new topic and without a viewer: stop receiving
@@ -115,18 +115,30 @@ def _watch_outboxes() -> None:
         foxglove.set_log_level(logging.INFO)
 
 
-def start_server(host: str, port: int, backlog: int, name: str) -> Any:
+def start_server(host: str, port: int, backlog: int, name: str,
+                 on_subscribe: Callable[[str], None] | None = None) -> Any:
     """foxglove-sdk's WebSocket server on ``host:port``; UserError (one line) when the SDK is
-    not installed or the port cannot be bound."""
+    not installed or the port cannot be bound. ``on_subscribe(topic)``: called (on one of the
+    SDK's threads) when a viewer subscribes to a channel, once the channel has it as a sink."""
     try:
         import foxglove
+        from foxglove.websocket import ServerListener
     except ImportError:
         raise UserError("the foxglove live view needs foxglove-sdk: "
                         "pip install 'inhand[foxglove]'") from None
     _watch_outboxes()
+
+    listener = None
+    if on_subscribe is not None:
+        class Listener(ServerListener):   # the SDK's no-op defaults for its other callbacks
+            def on_subscribe(self, client: Any, channel: Any) -> None:
+                on_subscribe(channel.topic)
+
+        listener = Listener()
     try:
         return foxglove.start_server(name=name, host=host, port=int(port),
-                                     message_backlog_size=int(backlog))
+                                     message_backlog_size=int(backlog),
+                                     server_listener=listener)
     except (RuntimeError, OSError, ValueError) as exc:
         raise UserError(f"foxglove: cannot serve on {host}:{port}: {exc}") from None
 
@@ -137,6 +149,27 @@ def stop_server(server: Any, timeout: float = STOP_TIMEOUT) -> None:
     thread = threading.Thread(target=server.stop, name="foxglove-stop", daemon=True)
     thread.start()
     thread.join(timeout)
+
+
+class Subscribed:
+    """An ``on_subscribe`` of :func:`start_server`: whether a viewer subscribed to one of
+    ``topics`` since the last :meth:`take` (set on the SDK's thread, taken on another)."""
+
+    def __init__(self, topics: Iterable[str]) -> None:
+        self.topics = frozenset(topics)
+        self._event = threading.Event()
+
+    def __call__(self, topic: str) -> None:
+        if topic in self.topics:
+            self._event.set()
+
+    def take(self) -> bool:
+        """Whether one subscribed since the last call (a subscription during the call counts
+        for the next, so a send after the call reaches it either way)."""
+        if not self._event.is_set():
+            return False
+        self._event.clear()
+        return True
 
 
 def sdk_channel(spec: Any) -> Any:
@@ -186,9 +219,12 @@ class FoxgloveNode(Node):
         self.geometry_period = float(p["geometry_period"])
         self.idle_after = float(p["idle_after"])
         self.providers = load_views(os.environ.get("INHAND_LAUNCH", "")) if self.views else []
+        views = [v.geometry_view() for v in self.providers]
+        self._geometry_wanted = Subscribed(view.topic for view in views)
         self.server = start_server(str(p["host"]), int(p["port"]), int(p["backlog"]),
-                                   f"inhand {ctx.run_id}")
-        self._geometry = [(sdk_channel(v.geometry_view()), v) for v in self.providers]
+                                   f"inhand {ctx.run_id}", self._geometry_wanted)
+        self._geometry = [(sdk_channel(view), v)
+                          for view, v in zip(views, self.providers, strict=True)]
         self._served: dict[tuple[str, MessageType], _Served] = {}
         self._queue: collections.deque = collections.deque()
         self._stop = threading.Event()
@@ -232,7 +268,7 @@ class FoxgloveNode(Node):
         elif self._subscription is not None and not watched and quiet:
             self._subscription.close()   # nobody watches: stop receiving the run's records
             self._subscription = None
-        if time.monotonic() >= self._next_geometry:
+        if self._geometry_wanted.take() or time.monotonic() >= self._next_geometry:
             self._next_geometry = time.monotonic() + self.geometry_period
             for channel, provider in self._geometry:
                 if channel.has_sinks():
@@ -312,13 +348,14 @@ class LiveTap:
     its own hands the queue to the server every ``period`` s, in one burst: foxglove-sdk costs
     a wake-up of its threads per send, so a burst costs a fraction of the same messages sent
     one by one (README, Benchmarks). The server keeps ``backlog`` per viewer, dropping the
-    oldest. The once-written geometry is sent again every ``geometry_period`` s.
-    :meth:`stop` sends what is still queued first."""
+    oldest. The once-written geometry is sent again in the next burst when a viewer subscribes
+    to it, and every ``geometry_period`` s. :meth:`stop` sends what is still queued first."""
 
     def __init__(self, host: str, port: int, name: str, wall_clock: bool = True,
                  backlog: int = BACKLOG, geometry_period: float = GEOMETRY_PERIOD,
                  period: float = SEND_PERIOD, queue: int = QUEUE) -> None:
-        self.server = start_server(host, port, backlog, name)
+        self._geometry_wanted = Subscribed(["scene/geometry"])   # (models/foxglove_scene)
+        self.server = start_server(host, port, backlog, name, self._geometry_wanted)
         self.url = f"ws://{host}:{self.server.port}"
         self.slow_viewers = SlowViewers()
         self.wall_clock = wall_clock
@@ -342,7 +379,7 @@ class LiveTap:
         if channel is None:   # advertised now, on its first message
             channel = self._channels[id(spec)] = sdk_channel(spec)
             self._specs.append(spec)
-            if spec.topic == "scene/geometry":
+            if spec.topic in self._geometry_wanted.topics:
                 self._geometry = channel, data
         if not channel.has_sinks():
             return
@@ -362,7 +399,8 @@ class LiveTap:
         while pending:
             channel, data, log_time = pending.popleft()
             self._log(channel, data, log_time)
-        if self._geometry is not None and time.monotonic() >= self._next_geometry:
+        if self._geometry is not None and (self._geometry_wanted.take()
+                                           or time.monotonic() >= self._next_geometry):
             self._next_geometry = time.monotonic() + self.geometry_period
             channel, data = self._geometry     # again, for the viewers that came later
             if channel.has_sinks():

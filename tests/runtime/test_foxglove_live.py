@@ -344,3 +344,21 @@ def test_a_message_the_server_refuses_is_counted_and_the_tap_keeps_sending(clien
     finally:
         tap.stop()
 
+
+def test_a_viewer_that_subscribes_later_gets_the_geometry_at_once(clients) -> None:
+    """The geometry, written once, is sent again when a viewer subscribes to it (here its
+    periodic re-send is never due after the first)."""
+    tap, _, data, first, subs = _watched_tap(clients, "scene/geometry",
+                                             geometry_period=3600.0)
+    try:
+        for viewer in (first, clients(tap.server.port)):   # the second comes mid-run
+            if viewer is not first:
+                viewer.wait_for(["scene/geometry"])
+                subs = viewer.subscribe(["scene/geometry"])
+            deadline = time.monotonic() + 20
+            got: list = []
+            while not got and time.monotonic() < deadline:
+                got += viewer.collect(subs, 0.5)["scene/geometry"]
+            assert got and got[0][1] == data, "the geometry never reached the viewer"
+    finally:
+        tap.stop()
