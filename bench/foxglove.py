@@ -129,8 +129,11 @@ def one_run(launch: str, seconds: float, port: int | None, viewer_kind: str = "a
         summary = json.loads((Path(tmp) / SUMMARY).read_text())
         dropped = re.search(r"'dropped': (\d+)", err)
         recorder_cpu = re.search(r"recorded .*, cpu ([\d.]+) s", err)
+        if recorder_cpu is None:   # the recorder did not close (killed), or its line changed
+            raise UserError(f"bench foxglove: {launch}: no recorder line 'recorded ..., cpu "
+                            f"N s' in the run's output: {err.strip()[-300:]}")
     out = {"cpu_s": (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
-           "recorder_cpu_s": float(recorder_cpu.group(1)) if recorder_cpu else float("nan"),
+           "recorder_cpu_s": float(recorder_cpu.group(1)),
            "recorder_dropped": int(dropped.group(1)) if dropped else -1}
     for node in NODES:
         out[f"{node}_rate"] = summary["nodes"][node]["rate"]
