@@ -273,14 +273,10 @@ class FoxgloveNode(Node):
             for channel, provider in self._geometry:
                 if channel.has_sinks():
                     channel.log(provider.geometry(time.time_ns()), log_time=time.time_ns())
-        if self.dropped > self._reported:
-            self.count("dropped", self.dropped - self._reported)
-            self._reported = self.dropped
-        if self.encode_errors > self._reported_errors:
-            self.count("view_errors", self.encode_errors - self._reported_errors)
-            self.log.warning("foxglove: %d messages not encodable, the newest: %s",
-                             self.encode_errors - self._reported_errors, self._error)
-            self._reported_errors = self.encode_errors
+        self._reported = report_new(self, "dropped", self.dropped, self._reported)
+        self._reported_errors = report_new(
+            self, "view_errors", self.encode_errors, self._reported_errors,
+            "foxglove: %d messages not encodable, the newest: %s", self._error)
         report_slow_viewers(self, self.slow_viewers)
 
     def _run(self) -> None:
@@ -329,6 +325,17 @@ class FoxgloveNode(Node):
         stop_server(self.server)
         self.log.info("foxglove: stopped (%d dropped, %d not encodable, cpu %.2f s)",
                       self.dropped, self.encode_errors, time.process_time())
+
+
+def report_new(node: Node, kind: str, total: int, reported: int, warning: str = "",
+               *args: Any) -> int:
+    """Count in ``node``'s heartbeat (``kind``) the ``total - reported`` new ones, with the
+    ``warning`` (its first ``%d`` that number, then ``args``) if any; the new ``reported``."""
+    if total > reported:
+        node.count(kind, total - reported)
+        if warning:
+            node.log.warning(warning, total - reported, *args)
+    return max(total, reported)
 
 
 def report_slow_viewers(node: Node, slow: SlowViewers) -> None:
@@ -417,16 +424,12 @@ class LiveTap:
         """Count in ``node``'s heartbeat and log what the live view lost since the last call:
         messages the tap dropped (``live_dropped``), refused by the server (``view_errors``),
         the SDK's slow-viewer reports (``viewer_full``)."""
-        if self.dropped > self._reported:
-            node.count("live_dropped", self.dropped - self._reported)
-            node.log.warning("foxglove: the live view dropped %d messages (its queue full)",
-                             self.dropped - self._reported)
-            self._reported = self.dropped
-        if self.errors > self._reported_errors:
-            node.count("view_errors", self.errors - self._reported_errors)
-            node.log.warning("foxglove: %d messages not served, the newest: %s",
-                             self.errors - self._reported_errors, self.error)
-            self._reported_errors = self.errors
+        self._reported = report_new(
+            node, "live_dropped", self.dropped, self._reported,
+            "foxglove: the live view dropped %d messages (its queue full)")
+        self._reported_errors = report_new(
+            node, "view_errors", self.errors, self._reported_errors,
+            "foxglove: %d messages not served, the newest: %s", self.error)
         report_slow_viewers(node, self.slow_viewers)
 
     def stop(self) -> None:

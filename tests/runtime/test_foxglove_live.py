@@ -6,6 +6,7 @@ reads does not slow the run; ``inhand play LOG --foxglove`` serves a log the sam
 from __future__ import annotations
 
 import json
+import logging
 import signal
 import socket
 import struct
@@ -256,13 +257,15 @@ def test_a_viewer_that_stops_reading_is_reported(clients) -> None:
         tap.stop()
 
 
-def test_the_tap_queues_what_a_viewer_watches_and_drops_past_its_queue(clients) -> None:
+def test_the_tap_queues_what_a_viewer_watches_and_drops_past_its_queue(clients, caplog) -> None:
     """The recorder's tap never blocks: it queues a watched channel's messages for its sender
-    thread (here: never due) and drops and counts those past ``queue``; an unwatched
-    channel's messages are not queued."""
+    thread (here: never due) and drops and counts those past ``queue``, in the recorder's
+    heartbeat (``live_dropped``); an unwatched channel's messages are not queued."""
     from inhand.core import messages
+    from inhand.runtime.clock import make_clock
     from inhand.runtime.foxglove_live import LiveTap
     from inhand.runtime.mcap_codec import record_channel
+    from inhand.runtime.node import Node, NodeContext
 
     mtype = messages.define("small", [("data", "f8", (4,))])
     watched, unwatched = record_channel("watched", mtype), record_channel("unwatched", mtype)
@@ -282,6 +285,13 @@ def test_the_tap_queues_what_a_viewer_watches_and_drops_past_its_queue(clients) 
             tap(watched, 2 + k, data)
             tap(unwatched, 2 + k, data)
         assert tap.dropped == 15
+        recorder = Node(NodeContext(name="recorder", run_id="t", params={}, bus=None,
+                                    clock=make_clock("wall"), log=logging.getLogger("test.tap")))
+        with caplog.at_level(logging.WARNING, logger="test.tap"):
+            tap.report(recorder)
+            tap.report(recorder)            # counted once
+        assert recorder.counters["live_dropped"] == 15
+        assert "the live view dropped 15 messages" in caplog.text
     finally:
         tap.stop()
 
