@@ -458,5 +458,6 @@ class RecorderNode(Node):
         self.recorder.close()
         if self.live is not None:
             self.live.stop()
+            self.live.report(self)   # its losses since the last heartbeat: warned at least
         self.log.info("recorded %s: %s, cpu %.2f s", self.recorder.path, self.recorder.stats(),
                       time.process_time())   # the process's, its threads' (bench foxglove)
