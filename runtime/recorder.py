@@ -427,10 +427,7 @@ class RecorderNode(Node):
 
     def step(self, now: int) -> None:
         if self.live is not None:
-            from inhand.runtime.foxglove_live import report_slow_viewers
-
-            self.live.refresh()
-            report_slow_viewers(self, self.live.slow_viewers)
+            self.live.report(self)
         drops = self.recorder.dropped + int(getattr(self._subscription, "lost", 0))
         if drops > self._reported_drops:
             self.count("dropped", drops - self._reported_drops)
@@ -461,4 +458,6 @@ class RecorderNode(Node):
         self.recorder.close()
         if self.live is not None:
             self.live.stop()
-        self.log.info("recorded %s: %s", self.recorder.path, self.recorder.stats())
+            self.live.report(self)   # its losses since the last heartbeat: warned at least
+        self.log.info("recorded %s: %s, cpu %.2f s", self.recorder.path, self.recorder.stats(),
+                      time.process_time())   # the process's, its threads' (bench foxglove)

@@ -6,6 +6,7 @@ reads does not slow the run; ``inhand play LOG --foxglove`` serves a log the sam
 from __future__ import annotations
 
 import json
+import logging
 import signal
 import socket
 import struct
@@ -233,7 +234,7 @@ def test_a_viewer_that_stops_reading_is_reported(clients) -> None:
     """foxglove-sdk drops a slow viewer's oldest messages without a count; its report of the
     full outbox is counted (the heartbeat's viewer_full), and the tap never blocks."""
     from inhand.core import messages
-    from inhand.runtime.foxglove_live import LiveTap, SlowViewers, stop_server
+    from inhand.runtime.foxglove_live import LiveTap, SlowViewers
     from inhand.runtime.mcap_codec import record_channel
 
     mtype = messages.define("big", [("data", "u1", (100_000,))])
@@ -253,4 +254,121 @@ def test_a_viewer_that_stops_reading_is_reported(clients) -> None:
             time.sleep(0.05)   # the SDK's log reaches Python's logging on its own thread
         assert time.monotonic() < deadline, "the full outbox was never reported"
     finally:
-        stop_server(tap.server)
+        tap.stop()
+
+
+def test_the_tap_queues_what_a_viewer_watches_and_drops_past_its_queue(clients, caplog) -> None:
+    """The recorder's tap never blocks: it queues a watched channel's messages for its sender
+    thread (here: never due) and drops and counts those past ``queue``, in the recorder's
+    heartbeat (``live_dropped``); an unwatched channel's messages are not queued."""
+    from inhand.core import messages
+    from inhand.runtime.clock import make_clock
+    from inhand.runtime.foxglove_live import LiveTap
+    from inhand.runtime.mcap_codec import record_channel
+    from inhand.runtime.node import Node, NodeContext
+
+    mtype = messages.define("small", [("data", "f8", (4,))])
+    watched, unwatched = record_channel("watched", mtype), record_channel("unwatched", mtype)
+    data = watched.encode(mtype.zeros())
+    tap = LiveTap("127.0.0.1", free_tcp_port(), "test", period=3600.0, queue=10)
+    try:
+        client = clients(tap.server.port)
+        tap(watched, 1, data)
+        tap(unwatched, 1, data)
+        client.wait_for(["watched", "unwatched"])
+        client.subscribe(["watched"])
+        deadline = time.monotonic() + 20
+        while not tap._channels[id(watched)].has_sinks():
+            assert time.monotonic() < deadline, "the subscription never reached the server"
+            time.sleep(0.02)
+        for k in range(25):
+            tap(watched, 2 + k, data)
+            tap(unwatched, 2 + k, data)
+        assert tap.dropped == 15
+        recorder = Node(NodeContext(name="recorder", run_id="t", params={}, bus=None,
+                                    clock=make_clock("wall"), log=logging.getLogger("test.tap")))
+        with caplog.at_level(logging.WARNING, logger="test.tap"):
+            tap.report(recorder)
+            tap.report(recorder)            # counted once
+        assert recorder.counters["live_dropped"] == 15
+        assert "the live view dropped 15 messages" in caplog.text
+    finally:
+        tap.stop()
+
+
+def _watched_tap(clients, topic: str, **options):
+    """A LiveTap serving ``topic`` and a viewer subscribed to it (the server knows it)."""
+    from inhand.core import messages
+    from inhand.runtime.foxglove_live import LiveTap
+    from inhand.runtime.mcap_codec import record_channel
+
+    mtype = messages.define("small", [("data", "f8", (4,))])
+    spec = record_channel(topic, mtype)
+    record = mtype.zeros()
+    record["data"] = [1.0, 2.0, 3.0, 4.0]
+    data = spec.encode(record)
+    tap = LiveTap("127.0.0.1", free_tcp_port(), "test", **options)
+    client = clients(tap.server.port)
+    tap(spec, 1, data)                                 # advertised once first logged
+    client.wait_for([topic])
+    subs = client.subscribe([topic])
+    deadline = time.monotonic() + 20
+    while not tap._channels[id(spec)].has_sinks():
+        assert time.monotonic() < deadline, "the subscription never reached the server"
+        time.sleep(0.02)
+    return tap, spec, data, client, subs
+
+
+def test_the_tap_sends_what_it_queued_at_its_stop_with_the_records_times(clients) -> None:
+    """Messages still queued when the recorder stops reach the viewer (the log has them),
+    each stamped with its record's time."""
+    tap, spec, data, client, _ = _watched_tap(clients, "watched", period=3600.0)
+    try:
+        for k in range(5):
+            tap(spec, 1_000 + k, data)
+    finally:
+        tap.stop()
+    from websockets.exceptions import ConnectionClosed
+
+    got = []
+    with pytest.raises(ConnectionClosed):   # the server closes the connection when it stops
+        while True:                          # after the messages it was handed
+            msg = client.ws.recv(timeout=20)
+            if isinstance(msg, bytes) and msg[0] == MESSAGE_DATA:
+                got.append((struct.unpack_from("<Q", msg, 5)[0], msg[13:]))
+    assert got == [(1_000 + k, data) for k in range(5)]
+
+
+def test_a_message_the_server_refuses_is_counted_and_the_tap_keeps_sending(clients) -> None:
+    tap, spec, data, client, subs = _watched_tap(clients, "watched")
+    try:
+        tap(spec, 5, None)          # not bytes: foxglove-sdk's log raises TypeError
+        tap(spec, 6, data)
+        deadline = time.monotonic() + 20
+        got: list = []
+        while not got and time.monotonic() < deadline:
+            got += client.collect(subs, 0.5)["watched"]
+        assert got == [(6, data)]
+        assert tap.errors == 1 and "watched: TypeError" in tap.error
+        assert tap._thread.is_alive()
+    finally:
+        tap.stop()
+
+
+def test_a_viewer_that_subscribes_later_gets_the_geometry_at_once(clients) -> None:
+    """The geometry, written once, is sent again when a viewer subscribes to it (here its
+    periodic re-send is never due after the first)."""
+    tap, _, data, first, subs = _watched_tap(clients, "scene/geometry",
+                                             geometry_period=3600.0)
+    try:
+        for viewer in (first, clients(tap.server.port)):   # the second comes mid-run
+            if viewer is not first:
+                viewer.wait_for(["scene/geometry"])
+                subs = viewer.subscribe(["scene/geometry"])
+            deadline = time.monotonic() + 20
+            got: list = []
+            while not got and time.monotonic() < deadline:
+                got += viewer.collect(subs, 0.5)["scene/geometry"]
+            assert got and got[0][1] == data, "the geometry never reached the viewer"
+    finally:
+        tap.stop()
