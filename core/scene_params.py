@@ -56,6 +56,10 @@ class PlanningParams:
     # m: in the hold, a fingertip farther than this from the object (planning model) goes back
     # to its x_ref_a posture, so the held grasp has every finger on the object (None: stays)
     hold_gap: float | None = None
+    # in the hold, the finger regulation weight of the fingers hold_gap sends back is at least
+    # this on every running knot (None: the weights' profile, whose small first three quarters
+    # let each plan put a lifted finger back only at its horizon's end)
+    hold_finger_reg: float | None = None
     # treat a fingertip that the measured state puts inside the object (planning model) as
     # touching it: each tick's penetration at x0 is subtracted from that pair's distance over
     # the horizon (a simulated or real object smaller than its model)
@@ -85,6 +89,7 @@ class PlanningParams:
             self_collision_pairs=p.pairs("self_collision_pairs"),
             hold_deg=_hold(p.vector("hold_deg", 2), where),
             hold_gap=p.number("hold_gap", d.hold_gap, "> 0"),
+            hold_finger_reg=p.number("hold_finger_reg", d.hold_finger_reg, "> 0"),
             compensate_penetration=p.flag("compensate_penetration",
                                           d.compensate_penetration),
             compensate_gap=p.number("compensate_gap", d.compensate_gap, "> 0"))

@@ -75,9 +75,12 @@ class Cimpc:
         self.x_ref_a = np.asarray(planning.x_ref_a, float)
         self.hold_deg = planning.hold_deg
         self.hold_gap = planning.hold_gap
+        self.hold_finger_reg = planning.hold_finger_reg
         self.compensate_penetration = planning.compensate_penetration
         self.compensate_gap = planning.compensate_gap
         self.hold_ref: np.ndarray | None = None   # the fingers' reference while holding
+        # (nq_a,) bool: the joints of the fingers the hold sends back to x_ref_a (hold_gap)
+        self.returning = np.zeros(self.layout.nq_a, bool)
         # (nc, nq_a) bool: each fingertip's own finger joints (the hold puts lifted fingers
         # back); a wrist's joints move every fingertip and are no finger's
         self.finger_joints = model.contacts.slot_dofs()[:, self.layout.nv_u:].copy()
@@ -140,17 +143,31 @@ class Cimpc:
                 > self.hold_gap
             joints = self.finger_joints[lifted].any(axis=0)
             self.hold_ref[joints] = self.x_ref_a[joints]
+            self.returning = joints
         return self.hold_ref
 
-    def problem(self, x0: np.ndarray, goal: Goal, x_ref_a: np.ndarray | None = None
-                ) -> ShootingProblem:
-        """The OCP (1)-(2) from x0 (nq,) toward the goal (x_ref_a: default the scene's)."""
+    def finger_weights(self, hold: bool) -> np.ndarray:
+        """Finger regulation weights (N+1, nq_a): the scene's profile; in the hold, with
+        ``hold_finger_reg``, the joints of the fingers ``hold_gap`` sends back (their tips off
+        the object) weigh at least that on every running knot, so that a plan brings them back
+        within its horizon instead of only at its end."""
+        w = self.weights.finger_profile(self.N, self.layout.nq_a)
+        if hold and self.hold_finger_reg is not None and self.returning.any():
+            floor = self.hold_finger_reg / self.weights.joint_scales(self.layout.nq_a) ** 2
+            cols = np.flatnonzero(self.returning)
+            w[:self.N, cols] = np.maximum(w[:self.N, cols], floor[cols])
+        return w
+
+    def problem(self, x0: np.ndarray, goal: Goal, x_ref_a: np.ndarray | None = None,
+                hold: bool = False) -> ShootingProblem:
+        """The OCP (1)-(2) from x0 (nq,) toward the goal (x_ref_a: default the scene's; hold:
+        in the goal hold: the lifted fingers' weights of :meth:`finger_weights`)."""
         lay, N, w = self.layout, self.N, self.weights
         running = np.r_[np.ones(N), 0.0]   # eq. (2): the terminal cost is regulation only
         terms = [
             costs.ObjectRegulation(lay, self.references(x0, goal), w.object_profile(lay, N)),
             costs.FingerRegulation(lay, self.x_ref_a if x_ref_a is None else x_ref_a,
-                                   w.finger_profile(N, lay.nq_a), N),
+                                   self.finger_weights(hold), N),
             costs.ControlRegulation(w.control_weight(lay.nq_a), N, self.model.nu),
         ]
         if w.joint_limits > 0:
@@ -206,7 +223,8 @@ class Cimpc:
         start = time.perf_counter()
         x0 = np.asarray(state.x, float)
         self.data.phi_offset = self.phi_offset(x0, state.in_contact)
-        pb = self.problem(x0, goal, self.finger_reference(x0, goal))
+        x_ref_a = self.finger_reference(x0, goal)
+        pb = self.problem(x0, goal, x_ref_a, hold=self.hold_ref is not None)
         tau = 0.0 if warm is None else max(0.0, (state.t - warm.t0) * 1e-9)
         init = warm_start(pb, None if warm is None else warm.u, tau, self.h, self.beta1)
         solver = BoxDDP(pb, reg_init=self.solver_reg)

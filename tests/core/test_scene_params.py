@@ -59,6 +59,7 @@ def test_a_scene_files_values() -> None:
     ({"hold_deg": 2}, "params.hold_deg must be a list of 2 numbers"),
     ({"hold_gap": 0}, "params.hold_gap must be a number > 0, got 0"),
     ({"hold_gap": -0.01}, "params.hold_gap must be a number > 0"),
+    ({"hold_finger_reg": 0}, "params.hold_finger_reg must be a number > 0, got 0"),
     ({"compensate_penetration": 1}, "params.compensate_penetration must be true or false"),
 ])
 def test_bad_planning_values_are_user_errors(params: dict, message: str) -> None:

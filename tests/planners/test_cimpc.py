@@ -185,6 +185,28 @@ def test_goal_hold_puts_a_lifted_finger_back_on_the_object() -> None:
     np.testing.assert_array_equal(mpc.finger_reference(back, goal), ref)
 
 
+def test_goal_hold_weighs_a_lifted_finger_back_within_the_horizon() -> None:
+    from inhand.core.goal import FIXED_TARGET, Goal
+    from inhand.models import load_scene
+
+    scene = load_scene("rotate_sphere").with_params(hold_deg=[2.0, 5.0], hold_gap=0.006,
+                                                    hold_finger_reg=3.0)
+    mpc = Cimpc(scene)
+    profile = mpc.weights.finger_profile(mpc.N, mpc.layout.nq_a)
+    x = scene.x_init()
+    goal = Goal(FIXED_TARGET, position=np.zeros(3), quaternion=x[:4])
+    x[4:8] = [0.2, 0.4, 0.4, 0.4]                       # the index finger opened off the sphere
+    mpc.finger_reference(x, goal)                       # at the target: the hold begins
+    w = mpc.finger_weights(hold=True)
+    assert np.all(w[:mpc.N, :4] >= 3.0) and np.all(w[mpc.N, :4] == profile[mpc.N, :4])
+    assert w[0, 0] > profile[0, 0]                      # more than the profile's first knots
+    np.testing.assert_array_equal(w[:, 4:], profile[:, 4:])     # the fingers on the sphere
+    np.testing.assert_array_equal(mpc.finger_weights(hold=False), profile)   # not holding
+    plain = Cimpc(scene.with_params(hold_finger_reg=None))
+    plain.finger_reference(x, goal)
+    np.testing.assert_array_equal(plain.finger_weights(hold=True), profile)  # switched off
+
+
 def test_penetration_compensation_treats_a_fingertip_inside_the_object_as_touching() -> None:
     from inhand.core.goal import FIXED_TARGET, Goal
     from inhand.models import load_scene
