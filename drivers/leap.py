@@ -25,8 +25,10 @@ a servo that hears nothing for longer (the driver killed, SIGKILL included, or s
 on its own. What the firmware does then (ROBOTIS e-manual, Bus Watchdog): the servo stops and
 holds where it is with its torque ON (it does not turn the torque off), the watchdog reads -1
 and the goal items refuse writes until 0 is written. The loop measures the gaps between its
-own packets; after one longer than half the timeout, at every health read and after any
-recovery that did not finish, it reads the watchdogs: an expired one is counted
+own packets; after one longer than half the timeout (on the next cycle that gets that far
+when the pause's own cycle fails on the bus: a loaded machine that stalls the driver often
+stalls the servos' side too, and the next cycles' pauses are short), at every health read and
+after any recovery that did not finish, it reads the watchdogs: an expired one is counted
 (``watchdog``), logged and reported as an event (before any bus call), and recovered: the
 clear and the goals = the measured position in one write (back to back on the wire, so the
 servo has no time to follow its old goal), then re-armed; it then holds until the next new
@@ -684,7 +686,8 @@ class LeapLoop:
         self.unsure = bool(self.watchdog_s)  # read the watchdogs on the next cycle (to arm
         # them, or after an arming or a recovery that did not finish)
         self.sent_at: float | None = None  # monotonic s of the last packet sent
-        self.gap = 0.0  # the longest pause between two packets of this cycle [s]
+        self.gap = 0.0  # the longest pause between two packets since the watchdogs were
+        # last read and brought to the timeout [s] (a cycle that fails on the way keeps it)
 
     def take(self) -> tuple[Counter[str], list[tuple[str, str]]]:
         """The counts and events since the last call (and forget them)."""
@@ -707,7 +710,6 @@ class LeapLoop:
         """One tick at run-clock time `now` [ns]; returns the state read (None: no state)."""
         if self.lost:
             return None
-        self.gap = 0.0
         try:
             self._sending()
             state = self.hand.read()
@@ -797,7 +799,7 @@ class LeapLoop:
             self._sending()
             if not self.armed:
                 self.log.info("bus watchdog armed: %.0f ms", self.watchdog_s * 1e3)
-        self.armed, self.unsure = True, False
+        self.armed, self.unsure, self.gap = True, False, 0.0
 
     def _health(self, now: int) -> None:
         self.next_health = now + self.health_ns
