@@ -24,11 +24,13 @@ Bus Watchdog (address 98, ``watchdog_ms``, 0: off): `LeapLoop` arms it on its fi
 a servo that hears nothing for longer (the driver killed, SIGKILL included, or stalled) stops
 on its own. What the firmware does then (ROBOTIS e-manual, Bus Watchdog): the servo stops and
 holds where it is with its torque ON (it does not turn the torque off), the watchdog reads -1
-and the goal items refuse writes until 0 is written. The loop measures the gaps between its
-own packets; after one longer than half the timeout (on the next cycle that gets that far
-when the pause's own cycle fails on the bus: a loaded machine that stalls the driver often
-stalls the servos' side too, and the next cycles' pauses are short), at every health read and
-after any recovery that did not finish, it reads the watchdogs: an expired one is counted
+and the goal items refuse writes until 0 is written. The port measures the pauses between
+the packets it writes (from the start of one write to the end of the next, so that a stall
+of the driver's process just before or inside a write counts too), the longest since the
+watchdogs were last read and set; after one longer than half the timeout (on the next cycle
+that gets that far when the pause's own cycle fails on the bus: a loaded machine that stalls
+the driver often stalls the servos' side too), at every health read and after any recovery
+that did not finish, it reads the watchdogs: an expired one is counted
 (``watchdog``), logged and reported as an event (before any bus call), and recovered: the
 clear and the goals = the measured position in one write (back to back on the wire, so the
 servo has no time to follow its old goal), then re-armed; it then holds until the next new
@@ -227,15 +229,29 @@ class Health:
 
 
 class _Port(dxl.PortHandler):
-    """The SDK's PortHandler with two changes: the reply-timeout allowance is a parameter (the
-    SDK fixes it at 2 x 16 ms + 2 ms for the FTDI default latency timer of 16 ms; at 1 ms a few
-    ms do), and waiting for reply bytes blocks in select() (up to 1 ms) instead of spinning, so
-    a 100 Hz loop does not burn a core (the bytes are returned as soon as they arrive)."""
+    """The SDK's PortHandler with three changes: the reply-timeout allowance is a parameter
+    (the SDK fixes it at 2 x 16 ms + 2 ms for the FTDI default latency timer of 16 ms; at 1 ms
+    a few ms do), waiting for reply bytes blocks in select() (up to 1 ms) instead of spinning,
+    so a 100 Hz loop does not burn a core (the bytes are returned as soon as they arrive), and
+    it measures the pauses between the packets it writes (`silence`)."""
 
     def __init__(self, name: str, latency_ms: float) -> None:
         super().__init__(name)
         self.latency_ms = latency_ms
         self._queued: bytearray | None = None  # packets of a `burst`, not yet written
+        self.write_started: float | None = None  # monotonic s when the last write began
+        self.silence = 0.0  # the longest pause between two writes since it was reset [s]
+
+    def _write(self, data: bytes) -> int:
+        """Write `data`; the pause since the previous write is taken from that write's start
+        to this one's end, an upper bound of what the servos heard (a stall of this process
+        just before or inside a write counts)."""
+        started = time.monotonic()
+        n = self.ser.write(data)
+        if self.write_started is not None:
+            self.silence = max(self.silence, time.monotonic() - self.write_started)
+        self.write_started = started
+        return n
 
     @contextlib.contextmanager
     def burst(self):
@@ -248,7 +264,7 @@ class _Port(dxl.PortHandler):
         finally:
             self._queued = None
         try:
-            self.ser.write(data)
+            self._write(data)
         except _IO_ERRORS as exc:
             raise DxlCommError(f"write: {exc}") from None
 
@@ -256,7 +272,7 @@ class _Port(dxl.PortHandler):
         if self._queued is not None:
             self._queued += bytes(packet)
             return len(packet)
-        return self.ser.write(packet)
+        return self._write(bytes(packet))
 
     def readPort(self, length):  # SDK name
         if not self.ser.in_waiting:
@@ -685,9 +701,6 @@ class LeapLoop:
         self.armed = False  # the watchdogs were armed (on the first cycle)
         self.unsure = bool(self.watchdog_s)  # read the watchdogs on the next cycle (to arm
         # them, or after an arming or a recovery that did not finish)
-        self.sent_at: float | None = None  # monotonic s of the last packet sent
-        self.gap = 0.0  # the longest pause between two packets since the watchdogs were
-        # last read and brought to the timeout [s] (a cycle that fails on the way keeps it)
 
     def take(self) -> tuple[Counter[str], list[tuple[str, str]]]:
         """The counts and events since the last call (and forget them)."""
@@ -699,31 +712,22 @@ class LeapLoop:
         self.log.log(level, "%s", text)
         self.events.append((kind, text))
 
-    def _sending(self) -> None:
-        """A packet goes out now: note the pause since the last one (what a watchdog sees)."""
-        t = time.monotonic()
-        if self.sent_at is not None:
-            self.gap = max(self.gap, t - self.sent_at)
-        self.sent_at = t
-
     def cycle(self, now: int, command: Command | None) -> Reading | None:
         """One tick at run-clock time `now` [ns]; returns the state read (None: no state)."""
         if self.lost:
             return None
         try:
-            self._sending()
             state = self.hand.read()
             self.last = state
             self._choose_target(now, command)
-            self._sending()
             self.hand.write(self.target)
-            if self.watchdog_s and (self.unsure or self.gap > self.watchdog_s / 2):
-                self._check_watchdog(self.hand.watchdog(), f"after a {self.gap * 1e3:.0f} ms "
+            pause = self.hand.port.silence
+            if self.watchdog_s and (self.unsure or pause > self.watchdog_s / 2):
+                self._check_watchdog(self.hand.watchdog(), f"after a {pause * 1e3:.0f} ms "
                                      "pause in the driver's bus traffic")
             alarm = np.any(((state.error & ALERT) > 0) & (self.hw_error == 0))
             if now >= self.next_health or alarm:  # an alert bit: read the error status now
                 self._health(now)
-            self.sent_at = time.monotonic()
             self.failures = 0
             return state
         except DxlCommError as exc:
@@ -788,7 +792,6 @@ class LeapLoop:
             self.target, _ = self.hand.clip(self.last.q)
             self.command_q, self.stale = None, True
             self.hand.recover_watchdog(self.target)
-            self._sending()
         elif unarmed.size:
             if self.armed:
                 self.counts["watchdog_rearmed"] += 1
@@ -796,10 +799,10 @@ class LeapLoop:
                                  [self.hand.ids[j] for j in unarmed],
                                  watchdog[unarmed].tolist(), units)
             self.hand.arm_watchdog()
-            self._sending()
             if not self.armed:
                 self.log.info("bus watchdog armed: %.0f ms", self.watchdog_s * 1e3)
-        self.armed, self.unsure, self.gap = True, False, 0.0
+        self.armed, self.unsure = True, False
+        self.hand.port.silence = 0.0  # read and set: pauses count from here
 
     def _health(self, now: int) -> None:
         self.next_health = now + self.health_ns

@@ -484,6 +484,33 @@ def test_a_pause_whose_cycle_fails_is_checked_on_the_next_cycle(emu, lost) -> No
         h.close()
 
 
+def test_a_stall_inside_a_bus_call_counts_as_a_pause(emu, monkeypatch) -> None:
+    """The driver's process descheduled after the loop decided to send its goals and before
+    the packet left (a loaded machine): the servos heard nothing for that long, and the loop
+    must count it as a pause, not learn of the expiry from a health read up to 1 s later."""
+    h, loop = _watched(emu, STALL_MS, max_joint_speed=FAST)
+    try:
+        loop.cycle(10 * MS, None)                            # arms the watchdogs
+        send = h.write
+
+        def late_write(q_d: np.ndarray) -> int:
+            until(lambda: _watchdogs(emu) == {-1})           # stalled before the packet left
+            return send(q_d)
+
+        monkeypatch.setattr(h, "write", late_write)
+        assert loop.cycle(20 * MS, None) is not None
+        monkeypatch.setattr(h, "write", send)
+        loop.cycle(30 * MS, None)                            # a short pause, no health read due
+        counts, events = loop.take()
+        assert counts["watchdog"] == 1
+        assert [kind for kind, _ in events] == ["watchdog"] and "pause" in events[0][1]
+        q_d = _inside(np.full(16, 0.7))
+        loop.cycle(40 * MS, Command(40 * MS, 2, q_d))        # the next new command
+        assert np.array_equal(_goals(emu, h), model_to_pulses(q_d))   # goals accepted again
+    finally:
+        h.close()
+
+
 def test_a_failed_recovery_is_reported_and_finished_on_the_next_cycle(emu) -> None:
     h, loop = _watched(emu, STALL_MS, max_joint_speed=FAST)
     try:
