@@ -1,4 +1,5 @@
-# leap_hardware.yaml without any hardware: the same nodes, drivers and settings, against a
+# leap_hardware.yaml without any hardware: the same nodes, drivers and settings (but the
+# tracker's contact stiffness, the simulated fingertips' instead of the Tac3D pads'), against a
 # simulated LEAP Hand behind the servo protocol (the world node, plugin leap_twin: MuJoCo
 # moves the 16 emulated XC330s the real leap driver talks to over a pty), Tac3D frames on UDP
 # from the simulated fingertip contacts (the real tac3d driver reads them through PyTac3D) and
@@ -26,3 +27,13 @@ nodes:
     params: {port: emulator}
   camera:
     params: {device: rendered}
+  tracker:
+    params:
+      scene_params:
+        tracker:
+          # the fingertips here are MuJoCo's contacts, ten times stiffer than the Tac3D pads the
+          # scene's K_e 200 is for (sim_open_door.yaml, evals/grasp.py SIM_K_E). With 200 the
+          # tracker over-pushes (median fingertip force ~9 N against a 2 N reference), the
+          # servos' current limit saturates and the grasp turns the handle backward at start-up,
+          # 20-80 deg in 6 of 8 runs (issue #15)
+          K_e: 2000.0

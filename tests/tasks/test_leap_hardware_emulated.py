@@ -12,6 +12,9 @@ import numpy as np
 import pytest
 from ports import free_udp_port
 
+from inhand.evals.grasp import SIM_K_E
+from inhand.models import load_scene
+from inhand.runtime.launchfile import load, resolve
 from inhand.runtime.logread import open_log
 
 
@@ -29,6 +32,25 @@ def _launch(inhand_cmd: list[str], tmp_path, name: str, seconds: float,
          "--set", f"world.tac3d.port={port}", "--set", f"tactile.port={port}",
          "--set", "camera.lost_after=6.0"],
         capture_output=True, text=True, timeout=400, cwd=tmp_path)
+
+
+def _tracker_k_e(launch: str) -> float:
+    """The contact stiffness the tracker of launch file ``launch`` runs with: its scene's
+    tracker block under the node's ``scene_params`` (as the tracker node merges them)."""
+    node = next(n for n in load(resolve(launch)).nodes if n.name == "tracker")
+    block = {**load_scene(node.params["scene"]).params["tracker"],
+             **node.params.get("scene_params", {}).get("tracker", {})}
+    return float(block["K_e"])
+
+
+def test_the_twin_tracker_models_the_simulated_fingertips_not_the_tac3d_pads() -> None:
+    """Issue #15: the twin's fingertips are MuJoCo contacts (SIM_K_E, as in sim_open_door);
+    with the Tac3D's K_e the tracker over-pushed, the servos' current limit saturated and the
+    grasp flicked the handle backward at start-up. The hardware keeps the scene's value."""
+    assert _tracker_k_e("leap_hardware_emulated") == SIM_K_E
+    assert _tracker_k_e("sim_open_door") == SIM_K_E
+    assert _tracker_k_e("leap_hardware") == load_scene("leap_open_door").params["tracker"]["K_e"]
+    assert _tracker_k_e("leap_hardware") != SIM_K_E
 
 
 @pytest.mark.slow
