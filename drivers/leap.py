@@ -27,10 +27,11 @@ holds where it is with its torque ON (it does not turn the torque off), the watc
 and the goal items refuse writes until 0 is written. The port measures the pauses between
 the packets it writes (from the start of one write to the end of the next, so that a stall
 of the driver's process just before or inside a write counts too), the longest since the
-watchdogs were last read and set; after one longer than half the timeout (on the next cycle
-that gets that far when the pause's own cycle fails on the bus: a loaded machine that stalls
-the driver often stalls the servos' side too), at every health read and after any recovery
-that did not finish, it reads the watchdogs: an expired one is counted
+watchdogs were last read and set; after one longer than half the timeout (kept until then:
+a loaded machine that stalls the driver often stalls the servos' side too and fails the
+cycles after the pause; it is checked on the first cycle after one without a bus error, as
+a late reply to a failed read would fail the watchdogs' read), at every health read and
+after any recovery that did not finish, it reads the watchdogs: an expired one is counted
 (``watchdog``), logged and reported as an event (before any bus call), and recovered: the
 clear and the goals = the measured position in one write (back to back on the wire, so the
 servo has no time to follow its old goal), then re-armed; it then holds until the next new
@@ -722,7 +723,10 @@ class LeapLoop:
             self._choose_target(now, command)
             self.hand.write(self.target)
             pause = self.hand.port.silence
-            if self.watchdog_s and (self.unsure or pause > self.watchdog_s / 2):
+            # a pause is checked once a cycle went through: right after a failed read its late
+            # reply may still come, and would fail a read of another length (the watchdogs')
+            long_pause = pause > self.watchdog_s / 2 and not self.failures
+            if self.watchdog_s and (self.unsure or long_pause):
                 self._check_watchdog(self.hand.watchdog(), f"after a {pause * 1e3:.0f} ms "
                                      "pause in the driver's bus traffic")
             alarm = np.any(((state.error & ALERT) > 0) & (self.hw_error == 0))

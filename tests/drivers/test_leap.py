@@ -460,7 +460,7 @@ def test_a_stall_expires_the_watchdog_and_the_loop_recovers(emu) -> None:
 
 
 @pytest.mark.parametrize("lost", ["state read", "watchdog read"])
-def test_a_pause_whose_cycle_fails_is_checked_on_the_next_cycle(emu, lost) -> None:
+def test_a_pause_whose_cycle_fails_is_checked_once_the_link_is_back(emu, lost) -> None:
     """Issue #15: after a long pause the cycle's state read or its watchdog read can go
     unanswered (a loaded machine stalls the servos' side too); the next cycles' own pauses
     are short, and the expired watchdogs must not wait for the health read (1 s later: the
@@ -472,13 +472,15 @@ def test_a_pause_whose_cycle_fails_is_checked_on_the_next_cycle(emu, lost) -> No
         emu.drop_replies(1, after=0 if lost == "state read" else 1)
         assert loop.cycle(20 * MS, None) is None             # failed before its watchdog check
         assert loop.take()[0]["comm_error"] == 1
-        assert loop.cycle(30 * MS, None) is not None         # a short pause, no health read due
+        assert loop.cycle(30 * MS, None) is not None         # the link back (short pauses now)
+        assert loop.take()[0]["watchdog"] == 0
+        assert loop.cycle(40 * MS, None) is not None         # no health read due
         counts, events = loop.take()
         assert counts["watchdog"] == 1
         assert [kind for kind, _ in events] == ["watchdog"] and "pause" in events[0][1]
         assert _watchdogs(emu) == {20}                       # armed again
         q_d = _inside(np.full(16, 0.7))
-        loop.cycle(40 * MS, Command(40 * MS, 2, q_d))        # the next new command
+        loop.cycle(50 * MS, Command(50 * MS, 2, q_d))        # the next new command
         assert np.array_equal(_goals(emu, h), model_to_pulses(q_d))   # goals accepted again
     finally:
         h.close()
