@@ -39,7 +39,6 @@ channels as written, with their original spacing.
 
 from __future__ import annotations
 
-import collections
 import logging
 import os
 import sys
@@ -52,12 +51,14 @@ import numpy as np
 
 from inhand.core.errors import UserError
 from inhand.core.messages import MessageType
+from inhand.runtime.bounded_queue import BoundedQueue
 from inhand.runtime.mcap_codec import record_channel, view_channels
 from inhand.runtime.node import Node, NodeContext
 from inhand.runtime.plugins import load_views
 
 HOST, PORT = "127.0.0.1", 8765
-QUEUE = 2000            # records waiting for the worker before drops start
+QUEUE = 2000            # records waiting for the worker before drops start ...
+QUEUE_BYTES = 64 * 1024 * 1024   # ... or bytes of them (a few seconds of camera images)
 BACKLOG = 256           # messages the server keeps per viewer (then drops the oldest)
 GEOMETRY_PERIOD = 2.0   # s between re-sent geometry messages (and at once to a new viewer)
 REFRESH = 0.25          # s between looks at which channels have viewers
@@ -226,7 +227,7 @@ class FoxgloveNode(Node):
         self._geometry = [(sdk_channel(view), v)
                           for view, v in zip(views, self.providers, strict=True)]
         self._served: dict[tuple[str, MessageType], _Served] = {}
-        self._queue: collections.deque = collections.deque()
+        self._queue = BoundedQueue(self.queue_max, QUEUE_BYTES)
         self._stop = threading.Event()
         self.dropped = self.encode_errors = 0
         self._reported = self._reported_errors = 0
@@ -245,10 +246,8 @@ class FoxgloveNode(Node):
         served = self._served.get((topic, mtype))
         if served is not None and not served.wanted:
             return
-        if len(self._queue) >= self.queue_max:
+        if not self._queue.offer((topic, mtype, np.array(record, copy=True)), mtype.itemsize):
             self.dropped += 1
-            return
-        self._queue.append((topic, mtype, np.array(record, copy=True)))
 
     def _listen(self) -> None:
         self._subscription = self.ctx.bus.subscribe_all(self.feed)
@@ -282,7 +281,7 @@ class FoxgloveNode(Node):
     def _run(self) -> None:
         while not self._stop.wait(SEND_PERIOD):   # the queue in bursts (see LiveTap)
             while self._queue:
-                topic, mtype, record = self._queue.popleft()
+                topic, mtype, record = self._queue.take()
                 try:
                     self._serve(topic, mtype, record)
                 except Exception as exc:   # a view's bug or data it does not expect: skip it
@@ -351,8 +350,9 @@ class LiveTap:
     """The recorder's live view (its param ``foxglove``): every message the recorder writes,
     served as written; the cheapest live view, since nothing is received or encoded twice.
     Called on the recorder's writer thread, it only queues a message whose channel some viewer
-    subscribes to (at most ``queue``; then it drops and counts it, ``dropped``); a thread of
-    its own hands the queue to the server every ``period`` s, in one burst: foxglove-sdk costs
+    subscribes to (at most ``queue`` messages and ``queue_bytes``; then it drops and counts it,
+    ``dropped``); a thread of its own hands the queue to the server every ``period`` s, in one
+    burst: foxglove-sdk costs
     a wake-up of its threads per send, so a burst costs a fraction of the same messages sent
     one by one (README, Benchmarks). The server keeps ``backlog`` per viewer, dropping the
     oldest. The once-written geometry is sent again in the next burst when a viewer subscribes
@@ -360,7 +360,8 @@ class LiveTap:
 
     def __init__(self, host: str, port: int, name: str, wall_clock: bool = True,
                  backlog: int = BACKLOG, geometry_period: float = GEOMETRY_PERIOD,
-                 period: float = SEND_PERIOD, queue: int = QUEUE) -> None:
+                 period: float = SEND_PERIOD, queue: int = QUEUE,
+                 queue_bytes: int = QUEUE_BYTES) -> None:
         self._geometry_wanted = Subscribed(["scene/geometry"])   # (models/foxglove_scene)
         self.server = start_server(host, port, backlog, name, self._geometry_wanted)
         self.url = f"ws://{host}:{self.server.port}"
@@ -368,7 +369,6 @@ class LiveTap:
         self.wall_clock = wall_clock
         self.geometry_period = geometry_period
         self.period = period
-        self.queue_max = queue
         self.dropped = self.errors = 0
         self.error = ""                        # the newest message the server refused
         self._reported = self._reported_errors = 0
@@ -376,7 +376,7 @@ class LiveTap:
         self._specs: list[Any] = []            # keeps the specs alive, so their ids stay theirs
         self._geometry: tuple[Any, bytes] | None = None
         self._next_geometry = 0.0
-        self._pending: collections.deque = collections.deque()   # (channel, data, log time)
+        self._pending = BoundedQueue(queue, queue_bytes)   # (channel, data, log time)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="foxglove-tap", daemon=True)
         self._thread.start()
@@ -390,11 +390,9 @@ class LiveTap:
                 self._geometry = channel, data
         if not channel.has_sinks():
             return
-        if len(self._pending) >= self.queue_max:
+        stamp = log_time if self.wall_clock and log_time > 0 else time.time_ns()
+        if not self._pending.offer((channel, data, stamp), len(data)):
             self.dropped += 1
-            return
-        self._pending.append((channel, data, log_time if self.wall_clock and log_time > 0
-                              else time.time_ns()))
 
     def _run(self) -> None:
         while not self._stop.wait(self.period):
@@ -404,7 +402,7 @@ class LiveTap:
     def _send(self) -> None:
         pending = self._pending
         while pending:
-            channel, data, log_time = pending.popleft()
+            channel, data, log_time = pending.take()
             self._log(channel, data, log_time)
         if self._geometry is not None and (self._geometry_wanted.take()
                                            or time.monotonic() >= self._next_geometry):

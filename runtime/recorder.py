@@ -48,6 +48,7 @@ import numpy as np
 
 from inhand.core.errors import UserError
 from inhand.core.messages import MessageType
+from inhand.runtime.bounded_queue import BoundedQueue
 from inhand.runtime.mcap_codec import record_channel, view_channels
 from inhand.runtime.mcap_writer import CHUNK_SIZE, LogWriter, PathTakenError
 from inhand.runtime.node import Node, NodeContext
@@ -182,14 +183,12 @@ class McapRecorder:
         self._providers = list(self._all_providers)   # those whose geometry is not written yet
         self._writer = LogWriter(self.path, chunk_size=chunk_size, compression=compression,
                                  exclusive=exclusive)
-        self._queue: collections.deque = collections.deque()
+        self._queue = BoundedQueue(self.queue_max, QUEUE_BYTES)
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._topics: dict[tuple[str, MessageType], _Topic] = {}
         self._lock = threading.Lock()  # guards the writer for metadata calls from other threads
         self.received = 0
-        self._bytes_in = 0  # queued bytes: added by feed(), taken by the writer thread
-        self._bytes_out = 0
         self.dropped = 0
         self.dropped_by_topic: collections.Counter[str] = collections.Counter()
         self.encode_errors = 0
@@ -205,13 +204,11 @@ class McapRecorder:
     def feed(self, topic: str, mtype: MessageType, record: np.ndarray) -> None:
         """Queue a copy of ``record`` (never blocks; drops and counts when the queue is full)."""
         self.received += 1
-        if (len(self._queue) >= self.queue_max or self.error is not None
-                or self._bytes_in - self._bytes_out >= QUEUE_BYTES):
+        if self.error is not None or not self._queue.offer(
+                (topic, mtype, np.array(record, copy=True), time.time_ns()), mtype.itemsize):
             self.dropped += 1
             self.dropped_by_topic[topic] += 1
             return
-        self._bytes_in += mtype.itemsize
-        self._queue.append((topic, mtype, np.array(record, copy=True), time.time_ns()))
         self._wake.set()
 
     def metadata(self, name: str, data: dict) -> None:
@@ -272,14 +269,12 @@ class McapRecorder:
                     return
         except BaseException as exc:  # disk full, closed file: stop writing, keep counting
             self.error = exc
-            self.dropped += len(self._queue)
-            self._queue.clear()
+            self.dropped += self._queue.clear()
 
     def _drain(self) -> None:
         queue = self._queue
         while queue:
-            topic, mtype, record, received = queue.popleft()
-            self._bytes_out += mtype.itemsize
+            topic, mtype, record, received = queue.take()
             entry = self._topics.get((topic, mtype))
             if entry is None:
                 entry = self._register(topic, mtype)

@@ -339,10 +339,24 @@ def test_the_tap_sends_what_it_queued_at_its_stop_with_the_records_times(clients
     assert got == [(1_000 + k, data) for k in range(5)]
 
 
+def test_the_tap_queue_is_bounded_in_bytes_too(clients) -> None:
+    """Large messages (camera images) fill the tap's byte bound before its count bound."""
+    tap, spec, data, _client, _ = _watched_tap(clients, "watched", period=3600.0,
+                                               queue_bytes=200)
+    try:
+        fit = 200 // len(data)
+        assert 0 < fit < 10, len(data)            # the bound is the bytes, not the count
+        for k in range(10):
+            tap(spec, 2 + k, data)
+        assert tap.dropped == 10 - fit
+    finally:
+        tap.stop()
+
+
 def test_a_message_the_server_refuses_is_counted_and_the_tap_keeps_sending(clients) -> None:
     tap, spec, data, client, subs = _watched_tap(clients, "watched")
     try:
-        tap(spec, 5, None)          # not bytes: foxglove-sdk's log raises TypeError
+        tap(spec, 5, {})            # not bytes: foxglove-sdk's log raises TypeError
         tap(spec, 6, data)
         deadline = time.monotonic() + 20
         got: list = []
