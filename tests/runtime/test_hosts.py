@@ -439,3 +439,66 @@ def test_a_recorder_on_another_host_logs_the_clock_offsets(two_hosts, tmp_path: 
     assert any(k == "clock" and t.startswith("host arm: clock offset") for k, t in _events(log))
     latency = loginfo.summarize(LogReader(log))["cross_host_latency"]
     assert latency["joint_state"]["host"] == "" and latency["joint_state"]["cross_host"]
+
+
+def _agent_certificates(where: Path, address: str) -> tuple[Path, Path, Path]:
+    """A CA and an agent certificate for the IP ``address`` (only) signed by it: (ca,
+    certificate, key)."""
+    def openssl(*args: str) -> None:
+        subprocess.run(["openssl", *args], cwd=where, check=True, capture_output=True)
+
+    ec = ("-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes")
+    openssl("req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", "2",
+            "-subj", "/CN=inhand test CA")
+    openssl("req", *ec, "-keyout", "agent.key", "-out", "agent.csr", "-subj", "/CN=arm")
+    (where / "ext.cnf").write_text(f"subjectAltName=IP:{address}\nbasicConstraints=CA:FALSE\n"
+                                   "keyUsage=digitalSignature\n"
+                                   "extendedKeyUsage=serverAuth,clientAuth\n")
+    openssl("x509", "-req", "-in", "agent.csr", "-CA", "ca.pem", "-CAkey", "ca.key",
+            "-CAcreateserial", "-out", "agent.pem", "-days", "2", "-extfile", "ext.cnf")
+    (where / "agent.key").chmod(0o600)
+    return where / "ca.pem", where / "agent.pem", where / "agent.key"
+
+
+@needs_netns
+@pytest.mark.slow
+@pytest.mark.parametrize("protocol", ["tls", "quic"])
+def test_a_run_across_an_encrypted_link(two_hosts, tmp_path: Path, protocol: str) -> None:
+    """An agent that listens on tls/ or quic/ with its certificate: the supervisor checks it
+    against the launch file's root_ca, and the run crosses the link as over TCP (the remote
+    actuator's heartbeats in the local log, with their latency by host)."""
+    pair, _, secret = two_hosts
+    ca, cert, key = _agent_certificates(tmp_path, pair.addr_a)
+    endpoint = f"{protocol}/{pair.addr_a}:{PORT + 1}"
+    agent = subprocess.Popen(
+        pair.run(pair.a, [*CLI, "agent", "arm", "--listen", endpoint, "--secret-file",
+                          str(secret), "--tls-certificate", str(cert), "--tls-key", str(key)]),
+        stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(agent.stderr), daemon=True)
+    reader.start()
+    try:
+        until(lambda: any("ready" in line for line in lines) or agent.poll() is not None)
+        assert agent.poll() is None, "".join(lines)
+        nodes = DEMO_NODES + (f"  recorder: {{class: 'inhand.runtime.recorder:RecorderNode', "
+                              f"rate: 2, params: {{dir: {tmp_path / 'runs'}}}}}\n")
+        file = tmp_path / "split.yaml"
+        file.write_text(f"name: split\nclock: wall\nduration: 3\nhosts:\n  arm: {{endpoint: "
+                        f"\"{endpoint}\", secret_file: {secret}, root_ca: {ca}}}\nnodes:{nodes}")
+        done = _launch(pair, file, tmp_path)
+        assert done.returncode == 0, done.stderr[-3000:] + "".join(lines)[-2000:]
+        # a CA that did not sign the agent's certificate: refused, nothing started
+        other = tmp_path / "other"
+        other.mkdir()
+        wrong_ca, _, _ = _agent_certificates(other, pair.addr_a)
+        file.write_text(file.read_text().replace(str(ca), str(wrong_ca)))
+        refused = _launch(pair, file, tmp_path)
+    finally:
+        agent.terminate()
+        agent.wait(15)
+    reader.join(5)
+    assert ": sink placed here" in "".join(lines)
+    log = next((tmp_path / "runs").glob("split-*.mcap"))
+    latency = loginfo.summarize(LogReader(log))["cross_host_latency"]
+    assert latency["status/sink"]["host"] == "arm" and latency["status/sink"]["cross_host"]
+    _one_line_exit_2(refused, "arm")
