@@ -639,6 +639,13 @@ def validate(data: Any, doc: _Doc, default_name: str, text: str = "") -> LaunchS
         raise doc.fail(("nodes",), "needs at least one node (a mapping name -> node)")
     hosts = _hosts(doc, data.get("hosts"))
     specs = {name_: _node_spec(doc, str(name_), raw, hosts) for name_, raw in nodes.items()}
+    remote = [s for s in specs.values() if s.host]
+    if clock == "lockstep" and remote:
+        # each lockstep tick waits for the records it names, and a record published before the
+        # other host's subscription was matched never crosses (the network path has no ring)
+        raise doc.fail(("nodes", remote[0].name, "host"),
+                       f"node {remote[0].name!r} on host {remote[0].host!r}: the lockstep "
+                       "clock runs every node on the supervisor's host; use clock: wall")
     order = data.get("order") or []
     if not isinstance(order, list):
         raise doc.fail(("order",), f"must be a list of node names, got {order!r}")

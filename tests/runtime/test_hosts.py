@@ -89,6 +89,15 @@ def test_bad_hosts_are_one_line_errors_naming_host_and_node(tmp_path: Path, host
     assert expected in str(info.value) and "\n" not in str(info.value)
 
 
+def test_a_lockstep_run_with_a_node_on_another_host_is_a_one_line_error(tmp_path: Path) -> None:
+    file = _split(tmp_path, "tcp/10.0.0.2:7448", _secret(tmp_path / "s"))
+    file.write_text(file.read_text().replace("clock: wall", "clock: lockstep"))
+    with pytest.raises(UserError, match=r"split\.yaml:\d+: nodes\.sink\.host: node 'sink' on "
+                       r"host 'arm': the lockstep clock runs every node on the supervisor's "
+                       r"host; use clock: wall$"):
+        launchfile.load(file)
+
+
 def test_the_hub_has_one_ca_for_agents_and_bus_clients(tmp_path: Path) -> None:
     files = {n: tmp_path / n for n in ("hub.pem", "hub.key", "bus_ca.pem", "hosts_ca.pem")}
     for path in files.values():
@@ -502,3 +511,4 @@ def test_a_run_across_an_encrypted_link(two_hosts, tmp_path: Path, protocol: str
     latency = loginfo.summarize(LogReader(log))["cross_host_latency"]
     assert latency["status/sink"]["host"] == "arm" and latency["status/sink"]["cross_host"]
     _one_line_exit_2(refused, "arm")
+
