@@ -48,6 +48,9 @@ class MpcParams:
     k_t: float = 200.0
     force_threshold: float = 0.5  # Table III threshold on |lambda_ref| [N]
     Q_q: float = 1.0  # joint error weight (JSC)
+    # JSC's joint weight along the joint motion that moves a force-tracked fingertip along its
+    # normal alone (None: Q_q, Table III's W_q = Q_q I); see jsc_joint_weight
+    Q_q_normal: float | None = None
     Q_f: float = 2.0  # normal force error weight
     Q_p: float = 50.0  # fingertip position weight
     Q_p_ori: float = 3.0  # fingertip orientation weight (w_ori)
@@ -444,6 +447,40 @@ def force_basis(normals: np.ndarray) -> np.ndarray:
     for i in range(nc):
         F[3 * i : 3 * i + 3, i] = normals[i]
     return F
+
+
+def jsc_joint_weight(weights: Weights, J_c: np.ndarray, params: MpcParams) -> np.ndarray:
+    """JSC's joint weight (nq, nq) at this tick: ``Q_q I`` with the weight along each
+    force-tracked contact's normal-motion direction set to ``Q_q_normal``.
+
+    The direction of contact i is ``b_i = J_i^+ n_i`` (J_c (nc, 3, nq) its contact Jacobian):
+    the least joint motion that moves the contact point along its normal n_i and not
+    sideways. With ``W_q = Q_q I`` the cheapest joint motion that builds a normal force is
+    ``J_i^T n_i`` instead, which moves a nearly stretched finger's tip mostly sideways
+    (``J J^T n`` is far from n where the finger is nearly singular along n): on a free object
+    the fingertip drags it along. ``W_q = Q_q (I - sum_i b_i b_i^T / |b_i|^2) + Q_q_normal
+    sum_i b_i b_i^T / |b_i|^2``: the b_i of different fingers act on disjoint joints, hence
+    are orthogonal. Returns ``weights.W_q`` itself when Q_q_normal is None or Q_q.
+    """
+    if params.Q_q_normal is None or params.Q_q_normal == params.Q_q:
+        return weights.W_q
+    return _jsc_joint_weight(np.ascontiguousarray(J_c, dtype=float), weights.normals,
+                             weights.active, params.Q_q, params.Q_q_normal)  # fmt: skip
+
+
+@njit(cache=True)
+def _jsc_joint_weight(J_c: np.ndarray, normals: np.ndarray, active: np.ndarray, Q_q: float,
+                      Q_q_normal: float) -> np.ndarray:
+    nc, _, nq = J_c.shape
+    W = Q_q * np.eye(nq)
+    for i in range(nc):
+        if not active[i]:
+            continue
+        b = np.linalg.pinv(J_c[i]) @ normals[i]
+        bb = b @ b
+        if bb > 0 and np.isfinite(bb):
+            W += (Q_q_normal - Q_q) * np.outer(b, b) / bb
+    return W
 
 
 def state_weight(weights: Weights, J_tip: np.ndarray) -> np.ndarray:

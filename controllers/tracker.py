@@ -20,7 +20,14 @@ import numpy as np
 from numba import njit
 
 from inhand.controllers import force_motion
-from inhand.controllers.mpc import MpcParams, TrackerMPC, linear_model, state_weight, table3_weights
+from inhand.controllers.mpc import (
+    MpcParams,
+    TrackerMPC,
+    jsc_joint_weight,
+    linear_model,
+    state_weight,
+    table3_weights,
+)
 from inhand.controllers.references import FORCE_SOFT_K, FORCE_SOFT_L, PlanReference
 from inhand.core.errors import UserError
 from inhand.core.plan import BETA2
@@ -161,7 +168,7 @@ class TrackerConfig:
             t.setdefault("K_t", t["K_e"])
         names = {"K_P": "K_P", "K_D": "K_D", "K_e": "k_e", "K_t": "k_t", "T": "horizon",
                  "dt": "dt", "force_threshold": "force_threshold", "Qf": "Q_f", "Qp": "Q_p",
-                 "Qp_orientation": "Q_p_ori", "Qq": "Q_q", "Qu": "Q_u",
+                 "Qp_orientation": "Q_p_ori", "Qq": "Q_q", "Qq_normal": "Q_q_normal", "Qu": "Q_u",
                  "du_max": "du_max"}  # fmt: skip
         unknown = sorted(set(t) - set(names) - set(FORCE_REFERENCE_KEYS) - {"lead"})
         if unknown:
@@ -203,6 +210,9 @@ class Tracker:
         for key in PER_JOINT:       # a list of another length, or a gain <= 0: an error now
             if not np.all(per_joint(getattr(self.cfg.mpc, key), self.nq, f"tracker.{key}") > 0):
                 raise UserError(f"tracker settings: {key} must be > 0 on every joint")
+        if self.cfg.mpc.Q_q_normal is not None and not self.cfg.mpc.Q_q_normal >= 0:
+            raise UserError(f"tracker settings: Qq_normal must be >= 0, got "
+                            f"{self.cfg.mpc.Q_q_normal}")
         self.mpc = TrackerMPC(self.nq, self.nc, self.q_lower, self.q_upper, self.cfg.mpc,
                               kinematics.J_mask)
         self.plan: PlanReference | None = None
@@ -320,6 +330,8 @@ class Tracker:
         J_c = contact_jacobians(kin, points)
         G = force_motion.grasp_matrix(points, kin.center)
         A_d, B_d, c_d = linear_model(J_c, f, W, p, G, kin.motion_basis)
+        if mode == "jsc":
+            W = replace(W, W_q=jsc_joint_weight(W, J_c, p))
         H = state_weight(W, kin.J_tip)
         lam = np.einsum("ia,ia->i", W.normals, f)
         s0 = np.concatenate([q, q_d0, lam])

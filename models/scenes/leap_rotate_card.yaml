@@ -68,6 +68,16 @@ params:
     Qp: 10000.0
     Qp_orientation: 3.0
     lead: 0.1            # one knot ahead, as rotate_sphere.yaml
+    # JSC (tracker.mode=jsc) alone; HFMC has no joint weight. The stretched fingers are
+    # nearly singular along the card's normal: with W_q = Qq I the joint motion that builds a
+    # missing normal force moves each fingertip about 3.6x more sideways (toward the palm,
+    # -x) than down, and the fingertips drag the card off (0/4 on tuning seed 0). Qq_normal:
+    # the joint weight along the motion that moves a force-tracked fingertip along its normal
+    # alone (default Qq); 0 lets JSC press straight down. Qq 10 (default 1) holds the rest of
+    # the joint motion against the control weight. docs/paper.md, "JSC". Qq is also the
+    # joints-only fallback's weight (no usable tactile reading), in either mode.
+    Qq: 10.0
+    Qq_normal: 0.0
   task:
     goal: position
     target: [0.0, 0.0, 3.1416]   # card x, y (m), yaw (rad) in the hand frame; z targets 0

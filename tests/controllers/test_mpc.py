@@ -12,6 +12,7 @@ from inhand.controllers import force_motion as fm
 from inhand.controllers.mpc import (
     MpcParams,
     TrackerMPC,
+    jsc_joint_weight,
     linear_model,
     state_weight,
     table3_weights,
@@ -178,3 +179,45 @@ def test_tangent_bases_are_orthonormal_and_right_handed():
         Q = np.column_stack([n[i], T[i]])
         np.testing.assert_allclose(Q.T @ Q, np.eye(3), atol=1e-12)
         assert np.linalg.det(Q) == pytest.approx(1.0)
+
+
+def _stretched_finger_jsc(Q_q_normal: float | None):
+    """One 3-joint finger on a fixed object, nearly singular along the normal n = e_z with the
+    x-z coupling of the card's stretched fingers (J J^T as theirs, in m^2), 1.5 N missing:
+    the JSC solution's predicted fingertip displacement at the horizon's end [m] and the
+    joint weight."""
+    JJt = np.array([[0.0282, 0.0, 0.0034], [0.0, 0.0072, 0.0], [0.0034, 0.0, 0.00094]])
+    J_c = np.linalg.cholesky(JJt)[None]                    # (1, 3, 3)
+    J_tip = np.concatenate([J_c, np.zeros((1, 3, 3))], axis=1)
+    n = np.array([[0.0, 0.0, 1.0]])
+    p = replace(PRECISE, Q_q=10.0, Q_q_normal=Q_q_normal, k_t=0.0)
+    W = table3_weights(n, np.array([1.5]), 3, p, "jsc")
+    W = replace(W, W_q=jsc_joint_weight(W, J_c, p))
+    A_d, B_d, c_d = linear_model(J_c, np.zeros((1, 3)), W, p,
+                                 fm.grasp_matrix(np.zeros((1, 3)), np.zeros(3)), np.zeros((6, 0)))
+    mpc = TrackerMPC(3, 1, np.full(3, -10.0), np.full(3, 10.0), p)
+    r = np.zeros((mpc.N, mpc.ns))
+    r[:, 6] = 1.5
+    s = np.zeros(mpc.ns)
+    for u in mpc.solve(s, A_d, B_d, c_d, state_weight(W, J_tip), r):
+        s = A_d @ s + B_d @ u + c_d
+    return J_c[0] @ s[:3], W.W_q, J_c[0]
+
+
+def test_jsc_normal_joint_weight_frees_the_pure_normal_motion():
+    # Table III's W_q = Q_q I: the joint motion that builds the missing force (J^T n) moves
+    # the fingertip mostly sideways (J J^T n); with the weight along J^+ n at 0 it moves
+    # along -n, into the object (docs/paper.md, "JSC")
+    tip_iso, W_iso, J = _stretched_finger_jsc(None)
+    tip_free, W_free, _ = _stretched_finger_jsc(0.0)
+    np.testing.assert_allclose(W_iso, 10.0 * np.eye(3))
+    assert tip_iso[2] < 0 and abs(tip_iso[0]) > 2 * abs(tip_iso[2])
+    assert tip_free[2] < 0 and abs(tip_free[0]) < 0.5 * abs(tip_free[2])
+    b = np.linalg.pinv(J) @ [0.0, 0.0, 1.0]
+    assert b @ W_free @ b == pytest.approx(0.0, abs=1e-9)
+    side = np.cross(b, [0.0, 1.0, 0.0])                    # orthogonal to b: weight Q_q
+    assert side @ W_free @ side == pytest.approx(10.0 * (side @ side))
+    # a contact below the force threshold keeps Table III's weight
+    p = replace(PRECISE, Q_q_normal=0.0)
+    below = table3_weights(np.array([[0.0, 0.0, 1.0]]), np.array([0.1]), 3, p, "jsc")
+    np.testing.assert_allclose(jsc_joint_weight(below, J[None], p), p.Q_q * np.eye(3))

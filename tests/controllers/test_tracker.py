@@ -225,6 +225,12 @@ def test_config_from_scene_params(scene):
     cfg = TrackerConfig.from_scene_params({"tracker": {"Qu": 0.1, "du_max": 0.5, "Qq": 20.0}})
     assert (cfg.mpc.Q_u, cfg.mpc.du_max) == (0.1, 0.5)   # eq. (6) control weight, rate limit
     assert cfg.mpc.Q_q == 20.0                           # JSC's joint weight
+    assert cfg.mpc.Q_q_normal is None                    # unset: W_q = Q_q I (Table III)
+    cfg = TrackerConfig.from_scene_params({"tracker": {"Qq_normal": 0.0}})
+    assert cfg.mpc.Q_q_normal == 0.0                     # JSC's weight along normal motion
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(UserError, match="Qq_normal must be >= 0"):
+            Tracker.from_scene(scene.with_params(tracker={"Qq_normal": bad}))
     assert TrackerConfig.from_scene_params({}).mpc.Q_u == MpcParams().Q_u
     for bad in (-0.1, float("nan"), "abc", None, True):
         with pytest.raises(UserError, match=r"lead|numbers expected"):
@@ -282,3 +288,4 @@ def test_a_wrist_is_modelled_with_its_own_servo_gains():
         wrong = door.with_params(tracker={**door.params["tracker"], "K_P": bad})
         with pytest.raises(UserError, match="K_P"):
             Tracker.from_scene(wrong)
+
