@@ -458,9 +458,11 @@ def jsc_joint_weight(weights: Weights, J_c: np.ndarray, params: MpcParams) -> np
     sideways. With ``W_q = Q_q I`` the cheapest joint motion that builds a normal force is
     ``J_i^T n_i`` instead, which moves a nearly stretched finger's tip mostly sideways
     (``J J^T n`` is far from n where the finger is nearly singular along n): on a free object
-    the fingertip drags it along. ``W_q = Q_q (I - sum_i b_i b_i^T / |b_i|^2) + Q_q_normal
-    sum_i b_i b_i^T / |b_i|^2``: the b_i of different fingers act on disjoint joints, hence
-    are orthogonal. Returns ``weights.W_q`` itself when Q_q_normal is None or Q_q.
+    the fingertip drags it along. ``W_q = Q_q (I - P) + Q_q_normal P`` with P the orthogonal
+    projector onto the span of the b_i (the b_i of different fingers act on different joints
+    and are orthogonal already; a joint shared by several fingertips, such as a wrist's, is
+    orthogonalised out), so W_q stays positive semidefinite. Returns ``weights.W_q`` itself
+    when Q_q_normal is None or Q_q.
     """
     if params.Q_q_normal is None or params.Q_q_normal == params.Q_q:
         return weights.W_q
@@ -473,13 +475,22 @@ def _jsc_joint_weight(J_c: np.ndarray, normals: np.ndarray, active: np.ndarray, 
                       Q_q_normal: float) -> np.ndarray:
     nc, _, nq = J_c.shape
     W = Q_q * np.eye(nq)
+    basis = np.zeros((nc, nq))      # the orthonormal directions so far (Gram-Schmidt)
+    m = 0
     for i in range(nc):
         if not active[i]:
             continue
         b = np.linalg.pinv(J_c[i]) @ normals[i]
+        scale = b @ b
+        for j in range(m):   # fingers of their own: orthogonal but for rounding, left as they are
+            c = basis[j] @ b
+            if c * c > 1e-18 * scale:
+                b = b - c * basis[j]
         bb = b @ b
-        if bb > 0 and np.isfinite(bb):
+        if np.isfinite(bb) and bb > 1e-12 * scale:
+            basis[m] = b / np.sqrt(bb)
             W += (Q_q_normal - Q_q) * np.outer(b, b) / bb
+            m += 1
     return W
 
 

@@ -221,3 +221,15 @@ def test_jsc_normal_joint_weight_frees_the_pure_normal_motion():
     p = replace(PRECISE, Q_q_normal=0.0)
     below = table3_weights(np.array([[0.0, 0.0, 1.0]]), np.array([0.1]), 3, p, "jsc")
     np.testing.assert_allclose(jsc_joint_weight(below, J[None], p), p.Q_q * np.eye(3))
+    # contacts whose joints overlap (a wrist moving both): W_q stays positive semidefinite,
+    # and the weight is Q_q_normal along both pure normal motions
+    rng = np.random.default_rng(3)
+    shared = rng.normal(size=(2, 3, 4)) * 0.05
+    normals = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    p = replace(PRECISE, Q_q=10.0, Q_q_normal=0.0)
+    both = table3_weights(normals, np.array([1.0, 1.0]), 4, p, "jsc")
+    W = jsc_joint_weight(both, shared, p)
+    assert np.linalg.eigvalsh(W).min() > -1e-9
+    for i in range(2):
+        b = np.linalg.pinv(shared[i]) @ normals[i]
+        assert b @ W @ b == pytest.approx(0.0, abs=1e-9 * (b @ b))
