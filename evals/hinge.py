@@ -11,11 +11,15 @@ build the trials, score them and make their tables.
   the simulation runs the door (the MuJoCo driver's ``door`` parameters: the open-door task;
   a trial whose log then lacks the door fails);
 - ``planning``: the CIMPC alone in this process, the first planned state becoming the next
-  (no MuJoCo, no pushes), as the paper's studies of Figs. 10 and 11 (App. G.2).
+  (no MuJoCo, no pushes), as the paper's studies of Figs. 10 and 11 (App. G.2): the motion is
+  judged in the planner's own (smoothed) model.
 
 A trial's raw record: times ``t`` [s] (T,), the object's joint states ``q`` (T, nq_u) and
-``angle`` [rad] (T,) (its ``angle_index`` coordinate: the hinge), the planner's
-``solve_time`` [s] and ``iterations`` per tick, the nodes' last heartbeats, ``log`` (the
+``angle`` [rad] (T,) (its ``angle_index`` coordinate: the hinge), per planner tick (P,) its
+time ``plan_t`` [s, same origin], ``solve_time`` [s], ``iterations``, DDP ``cost`` and
+``action_norm`` (the norm of the first planned control [rad]), with the planner alone
+``step_length`` (per DDP iteration: the accepted step length, 0: rejected), the nodes' last
+heartbeats, ``log`` (the
 trial's MCAP path; None for ``planning``), ``t0`` (``ours``: the log time [ns] of t = 0) and
 ``door``: None, or the simulated door's ``t``
 [s, same origin] (D,), ``angle`` [rad] (D,) and ``latched`` (D,) bool. A task's
@@ -81,9 +85,9 @@ TASKS = {
     # the same with the hand on a wrist (three slides and a roll, planned with the fingers)
     "open_door_wrist": HingeTask("open_door_wrist", "leap_open_door_wrist",
                                  "sim_open_door_wrist.yaml", True),
-    # Fig. 11's door: the handle replaced by a 0.06 m sphere, turned continuously (the
-    # planner alone)
-    "open_door_sphere": HingeTask("open_door_sphere", "leap_door_sphere", ""),
+    # Fig. 11's door: the handle replaced by a 0.06 m sphere, turned continuously
+    "open_door_sphere": HingeTask("open_door_sphere", "leap_door_sphere",
+                                  "sim_open_door_sphere.yaml"),
     "open_box": HingeTask("open_box", "leap_open_box", "sim_open_box.yaml", True),
     # objects free on a table (x, y, yaw, z): their yaw is the angle (inhand.evals.planar)
     "rotate_card": HingeTask("rotate_card", "leap_rotate_card", "sim_rotate_card.yaml", True, 2),
@@ -186,7 +190,7 @@ def run_ours(spec: TrialSpec) -> dict:
     if missing:
         raise RuntimeError(f"{log_path}: no {', '.join(missing)} in the log")
     stamps, states, _ = reader.decode(OBJECT_STATE_TRUE)
-    _, plans, _ = reader.decode(PLAN)
+    plan_stamps, plans, _ = reader.decode(PLAN)
     door = None
     if has_door:
         door_stamps, doors, _ = reader.decode(DOOR_STATE_TRUE)
@@ -195,7 +199,9 @@ def run_ours(spec: TrialSpec) -> dict:
     q = np.array(states["q"])
     return {"t": (stamps - stamps[0]) * 1e-9, "angle": q[:, TASKS[spec.task].angle_index],
             "q": q, "solve_time": np.array(plans["solve_time"]),
-            "iterations": np.array(plans["iterations"]),
+            "iterations": np.array(plans["iterations"]), "plan_t": (plan_stamps - stamps[0]) * 1e-9,
+            "cost": np.array(plans["cost"]),
+            "action_norm": np.linalg.norm(np.array(plans["u"])[:, 0], axis=-1),
             "nodes": node_status(reader, ignore=("task",)), "door": door, "log": str(log_path),
             "t0": int(stamps[0])}
 
@@ -204,6 +210,7 @@ def run_planning(spec: TrialSpec) -> dict:
     """The CIMPC alone: the first planned state is the next state (App. G.2)."""
     from inhand.models import load_scene
     from inhand.planners.cimpc import Cimpc, PlannerState
+    from inhand.planners.ddp import IterationInfo
 
     task = TASKS[spec.task]
     scene = load_scene(trial_scene(spec))
@@ -211,17 +218,25 @@ def run_planning(spec: TrialSpec) -> dict:
     goal = task.goal(scene)
     x = start_state(spec)
     steps = round(spec.duration / cimpc.h)
-    states, solve, iters, plan = [x[:scene.nq_u]], [], [], None
+    states, plans, steps_taken, plan = [x[:scene.nq_u]], [], [], None
+
+    def step_length(info: IterationInfo) -> None:
+        steps_taken.append(info.alpha)
+
     for k in range(steps):
-        plan = cimpc.plan(PlannerState(round(k * cimpc.h * 1e9), x), goal, plan)
-        solve.append(plan.solve_time)
-        iters.append(plan.iterations)
+        plan = cimpc.plan(PlannerState(round(k * cimpc.h * 1e9), x), goal, plan,
+                          callbacks=[step_length])
+        plans.append(plan)
         x = np.asarray(plan.x[1], float)
         states.append(x[:scene.nq_u])
     q = np.array(states)
     return {"t": np.arange(steps + 1) * cimpc.h, "angle": q[:, task.angle_index], "q": q,
-            "solve_time": np.array(solve), "iterations": np.array(iters), "nodes": {},
-            "door": None, "log": None}
+            "plan_t": np.arange(steps) * cimpc.h,
+            "solve_time": np.array([p.solve_time for p in plans]),
+            "iterations": np.array([p.iterations for p in plans]),
+            "cost": np.array([p.cost for p in plans]),
+            "action_norm": np.array([np.linalg.norm(p.u[0]) for p in plans]),
+            "step_length": np.array(steps_taken), "nodes": {}, "door": None, "log": None}
 
 
 RUNNERS = {"ours": run_ours, "planning": run_planning}
@@ -284,6 +299,24 @@ def plot_forces(groups: dict[str, list[dict]], path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def optimisation_figures(record: dict, grid: np.ndarray) -> dict:
+    """What the planner's optimisation gave over a trial (Fig. 11's cost and action panels),
+    from a raw record: the mean DDP cost of its ticks (``cost_mean``: each tick's plan cost,
+    eq. 1-2, after its iterations) and the mean norm of the first planned control
+    (``action_norm_mean`` [rad]: the joint-target change the plan asks for in its first
+    step), with both as curves on ``grid`` [s] (G,) (``curve_cost``, ``curve_action_norm``);
+    with the planner alone also ``step_length_mean``, the mean accepted DDP step length (0 for
+    a rejected iteration), and ``rejected``, the share of iterations that took no step."""
+    t, cost, action = record["plan_t"], record["cost"], record["action_norm"]
+    out = {"cost_mean": float(np.mean(cost)), "action_norm_mean": float(np.mean(action)),
+           "curve_cost": np.interp(grid, t, cost).round(5).tolist(),
+           "curve_action_norm": np.interp(grid, t, action).round(6).tolist()}
+    steps = record.get("step_length")
+    if steps is not None and len(steps):
+        out.update(step_length_mean=float(np.mean(steps)), rejected=float(np.mean(steps == 0)))
+    return out
+
+
 def run_trial(spec: TrialSpec, score) -> dict:
     """One trial: ``score(spec, record)`` (a dict of the task's figures from the raw record),
     the planner's solve times, the angle curve (and the door's, ``curve_door``, when the
@@ -301,6 +334,7 @@ def run_trial(spec: TrialSpec, score) -> dict:
         out = {**head, **figures,
                "solve_ms_per_iteration": float(np.mean(per_iteration) * 1e3),
                "solve_ms_p95": float(np.percentile(r["solve_time"], 95) * 1e3),
+               **optimisation_figures(r, grid),
                "curve_t": grid.round(3).tolist(),
                "curve_angle": np.interp(grid, r["t"], r["angle"]).round(5).tolist(),
                "nodes": r["nodes"], "wall_s": time.perf_counter() - start}

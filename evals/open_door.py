@@ -153,19 +153,34 @@ def group_row(results: list[dict]) -> dict:
     return row
 
 
+def spread(values: list[float], fmt: str, scale: float = 1.0) -> str:
+    """``mean +- S.D.`` of ``values`` times ``scale`` in ``fmt`` (the S.D. over trials)."""
+    v = np.asarray(values, float) * scale
+    return f"{format(v.mean(), fmt)} +- {format(v.std(), fmt)}"
+
+
 def study_table(groups: dict[str, list[dict]]) -> str:
-    """Fig. 11's table: rotation and speed (mean, S.D.) per kappa."""
-    lines = ["| group | trials | rotation mean +- S.D. | speed | solve / iteration |",
-             "|---|---|---|---|---|"]
+    """Fig. 11's table per kappa (means +- S.D. over the trials): the rotation, its speed, the
+    mean DDP cost and action norm of the trials' ticks (:func:`inhand.evals.hinge.
+    optimisation_figures`), the planner alone's mean accepted step length and share of
+    rejected iterations, the solve time per iteration."""
+    lines = ["| group | trials | rotation | speed | DDP cost | action norm | DDP step length "
+             "(rejected iterations) | solve / iteration |", "|---|---|---|---|---|---|---|---|"]
     for label, results in groups.items():
         ok = [r for r in results if "error" not in r]
         if not ok:
-            lines.append(f"| {label} | 0/{len(results)} | - | - | - |")
+            lines.append(f"| {label} | 0/{len(results)} |" + " - |" * 6)
             continue
-        rot = np.rad2deg([r["rotation"] for r in ok])
-        lines.append(f"| {label} | {len(ok)}/{len(results)} | {rot.mean():.1f} +- "
-                     f"{rot.std():.1f} deg | {np.mean([r['speed'] for r in ok]):.3f} rad/s | "
-                     f"{np.mean([r['solve_ms_per_iteration'] for r in ok]):.1f} ms |")
+        steps = "-" if "step_length_mean" not in ok[0] else (
+            f"{spread([r['step_length_mean'] for r in ok], '.3f')} "
+            f"({np.mean([r['rejected'] for r in ok]):.0%})")
+        lines.append(
+            f"| {label} | {len(ok)}/{len(results)} | "
+            f"{spread([r['rotation'] for r in ok], '.1f', 180 / math.pi)} deg | "
+            f"{spread([r['speed'] for r in ok], '.3f')} rad/s | "
+            f"{spread([r['cost_mean'] for r in ok], '.1f')} | "
+            f"{spread([r['action_norm_mean'] for r in ok], '.4f')} rad | {steps} | "
+            f"{np.mean([r['solve_ms_per_iteration'] for r in ok]):.1f} ms |")
     return "\n".join(lines) + "\n"
 
 
@@ -209,22 +224,33 @@ def markdown_table(rows: dict[str, dict], open_deg: float = OPEN_DEG) -> str:
 
 
 def plot_kappa_study(groups: dict[str, list[dict]], path: Path, title: str) -> None:
-    """Fig. 11: the mean handle rotation against time, one line per kappa."""
+    """Fig. 11: per kappa the mean over its trials of the DDP cost, the rotation and the action
+    norm against time, three panels; the groups' colours run from cold to warm in their order
+    (the ``--kappa`` list: warmer, larger kappa, less smoothing, as the paper's)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
-    for label, results in groups.items():
+    panels = (("curve_cost", "DDP cost", 1.0), ("curve_angle", "rotation [deg]", 180 / math.pi),
+              ("curve_action_norm", "action norm [rad]", 1.0))
+    fig, axes = plt.subplots(1, 3, figsize=(13.0, 3.8))
+    colours = plt.cm.coolwarm(np.linspace(0.0, 1.0, max(len(groups), 2)))
+    for colour, (label, results) in zip(colours, groups.items(), strict=False):
         ok = [r for r in results if "error" not in r]
-        if ok:
-            n = min(len(r["curve_angle"]) for r in ok)
-            mean = np.mean([np.array(r["curve_angle"][:n]) - r["start_angle"] for r in ok], 0)
-            ax.plot(ok[0]["curve_t"][:n], np.rad2deg(mean), label=label)
-    ax.set(xlabel="time [s]", ylabel="handle rotation [deg]", title=title)
-    ax.grid(alpha=0.3)
-    ax.legend()
+        if not ok:
+            continue
+        n = min(len(r["curve_t"]) for r in ok)
+        for ax, (key, _, scale) in zip(axes, panels, strict=True):
+            curves = [np.array(r[key][:n]) - (r["start_angle"] if key == "curve_angle" else 0.0)
+                      for r in ok]
+            ax.plot(ok[0]["curve_t"][:n], scale * np.mean(curves, 0), color=colour,
+                    label=label, lw=1.0)
+    for ax, (_, ylabel, _) in zip(axes, panels, strict=True):
+        ax.set(xlabel="time [s]", ylabel=ylabel)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -240,8 +266,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ours: a torque pulse about the hinge [s, s, N m]; repeatable; "
                         f"default {' and '.join(DEFAULT_PUSHES)}; 'none': no pushes")
     parser.add_argument("--handle", choices=("cylinder", "sphere"), default="cylinder",
-                        help="the door handle; sphere: Fig. 11's 0.06 m sphere (--method "
-                        "planning only)")
+                        help="the door handle; sphere: Fig. 11's 0.06 m sphere, turned "
+                        "continuously (sim_open_door_sphere.yaml; no pushes)")
     parser.add_argument("--kappa", default=None, metavar="K[,K...]",
                         help="CQDC smoothing (default: the scene's, 100); a list sweeps (Fig. 11)")
     parser.add_argument("--wrist", action="store_true",
@@ -278,10 +304,10 @@ def group_label(kappa: float | None, tilt: float | None, fingers: tuple | None) 
 
 def run(args: argparse.Namespace) -> int:
     hinge.check_trial_arguments(args, max_spread=0.5)
-    if args.handle == "sphere" and args.method != "planning":
-        raise UserError("--handle sphere is Fig. 11's planner-alone study: add --method "
-                        "planning")
-    wrenches = pushes(args.push, args.method, args.duration)
+    if args.handle == "sphere" and args.push not in ([], ["none"]):
+        raise UserError("--push applies to the cylinder handle (the sphere of Fig. 11 is "
+                        "turned continuously, without pushes)")
+    wrenches = [] if args.handle == "sphere" else pushes(args.push, args.method, args.duration)
     ks = hinge.sweep(args.kappa, "--kappa", float)
     latency = parse_latency(args.latency)
     args.out = args.out or f"runs/eval-open-door-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
