@@ -36,6 +36,43 @@ def test_planner_alone_trial_and_its_record() -> None:
     assert r["curve_angle"][0] == pytest.approx(0.1) and len(r["curve_t"]) == 11
     assert r["last"] > 0.1                         # toward the handle's 180 deg target
     assert 0 < r["solve_ms_per_iteration"] <= r["solve_ms_p95"]
+    # the optimisation's figures (Fig. 11): every tick's cost and first control, each
+    # iteration's step length
+    scene = load_scene("leap_open_door")
+    assert r["cost_mean"] > 0 and len(r["curve_cost"]) == len(r["curve_t"])
+    bound = np.linalg.norm(np.full(scene.nq_a, scene.params["u_bound"]))
+    assert 0 < r["action_norm_mean"] <= bound + 1e-9
+    assert len(r["curve_action_norm"]) == len(r["curve_t"])
+    assert 0 < r["step_length_mean"] <= 1 and 0 <= r["rejected"] < 1
+
+
+def test_optimisation_figures_are_the_ticks_means_on_the_curve_grid() -> None:
+    record = {"plan_t": np.array([0.0, 0.1, 0.2]), "cost": np.array([3.0, 1.0, 2.0]),
+              "action_norm": np.array([0.1, 0.3, 0.2]), "step_length": np.array([1.0, 0.0, 0.5,
+                                                                                 0.5])}
+    f = hinge.optimisation_figures(record, np.array([0.0, 0.05, 0.2]))
+    assert f["cost_mean"] == pytest.approx(2.0) and f["action_norm_mean"] == pytest.approx(0.2)
+    assert f["curve_cost"] == pytest.approx([3.0, 2.0, 2.0])
+    assert f["curve_action_norm"] == pytest.approx([0.1, 0.2, 0.2])
+    assert f["step_length_mean"] == pytest.approx(0.5) and f["rejected"] == pytest.approx(0.25)
+    del record["step_length"]          # a closed-loop record: the planner's steps are not logged
+    assert "step_length_mean" not in hinge.optimisation_figures(record, np.array([0.0]))
+
+
+def test_the_sphere_door_runs_its_own_launch_file_with_the_kappa(tmp_path) -> None:
+    """Fig. 11 in closed loop: the sphere's scene in every node, the kappa in the planner's and
+    the tracker's parameters, the continuous-rotation task node."""
+    spec = hinge.TrialSpec(0, "open_door_sphere", "ours", 0.05, 3.0, 1, str(tmp_path),
+                           "kappa=500", scene_params={"kappa": 500.0})
+    launch = hinge.trial_launch(spec, tmp_path / "x.mcap")
+    assert launch.source.endswith("sim_open_door_sphere.yaml")
+    nodes = {n.name: n for n in launch.nodes}
+    assert {nodes[n].params["scene"] for n in ("task", "sim", "planner", "tracker")} == {
+        "leap_door_sphere"}
+    assert nodes["planner"].params["scene_params"] == {"kappa": 500.0}
+    assert nodes["tracker"].params["scene_params"]["kappa"] == 500.0
+    assert nodes["task"].target.endswith("RotateValveTask")
+    assert nodes["sim"].params["x_init"][0] == 0.05 and not nodes["sim"].params.get("door")
 
 
 def test_a_failing_trial_is_reported_not_raised() -> None:

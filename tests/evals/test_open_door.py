@@ -1,5 +1,5 @@
-"""``inhand eval open-door``: pushes, the kappa study on the planner alone, one closed-loop
-trial with pushes through the supervisor, bad options."""
+"""``inhand eval open-door``: pushes, the kappa study on the planner alone and in closed loop,
+one closed-loop trial with pushes through the supervisor, bad options."""
 
 from __future__ import annotations
 
@@ -18,7 +18,9 @@ from inhand.evals import open_door as od
 @pytest.mark.parametrize("argv", [
     ["--trials", "0"], ["--duration", "0"], ["--push", "1,2"], ["--push=-1,0.3,0.1"],
     ["--push", "1,0,0.1"], ["--push", "1,0.3,inf"], ["--kappa", "0"], ["--kappa", "100,x"],
-    ["--kappa", ""], ["--start-spread", "1"], ["--handle", "sphere"], ["--latency", "-2"],
+    ["--kappa", ""], ["--start-spread", "1"], ["--latency", "-2"],
+    ["--handle", "sphere", "--push", "3,0.3,0.1"], ["--handle", "sphere", "--kappa=-100"],
+    ["--method", "planning", "--handle", "sphere", "--kappa", "10,0"],
     ["--method", "planning", "--push", "1,0.3,0.1"], ["--method", "planning", "--set", "a.b=1"],
     ["--set", "nosuch.x=1"], ["--set", "task.open_deg=-5"], ["--set", "task.open_deg=x"],
     ["--set", "sim.door.pull_to_deg=20"], ["--duration", "0.2"],
@@ -158,6 +160,46 @@ def test_kappa_study_on_the_planner_alone(tmp_path, inhand_cmd) -> None:
     assert all(t["rotation"] > 0.5 and t["kappa"] in (10, 100) for t in trials.values())
     assert trials["kappa=10"]["rotation"] != trials["kappa=100"]["rotation"]   # kappa applied
     assert (out / "kappa_study.png").stat().st_size > 1000
+    table = (out / "table.md").read_text()
+    assert "| kappa=100 | 1/1 |" in table and "DDP cost" in table and "action norm" in table
+    for t in trials.values():     # Fig. 11's other two panels, and the solver's step lengths
+        assert t["cost_mean"] > 0 and t["action_norm_mean"] > 0
+        assert len(t["curve_cost"]) == len(t["curve_action_norm"]) == len(t["curve_t"])
+        assert 0 < t["step_length_mean"] <= 1
+
+
+def test_the_study_table_gives_means_and_sds_per_kappa() -> None:
+    def trial(rotation: float, cost: float) -> dict:
+        return {"rotation": rotation, "speed": rotation / 20, "cost_mean": cost,
+                "action_norm_mean": 0.1, "solve_ms_per_iteration": 5.0}
+
+    table = od.study_table({"kappa=10": [trial(1.0, 10.0), trial(3.0, 30.0)],
+                            "kappa=500": [trial(2.0, 5.0), {"error": "lost"}],
+                            "kappa=1000": [{"error": "lost"}]})
+    rows = table.splitlines()
+    assert rows[2].startswith("| kappa=10 | 2/2 | 114.6 +- 57.3 deg |")   # 2 +- 1 rad
+    assert "| 20.0 +- 10.0 | 0.1000 +- 0.0000 rad | - |" in rows[2]    # no step lengths
+    assert rows[3].startswith("| kappa=500 | 1/2 | 114.6 +- 0.0 deg |")
+    assert rows[4] == "| kappa=1000 | 0/1 |" + " - |" * 6
+
+
+@pytest.mark.slow
+def test_the_sphere_turns_in_closed_loop(tmp_path, inhand_cmd) -> None:
+    """Fig. 11's sphere in MuJoCo with the tracker in the loop (lockstep, budget latency): the
+    hand turns it, scored on the simulation's angle, with the DDP cost and action norm read
+    from the logged plans."""
+    out = tmp_path / "sphere"
+    proc = subprocess.run([*inhand_cmd, "eval", "open-door", "--handle", "sphere", "--kappa",
+                           "100", "--trials", "1", "--duration", "3", "--out", str(out)],
+                          capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stderr
+    (group,) = json.loads((out / "results.json").read_text())["groups"]
+    (trial,) = group["trials"]
+    assert "error" not in trial, trial.get("error")
+    assert trial["kappa"] == 100 and trial["rotation"] > np.deg2rad(20)
+    assert trial["cost_mean"] > 0 and trial["action_norm_mean"] > 0
+    assert "step_length_mean" not in trial and "curve_door" not in trial
+    assert group["pushes"] == []
     assert "| kappa=100 | 1/1 |" in (out / "table.md").read_text()
 
 
