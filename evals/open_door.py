@@ -235,7 +235,7 @@ def plot_kappa_study(groups: dict[str, list[dict]], path: Path, title: str) -> N
     panels = (("curve_cost", "DDP cost", 1.0), ("curve_angle", "rotation [deg]", 180 / math.pi),
               ("curve_action_norm", "action norm [rad]", 1.0))
     fig, axes = plt.subplots(1, 3, figsize=(13.0, 3.8))
-    colours = plt.cm.coolwarm(np.linspace(0.0, 1.0, max(len(groups), 2)))
+    colours = plt.cm.turbo(np.linspace(0.1, 0.95, max(len(groups), 2)))
     for colour, (label, results) in zip(colours, groups.items(), strict=False):
         ok = [r for r in results if "error" not in r]
         if not ok:
