@@ -6,18 +6,22 @@ smoothing study of Fig. 11 (``--kappa``).
 ``--trials`` runs of ``--duration`` seconds each, from start angles drawn uniformly within
 ``--start-spread`` rad of the scene's (seeded by ``--seed``), ``--jobs`` at a time in worker
 processes, by ``--method ours`` (the closed loop of ``sim_open_door.yaml`` in MuJoCo, scored on
-the true handle angle) or ``planning`` (the CIMPC alone, as the paper's Fig. 11; no pushes);
-see :mod:`inhand.evals.hinge`. ``--wrist``: the task with wrist movement (App. G.1): the hand
-on three slides and a roll about the handle's x axis, planned with the fingers
-(``sim_open_door_wrist.yaml``); with ``--tilt`` the wrist's axes turn with the door.
+the true handle angle) or ``planning`` (the CIMPC alone, as the paper's Fig. 11; no pushes:
+the motion judged in the planner's own model); see :mod:`inhand.evals.hinge`. ``--wrist``:
+the task with wrist movement (App. G.1): the hand on three slides and a roll about the
+handle's x axis, planned with the fingers (``sim_open_door_wrist.yaml``); with ``--tilt`` the
+wrist's axes turn with the door.
 
 Pushes (``ours``): torque pulses about the hinge, ``--push t,duration,torque`` [s, s, N m]
 (repeatable); without one, :data:`DEFAULT_PUSHES`, one against the turn while it turns and one
 after the handle has arrived; ``--push none``: no pushes. ``--kappa K[,K...]``: the CQDC
 smoothing of eq. (8) (a list sweeps; the paper: 10, 50, 100, 500, 1000), with ``--handle
-sphere`` (the handle replaced by a 0.06 m sphere, ``models/scenes/leap_door_sphere.yaml``) and
-``--method planning`` as in the paper's Fig. 11: the sphere turned continuously at the scene's
-rate, its rotation and speed per kappa.
+sphere`` the paper's Fig. 11 (the handle replaced by a 0.06 m sphere,
+``models/scenes/leap_door_sphere.yaml``, turned continuously at the scene's rate, no pushes):
+with ``--method planning`` the planner alone, with ``ours`` the closed loop of
+``sim_open_door_sphere.yaml`` (MuJoCo, the tracker, scored on the simulated angle); per kappa
+the rotation and speed, the mean DDP cost and action norm of the ticks and, planner alone, the
+solver's mean accepted step length.
 
 Figures per trial: success (the handle's error to the target went below 8 deg and, when the
 simulation has the door, the door opened past 30 deg), whether the handle ended within 8 deg,
@@ -28,8 +32,9 @@ the angle at its start), its peak error to the target and the time from its end 
 error is below 8 deg again. Output (``--out``): ``results.json``, ``table.md``,
 ``angle_vs_time.png`` (every trial's handle angle, the target dashed, pushes shaded, and below
 it the door angle, 30 deg dashed; per kappa) and, when sweeping kappa, ``kappa_study.png``
-(the mean angle against time per kappa); with ``ours``, ``forces.png`` (planned and measured
-normal force per finger of each group's first trial: the contact intervals of Fig. 3c-e).
+(Fig. 11's panels: the mean DDP cost, rotation and action norm against time per kappa);
+with ``ours``, ``forces.png`` (planned and measured normal force per finger of each group's
+first trial: the contact intervals of Fig. 3c-e).
 """
 
 from __future__ import annotations
