@@ -20,6 +20,8 @@ from inhand.core.errors import UserError
 
 BETA1 = 0.5        # warm-start shift factor (App. D.1)
 SUCCESS_DEG = 8.0  # paper: success when the minimum orientation error is below 8 degrees
+# the DDP line-search rules a scene may pick (inhand.planners.ddp.LINE_SEARCHES has each)
+LINE_SEARCHES = ("inhand", "crocoddyl")
 
 
 @dataclass(frozen=True)
@@ -29,6 +31,8 @@ class PlanningParams:
     h: float = 0.1                 # s, planning time step
     horizon: int = 10              # N knots
     ddp_iterations: int = 2        # Box-DDP iterations per tick
+    # the DDP line search's rules (inhand.planners.ddp.LINE_SEARCHES): "inhand" or "crocoddyl"
+    line_search: str = "inhand"
     # |u| per planning step (control bounds): rad for a hinge, m for a slide (the wrist's);
     # scalar or per hand joint
     u_bound: float | tuple[float, ...] = 0.05
@@ -77,6 +81,7 @@ class PlanningParams:
         return cls(
             h=p.number("h", d.h, "> 0"), horizon=p.integer("horizon", d.horizon),
             ddp_iterations=p.integer("ddp_iterations", d.ddp_iterations),
+            line_search=p.choice("line_search", d.line_search, LINE_SEARCHES),
             u_bound=p.numbers("u_bound", d.u_bound, "> 0"), beta1=p.number("beta1", d.beta1),
             kappa=p.number("kappa", d.kappa, "> 0"), K_a=p.numbers("K_a", d.K_a, "> 0"),
             mass_scale=p.number("mass_scale", d.mass_scale, "any"), mu=p.numbers("mu", d.mu),
@@ -153,6 +158,15 @@ class _Reader:
         if not _is_number(v) or not math.isfinite(v) or not _signed(v, sign):
             raise self._bad(key, "a number" + ("" if sign == "any" else f" {sign}"))
         return float(v)
+
+    def choice(self, key: str, default: str, names: tuple[str, ...]) -> str:
+        """One of ``names``; ``default`` when missing (or null)."""
+        v = self.values.get(key)
+        if v is None:
+            return default
+        if v not in names:
+            raise self._bad(key, "one of " + ", ".join(names))
+        return v
 
     def integer(self, key: str, default: int) -> int:
         """An integer >= 1 (an integral float counts)."""

@@ -20,7 +20,7 @@ from inhand.core.goal import CONSTANT_VELOCITY, FIXED_TARGET, Goal, joint_target
 from inhand.core.plan import Plan
 from inhand.core.scene_params import per_joint
 from inhand.planners import costs
-from inhand.planners.ddp import BoxDDP, IterationInfo, ShootingProblem
+from inhand.planners.ddp import LINE_SEARCHES, BoxDDP, IterationInfo, ShootingProblem
 from inhand.planners.warmstart import warm_start
 
 # Plan.status (the plan message's status field)
@@ -44,8 +44,8 @@ class Cimpc:
     scene: ``inhand.models.Scene``; model: a ``CqdcModel`` (None: built from the scene with the
     overrides; a given model keeps its own kappa, mu, K_a and h whatever the overrides say);
     overrides: entries of ``scene.params`` to replace (``Scene.with_params``: horizon, h,
-    ddp_iterations, u_bound, beta1, weights, x_ref_a, self_collision_pairs, task.step: the
-    largest move of the object reference per knot toward a fixed target, ...).
+    ddp_iterations, line_search, u_bound, beta1, weights, x_ref_a, self_collision_pairs,
+    task.step: the largest move of the object reference per knot toward a fixed target, ...).
 
     Self-collision monitoring (App. C.3): ``params["self_collision_pairs"]`` lists the monitored
     fingertip pairs; "auto" (the default when the weight is non-zero) starts with none and adds
@@ -65,6 +65,7 @@ class Cimpc:
         self.N = planning.horizon
         self.h = planning.h
         self.iterations = planning.ddp_iterations
+        self.line_search = LINE_SEARCHES[planning.line_search]   # BoxDDP's rules
         self.beta1 = planning.beta1
         # (nq_a,) |u| per planning step of each hand joint [rad or m]
         self.u_bound = per_joint(planning.u_bound, self.layout.nq_a, "u_bound")
@@ -227,7 +228,7 @@ class Cimpc:
         pb = self.problem(x0, goal, x_ref_a, hold=self.hold_ref is not None)
         tau = 0.0 if warm is None else max(0.0, (state.t - warm.t0) * 1e-9)
         init = warm_start(pb, None if warm is None else warm.u, tau, self.h, self.beta1)
-        solver = BoxDDP(pb, reg_init=self.solver_reg)
+        solver = BoxDDP(pb, reg_init=self.solver_reg, **self.line_search)
         res = solver.solve(init, max_iter=self.iterations, deadline=deadline,
                            callbacks=list(callbacks))
         self.solver_reg = float(np.clip(solver.reg, 1e-9, 1e3))   # carried to the next tick

@@ -426,22 +426,41 @@ class SolveResult:
         return self.rollout.cost
 
 
+# Line-search rules (BoxDDP keyword arguments; the scene's ``line_search``, named in
+# inhand.core.scene_params.LINE_SEARCHES): this solver's, and
+# Crocoddyl's SolverDDP (which its Box-DDP inherits; the paper's solver): ten halvings from 1,
+# the first that passes the ratio test or none, the regularisation lowered after a full step
+# and raised after a step of at most 0.01 or none
+LINE_SEARCHES: dict[str, dict[str, Any]] = {
+    "inhand": {},
+    "crocoddyl": {"alphas": tuple(0.5 ** np.arange(10)), "fallback": False,
+                  "reg_decrease_at": 1.0, "reg_increase_at": 0.01},
+}
+
+
 class BoxDDP:
     """Control-limited DDP on a :class:`ShootingProblem`.
 
     alphas: line-search step lengths, all rolled out in one batch; accept the longest whose
-    actual/expected reduction ratio >= th_accept, else the cheapest that lowers the cost.
-    Regularisation: Quu + reg I, multiplied by reg_factor on failure, divided on success, within
-    [reg_min, reg_max]. Stops on max_iter, expected reduction < tol, reg > reg_max, deadline.
+    actual/expected reduction ratio >= th_accept, else (``fallback``) the cheapest that lowers
+    the cost, else none. Regularisation: Quu + reg I, multiplied by reg_factor when no step
+    passed the ratio test or the accepted one is at most ``reg_increase_at`` long, divided when
+    it is at least ``reg_decrease_at``, within [reg_min, reg_max]. Stops on max_iter, expected
+    reduction < tol, reg > reg_max, deadline. :data:`LINE_SEARCHES` ``["crocoddyl"]``:
+    Crocoddyl's rules.
     """
 
     def __init__(self, problem: ShootingProblem, *,
                  alphas: Sequence[float] = (1.0, 0.5, 0.25, 0.125, 0.0625),
                  th_accept: float = 0.1, reg_init: float = 1e-6, reg_min: float = 1e-9,
-                 reg_max: float = 1e9, reg_factor: float = 10.0, tol: float = 1e-9) -> None:
+                 reg_max: float = 1e9, reg_factor: float = 10.0, tol: float = 1e-9,
+                 fallback: bool = True, reg_decrease_at: float = 0.5,
+                 reg_increase_at: float = 0.0) -> None:
         self.problem = problem
         self.alphas = np.asarray(alphas, float)
         self.th_accept = th_accept
+        self.fallback = fallback
+        self.reg_decrease_at, self.reg_increase_at = reg_decrease_at, reg_increase_at
         self.reg = reg_init
         self.reg_min, self.reg_max, self.reg_factor = reg_min, reg_max, reg_factor
         self.tol = tol
@@ -499,15 +518,15 @@ class BoxDDP:
                 b = int(good[0])
             else:
                 b = int(np.argmin(costs))
-                if not costs[b] < ro.cost:
+                if not (self.fallback and costs[b] < ro.cost):
                     b = -1
             accepted = b >= 0
             reg_used = self.reg
             if accepted:
                 ro = _pick(trials, b)
-            if good.size and self.alphas[b] >= 0.5:
+            if good.size and self.alphas[b] >= self.reg_decrease_at:
                 self.reg = max(self.reg / self.reg_factor, self.reg_min)
-            elif not good.size:
+            elif not good.size or self.alphas[b] <= self.reg_increase_at:
                 self._increase_reg()
             history.append(IterationInfo(it, ro.cost, accepted,
                                          float(self.alphas[b]) if accepted else 0.0,

@@ -18,6 +18,8 @@ def test_defaults_of_an_empty_mapping() -> None:
     assert (p.phi_active, p.kappa, p.K_a, p.mu, p.mass_scale) == (0.1, 100.0, 200.0, 1.0, 5.0)
     assert p.gravity is None and p.x_ref_a is None and p.self_collision_pairs == "auto"
     assert TaskParams.from_params({}) == TaskParams(SUCCESS_DEG, None)
+    assert p.line_search == "inhand"
+    assert PlanningParams.from_params({"line_search": "crocoddyl"}).line_search == "crocoddyl"
     # x_ref_a falls back to q_init
     assert PlanningParams.from_params({"q_init": [1, 2]}).x_ref_a == (1.0, 2.0)
 
@@ -58,6 +60,8 @@ def test_a_scene_files_values() -> None:
     ({"hold_deg": [0, 2]}, "params.hold_deg must be [enter, leave]"),
     ({"hold_deg": 2}, "params.hold_deg must be a list of 2 numbers"),
     ({"hold_gap": 0}, "params.hold_gap must be a number > 0, got 0"),
+    ({"line_search": "armijo"}, "params.line_search must be one of inhand, crocoddyl, got "),
+    ({"line_search": ["inhand"]}, "params.line_search must be one of inhand, crocoddyl"),
     ({"hold_gap": -0.01}, "params.hold_gap must be a number > 0"),
     ({"hold_finger_reg": 0}, "params.hold_finger_reg must be a number > 0, got 0"),
     ({"compensate_penetration": 1}, "params.compensate_penetration must be true or false"),

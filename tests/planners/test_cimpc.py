@@ -13,6 +13,7 @@ from inhand.core import so3
 from inhand.core.goal import Goal
 from inhand.planners import cqdc
 from inhand.planners.cimpc import STATUS, Cimpc, PlannerState
+from inhand.planners.ddp import LINE_SEARCHES
 
 
 @pytest.fixture(scope="module")
@@ -65,6 +66,21 @@ def test_one_tick_plan(scene, model):
     n = np.linalg.norm(plan.normals, axis=1)
     assert np.all((np.abs(n - 1) < 1e-9) | (n == 0))
     assert plan.forces.any()                                   # the fingers hold the sphere
+
+
+def test_the_scene_picks_crocoddyls_line_search(scene, model):
+    """``line_search: crocoddyl``: the tick's steps are Crocoddyl's halvings (none of this
+    solver's 0.0625 floor), and the plan still improves on doing nothing."""
+    mpc = Cimpc(scene, model, line_search="crocoddyl")
+    assert mpc.line_search == LINE_SEARCHES["crocoddyl"] and Cimpc(scene, model).line_search == {}
+    x0 = scene.x_init()
+    goal = Goal(0, quaternion=_target(x0, 30))
+    seen = []
+    plan = mpc.plan(PlannerState(0, x0), goal, callbacks=[seen.append])
+    halvings = [2.0 ** -k for k in range(10)]
+    assert all(i.alpha in halvings for i in seen if i.accepted) and any(i.accepted for i in seen)
+    pb = mpc.problem(x0, goal)
+    assert plan.cost < pb.rollout(np.zeros((mpc.N, model.nu))).cost
 
 
 def test_deadline_returns_the_warm_start(scene, model):

@@ -11,6 +11,7 @@ import pytest
 from scipy import sparse
 
 from inhand.core import so3
+from inhand.core.scene_params import LINE_SEARCHES as SCENE_LINE_SEARCHES
 from inhand.planners.costs import (
     ControlRegulation,
     CostSum,
@@ -18,7 +19,7 @@ from inhand.planners.costs import (
     ObjectRegulation,
     StateLayout,
 )
-from inhand.planners.ddp import BoxDDP, LinearDynamics, ShootingProblem, box_qp
+from inhand.planners.ddp import LINE_SEARCHES, BoxDDP, LinearDynamics, ShootingProblem, box_qp
 
 N = 10
 
@@ -186,6 +187,37 @@ def test_nonlinear_bounds_hold_and_cost_never_increases():
     at_bound = np.isclose(np.abs(res.rollout.U), 0.4)
     assert at_bound.any()
     assert np.all(res.K[at_bound] == 0.0)
+
+
+def test_without_the_fallback_a_step_that_fails_the_ratio_test_is_not_taken():
+    """A ratio test no step can pass (th_accept 1e9): with the fallback the cheapest step that
+    lowers the cost is taken; without it (Crocoddyl's rule) none, and the regularisation
+    rises."""
+    pb = _pendulum_problem()
+    init = pb.rollout(np.full((N, pb.nu), 0.1))
+    taken = BoxDDP(pb, th_accept=1e9).solve(init, max_iter=1)
+    assert taken.history[0].accepted and taken.cost < init.cost
+    strict = BoxDDP(pb, th_accept=1e9, fallback=False, reg_init=1e-6)
+    res = strict.solve(init, max_iter=1)
+    assert not res.history[0].accepted and res.rollout is init
+    assert strict.reg == pytest.approx(1e-5)
+
+
+def test_crocoddyls_line_search_halves_ten_times_and_descends():
+    assert set(LINE_SEARCHES) == set(SCENE_LINE_SEARCHES)   # every name a scene may pick
+    rules = LINE_SEARCHES["crocoddyl"]
+    np.testing.assert_allclose(rules["alphas"], [2.0 ** -k for k in range(10)])
+    pb = _pendulum_problem()
+    init = pb.rollout(np.zeros((N, pb.nu)))
+    seen = []
+    res = BoxDDP(pb, **rules).solve(init, max_iter=30, callbacks=[seen.append])
+    costs = [init.cost] + [i.cost for i in seen]
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(costs))
+    assert res.cost < 0.5 * init.cost
+    # a small accepted step (<= 0.01) raises the regularisation, as Crocoddyl's
+    small = BoxDDP(pb, alphas=(0.01,), reg_init=1e-6, reg_increase_at=0.01)
+    assert small.solve(init, max_iter=1).history[0].alpha == 0.01
+    assert small.reg == pytest.approx(1e-5)
 
 
 def test_deadline_returns_best_so_far():
