@@ -21,7 +21,9 @@ sphere`` the paper's Fig. 11 (the handle replaced by a 0.06 m sphere,
 with ``--method planning`` the planner alone, with ``ours`` the closed loop of
 ``sim_open_door_sphere.yaml`` (MuJoCo, the tracker, scored on the simulated angle); per kappa
 the rotation and speed, the mean DDP cost and action norm of the ticks and, planner alone, the
-solver's mean accepted step length.
+solver's mean accepted step length. ``--line-search crocoddyl``: the planner's DDP with
+Crocoddyl's line-search rules (:data:`inhand.planners.ddp.LINE_SEARCHES`), the paper's
+solver's.
 
 Figures per trial: success (the handle's error to the target went below 8 deg and, when the
 simulation has the door, the door opened past 30 deg), whether the handle ended within 8 deg,
@@ -48,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from inhand.core.errors import UserError
+from inhand.core.scene_params import LINE_SEARCHES
 from inhand.evals import hinge
 from inhand.evals.trials import latency_label, parse_latency, pulse_recoveries
 from inhand.tasks import metrics
@@ -275,6 +278,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "continuously (sim_open_door_sphere.yaml; no pushes)")
     parser.add_argument("--kappa", default=None, metavar="K[,K...]",
                         help="CQDC smoothing (default: the scene's, 100); a list sweeps (Fig. 11)")
+    parser.add_argument("--line-search", default=None, metavar="RULES",
+                        help="the planner's DDP line search: inhand (the scene's default) or "
+                        "crocoddyl (Crocoddyl's step lengths and acceptance, as the paper's "
+                        "solver)")
     parser.add_argument("--wrist", action="store_true",
                         help="the hand on a wrist that translates and rolls about the handle's "
                         "x axis, planned with the fingers (App. G.1; sim_open_door_wrist.yaml)")
@@ -314,6 +321,10 @@ def run(args: argparse.Namespace) -> int:
                         "turned continuously, without pushes)")
     wrenches = [] if args.handle == "sphere" else pushes(args.push, args.method, args.duration)
     ks = hinge.sweep(args.kappa, "--kappa", float)
+    if args.line_search not in (None, *LINE_SEARCHES):
+        raise UserError(f"--line-search wants one of {', '.join(LINE_SEARCHES)}, got "
+                        f"{args.line_search!r}")
+    rules = {} if args.line_search is None else {"line_search": args.line_search}
     latency = parse_latency(args.latency)
     args.out = args.out or f"runs/eval-open-door-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = Path(args.out)
@@ -338,7 +349,8 @@ def run(args: argparse.Namespace) -> int:
         group_pushes = about_hinge(wrenches, hinge.hinge_axis(scene or hinge.TASKS[task].scene))
         specs += [hinge.TrialSpec(i, task, args.method, float(starts[i]), args.duration,
                                   args.seed * 1000 + i, str(folder), label, latency, args.clock,
-                                  {} if k is None else {"kappa": k}, group_pushes,
+                                  {**rules, **({} if k is None else {"kappa": k})},
+                                  group_pushes,
                                   list(args.set), scene=scene)
                   for i in range(args.trials)]
     results, wall = hinge.run_trials(specs, args, functools.partial(

@@ -21,6 +21,7 @@ from inhand.evals import open_door as od
     ["--kappa", ""], ["--start-spread", "1"], ["--latency", "-2"],
     ["--handle", "sphere", "--push", "3,0.3,0.1"], ["--handle", "sphere", "--kappa=-100"],
     ["--method", "planning", "--handle", "sphere", "--kappa", "10,0"],
+    ["--line-search", "armijo"], ["--line-search", "inhand,crocoddyl"],
     ["--method", "planning", "--push", "1,0.3,0.1"], ["--method", "planning", "--set", "a.b=1"],
     ["--set", "nosuch.x=1"], ["--set", "task.open_deg=-5"], ["--set", "task.open_deg=x"],
     ["--set", "sim.door.pull_to_deg=20"], ["--duration", "0.2"],
