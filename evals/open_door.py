@@ -6,18 +6,24 @@ smoothing study of Fig. 11 (``--kappa``).
 ``--trials`` runs of ``--duration`` seconds each, from start angles drawn uniformly within
 ``--start-spread`` rad of the scene's (seeded by ``--seed``), ``--jobs`` at a time in worker
 processes, by ``--method ours`` (the closed loop of ``sim_open_door.yaml`` in MuJoCo, scored on
-the true handle angle) or ``planning`` (the CIMPC alone, as the paper's Fig. 11; no pushes);
-see :mod:`inhand.evals.hinge`. ``--wrist``: the task with wrist movement (App. G.1): the hand
-on three slides and a roll about the handle's x axis, planned with the fingers
-(``sim_open_door_wrist.yaml``); with ``--tilt`` the wrist's axes turn with the door.
+the true handle angle) or ``planning`` (the CIMPC alone, as the paper's Fig. 11; no pushes:
+the motion judged in the planner's own model); see :mod:`inhand.evals.hinge`. ``--wrist``:
+the task with wrist movement (App. G.1): the hand on three slides and a roll about the
+handle's x axis, planned with the fingers (``sim_open_door_wrist.yaml``); with ``--tilt`` the
+wrist's axes turn with the door.
 
 Pushes (``ours``): torque pulses about the hinge, ``--push t,duration,torque`` [s, s, N m]
 (repeatable); without one, :data:`DEFAULT_PUSHES`, one against the turn while it turns and one
 after the handle has arrived; ``--push none``: no pushes. ``--kappa K[,K...]``: the CQDC
 smoothing of eq. (8) (a list sweeps; the paper: 10, 50, 100, 500, 1000), with ``--handle
-sphere`` (the handle replaced by a 0.06 m sphere, ``models/scenes/leap_door_sphere.yaml``) and
-``--method planning`` as in the paper's Fig. 11: the sphere turned continuously at the scene's
-rate, its rotation and speed per kappa.
+sphere`` the paper's Fig. 11 (the handle replaced by a 0.06 m sphere,
+``models/scenes/leap_door_sphere.yaml``, turned continuously at the scene's rate, no pushes):
+with ``--method planning`` the planner alone, with ``ours`` the closed loop of
+``sim_open_door_sphere.yaml`` (MuJoCo, the tracker, scored on the simulated angle); per kappa
+the rotation and speed, the mean DDP cost and action norm of the ticks and, planner alone, the
+solver's mean accepted step length. ``--line-search crocoddyl``: the planner's DDP with
+Crocoddyl's line-search rules (:data:`inhand.planners.ddp.LINE_SEARCHES`), the paper's
+solver's.
 
 Figures per trial: success (the handle's error to the target went below 8 deg and, when the
 simulation has the door, the door opened past 30 deg), whether the handle ended within 8 deg,
@@ -28,8 +34,9 @@ the angle at its start), its peak error to the target and the time from its end 
 error is below 8 deg again. Output (``--out``): ``results.json``, ``table.md``,
 ``angle_vs_time.png`` (every trial's handle angle, the target dashed, pushes shaded, and below
 it the door angle, 30 deg dashed; per kappa) and, when sweeping kappa, ``kappa_study.png``
-(the mean angle against time per kappa); with ``ours``, ``forces.png`` (planned and measured
-normal force per finger of each group's first trial: the contact intervals of Fig. 3c-e).
+(Fig. 11's panels: the mean DDP cost, rotation and action norm against time per kappa);
+with ``ours``, ``forces.png`` (planned and measured normal force per finger of each group's
+first trial: the contact intervals of Fig. 3c-e).
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from inhand.core.errors import UserError
+from inhand.core.scene_params import LINE_SEARCHES
 from inhand.evals import hinge
 from inhand.evals.trials import latency_label, parse_latency, pulse_recoveries
 from inhand.tasks import metrics
@@ -153,19 +161,34 @@ def group_row(results: list[dict]) -> dict:
     return row
 
 
+def spread(values: list[float], fmt: str, scale: float = 1.0) -> str:
+    """``mean +- S.D.`` of ``values`` times ``scale`` in ``fmt`` (the S.D. over trials)."""
+    v = np.asarray(values, float) * scale
+    return f"{format(v.mean(), fmt)} +- {format(v.std(), fmt)}"
+
+
 def study_table(groups: dict[str, list[dict]]) -> str:
-    """Fig. 11's table: rotation and speed (mean, S.D.) per kappa."""
-    lines = ["| group | trials | rotation mean +- S.D. | speed | solve / iteration |",
-             "|---|---|---|---|---|"]
+    """Fig. 11's table per kappa (means +- S.D. over the trials): the rotation, its speed, the
+    mean DDP cost and action norm of the trials' ticks (:func:`inhand.evals.hinge.
+    optimisation_figures`), the planner alone's mean accepted step length and share of
+    rejected iterations, the solve time per iteration."""
+    lines = ["| group | trials | rotation | speed | DDP cost | action norm | DDP step length "
+             "(rejected iterations) | solve / iteration |", "|---|---|---|---|---|---|---|---|"]
     for label, results in groups.items():
         ok = [r for r in results if "error" not in r]
         if not ok:
-            lines.append(f"| {label} | 0/{len(results)} | - | - | - |")
+            lines.append(f"| {label} | 0/{len(results)} |" + " - |" * 6)
             continue
-        rot = np.rad2deg([r["rotation"] for r in ok])
-        lines.append(f"| {label} | {len(ok)}/{len(results)} | {rot.mean():.1f} +- "
-                     f"{rot.std():.1f} deg | {np.mean([r['speed'] for r in ok]):.3f} rad/s | "
-                     f"{np.mean([r['solve_ms_per_iteration'] for r in ok]):.1f} ms |")
+        steps = "-" if "step_length_mean" not in ok[0] else (
+            f"{spread([r['step_length_mean'] for r in ok], '.3f')} "
+            f"({np.mean([r['rejected'] for r in ok]):.0%})")
+        lines.append(
+            f"| {label} | {len(ok)}/{len(results)} | "
+            f"{spread([r['rotation'] for r in ok], '.1f', 180 / math.pi)} deg | "
+            f"{spread([r['speed'] for r in ok], '.3f')} rad/s | "
+            f"{spread([r['cost_mean'] for r in ok], '.1f')} | "
+            f"{spread([r['action_norm_mean'] for r in ok], '.4f')} rad | {steps} | "
+            f"{np.mean([r['solve_ms_per_iteration'] for r in ok]):.1f} ms |")
     return "\n".join(lines) + "\n"
 
 
@@ -209,22 +232,33 @@ def markdown_table(rows: dict[str, dict], open_deg: float = OPEN_DEG) -> str:
 
 
 def plot_kappa_study(groups: dict[str, list[dict]], path: Path, title: str) -> None:
-    """Fig. 11: the mean handle rotation against time, one line per kappa."""
+    """Fig. 11: per kappa the mean over its trials of the DDP cost, the rotation and the action
+    norm against time, three panels; the groups' colours run from cold to warm in their order
+    (the ``--kappa`` list: warmer, larger kappa, less smoothing, as the paper's)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
-    for label, results in groups.items():
+    panels = (("curve_cost", "DDP cost", 1.0), ("curve_angle", "rotation [deg]", 180 / math.pi),
+              ("curve_action_norm", "action norm [rad]", 1.0))
+    fig, axes = plt.subplots(1, 3, figsize=(13.0, 3.8))
+    colours = plt.cm.turbo(np.linspace(0.1, 0.95, max(len(groups), 2)))
+    for colour, (label, results) in zip(colours, groups.items(), strict=False):
         ok = [r for r in results if "error" not in r]
-        if ok:
-            n = min(len(r["curve_angle"]) for r in ok)
-            mean = np.mean([np.array(r["curve_angle"][:n]) - r["start_angle"] for r in ok], 0)
-            ax.plot(ok[0]["curve_t"][:n], np.rad2deg(mean), label=label)
-    ax.set(xlabel="time [s]", ylabel="handle rotation [deg]", title=title)
-    ax.grid(alpha=0.3)
-    ax.legend()
+        if not ok:
+            continue
+        n = min(len(r["curve_t"]) for r in ok)
+        for ax, (key, _, scale) in zip(axes, panels, strict=True):
+            curves = [np.array(r[key][:n]) - (r["start_angle"] if key == "curve_angle" else 0.0)
+                      for r in ok]
+            ax.plot(ok[0]["curve_t"][:n], scale * np.mean(curves, 0), color=colour,
+                    label=label, lw=1.0)
+    for ax, (_, ylabel, _) in zip(axes, panels, strict=True):
+        ax.set(xlabel="time [s]", ylabel=ylabel)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -240,10 +274,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ours: a torque pulse about the hinge [s, s, N m]; repeatable; "
                         f"default {' and '.join(DEFAULT_PUSHES)}; 'none': no pushes")
     parser.add_argument("--handle", choices=("cylinder", "sphere"), default="cylinder",
-                        help="the door handle; sphere: Fig. 11's 0.06 m sphere (--method "
-                        "planning only)")
+                        help="the door handle; sphere: Fig. 11's 0.06 m sphere, turned "
+                        "continuously (sim_open_door_sphere.yaml; no pushes)")
     parser.add_argument("--kappa", default=None, metavar="K[,K...]",
                         help="CQDC smoothing (default: the scene's, 100); a list sweeps (Fig. 11)")
+    parser.add_argument("--line-search", default=None, metavar="RULES",
+                        help="the planner's DDP line search: inhand (the scene's default) or "
+                        "crocoddyl (Crocoddyl's step lengths and acceptance, as the paper's "
+                        "solver)")
     parser.add_argument("--wrist", action="store_true",
                         help="the hand on a wrist that translates and rolls about the handle's "
                         "x axis, planned with the fingers (App. G.1; sim_open_door_wrist.yaml)")
@@ -278,11 +316,15 @@ def group_label(kappa: float | None, tilt: float | None, fingers: tuple | None) 
 
 def run(args: argparse.Namespace) -> int:
     hinge.check_trial_arguments(args, max_spread=0.5)
-    if args.handle == "sphere" and args.method != "planning":
-        raise UserError("--handle sphere is Fig. 11's planner-alone study: add --method "
-                        "planning")
-    wrenches = pushes(args.push, args.method, args.duration)
+    if args.handle == "sphere" and args.push not in ([], ["none"]):
+        raise UserError("--push applies to the cylinder handle (the sphere of Fig. 11 is "
+                        "turned continuously, without pushes)")
+    wrenches = [] if args.handle == "sphere" else pushes(args.push, args.method, args.duration)
     ks = hinge.sweep(args.kappa, "--kappa", float)
+    if args.line_search not in (None, *LINE_SEARCHES):
+        raise UserError(f"--line-search wants one of {', '.join(LINE_SEARCHES)}, got "
+                        f"{args.line_search!r}")
+    rules = {} if args.line_search is None else {"line_search": args.line_search}
     latency = parse_latency(args.latency)
     args.out = args.out or f"runs/eval-open-door-{args.method}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = Path(args.out)
@@ -307,7 +349,8 @@ def run(args: argparse.Namespace) -> int:
         group_pushes = about_hinge(wrenches, hinge.hinge_axis(scene or hinge.TASKS[task].scene))
         specs += [hinge.TrialSpec(i, task, args.method, float(starts[i]), args.duration,
                                   args.seed * 1000 + i, str(folder), label, latency, args.clock,
-                                  {} if k is None else {"kappa": k}, group_pushes,
+                                  {**rules, **({} if k is None else {"kappa": k})},
+                                  group_pushes,
                                   list(args.set), scene=scene)
                   for i in range(args.trials)]
     results, wall = hinge.run_trials(specs, args, functools.partial(
