@@ -12,13 +12,16 @@ from __future__ import annotations
 import collections
 from typing import Any
 
+from inhand.core.errors import UserError
+
 
 class BoundedQueue:
-    """At most ``max_items`` items and ``max_bytes`` bytes (as the producer counts them)."""
+    """At most ``max_items`` items and ``max_bytes`` bytes (as the producer counts them); an
+    item larger than ``max_bytes`` is never queued. Negative bounds: UserError (one line)."""
 
     def __init__(self, max_items: int, max_bytes: int) -> None:
         if max_items < 0 or max_bytes < 0:
-            raise ValueError(f"queue bounds must be >= 0 (items {max_items}, bytes {max_bytes})")
+            raise UserError(f"queue bounds must be >= 0 (messages {max_items}, bytes {max_bytes})")
         self.max_items, self.max_bytes = int(max_items), int(max_bytes)
         self._items: collections.deque = collections.deque()   # (nbytes, item)
         self._bytes_in = 0    # producer thread only
@@ -32,10 +35,15 @@ class BoundedQueue:
         """Bytes queued now (read from either thread: a moment's value)."""
         return self._bytes_in - self._bytes_out
 
+    def has_room(self, nbytes: int) -> bool:
+        """Whether an item of ``nbytes`` bytes would be queued now (producer thread): ask
+        first, and copy a record only when it will be kept."""
+        return len(self._items) < self.max_items and self.nbytes + nbytes <= self.max_bytes
+
     def offer(self, item: Any, nbytes: int) -> bool:
         """Queue ``item`` of ``nbytes`` bytes (producer thread); False (not queued) when it
         would pass a bound."""
-        if len(self._items) >= self.max_items or self.nbytes + nbytes > self.max_bytes:
+        if not self.has_room(nbytes):
             return False
         self._bytes_in += nbytes
         self._items.append((nbytes, item))

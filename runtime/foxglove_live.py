@@ -246,8 +246,10 @@ class FoxgloveNode(Node):
         served = self._served.get((topic, mtype))
         if served is not None and not served.wanted:
             return
-        if not self._queue.offer((topic, mtype, np.array(record, copy=True)), mtype.itemsize):
+        if not self._queue.has_room(mtype.itemsize):
             self.dropped += 1
+            return
+        self._queue.offer((topic, mtype, np.array(record, copy=True)), mtype.itemsize)
 
     def _listen(self) -> None:
         self._subscription = self.ctx.bus.subscribe_all(self.feed)

@@ -204,11 +204,12 @@ class McapRecorder:
     def feed(self, topic: str, mtype: MessageType, record: np.ndarray) -> None:
         """Queue a copy of ``record`` (never blocks; drops and counts when the queue is full)."""
         self.received += 1
-        if self.error is not None or not self._queue.offer(
-                (topic, mtype, np.array(record, copy=True), time.time_ns()), mtype.itemsize):
+        if self.error is not None or not self._queue.has_room(mtype.itemsize):
             self.dropped += 1
             self.dropped_by_topic[topic] += 1
             return
+        self._queue.offer((topic, mtype, np.array(record, copy=True), time.time_ns()),
+                          mtype.itemsize)
         self._wake.set()
 
     def metadata(self, name: str, data: dict) -> None:

@@ -7,6 +7,7 @@ import threading
 
 import pytest
 
+from inhand.core.errors import UserError
 from inhand.runtime.bounded_queue import BoundedQueue
 
 
@@ -32,8 +33,17 @@ def test_taking_frees_room_in_order_and_clear_counts_what_it_dropped() -> None:
         q.take()
 
 
-def test_a_negative_bound_is_refused() -> None:
-    with pytest.raises(ValueError, match="bytes -1"):
+def test_has_room_answers_as_offer_would() -> None:
+    q = BoundedQueue(max_items=2, max_bytes=10)
+    assert q.has_room(10) and not q.has_room(11)
+    q.offer("a", 4)
+    assert q.has_room(6) and not q.has_room(7)
+    q.offer("b", 1)
+    assert not q.has_room(0)                    # the item bound
+
+
+def test_a_negative_bound_is_a_one_line_error() -> None:
+    with pytest.raises(UserError, match=r"^queue bounds must be >= 0 \(messages 10, bytes -1\)$"):
         BoundedQueue(10, -1)
 
 
