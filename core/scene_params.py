@@ -64,6 +64,9 @@ class PlanningParams:
     # this on every running knot (None: the weights' profile, whose small first three quarters
     # let each plan put a lifted finger back only at its horizon's end)
     hold_finger_reg: float | None = None
+    # Box-DDP iterations per tick in the goal hold (None: ddp_iterations there too), so that
+    # the approach and the way back after a push can converge further than the hold
+    hold_ddp_iterations: int | None = None
     # treat a fingertip that the measured state puts inside the object (planning model) as
     # touching it: each tick's penetration at x0 is subtracted from that pair's distance over
     # the horizon (a simulated or real object smaller than its model)
@@ -95,6 +98,7 @@ class PlanningParams:
             hold_deg=_hold(p.vector("hold_deg", 2), where),
             hold_gap=p.number("hold_gap", d.hold_gap, "> 0"),
             hold_finger_reg=p.number("hold_finger_reg", d.hold_finger_reg, "> 0"),
+            hold_ddp_iterations=p.integer("hold_ddp_iterations", d.hold_ddp_iterations),
             compensate_penetration=p.flag("compensate_penetration",
                                           d.compensate_penetration),
             compensate_gap=p.number("compensate_gap", d.compensate_gap, "> 0"))

@@ -77,6 +77,7 @@ class Cimpc:
         self.hold_deg = planning.hold_deg
         self.hold_gap = planning.hold_gap
         self.hold_finger_reg = planning.hold_finger_reg
+        self.hold_iterations = planning.hold_ddp_iterations or self.iterations
         self.compensate_penetration = planning.compensate_penetration
         self.compensate_gap = planning.compensate_gap
         self.hold_ref: np.ndarray | None = None   # the fingers' reference while holding
@@ -229,7 +230,8 @@ class Cimpc:
         tau = 0.0 if warm is None else max(0.0, (state.t - warm.t0) * 1e-9)
         init = warm_start(pb, None if warm is None else warm.u, tau, self.h, self.beta1)
         solver = BoxDDP(pb, reg_init=self.solver_reg, **self.line_search)
-        res = solver.solve(init, max_iter=self.iterations, deadline=deadline,
+        res = solver.solve(init, max_iter=self.iterations if self.hold_ref is None
+                           else self.hold_iterations, deadline=deadline,
                            callbacks=list(callbacks))
         self.solver_reg = float(np.clip(solver.reg, 1e-9, 1e3))   # carried to the next tick
         ro = res.rollout

@@ -64,6 +64,8 @@ def test_a_scene_files_values() -> None:
     ({"line_search": ["inhand"]}, "params.line_search must be one of inhand, crocoddyl"),
     ({"hold_gap": -0.01}, "params.hold_gap must be a number > 0"),
     ({"hold_finger_reg": 0}, "params.hold_finger_reg must be a number > 0, got 0"),
+    ({"hold_ddp_iterations": 0}, "params.hold_ddp_iterations must be an integer >= 1"),
+    ({"hold_ddp_iterations": 2.5}, "params.hold_ddp_iterations must be an integer >= 1"),
     ({"compensate_penetration": 1}, "params.compensate_penetration must be true or false"),
 ])
 def test_bad_planning_values_are_user_errors(params: dict, message: str) -> None:

@@ -223,6 +223,30 @@ def test_goal_hold_weighs_a_lifted_finger_back_within_the_horizon() -> None:
     np.testing.assert_array_equal(plain.finger_weights(hold=True), profile)  # switched off
 
 
+def test_the_goal_hold_solves_with_its_own_iteration_count() -> None:
+    """``hold_ddp_iterations``: the plans in the hold take that many Box-DDP iterations, the
+    others ``ddp_iterations`` (unset: the same everywhere)."""
+    from inhand.core.goal import FIXED_TARGET, Goal
+    from inhand.core.so3 import exp, mul
+    from inhand.models import load_scene
+
+    scene = load_scene("rotate_sphere").with_params(hold_deg=[2.0, 5.0], ddp_iterations=4,
+                                                    hold_ddp_iterations=1)
+    x = scene.x_init()
+    target = x[:4].copy()
+    goal = Goal(FIXED_TARGET, position=np.zeros(3), quaternion=target)
+    far = x.copy()
+    far[:4] = mul(exp(np.array([0.0, 0.0, np.deg2rad(30.0)])), target)
+    for params, holding, approaching in (({}, 1, 4), ({"hold_ddp_iterations": None}, 4, 4)):
+        mpc = Cimpc(scene.with_params(**params))
+        counts = []
+        for state in (far, x):                           # far from the target, then at it
+            seen: list = []
+            mpc.plan(PlannerState(0, state), goal, callbacks=[seen.append])
+            counts.append(len(seen))
+        assert counts == [approaching, holding], (params, counts)
+
+
 def test_penetration_compensation_treats_a_fingertip_inside_the_object_as_touching() -> None:
     from inhand.core.goal import FIXED_TARGET, Goal
     from inhand.models import load_scene
