@@ -22,6 +22,7 @@ nodes:
     rate: 10
     params:
       scene: leap_door_sphere
+      label: door handle sphere
       nodes: [sim, planner, tracker]
       report: runs/sim_open_door_sphere-summary.json
   sim:

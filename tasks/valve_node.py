@@ -24,18 +24,19 @@ from inhand.tasks.monitor import JOINT_TASK_INPUTS, JOINT_TASK_OUTPUTS, JointTas
 
 class RotateValveTask(JointTaskMonitor):
     """Constant-rate goal and speed summary. Params: scene, speed [rad/s] (null: the scene's
-    task.step / h), min_speed [rad/s] (success), window [s], nodes, report."""
+    task.step / h), min_speed [rad/s] (success), window [s], nodes, report, label (the task's
+    name in the summary's first line: the smoothing study's sphere door uses this node too)."""
 
-    title = "rotate valve summary:"
     task = "the rotate-valve task"
     defaults: ClassVar[dict] = {"scene": "allegro_valve", "speed": None, "min_speed": 0.1,
-                                "window": 10.0, "nodes": [], "report": ""}
+                                "window": 10.0, "nodes": [], "report": "", "label": "rotate valve"}
     inputs: ClassVar[dict[str, str]] = JOINT_TASK_INPUTS
     outputs: ClassVar[dict[str, str]] = JOINT_TASK_OUTPUTS
 
     def __init__(self, ctx: NodeContext) -> None:
         super().__init__(ctx)
         p, scene = ctx.params, self.scene
+        self.title = f"{p['label']} summary:"
         speed = p["speed"]
         if speed is None:
             if scene.task.step is None:

@@ -36,7 +36,10 @@ def test_goal_is_the_scene_rate_and_the_summary_its_speed(tmp_path: Path, capsys
     assert s["success"]                                         # 0.3 >= 0.1 rad/s
     node.close()
     assert json.loads(report.read_text())["speed"] == pytest.approx(0.3)
-    assert "turned 1.20 rad in 4.0 s" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "turned 1.20 rad in 4.0 s" in err and "rotate valve summary:" in err
+    named = RotateValveTask(node_context(LoopbackBus(), RotateValveTask, "t", label="sphere"))
+    assert named.title == "sphere summary:"
 
 
 def test_bad_settings_are_one_line_errors() -> None:
